@@ -31,6 +31,6 @@
       <geom name="table_leg_4" type="box" pos="0.8 0.55 -0.385" size="0.025 0.025 0.345" material="table" contype="0" conaffinity="0"/>
     </body>
     <!-- Overview: from the front right, looking at the middle of the workspace. -->
-    <camera name="overview" pos="1.25 -0.95 0.85" xyaxes="0.7071 0.7071 0 -0.3618 0.3618 0.8592" fovy="45"/>
+    <camera name="overview" pos="0.95 -0.75 0.6" xyaxes="0.7311 0.6823 0 -0.2989 0.3203 0.8989" fovy="50"/>
   </worldbody>
 </mujoco>

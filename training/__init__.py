@@ -1,0 +1,17 @@
+"""Training pouring policies for ``ViperXPour-v0`` with stable-baselines3.
+
+Modules (data flows top to bottom):
+
+- ``config``     : per-algorithm hyperparameter files in ``training/configs/*.json``.
+- ``vec``        : vectorised environment construction (``SubprocVecEnv`` on ``"envs:ViperXPour-v0"``).
+- ``policy_io``  : a saved policy (SB3 zip + ``VecNormalize`` statistics + metadata) as one object.
+- ``rollout``    : the per-step episode loop shared by evaluation, demos and in-training evaluation.
+- ``demos``      : expert demonstrations, behaviour cloning (BC) and DAgger for SB3 actors.
+- ``checkpoint`` : atomic checkpoints (model, replay buffer, normalisation) and resuming.
+- ``callbacks``  : SB3 callbacks for periodic success evaluation and checkpointing.
+- ``plot``       : training-curve PNG (success rate vs environment steps).
+- ``train`` / ``evaluate`` : the command-line entry points.
+"""
+
+ALGOS: tuple[str, ...] = ("sac", "ppo", "td3")
+POUR_ENV_ID = "envs:ViperXPour-v0"

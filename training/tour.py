@@ -1,0 +1,109 @@
+"""The main job: a tour of the project that writes every artefact to one output folder.
+
+Run it with ``make demo`` (or ``python -m training.tour --out out``). Each stage prints what
+it measured and saves its artefacts under ``--out``; the last line is the folder's path.
+
+Stages:
+  1. model   load the vx300s MJCF, print its joints and parameters, render the scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from assets import load_model, model_path  # noqa: E402
+
+# Wide enough for the tables when stdout is a file or a CI log.
+console = Console(width=None if sys.stdout.isatty() else 120)
+
+
+def render_overview(model: mujoco.MjModel, data: mujoco.MjData, path: Path,
+                    width: int = 640, height: int = 480) -> Path:
+    """Render the fixed ``overview`` camera to a PNG file (headless)."""
+    import imageio.v3 as iio
+
+    with mujoco.Renderer(model, height, width) as renderer:
+        renderer.update_scene(data, camera="overview")
+        iio.imwrite(path, renderer.render())
+    return path
+
+
+def stage_model(out: Path) -> dict:
+    """Print the arm's joints and dissipation parameters; render the scene."""
+    model = load_model("scene")
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+
+    table = Table(title=f"vx300s joints ({model_path('scene')})")
+    for col in ("joint", "type", "range", "damping", "frictionloss", "armature", "actuator kp", "limit"):
+        table.add_column(col, justify="right" if col != "joint" else "left")
+    joints = []
+    for j in range(model.njnt):
+        jnt = model.joint(j)
+        dof = jnt.dofadr[0]
+        act = next((a for a in range(model.nu) if model.actuator_trnid[a, 0] == j), None)
+        kp = model.actuator_gainprm[act, 0] if act is not None else float("nan")
+        limit = model.actuator_forcerange[act, 1] if act is not None else float("nan")
+        kind = "hinge" if jnt.type[0] == mujoco.mjtJoint.mjJNT_HINGE else "slide"
+        row = dict(name=jnt.name, type=kind, range=jnt.range.tolist(), damping=float(model.dof_damping[dof]),
+                   frictionloss=float(model.dof_frictionloss[dof]), armature=float(model.dof_armature[dof]),
+                   kp=float(kp), limit=float(limit))
+        joints.append(row)
+        table.add_row(jnt.name, kind, f"{jnt.range[0]:+.3f} … {jnt.range[1]:+.3f}", f"{row['damping']:.3g}",
+                      f"{row['frictionloss']:.3g}", f"{row['armature']:.3g}", f"{kp:.4g}", f"{limit:.3g}")
+    console.print(table)
+    image = render_overview(model, data, out / "scene.png")
+    console.print(f"rendered the overview camera to {image}")
+    return {"joints": joints, "total_mass_kg": float(model.body_subtreemass[model.body("base_link").id]),
+            "pinch_home_m": data.site("pinch").xpos.tolist(), "scene_png": str(image)}
+
+
+STAGES = {"model": stage_model}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m training.tour", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("out"), help="output folder (created)")
+    parser.add_argument("--only", nargs="+", choices=list(STAGES), help="run only these stages")
+    args = parser.parse_args(argv)
+
+    out = args.out.resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        parser.error(f"cannot write to output folder {out}: {exc.strerror}")
+
+    summary: dict = {}
+    for name, stage in STAGES.items():
+        if args.only and name not in args.only:
+            continue
+        console.rule(f"[bold]{name}")
+        start = time.perf_counter()
+        summary[name] = stage(out)
+        summary[name]["wall_s"] = round(time.perf_counter() - start, 2)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    console.rule()
+    console.print(f"all artefacts are in [bold]{out}[/bold]")
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
