@@ -1,0 +1,45 @@
+"""Headless rerun recordings of trials (issue 7).
+
+Every command that runs trials accepts ``--rerun PATH.rrd`` (:func:`add_rerun_argument`)
+and writes one recording per invocation through :func:`open_recording`; with no path it
+gets a :class:`NullRecorder` whose calls do nothing. The entity layout is documented in
+``docs/recording.md``; :func:`read_recording` reads a file back.
+"""
+
+from .camera import CameraRenderer
+from .cli import add_rerun_argument, rerun_path
+from .paths import RecordingPathError, validate_rrd_path
+from .readback import Recording, read_recording
+from .recorder import (
+    INFO_FRACTIONS,
+    SIM_TIME,
+    STEP,
+    Episode,
+    NullEpisode,
+    NullRecorder,
+    Recorder,
+    open_recording,
+)
+from .scene import SceneLogger
+from .series import JOINT_QUANTITIES, JointSignals
+
+__all__ = [
+    "CameraRenderer",
+    "Episode",
+    "INFO_FRACTIONS",
+    "JOINT_QUANTITIES",
+    "JointSignals",
+    "NullEpisode",
+    "NullRecorder",
+    "Recorder",
+    "Recording",
+    "RecordingPathError",
+    "SIM_TIME",
+    "STEP",
+    "SceneLogger",
+    "add_rerun_argument",
+    "open_recording",
+    "read_recording",
+    "rerun_path",
+    "validate_rrd_path",
+]

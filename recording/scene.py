@@ -1,0 +1,254 @@
+"""The 3D scene of an ``MjModel`` as rerun entities: shapes once, body poses per step.
+
+Layout under a scene root ``<root>`` (see ``docs/recording.md``)::
+
+    <root>                      ViewCoordinates RIGHT_HAND_Z_UP (world frame, metres)
+    <root>/<body>               Transform3D: the body's world pose (per step for moving
+                                bodies, once for bodies welded to the world)
+    <root>/<body>/<geom>        Transform3D: the geom's pose in its body (once), plus the
+                                shape: Boxes3D / Capsules3D / Cylinders3D / Ellipsoids3D
+                                (spheres and ellipsoids) / Mesh3D (planes become thin boxes)
+    <root>/liquid               Points3D: one point per liquid particle (geoms whose name
+                                starts with ``liquid_prefix``), positions per step
+
+Only geoms that MuJoCo's own viewer shows by default are logged (groups 0-2, alpha > 0).
+Rerun quaternions are (x, y, z, w); MuJoCo's are (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import rerun as rr
+
+__all__ = ["SceneLogger", "ScenePoses"]
+
+_GEOM = mujoco.mjtGeom
+_VISIBLE_GROUPS = (0, 1, 2)  # MuJoCo's default geom-group visibility
+_PLANE_HALF_THICKNESS = 0.001  # m, so a plane shows as a thin slab below its surface
+_INFINITE_PLANE_HALF_SIZE = 5.0  # m, drawn extent of planes with size 0 (infinite)
+
+
+def _entity_name(name: str, fallback: str) -> str:
+    return rr.escape_entity_path_part(name) if name else fallback
+
+
+def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return q[..., [1, 2, 3, 0]]
+
+
+def _rgba_u8(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    rgba = model.geom_rgba[geom]
+    mat = model.geom_matid[geom]
+    # A geom with a material and MuJoCo's default grey takes the material's colour.
+    if mat >= 0 and np.allclose(rgba, (0.5, 0.5, 0.5, 1.0)):
+        rgba = model.mat_rgba[mat]
+    return np.clip(np.round(np.asarray(rgba) * 255.0), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class ScenePoses:
+    """One step's worth of poses, copied out of an ``MjData``.
+
+    Attributes:
+        body_pos: (n_moving_bodies, 3) world positions, m.
+        body_quat: (n_moving_bodies, 4) world orientations, (x, y, z, w).
+        liquid_pos: (n_particles, 3) particle centres, m.
+    """
+
+    body_pos: np.ndarray
+    body_quat: np.ndarray
+    liquid_pos: np.ndarray
+
+
+class SceneLogger:
+    """Logs the geometry of an ``MjModel`` and the poses of its bodies to rerun.
+
+    Args:
+        model: the compiled model.
+        root: entity path of the scene (e.g. ``"episode_000/scene"``).
+        liquid_prefix: geoms whose names start with this are logged as the one
+            ``<root>/liquid`` point cloud instead of as shapes (``""`` disables it).
+        tint: optional RGBA (0..1) that replaces every shape's colour (used to draw a
+            second, "ghost" robot, e.g. the EOM prediction next to MuJoCo's).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        root: str,
+        *,
+        liquid_prefix: str = "liquid_",
+        tint: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        self.model = model
+        self.root = root.rstrip("/")
+        self.tint = None if tint is None else np.clip(np.round(np.asarray(tint) * 255), 0, 255).astype(np.uint8)
+        names = [model.geom(g).name for g in range(model.ngeom)]
+        is_liquid = np.array(
+            [bool(liquid_prefix) and n.startswith(liquid_prefix) for n in names], dtype=bool
+        )
+        visible = np.isin(model.geom_group, _VISIBLE_GROUPS) & (model.geom_rgba[:, 3] > 0)
+        self.liquid_geoms = np.flatnonzero(is_liquid)
+        self.skipped_geoms: list[str] = []
+        shape_geoms = [g for g in np.flatnonzero(visible & ~is_liquid)]
+        self._geoms_by_body: dict[int, list[int]] = {}
+        for g in shape_geoms:
+            if int(model.geom_type[g]) in (int(_GEOM.mjGEOM_HFIELD), int(_GEOM.mjGEOM_SDF)):
+                self.skipped_geoms.append(names[g] or f"geom_{g}")
+                continue
+            self._geoms_by_body.setdefault(int(model.geom_bodyid[g]), []).append(int(g))
+        self._geom_names = names
+        self._body_entity = {
+            b: f"{self.root}/{_entity_name(model.body(b).name, f'body_{b}')}"
+            for b in self._geoms_by_body
+        }
+        # Bodies welded to the world (and not mocap) never move: their pose is logged once.
+        welded = model.body_weldid == 0
+        mocap = model.body_mocapid >= 0
+        self.moving_bodies = np.array(
+            [b for b in self._geoms_by_body if b != 0 and not (welded[b] and not mocap[b])],
+            dtype=int,
+        )
+        self.static_bodies = np.array(
+            [b for b in self._geoms_by_body if b not in set(self.moving_bodies.tolist())],
+            dtype=int,
+        )
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.liquid_geoms.size)
+
+    @property
+    def body_entities(self) -> dict[int, str]:
+        """Body id -> entity path, for every body that has logged shapes."""
+        return dict(self._body_entity)
+
+    # -- static part ---------------------------------------------------------------
+
+    def log_shapes(self, rec: rr.RecordingStream, data: mujoco.MjData, *, static: bool = False) -> None:
+        """Log every shape, the poses of fixed bodies and the particle sizes.
+
+        Call once per episode, at its first time point (the caller sets the time), with
+        ``data`` after a forward pass so that the fixed bodies' poses are valid.
+        """
+        m = self.model
+        rec.log(self.root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for b, geoms in self._geoms_by_body.items():
+            for g in geoms:
+                self._log_geom(rec, g, static)
+        for b in self.static_bodies:
+            rec.log(
+                self._body_entity[int(b)],
+                rr.Transform3D(
+                    translation=data.xpos[b], quaternion=_wxyz_to_xyzw(data.xquat[b])
+                ),
+                static=static,
+            )
+        if self.n_particles:
+            colors = np.stack([self._color(int(g)) for g in self.liquid_geoms])
+            rec.log(
+                f"{self.root}/liquid",
+                rr.Points3D.from_fields(radii=m.geom_size[self.liquid_geoms, 0], colors=colors),
+                static=static,
+            )
+        if self.skipped_geoms:
+            rec.log(
+                f"{self.root}/skipped_geoms",
+                rr.TextLog(
+                    "not drawn (height fields / SDFs are not supported): "
+                    + ", ".join(self.skipped_geoms),
+                    level=rr.TextLogLevel.WARN,
+                ),
+                static=static,
+            )
+
+    def _color(self, g: int) -> np.ndarray:
+        return self.tint if self.tint is not None else _rgba_u8(self.model, g)
+
+    def _log_geom(self, rec: rr.RecordingStream, g: int, static: bool) -> None:
+        m = self.model
+        path = f"{self._body_entity[int(m.geom_bodyid[g])]}/{_entity_name(self._geom_names[g], f'geom_{g}')}"
+        rec.log(
+            path,
+            rr.Transform3D(translation=m.geom_pos[g], quaternion=_wxyz_to_xyzw(m.geom_quat[g])),
+            static=static,
+        )
+        size = m.geom_size[g]
+        color = self._color(g)
+        t = int(m.geom_type[g])
+        if t == int(_GEOM.mjGEOM_BOX):
+            shape = rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode="solid")
+        elif t == int(_GEOM.mjGEOM_SPHERE):
+            shape = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid")
+        elif t == int(_GEOM.mjGEOM_ELLIPSOID):
+            shape = rr.Ellipsoids3D(half_sizes=[size], colors=[color], fill_mode="solid")
+        elif t == int(_GEOM.mjGEOM_CAPSULE):
+            # MuJoCo: centred, half-length size[1] along z; rerun: from 0 to +length along z.
+            shape = rr.Capsules3D(
+                lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]], colors=[color]
+            )
+        elif t == int(_GEOM.mjGEOM_CYLINDER):
+            shape = rr.Cylinders3D(
+                lengths=[2 * size[1]], radii=[size[0]], colors=[color], fill_mode="solid"
+            )
+        elif t == int(_GEOM.mjGEOM_PLANE):
+            hx = size[0] if size[0] > 0 else _INFINITE_PLANE_HALF_SIZE
+            hy = size[1] if size[1] > 0 else _INFINITE_PLANE_HALF_SIZE
+            shape = rr.Boxes3D(
+                half_sizes=[[hx, hy, _PLANE_HALF_THICKNESS]],
+                centers=[[0, 0, -_PLANE_HALF_THICKNESS]],
+                colors=[color],
+                fill_mode="solid",
+            )
+        elif t == int(_GEOM.mjGEOM_MESH):
+            mesh = int(m.geom_dataid[g])
+            v0, nv = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+            f0, nf = m.mesh_faceadr[mesh], m.mesh_facenum[mesh]
+            shape = rr.Mesh3D(
+                vertex_positions=m.mesh_vert[v0 : v0 + nv],
+                triangle_indices=m.mesh_face[f0 : f0 + nf],
+                albedo_factor=color,
+            )
+        else:  # pragma: no cover - every other type was filtered in __init__
+            return
+        rec.log(path, shape, static=static)
+
+    # -- per-step part -------------------------------------------------------------
+
+    def capture(self, data: mujoco.MjData) -> ScenePoses:
+        """Copy this step's poses out of ``data`` (cheap: three fancy-index copies)."""
+        return ScenePoses(
+            body_pos=data.xpos[self.moving_bodies],
+            body_quat=data.xquat[self.moving_bodies][:, [1, 2, 3, 0]],
+            liquid_pos=data.geom_xpos[self.liquid_geoms],
+        )
+
+    def send(
+        self, rec: rr.RecordingStream, indexes: list[rr.TimeColumn], poses: list[ScenePoses]
+    ) -> None:
+        """Send buffered poses (one per index row) as columns: one call per entity."""
+        if not poses:
+            return
+        if self.moving_bodies.size:
+            pos = np.stack([p.body_pos for p in poses])  # (T, nb, 3)
+            quat = np.stack([p.body_quat for p in poses])  # (T, nb, 4)
+            for i, b in enumerate(self.moving_bodies):
+                rec.send_columns(
+                    self._body_entity[int(b)],
+                    indexes=indexes,
+                    columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
+                )
+        if self.n_particles:
+            pts = np.concatenate([p.liquid_pos for p in poses])
+            rec.send_columns(
+                f"{self.root}/liquid",
+                indexes=indexes,
+                columns=rr.Points3D.columns(positions=pts).partition([self.n_particles] * len(poses)),
+            )
+
+    def clear(self, rec: rr.RecordingStream) -> None:
+        """Hide the whole scene from the current time on (the end of an episode)."""
+        rec.log(self.root, rr.Clear(recursive=True))
