@@ -1,0 +1,144 @@
+"""Low-level joint controllers behind the env's action: position servos and computed torque.
+
+Both receive, once per env step, a new joint-position target for the six arm joints and a
+finger target, and advance the physics by ``n_substeps`` MuJoCo steps.
+
+* :class:`ServoController` writes the targets to MuJoCo's position actuators (the
+  ``scene`` model) and lets MuJoCo run them (one ``mj_step`` call for all substeps).
+* :class:`ComputedTorqueController` runs on the torque motors of ``scene_torque`` and, at
+  every physics step, evaluates the project's own symbolic EOM (``dynamics.derive_eom``):
+
+      tau = D(q) (qdd* + Kd (qd* - qd) + Kp (q* - q)) + C(q, qd) qd + G(q)
+
+  with the reference ``q*`` moving linearly from the previous target to the new one over
+  the env step (so ``qd*`` = increment / control period, ``qdd*`` = 0). The gains are
+  per-joint ``Kp = w^2``, ``Kd = 2 w`` (critically damped error dynamics of natural
+  frequency ``w`` rad/s in the ideal case). The EOM has the fingers fixed and knows
+  nothing of the cup or of joint friction: the PD terms absorb them. The fingers use the
+  torque model's ``gripper`` motor as a PD servo with the servo model's gain.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+__all__ = ["ServoController", "ComputedTorqueController", "CONTROLLERS", "GRIPPER_KP"]
+
+GRIPPER_KP = 300.0  # N/m, the servo model's gripper gain (the finger joint damping is kv)
+# Natural frequency of the computed-torque error dynamics per arm joint, rad/s. The wrist
+# joints have tiny link inertia and the same dry friction as bigger joints, so they get a
+# faster loop (the torque stays far inside the limits; stable for w * dt << 1).
+CTC_OMEGA = np.array([25.0, 25.0, 25.0, 40.0, 60.0, 60.0])
+
+
+class ServoController:
+    """MuJoCo position servos (``scene`` model): ctrl = joint targets."""
+
+    name = "servo"
+
+    def __init__(self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray) -> None:
+        self.model = model
+
+    def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
+        data.ctrl[:6] = target
+        data.ctrl[6] = finger
+
+    def step(
+        self,
+        data: mujoco.MjData,
+        prev_target: np.ndarray,
+        target: np.ndarray,
+        finger: float,
+        n_substeps: int,
+    ) -> None:
+        data.ctrl[:6] = target
+        data.ctrl[6] = finger
+        mujoco.mj_step(self.model, data, nstep=n_substeps)
+
+
+class ComputedTorqueController:
+    """Computed-torque control with the project's EOM on the ``scene_torque`` motors.
+
+    Attributes:
+        track_sq_sum / track_count / track_max: running joint-tracking error statistics
+            (|q* - q|, rad, over all physics steps and joints since the last reset).
+    """
+
+    name = "ctc"
+
+    def __init__(self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray) -> None:
+        try:
+            from dynamics import derive_eom
+        except ImportError as exc:  # dynamics is part of this project; say what is missing
+            raise RuntimeError(
+                "controller='ctc' needs the project's EOM (dynamics.derive_eom), which could "
+                f"not be imported: {exc}"
+            ) from exc
+        self.model = model
+        self.eom = derive_eom()
+        expected = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+        if tuple(self.eom.joint_names) != expected:
+            raise RuntimeError(
+                f"EOM joints {tuple(self.eom.joint_names)} differ from the arm's {expected}"
+            )
+        self.dofs = np.asarray(arm_dofs)
+        self.qadr = np.asarray(arm_qpos)
+        self.finger_qadr = model.joint("left_finger").qposadr[0]
+        self.finger_dof = model.joint("left_finger").dofadr[0]
+        self.kp = CTC_OMEGA**2
+        self.kd = 2.0 * CTC_OMEGA
+        self.lo = model.actuator_ctrlrange[:, 0].copy()
+        self.hi = model.actuator_ctrlrange[:, 1].copy()
+        self.reset_stats()
+
+    def reset_stats(self) -> None:
+        self.track_sq_sum = 0.0
+        self.track_count = 0
+        self.track_max = 0.0
+
+    def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
+        self.reset_stats()
+        data.ctrl[:] = 0.0
+
+    def torque(
+        self, q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray
+    ) -> np.ndarray:
+        """Arm torques (6,) N·m for state (q, qd) and reference (q_ref, qd_ref), qdd_ref = 0."""
+        e = q_ref - q
+        ed = qd_ref - qd
+        return self.eom.D(q) @ (self.kp * e + self.kd * ed) + self.eom.bias(q, qd)
+
+    def step(
+        self,
+        data: mujoco.MjData,
+        prev_target: np.ndarray,
+        target: np.ndarray,
+        finger: float,
+        n_substeps: int,
+    ) -> None:
+        m = self.model
+        period = n_substeps * m.opt.timestep
+        qd_ref = (target - prev_target) / period
+        for k in range(n_substeps):
+            s = (k + 1) / n_substeps
+            q_ref = prev_target + s * (target - prev_target)
+            q = data.qpos[self.qadr]
+            qd = data.qvel[self.dofs]
+            tau = self.torque(q, qd, q_ref, qd_ref)
+            data.ctrl[:6] = tau
+            data.ctrl[6] = GRIPPER_KP * (finger - data.qpos[self.finger_qadr])
+            np.clip(data.ctrl, self.lo, self.hi, out=data.ctrl)
+            mujoco.mj_step(m, data)
+            err = np.abs(q_ref - data.qpos[self.qadr])
+            self.track_sq_sum += float(err @ err)
+            self.track_count += err.size
+            self.track_max = max(self.track_max, float(err.max()))
+
+    @property
+    def track_rms(self) -> float:
+        """RMS joint-tracking error since the last reset, rad."""
+        return float(np.sqrt(self.track_sq_sum / max(self.track_count, 1)))
+
+
+CONTROLLERS = {"servo": ServoController, "ctc": ComputedTorqueController}

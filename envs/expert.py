@@ -1,0 +1,394 @@
+"""A model-based scripted expert for ``ViperXPour-v0`` and its command line.
+
+:class:`PourExpert` reads only the ``"state"`` observation. At the first step of an
+episode it plans joint-space waypoints with :class:`envs.kinematics.ArmIK` (MuJoCo
+Jacobians on a private ``MjData``):
+
+1. *approach*: above and then beside the cup, gripper open, pointing along the
+   base->cup ray (a side grasp, pads horizontal);
+2. *grasp*: slide in, close the gripper, wait;
+3. *lift*: raise the cup 0.15 m;
+4. re-plan from the observed cup pose in the hand (the grasp is never exact), then
+   *carry*: bring the cup so that its pouring lip is above the glass;
+5. *tilt*: roll the wrist to 2.1 rad, keeping the lip over the glass axis and lowering it
+   as the cup turns (so the cup body always clears the glass rim);
+6. *hold*: wait for the last drops; 7. *return*: roll back upright and lift away.
+
+It drives the env through the normal action: joint-target increments toward the
+interpolated waypoint (plus an integral term that removes the servos' steady-state sag
+under gravity) and the gripper command. ``predict`` has stable-baselines3's signature
+and accepts one observation (42,) or a batch (n, 42); the plan per environment is carried
+in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
+does).
+
+CLI::
+
+    python -m envs.expert --episodes 50 --seed 0 --controller servo --json out/expert.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import scene as sc
+from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
+from .pour_env import GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
+
+__all__ = ["PourExpert", "run_episodes", "record_episode", "main"]
+
+SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over the joints)
+DT = 0.04  # env control period, s
+TILT_MAX = 2.1  # final cup tilt, rad
+LIP_CLEARANCE = 0.025  # lowest lip height above the glass rim, m
+KI = 0.15  # integral gain on the joint error, per step
+
+
+@dataclass
+class _Segment:
+    q: np.ndarray  # (6,) joint waypoint at the end of the segment
+    gripper: float  # gripper command during the segment
+    steps: int  # duration, env steps (>= 1)
+    name: str
+
+
+@dataclass
+class _Plan:
+    segments: list[_Segment] = field(default_factory=list)
+    index: int = 0
+    k: int = 0
+    start_q: np.ndarray | None = None
+    integral: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    replanned: bool = False
+    glass: np.ndarray | None = None
+
+    @property
+    def phase(self) -> str:
+        if self.index >= len(self.segments):
+            return "done"
+        return self.segments[self.index].name
+
+
+def _obs(obs: np.ndarray, key: str) -> np.ndarray:
+    return np.asarray(obs[OBS_LAYOUT[key]], dtype=np.float64)
+
+
+class PourExpert:
+    """Scripted grasp-and-pour policy with an SB3-style ``predict``.
+
+    Args:
+        speed: reference joint speed, rad/s.
+        tilt_max: final cup tilt, rad.
+    """
+
+    def __init__(self, speed: float = SPEED, tilt_max: float = TILT_MAX) -> None:
+        self.ik = ArmIK()
+        self.speed = speed
+        self.tilt_max = tilt_max
+
+    # ------------------------------------------------------------- planning
+    def _seg(self, name: str, q_from: np.ndarray, q_to: np.ndarray, gripper: float, min_steps: int = 4) -> _Segment:
+        dist = float(np.max(np.abs(q_to - q_from)))
+        steps = max(min_steps, int(np.ceil(dist / (self.speed * DT))))
+        return _Segment(q_to, gripper, steps, name)
+
+    def _ik(self, pos: np.ndarray, yaw: float, tilt: float, q0: np.ndarray) -> np.ndarray:
+        q, _ = self.ik.solve(pos, quat_from_yaw_tilt(yaw, tilt), q0)
+        return q
+
+    def plan_grasp(self, obs: np.ndarray) -> _Plan:
+        """Approach, grasp and lift waypoints for the cup seen in ``obs`` (42,)."""
+        q = _obs(obs, "qpos")
+        cup = _obs(obs, "cup_pos")
+        yaw = float(np.arctan2(cup[1], cup[0]))
+        u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        grasp = cup + np.array([0.0, 0.0, GRASP_HEIGHT])
+        above = grasp - 0.13 * u + np.array([0, 0, 0.08])
+        beside = grasp - 0.13 * u
+        lifted = grasp + np.array([0, 0, 0.15])
+        q_above = self._ik(above, yaw, 0.0, q)
+        q_beside = self._ik(beside, yaw, 0.0, q_above)
+        q_grasp = self._ik(grasp, yaw, 0.0, q_beside)
+        q_lift = self._ik(lifted, yaw, 0.0, q_grasp)
+        segs = [
+            self._seg("approach", q, q_above, 1.0),
+            self._seg("approach", q_above, q_beside, 1.0),
+            self._seg("approach", q_beside, q_grasp, 1.0, min_steps=10),
+            _Segment(q_grasp, -1.0, 14, "grasp"),
+            self._seg("lift", q_grasp, q_lift, -1.0, min_steps=12),
+            _Segment(q_lift, -1.0, 5, "lift"),
+        ]
+        return _Plan(segments=segs, start_q=q.copy(), glass=_obs(obs, "glass_pos"))
+
+    def plan_pour(self, obs: np.ndarray, plan: _Plan) -> None:
+        """Append carry, tilt, hold and return waypoints, from the cup as held now."""
+        q = _obs(obs, "qpos")
+        pinch, gq = self.ik.fk(q)
+        rg = rotmat(gq)
+        cup_pos = _obs(obs, "cup_pos")
+        rc = rotmat(_obs(obs, "cup_quat"))
+        axis_g = rg.T @ rc[:, 2]  # cup axis in the gripper frame
+        mouth_g = rg.T @ (cup_pos + rc[:, 2] * sc.CUP_HEIGHT - pinch)
+        glass = plan.glass
+        rim_z = glass[2] + sc.GLASS_HEIGHT
+        best = None
+        for sign in (1.0, -1.0):
+            # Tilting by +theta about the gripper x axis lowers the -y side of the rim.
+            side = np.array([0.0, -sign, 0.0])
+            side -= (side @ axis_g) * axis_g
+            lip_g = mouth_g + sc.CUP_INNER_RADIUS * side / np.linalg.norm(side)
+            qs, ok, q_prev = [], True, q
+            thetas = np.linspace(0.0, self.tilt_max, 15)
+            yaw = float(np.arctan2(glass[1], glass[0]))
+            for th in thetas:
+                lip_target = np.array([glass[0], glass[1], rim_z + LIP_CLEARANCE + sc.CUP_HEIGHT * max(np.cos(th), 0.0)])
+                for _ in range(4):  # the gripper points along its own ray: fixed point
+                    r = rotmat(quat_from_yaw_tilt(yaw, sign * th))
+                    pinch_t = lip_target - r @ lip_g
+                    yaw = float(np.arctan2(pinch_t[1], pinch_t[0]))
+                qn, err = self.ik.solve(pinch_t, quat_from_yaw_tilt(yaw, sign * th), q_prev)
+                ok &= err < 2e-3
+                qs.append(qn)
+                q_prev = qn
+            cost = (0 if ok else 10) + abs(float(self.ik.fk(qs[-1])[0][1]))
+            if best is None or cost < best[0]:
+                best = (cost, qs)
+        qs = best[1]
+        segs = [self._seg("carry", q, qs[0], -1.0, min_steps=10)]
+        tilt_steps = 50  # 2 s from upright to full tilt
+        per = max(1, tilt_steps // (len(qs) - 1))
+        for a, b in zip(qs[:-1], qs[1:]):
+            segs.append(_Segment(b, -1.0, max(per, self._seg("", a, b, -1.0, 1).steps), "tilt"))
+        segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
+        segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
+        up = qs[0].copy()
+        segs.append(_Segment(up, -1.0, 1000, "done"))
+        plan.segments.extend(segs)
+        plan.replanned = True
+
+    # --------------------------------------------------------------- acting
+    def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
+        """One action (7,) float32 for one observation (42,), and the updated plan."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if plan is None:
+            plan = self.plan_grasp(obs)
+        if plan.index >= len(plan.segments) and not plan.replanned:
+            self.plan_pour(obs, plan)
+        q = _obs(obs, "qpos")
+        target = q + _obs(obs, "target_offset")
+        idx = min(plan.index, len(plan.segments) - 1)
+        seg = plan.segments[idx]
+        q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
+        s = min(1.0, (plan.k + 1) / seg.steps)
+        q_des = q_from + s * (seg.q - q_from)
+        # Integral action on the joint error removes the steady sag of the servos (and the
+        # payload error of computed torque) without knowing which controller runs.
+        plan.integral = np.clip(plan.integral + KI * (q_des - q), -0.2, 0.2)
+        action = np.zeros(7)
+        action[:6] = np.clip((q_des + plan.integral - target) / MAX_DELTA, -1.0, 1.0)
+        action[6] = seg.gripper
+        plan.k += 1
+        if plan.k >= seg.steps and plan.index < len(plan.segments):
+            plan.index += 1
+            plan.k = 0
+        return action.astype(np.float32), plan
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3-style: ``(action, state)`` for one observation (42,) or a batch (n, 42)."""
+        if isinstance(observation, dict):
+            raise ValueError(
+                "PourExpert needs the 'state' observation (a (42,) array); got a dict "
+                f"with keys {sorted(observation)} (use obs_mode='state')"
+            )
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        if batch.ndim != 2 or batch.shape[1] != STATE_DIM:
+            raise ValueError(f"observation must have shape ({STATE_DIM},) or (n, {STATE_DIM}), got {obs.shape}")
+        n = len(batch)
+        plans = list(state) if state is not None else [None] * n
+        if len(plans) != n:
+            raise ValueError(f"state holds {len(plans)} plans for {n} observations")
+        if episode_start is not None:
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,))
+            plans = [None if s else p for p, s in zip(plans, starts)]
+        actions = np.zeros((n, 7), dtype=np.float32)
+        for i in range(n):
+            actions[i], plans[i] = self.act(batch[i], plans[i])
+        out_state = np.empty(n, dtype=object)
+        out_state[:] = plans
+        return (actions[0] if single else actions), out_state
+
+
+# ---------------------------------------------------------------- running
+def run_episodes(
+    episodes: int,
+    seed: int = 0,
+    controller: str = "servo",
+    n_particles: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
+
+    Returns a dict with per-episode results and the overall success rate, mean poured
+    fraction and spill (and, for ``"ctc"``, the joint-tracking RMS and max error, rad).
+    """
+    import gymnasium as gym
+
+    from . import ENV_ID  # noqa: F401  (registers the env)
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    kwargs = {"controller": controller}
+    if n_particles is not None:
+        kwargs["n_particles"] = n_particles
+    env = gym.make("ViperXPour-v0", **kwargs)
+    expert = PourExpert()
+    rows = []
+    it = range(episodes)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"expert ({controller})", unit="ep")
+    for e in it:
+        obs, info = env.reset(seed=seed + e)
+        state, start = None, True
+        steps, ret, done = 0, 0.0, False
+        while not done:
+            action, state = expert.predict(obs, state, episode_start=start)
+            start = False
+            obs, r, term, trunc, info = env.step(action)
+            ret += r
+            steps += 1
+            done = term or trunc
+        row = {
+            "seed": seed + e,
+            "success": bool(info["is_success"]),
+            "fraction_in_glass": info["fraction_in_glass"],
+            "fraction_spilled": info["fraction_spilled"],
+            "fraction_in_container": info["fraction_in_container"],
+            "return": ret,
+            "steps": steps,
+            "unstable": bool(info.get("unstable", False)),
+        }
+        ctrl = env.unwrapped.controller
+        if hasattr(ctrl, "track_rms"):
+            row["tracking_rms_rad"] = ctrl.track_rms
+            row["tracking_max_rad"] = ctrl.track_max
+        rows.append(row)
+    env.close()
+    summary = {
+        "controller": controller,
+        "episodes": episodes,
+        "seed": seed,
+        "success_rate": float(np.mean([r["success"] for r in rows])),
+        "mean_fraction_in_glass": float(np.mean([r["fraction_in_glass"] for r in rows])),
+        "mean_fraction_spilled": float(np.mean([r["fraction_spilled"] for r in rows])),
+        "per_episode": rows,
+    }
+    if rows and "tracking_rms_rad" in rows[0]:
+        summary["tracking_rms_rad"] = float(np.sqrt(np.mean([r["tracking_rms_rad"] ** 2 for r in rows])))
+        summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
+    return summary
+
+
+def record_episode(
+    path: str | Path,
+    seed: int = 0,
+    controller: str = "servo",
+    still: str | Path | None = None,
+    width: int = 640,
+    height: int = 480,
+    fps: int = 25,
+) -> dict:
+    """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
+
+    Args:
+        path: output file; its suffix chooses the format.
+        still: optional PNG path for one frame at the height of the pour.
+    Returns: the final ``info`` plus ``frames`` and the written paths.
+    """
+    import gymnasium as gym
+    import imageio.v2 as imageio
+
+    from . import ENV_ID  # noqa: F401
+
+    path = Path(path)
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise ValueError(f"video path must end in .mp4 or .gif, got {path}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    env = gym.make(
+        "ViperXPour-v0", controller=controller, render_mode="rgb_array",
+        render_width=width, render_height=height,
+    )
+    expert = PourExpert()
+    obs, info = env.reset(seed=seed)
+    frames = [env.render()]
+    state, start, done = None, True, False
+    still_frame, best_flight = None, -1.0
+    while not done:
+        action, state = expert.predict(obs, state, episode_start=start)
+        start = False
+        obs, _, term, trunc, info = env.step(action)
+        done = term or trunc
+        frame = env.render()
+        frames.append(frame)
+        # The still: the frame with most liquid in the air (mid-pour).
+        flight = 1.0 - info["fraction_in_glass"] - info["fraction_in_container"] - info["fraction_spilled"]
+        if flight > best_flight or still_frame is None:
+            best_flight, still_frame = flight, frame
+    env.close()
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
+    out = {k: v for k, v in info.items() if k != "reward_terms"}
+    out.update(frames=len(frames), video=str(path))
+    if still is not None:
+        still = Path(still)
+        still.parent.mkdir(parents=True, exist_ok=True)
+        imageio.imwrite(still, still_frame)
+        out["still"] = str(still)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
+    p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--controller", default="servo", choices=["servo", "ctc"])
+    p.add_argument("--particles", type=int, default=None, help="liquid particle count")
+    p.add_argument("--json", type=Path, default=None, help="write the results here")
+    p.add_argument("--video", type=Path, default=None, help="also record episode --seed to .mp4/.gif")
+    p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    summary = run_episodes(args.episodes, args.seed, args.controller, args.particles)
+    print(
+        f"controller={args.controller} episodes={args.episodes} "
+        f"success={summary['success_rate']:.0%} "
+        f"poured={summary['mean_fraction_in_glass']:.3f} spilled={summary['mean_fraction_spilled']:.3f}"
+        + (
+            f" tracking_rms={summary['tracking_rms_rad']:.4f} rad max={summary['tracking_max_rad']:.4f} rad"
+            if "tracking_rms_rad" in summary
+            else ""
+        )
+    )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2))
+        print(f"wrote {args.json}")
+    if args.video is not None:
+        res = record_episode(args.video, args.seed, args.controller, still=args.still)
+        print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Where the liquid is: particle positions -> fractions in the glass, in the cup, spilled.
+
+A particle counts as *in* a container when, expressed in the container body's frame
+(origin at the centre of its bottom face, +z along its axis), it lies within the inner
+radius and between the floor and the rim. It is *spilled* when it is in neither and
+below the glass rim's height in the world (on the table, on the floor, or falling past
+the glass); particles above that height outside both containers are *in flight* (poured
+but not landed yet) and count in none of the three fractions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Fractions", "inside_container", "liquid_fractions"]
+
+
+@dataclass(frozen=True)
+class Fractions:
+    """Fractions of the particles (each in [0, 1]; they sum to at most 1)."""
+
+    in_glass: float
+    in_container: float
+    spilled: float
+
+    @property
+    def in_flight(self) -> float:
+        return 1.0 - self.in_glass - self.in_container - self.spilled
+
+
+def inside_container(
+    points: np.ndarray,
+    body_pos: np.ndarray,
+    body_mat: np.ndarray,
+    inner_radius: float,
+    height: float,
+) -> np.ndarray:
+    """Mask (N,) of the points (N, 3) inside an open cylinder body.
+
+    Args:
+        body_pos: (3,) world position of the body's bottom centre, m.
+        body_mat: (3, 3) world rotation of the body.
+        inner_radius, height: the inner radius and the rim height, m.
+    """
+    local = (np.asarray(points) - body_pos) @ np.asarray(body_mat)  # rows: R^T (p - x)
+    rho = np.hypot(local[:, 0], local[:, 1])
+    return (rho < inner_radius) & (local[:, 2] > 0.0) & (local[:, 2] < height)
+
+
+def liquid_fractions(
+    points: np.ndarray,
+    cup_pos: np.ndarray,
+    cup_mat: np.ndarray,
+    glass_pos: np.ndarray,
+    glass_mat: np.ndarray,
+    cup_inner_radius: float,
+    cup_height: float,
+    glass_inner_radius: float,
+    glass_height: float,
+) -> Fractions:
+    """Fractions of the particles (N, 3) in the glass, in the cup, and spilled."""
+    points = np.asarray(points, dtype=np.float64)
+    n = len(points)
+    if n == 0:
+        raise ValueError("liquid_fractions needs at least one particle")
+    in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height)
+    in_cup = inside_container(points, cup_pos, cup_mat, cup_inner_radius, cup_height) & ~in_glass
+    rim_z = glass_pos[2] + np.asarray(glass_mat)[2, 2] * glass_height
+    spilled = ~in_glass & ~in_cup & (points[:, 2] < rim_z)
+    return Fractions(
+        in_glass=float(in_glass.sum()) / n,
+        in_container=float(in_cup.sum()) / n,
+        spilled=float(spilled.sum()) / n,
+    )
