@@ -1,0 +1,304 @@
+"""Numeric back ends for the generated EOM kernels.
+
+* ``compiled``: the generated C file built with the system C compiler. With Python's headers
+  present it is built as a CPython extension (one C call per evaluation, ~0.1-0.3 µs from
+  Python); without them as a plain shared library called through ``ctypes``. Batch loops run
+  in C without the GIL.
+* ``numpy``: the same straight-line code as Python source; scalar floats for one state,
+  NumPy-vectorised over a batch. Needs no compiler.
+
+Every backend object has ``D(q)``, ``C(q, qd)``, ``G(q)``, ``bias(q, qd)``, ``dcg(q, qd)``,
+``inverse_dynamics(q, qd, qdd)``, ``forward_dynamics(q, qd, tau)`` taking ``(n,)`` or
+``(N, n)`` inputs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "CompilerUnavailable",
+    "NumpyBackend",
+    "CtypesBackend",
+    "find_compiler",
+    "python_headers",
+    "build_key",
+    "compile_c",
+    "load_extension",
+]
+
+CFLAGS = ["-O2", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno", "-ffp-contract=off",
+          "-fvisibility=hidden"]
+
+
+class CompilerUnavailable(RuntimeError):
+    """No working C compiler (the message says what was tried)."""
+
+
+def find_compiler() -> str:
+    """The C compiler to use: ``$CC`` if set, else the first of cc, gcc, clang on PATH."""
+    env = os.environ.get("CC")
+    if env:
+        exe = shutil.which(env.split()[0])
+        if exe is None:
+            raise CompilerUnavailable(f"$CC={env!r} is not an executable on PATH")
+        return exe
+    for name in ("cc", "gcc", "clang"):
+        exe = shutil.which(name)
+        if exe:
+            return exe
+    raise CompilerUnavailable("no C compiler found ($CC unset; cc, gcc and clang not on PATH)")
+
+
+def python_headers() -> list[str] | None:
+    """Include flags for Python.h and NumPy's C API, or None when either is missing."""
+    inc = sysconfig.get_paths().get("include")
+    if not inc or not os.path.isfile(os.path.join(inc, "Python.h")):
+        return None
+    npinc = np.get_include()
+    if not os.path.isfile(os.path.join(npinc, "numpy", "arrayobject.h")):
+        return None
+    return [f"-I{inc}", f"-I{npinc}"]
+
+
+def build_key(compiler: str, pyext: bool) -> str:
+    """Hash of what shapes the binary: compiler version, flags, Python ABI, NumPy version."""
+    try:
+        version = subprocess.run([compiler, "--version"], capture_output=True, text=True,
+                                 timeout=30).stdout.splitlines()[:1]
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
+    parts = [compiler, *version, *CFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+             np.__version__, sys.platform]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+def compile_c(source_path: Path, out_path: Path, module: str, pyext: bool, compiler: str) -> None:
+    """Build ``source_path`` into the shared library ``out_path``.
+
+    Raises:
+        CompilerUnavailable: the compiler failed (its stderr is in the message).
+    """
+    cmd = [compiler, *CFLAGS, str(source_path), "-o", str(out_path), "-lm"]
+    if pyext:
+        cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
+    if res.returncode != 0:
+        raise CompilerUnavailable(
+            f"{compiler} failed (exit {res.returncode}) on {source_path}:\n{res.stderr[-2000:]}"
+        )
+
+
+def load_extension(path: Path, module: str):
+    """Import the compiled CPython extension ``module`` from ``path`` (once per process)."""
+    if module in sys.modules:
+        return sys.modules[module]
+    spec = importlib.util.spec_from_file_location(module, str(path))
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load extension {module} from {path}")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sys.modules[module] = mod
+    return mod
+
+
+def as_states(x, name: str, n: int) -> tuple[np.ndarray, bool]:
+    """``x`` as a C-contiguous float64 array of shape ``(n,)`` or ``(N, n)``; returns
+    ``(array, batched)``. Raises a ``ValueError``/``TypeError`` naming ``name``."""
+    try:
+        a = np.ascontiguousarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of numbers of shape ({n},) or (N, {n})") from None
+    if a.ndim == 1 and a.shape[0] == n:
+        return a, False
+    if a.ndim == 2 and a.shape[1] == n:
+        return a, True
+    raise ValueError(f"{name} must have shape ({n},) or (N, {n}), got {a.shape}")
+
+
+def _same(name0: str, a0: np.ndarray, others: list[tuple[str, np.ndarray]]) -> None:
+    for name, a in others:
+        if a.shape != a0.shape:
+            raise ValueError(
+                f"{name0} and {name} must have the same shape (one state or the same batch size N), "
+                f"got {a0.shape} and {a.shape}"
+            )
+
+
+class NumpyBackend:
+    """Kernels executed as generated Python/NumPy code (no compiler needed)."""
+
+    name = "numpy"
+
+    def __init__(self, source: str, filename: str = "<eom numpy kernels>"):
+        ns: dict = {}
+        exec(compile(source, filename, "exec"), ns)
+        self.n: int = ns["N_JOINTS"]
+        self._q0 = np.array(ns["Q0"], dtype=np.float64)
+        self._k = ns
+
+    def _sc(self, q: np.ndarray, batched: bool):
+        ang = q - self._q0
+        s, c = np.sin(ang), np.cos(ang)
+        if batched:  # rows of the transposed copy: contiguous (N,) columns
+            return list(np.ascontiguousarray(s.T)), list(np.ascontiguousarray(c.T))
+        return s.tolist(), c.tolist()
+
+    def _qd(self, qd: np.ndarray | None, batched: bool):
+        if qd is None:
+            return [0.0] * self.n
+        return list(np.ascontiguousarray(qd.T)) if batched else qd.tolist()
+
+    def _shape(self, batched: bool, N: int, mat: bool):
+        n = self.n
+        return ((N,) if batched else ()) + ((n, n) if mat else (n,))
+
+    def D(self, q):
+        q, b = as_states(q, "q", self.n)
+        s, c = self._sc(q, b)
+        out = np.zeros(self._shape(b, len(q), True))
+        self._k["k_D"](s, c, None, out)
+        return out
+
+    def G(self, q):
+        q, b = as_states(q, "q", self.n)
+        s, c = self._sc(q, b)
+        out = np.zeros(self._shape(b, len(q), False))
+        self._k["k_G"](s, c, None, out)
+        return out
+
+    def _two(self, q, qd):
+        q, b = as_states(q, "q", self.n)
+        qd, _ = as_states(qd, "qd", self.n)
+        _same("q", q, [("qd", qd)])
+        return q, qd, b
+
+    def _dcg(self, q, qd):
+        q, qd, b = self._two(q, qd)
+        s, c = self._sc(q, b)
+        D = np.zeros(self._shape(b, len(q), True))
+        C = np.zeros(self._shape(b, len(q), True))
+        G = np.zeros(self._shape(b, len(q), False))
+        self._k["k_dcg"](s, c, self._qd(qd, b), D, C, G)
+        return D, C, G, qd
+
+    def C(self, q, qd):
+        return self._dcg(q, qd)[1]
+
+    def dcg(self, q, qd):
+        return self._dcg(q, qd)[:3]
+
+    def bias(self, q, qd):
+        _, C, G, qd = self._dcg(q, qd)
+        return np.einsum("...ij,...j->...i", C, qd) + G
+
+    def _third(self, q, qd, x, name):
+        D, C, G, qd = self._dcg(q, qd)
+        x, _ = as_states(x, name, self.n)
+        _same("qd", qd, [(name, x)])
+        return D, np.einsum("...ij,...j->...i", C, qd) + G, x
+
+    def inverse_dynamics(self, q, qd, qdd):
+        D, h, qdd = self._third(q, qd, qdd, "qdd")
+        return np.einsum("...ij,...j->...i", D, qdd) + h
+
+    def forward_dynamics(self, q, qd, tau):
+        D, h, tau = self._third(q, qd, tau, "tau")
+        return np.linalg.solve(D, (tau - h)[..., None])[..., 0]
+
+
+class CtypesBackend:
+    """The compiled kernels through ``ctypes`` (when Python's headers are not installed)."""
+
+    name = "compiled"
+
+    def __init__(self, path: Path):
+        lib = ctypes.CDLL(str(path))
+        P, L = ctypes.c_void_p, ctypes.c_long
+        sig = {"vxp_D": 2, "vxp_G": 2, "vxp_C": 3, "vxp_bias": 3, "vxp_dcg": 5,
+               "vxp_inverse": 4, "vxp_forward": 4}
+        for fn, nptr in sig.items():
+            f = getattr(lib, fn)
+            f.argtypes = [P] * nptr + [L]
+            f.restype = None
+        lib.vxp_n.restype = ctypes.c_int
+        self._lib = lib
+        self.n = int(lib.vxp_n())
+
+    def _out(self, batched, N, mat):
+        n = self.n
+        return np.empty(((N,) if batched else ()) + ((n, n) if mat else (n,)))
+
+    def D(self, q):
+        q, b = as_states(q, "q", self.n)
+        out = self._out(b, len(q), True)
+        self._lib.vxp_D(q.ctypes.data, out.ctypes.data, len(q) if b else 1)
+        return out
+
+    def G(self, q):
+        q, b = as_states(q, "q", self.n)
+        out = self._out(b, len(q), False)
+        self._lib.vxp_G(q.ctypes.data, out.ctypes.data, len(q) if b else 1)
+        return out
+
+    def _args(self, names, arrays):
+        conv = [as_states(a, nm, self.n) for nm, a in zip(names, arrays)]
+        _same(names[0], conv[0][0], [(nm, c[0]) for nm, c in zip(names[1:], conv[1:])])
+        q = conv[0][0]
+        b = conv[0][1]
+        return [c[0] for c in conv], b, (len(q) if b else 1)
+
+    def C(self, q, qd):
+        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
+        out = self._out(b, N, True)
+        self._lib.vxp_C(q.ctypes.data, qd.ctypes.data, out.ctypes.data, N)
+        return out
+
+    def bias(self, q, qd):
+        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
+        out = self._out(b, N, False)
+        self._lib.vxp_bias(q.ctypes.data, qd.ctypes.data, out.ctypes.data, N)
+        return out
+
+    def dcg(self, q, qd):
+        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
+        D, C, G = self._out(b, N, True), self._out(b, N, True), self._out(b, N, False)
+        self._lib.vxp_dcg(q.ctypes.data, qd.ctypes.data, D.ctypes.data, C.ctypes.data, G.ctypes.data, N)
+        return D, C, G
+
+    def inverse_dynamics(self, q, qd, qdd):
+        (q, qd, qdd), b, N = self._args(("q", "qd", "qdd"), (q, qd, qdd))
+        out = self._out(b, N, False)
+        self._lib.vxp_inverse(q.ctypes.data, qd.ctypes.data, qdd.ctypes.data, out.ctypes.data, N)
+        return out
+
+    def forward_dynamics(self, q, qd, tau):
+        (q, qd, tau), b, N = self._args(("q", "qd", "tau"), (q, qd, tau))
+        out = self._out(b, N, False)
+        self._lib.vxp_forward(q.ctypes.data, qd.ctypes.data, tau.ctypes.data, out.ctypes.data, N)
+        return out
+
+
+class ExtensionBackend:
+    """The compiled kernels as a CPython extension module: its functions are used directly."""
+
+    name = "compiled"
+
+    def __init__(self, module):
+        self.module = module
+        self.n = None
+        for fn in ("D", "C", "G", "bias", "dcg", "inverse_dynamics", "forward_dynamics"):
+            setattr(self, fn, getattr(module, fn))

@@ -1,0 +1,49 @@
+"""Command-line entry point with pluggable subcommands.
+
+Any module ``dynamics/cli_<name>.py`` that defines ``add_parser(subparsers)`` is picked up
+automatically: ``add_parser`` adds its subcommand(s) with ``subparsers.add_parser(...)`` and
+sets ``func=<handler>`` via ``set_defaults``; the handler takes the parsed ``argparse.Namespace``
+and returns an exit code (``int``). So a new subcommand needs no edit to this file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+import dynamics
+
+
+def subcommand_modules() -> list[str]:
+    """Names of the ``dynamics.cli_*`` modules, sorted (deterministic ``--help``)."""
+    return sorted(
+        f"dynamics.{m.name}"
+        for m in pkgutil.iter_modules(dynamics.__path__)
+        if m.name.startswith("cli_")
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m dynamics",
+        description="Symbolic Lagrangian EOM of serial hinge chains, checked against MuJoCo.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in subcommand_modules():
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except dynamics.EOMError as exc:  # expected user errors: one clear line, no traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""``python -m dynamics derive`` and ``python -m dynamics check`` (the EOM subcommands)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default=None,
+                   help="MJCF path (default: the vx300s arm, assets variant arm_torque)")
+    p.add_argument("--joints", nargs="+", default=None, metavar="JOINT",
+                   help="hinge joints of the chain (default: the vx300s arm joints / every hinge)")
+    p.add_argument("--fixed", nargs="+", default=[], metavar="JOINT=VALUE",
+                   help="freeze a joint outside the chain at VALUE, e.g. left_finger=0.04")
+    p.add_argument("--backend", default="auto", choices=["auto", "compiled", "numpy"])
+    p.add_argument("--cache-dir", default=None, help="cache root (default $VIPERX_POUR_CACHE or ~/.cache/viperx-pour)")
+
+
+def _fixed(items: list[str]) -> dict[str, float]:
+    from dynamics.errors import EOMError
+
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise EOMError(f"--fixed expects JOINT=VALUE with a number, got {item!r}") from None
+        if not sep or not name:
+            raise EOMError(f"--fixed expects JOINT=VALUE, got {item!r}")
+    return out
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("derive", help="derive the EOM (timing each stage) and cache it")
+    _common(p)
+    p.add_argument("--no-cache", action="store_true", help="derive from scratch, do not read or write the cache")
+    p.add_argument("--json", default=None, help="also write the timings to this JSON file")
+    p.set_defaults(func=run_derive)
+
+    p = sub.add_parser("check", help="largest errors against MuJoCo over random states")
+    _common(p)
+    p.add_argument("--states", type=int, default=1000, help="number of random states (default 1000)")
+    p.add_argument("--vmax", type=float, default=3.0, help="joint speed bound, rad/s (default 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tol", type=float, default=1e-9, help="pass/fail tolerance for the MuJoCo errors")
+    p.set_defaults(func=run_check)
+
+
+def run_derive(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from dynamics import derive_eom
+
+    t = time.perf_counter()
+    eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
+                     cache=not args.no_cache, cache_root=args.cache_dir, progress=True)
+    wall = time.perf_counter() - t
+    table = Table(title=f"EOM of {len(eom.joint_names)} joints: {', '.join(eom.joint_names)}")
+    table.add_column("stage")
+    table.add_column("seconds", justify="right")
+    for stage, sec in eom.timings.items():
+        table.add_row(stage, f"{sec:.4f}")
+    Console().print(table)
+    print(f"backend: {eom.backend}; from cache: {eom.from_cache}; cache entry: {eom.cache_path}; "
+          f"wall time {wall:.3f} s")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"joints": list(eom.joint_names), "backend": eom.backend, "from_cache": eom.from_cache,
+                       "timings": eom.timings, "wall": wall}, fh, indent=1)
+    return 0
+
+
+def run_check(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    import assets
+    from dynamics import derive_eom
+    from dynamics.check import compare
+
+    model = args.model or assets.model_path("arm_torque")
+    if args.states < 1:
+        from dynamics.errors import EOMError
+
+        raise EOMError(f"--states must be at least 1, got {args.states}")
+    eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
+                     cache_root=args.cache_dir)
+    res = compare(model, eom, args.states, args.vmax, args.seed)
+    table = Table(title=f"EOM ({eom.backend}) vs MuJoCo over {args.states} random states, |q̇| ≤ {args.vmax} rad/s "
+                        "(max-abs norm over all states and entries)")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for key, value in res.items():
+        if key != "states":
+            table.add_row(key, f"{value:.3e}")
+    Console().print(table)
+    ok = res["D vs mj_fullM"] <= args.tol and res["C qd + G vs qfrc_bias"] <= args.tol
+    print(("PASS" if ok else "FAIL") + f": MuJoCo errors {'≤' if ok else '>'} {args.tol:g}")
+    return 0 if ok else 1

@@ -1,0 +1,293 @@
+"""``derive_eom``: model -> chain -> symbolic EOM -> generated code -> cached numeric functions."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from dynamics import backends as bk
+from dynamics.cache import CODE_VERSION, CacheWarning, cache_dir, digest, read_entry, remove_entry, write_entry
+from dynamics.chain import Chain, extract_chain
+from dynamics.errors import EOMError
+
+__all__ = ["EOM", "EOMError", "derive_eom", "VX300S_ARM_JOINTS", "BACKENDS"]
+
+#: The six arm joints of the vx300s, base to tip (the default joint set).
+VX300S_ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+BACKENDS = ("auto", "compiled", "numpy")
+
+# Fixed test states whose D, C, G are stored with the entry: a loaded binary must reproduce them.
+_N_SELFTEST = 3
+
+
+def _selftest_states(n: int) -> tuple[np.ndarray, np.ndarray]:
+    k = np.arange(_N_SELFTEST * n, dtype=np.float64).reshape(_N_SELFTEST, n)
+    return np.sin(1.3 * k + 0.4) * 2.0, np.cos(0.7 * k + 0.1) * 2.5
+
+
+class EOM:
+    """Numeric equations of motion ``D(q) q̈ + C(q, q̇) q̇ + G(q) = τ`` of a hinge chain.
+
+    Every function accepts one state (arrays of shape ``(n,)``) or a batch (``(N, n)``) and
+    returns float64 arrays: ``(n, n)``/``(N, n, n)`` for matrices, ``(n,)``/``(N, n)`` for
+    vectors. Units: rad, rad/s, rad/s², N·m, kg·m². Friction and damping are *not* included
+    (MuJoCo keeps them in ``qfrc_passive``); ``bias`` matches MuJoCo's ``qfrc_bias``.
+
+    Attributes:
+        n: number of joints.
+        joint_names: the chain's joints, base to tip (the order of every vector).
+        backend: ``"compiled"`` or ``"numpy"``.
+        chain: the extracted :class:`~dynamics.chain.Chain` (masses, frames, armature).
+        timings: seconds per stage of this call (``extract``, ``cache``, ``derive``, ...).
+        from_cache: whether the kernels came from the on-disk cache.
+    """
+
+    def __init__(self, chain: Chain, impl, backend: str, key: str, timings: dict, from_cache: bool,
+                 cache_path: Path | None):
+        self.chain = chain
+        self.n = chain.n
+        self.joint_names = chain.joint_names
+        self.backend = backend
+        self.key = key
+        self.timings = timings
+        self.from_cache = from_cache
+        self.cache_path = cache_path
+        self._impl = impl
+        # Bind the backend's functions as instance attributes: for the compiled extension the
+        # call goes straight to C, with no Python frame in between (matters per control step).
+        for fn in ("D", "C", "G", "bias", "dcg", "inverse_dynamics", "forward_dynamics"):
+            setattr(self, fn, getattr(impl, fn))
+
+    # Documented signatures; __init__ replaces them per instance with the backend's functions.
+    def D(self, q):  # noqa: D401
+        """Mass matrix ``D(q)`` (armature on the diagonal): ``(n, n)`` or ``(N, n, n)``."""
+        return self._impl.D(q)
+
+    def C(self, q, qd):
+        """Coriolis/centrifugal matrix from the Christoffel symbols: ``(n, n)`` or ``(N, n, n)``."""
+        return self._impl.C(q, qd)
+
+    def G(self, q):
+        """Gravity torques ``∂P/∂q``: ``(n,)`` or ``(N, n)``."""
+        return self._impl.G(q)
+
+    def bias(self, q, qd):
+        """``C(q, q̇) q̇ + G(q)`` (MuJoCo's ``qfrc_bias``): ``(n,)`` or ``(N, n)``."""
+        return self._impl.bias(q, qd)
+
+    def dcg(self, q, qd):
+        """``(D, C, G)`` in one call (shares the kinematics between the three)."""
+        return self._impl.dcg(q, qd)
+
+    def inverse_dynamics(self, q, qd, qdd):
+        """Joint torques ``τ = D q̈ + C q̇ + G``: ``(n,)`` or ``(N, n)``."""
+        return self._impl.inverse_dynamics(q, qd, qdd)
+
+    def forward_dynamics(self, q, qd, tau):
+        """Joint accelerations ``q̈`` solving ``D q̈ = τ − C q̇ − G`` (Cholesky, no inverse)."""
+        return self._impl.forward_dynamics(q, qd, tau)
+
+    def symbolic(self, options=None):
+        """Re-derive and return the :class:`~dynamics.symbolic.SymbolicEOM` (SymPy objects)."""
+        from dynamics.symbolic import DeriveOptions, derive_symbolic
+
+        return derive_symbolic(self.chain, options or DeriveOptions())
+
+    def __repr__(self) -> str:
+        return f"EOM(n={self.n}, joints={list(self.joint_names)}, backend={self.backend!r})"
+
+
+def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) -> tuple[str, str, dict]:
+    """Derive symbolically and generate the C and NumPy sources; returns (c, py, info)."""
+    from dynamics.codegen import build_kernels, c_source, numpy_source
+    from dynamics.symbolic import derive_symbolic
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=6, desc="deriving EOM", unit="stage", leave=False)
+
+    def say(stage: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(stage)
+            bar.update(1)
+
+    t = time.perf_counter()
+    sym = derive_symbolic(chain, progress=say)
+    timings["derive"] = time.perf_counter() - t
+    timings.update({f"derive.{k}": v for k, v in sym.timings.items()})
+    t = time.perf_counter()
+    kernels = build_kernels(sym)
+    c_src = c_source(sym, kernels, module)
+    py_src = numpy_source(sym, kernels)
+    timings["codegen"] = time.perf_counter() - t
+    if bar is not None:
+        bar.update(1)
+        bar.close()
+    info = {
+        "tape_size": len(sym.tape.defs),
+        "ops": {name: k.ops() for name, k in kernels.items()},
+    }
+    return c_src, py_src, info
+
+
+def _selftest(impl, ref: dict) -> str | None:
+    """None if ``impl`` reproduces the stored reference values, else what differs."""
+    q, qd = np.array(ref["q"]), np.array(ref["qd"])
+    D, C, G = impl.dcg(q, qd)
+    for name, got in (("D", D), ("C", C), ("G", G)):
+        want = np.array(ref[name])
+        if got.shape != want.shape or not np.allclose(got, want, rtol=1e-9, atol=1e-9):
+            return f"{name} at the self-test states differs from the derivation's values"
+    return None
+
+
+def derive_eom(
+    model: "mujoco.MjModel | str | os.PathLike | None" = None,
+    joints: Sequence[str] | None = None,
+    *,
+    backend: str = "auto",
+    qpos_ref: Sequence[float] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    cache: bool = True,
+    cache_root: str | os.PathLike | None = None,
+    progress: bool = False,
+) -> EOM:
+    """Derive (or load from the cache) the EOM of a serial hinge chain.
+
+    Args:
+        model: ``MjModel`` or MJCF path; default the vx300s arm (``assets`` variant
+            ``"arm_torque"``) with ``joints`` defaulting to its six arm joints.
+        joints: the chain's hinge joints; default every hinge joint of ``model``.
+        backend: ``"compiled"`` (generated C; error if it cannot be built), ``"numpy"`` (no
+            compiler), or ``"auto"`` (compiled, else NumPy with a warning saying why).
+        qpos_ref: full ``(nq,)`` configuration at which joints outside the chain are frozen
+            (default the model's ``qpos0``; for the vx300s that puts the fingers at 0).
+        fixed: ``{joint: qpos}`` overrides of single frozen joints, e.g.
+            ``{"left_finger": 0.04, "right_finger": -0.04}`` (gripper opening, m).
+        cache: use the on-disk cache (see :mod:`dynamics.cache`).
+        cache_root: cache directory (default ``$VIPERX_POUR_CACHE`` or ``~/.cache/viperx-pour``).
+        progress: show a progress bar while deriving.
+
+    Raises:
+        EOMError: bad model/joints/options (the message names the problem), or
+            ``backend="compiled"`` without a working compiler.
+    """
+    if backend not in BACKENDS:
+        raise EOMError(f"backend must be one of {', '.join(BACKENDS)}; got {backend!r}")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if model is None:
+        import assets
+
+        model = assets.model_path("arm_torque")
+        if joints is None:
+            joints = VX300S_ARM_JOINTS
+    chain = extract_chain(model, joints, qpos_ref=qpos_ref, fixed=fixed)
+    timings["extract"] = time.perf_counter() - t0
+
+    key = digest({"chain": chain.fingerprint(), "version": CODE_VERSION})[:24]
+    module = f"_eom_{key[:16]}"
+    root = cache_dir(cache_root)
+    t = time.perf_counter()
+    entry = read_entry(root, key) if cache else None
+    timings["cache_lookup"] = time.perf_counter() - t
+    from_cache = entry is not None
+    if entry is None:
+        c_src, py_src, info = _derive_sources(chain, module, progress, timings)
+        numpy_impl = bk.NumpyBackend(py_src)
+        q, qd = _selftest_states(chain.n)
+        D, C, G = numpy_impl.dcg(q, qd)
+        meta = {
+            "key": key,
+            "joint_names": list(chain.joint_names),
+            "source": chain.source,
+            "module": module,
+            "info": info,
+            "timings": {k: v for k, v in timings.items()},
+            "selftest": {"q": q.tolist(), "qd": qd.tolist(), "D": D.tolist(), "C": C.tolist(), "G": G.tolist()},
+        }
+        files = {"kernels.c": c_src, "kernels_numpy.py": py_src}
+        if cache:
+            try:
+                path = write_entry(root, key, files, meta)
+            except OSError as exc:
+                warnings.warn(f"cannot write the EOM cache under {root} ({exc}); continuing without it",
+                              CacheWarning, stacklevel=2)
+                cache = False
+        if not cache:
+            path = Path(tempfile.mkdtemp(prefix="viperx-eom-"))
+            for fname, content in files.items():
+                (path / fname).write_text(content)
+    else:
+        path, meta = entry
+        numpy_impl = None
+
+    t = time.perf_counter()
+    impl, used = None, "numpy"
+    if backend in ("auto", "compiled"):
+        try:
+            impl = _compiled(path, meta, root if cache else None, key)
+            used = "compiled"
+        except bk.CompilerUnavailable as exc:
+            if backend == "compiled":
+                raise EOMError(f"compiled backend unavailable: {exc}") from None
+            warnings.warn(f"dynamics: compiled EOM backend unavailable ({exc}); using the NumPy "
+                          "backend instead (same results, slower)", RuntimeWarning, stacklevel=2)
+    if impl is None:
+        impl = numpy_impl or bk.NumpyBackend((path / "kernels_numpy.py").read_text(),
+                                             str(path / "kernels_numpy.py"))
+        problem = _selftest(impl, meta["selftest"])
+        if problem:  # the hashes matched, so this means a code bug, not a corrupt file
+            raise EOMError(f"NumPy kernels in {path} fail their self-test: {problem}")
+    timings["load"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    return EOM(chain, impl, used, key, timings, from_cache, path if cache else None)
+
+
+def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
+    """Load (building if needed) the compiled kernels for the entry in ``src_dir``."""
+    compiler = bk.find_compiler()
+    headers = bk.python_headers()
+    pyext = headers is not None
+    bkey = bk.build_key(compiler, pyext)
+    name = f"{key}-build-{bkey}"
+    module = meta["module"]
+    libname = f"{module}{bk.sysconfig.get_config_var('EXT_SUFFIX')}" if pyext else f"lib{module}.so"
+
+    def load(path: Path):
+        if pyext:
+            return bk.ExtensionBackend(bk.load_extension(path, module))
+        return bk.CtypesBackend(path)
+
+    for attempt in range(2):
+        entry = read_entry(root, name) if root is not None else None
+        if entry is None:
+            with tempfile.TemporaryDirectory(prefix="viperx-eom-build-") as tmp:
+                out = Path(tmp) / libname
+                bk.compile_c(src_dir / "kernels.c", out, module, pyext, compiler)
+                if root is not None:
+                    lib_dir = write_entry(root, name, {libname: out}, {"compiler": compiler, "pyext": pyext})
+                else:
+                    lib_dir = Path(tempfile.mkdtemp(prefix="viperx-eom-lib-"))
+                    (lib_dir / libname).write_bytes(out.read_bytes())
+        else:
+            lib_dir = entry[0]
+        impl = load(lib_dir / libname)
+        problem = _selftest(impl, meta["selftest"])
+        if problem is None:
+            return impl
+        if root is None or attempt == 1:
+            raise EOMError(f"compiled kernels in {lib_dir} fail their self-test: {problem}")
+        warnings.warn(f"EOM cache entry {lib_dir} is corrupt ({problem}); rebuilding", CacheWarning, stacklevel=3)
+        bk.sys.modules.pop(module, None)
+        remove_entry(root, name)
+    raise AssertionError("unreachable")

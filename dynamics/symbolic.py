@@ -1,0 +1,420 @@
+"""Symbolic Lagrangian equations of motion of a serial hinge chain, with SymPy.
+
+The Lagrangian route, term by term:
+
+* kinetic energy ``K = ½ q̇ᵀ D(q) q̇`` with ``D = Σ_k m_k Jv_kᵀ Jv_k + Jw_kᵀ R_k I_k R_kᵀ Jw_k``
+  from the link Jacobians (``Jv[:, j] = z_j × (c_k − p_j)``, ``Jw[:, j] = z_j``), plus each joint's
+  armature on the diagonal;
+* potential energy ``P = −Σ_k m_k g·c_k`` and ``G = ∂P/∂q``;
+* Coriolis/centrifugal matrix from the Christoffel symbols
+  ``c_ijk = ½ (∂d_kj/∂q_i + ∂d_ki/∂q_j − ∂d_ij/∂q_k)``, ``C_kj = Σ_i c_ijk q̇_i``, using
+  ``∂D/∂q`` computed once into a 3-D array.
+
+How it stays fast (each is a switch in :class:`DeriveOptions`, measured by ``bench/bench_eom.py``):
+
+* ``sincos_symbols``: each ``sin(q_k − q0_k)``/``cos(q_k − q0_k)`` is a plain symbol ``s_k``/``c_k``
+  (with ``∂s_k/∂q_k = c_k``, ``∂c_k/∂q_k = −s_k``) instead of a SymPy function;
+* ``tape``: every intermediate quantity (a rotation-matrix entry, a Jacobian entry, a product of
+  them, ...) becomes a new symbol defined once on a *tape* (a straight-line program), hash-consed so
+  that an identical expression is never stored twice (common-subexpression elimination while
+  deriving). Derivatives are taken symbolically on the tape by the chain rule (forward mode): the
+  derivative of a tape symbol is itself a tape symbol, memoised. No expression is ever expanded, so
+  nothing grows exponentially and no simplification pass is needed (none can hang);
+* ``reuse_dD``: ``∂D/∂q_i`` is computed once per (entry, i) and reused by every Christoffel symbol
+  that needs it;
+* the derivation works in the frame of the first link, where ``D`` does not depend on ``q_0``
+  symbolically (so its ``∂D/∂q_0`` is exactly zero without any simplification).
+
+With ``tape=False`` the expressions are explicit trees in ``q``/``s``/``c`` (the old code's way);
+``expand=True`` and ``simplify=True`` give the naive pipeline, used only as a benchmark reference.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+import sympy as sp
+
+from dynamics.chain import Chain
+
+__all__ = ["DeriveOptions", "SymbolicEOM", "Tape", "derive_symbolic"]
+
+S = sp.S
+
+
+@dataclass(frozen=True)
+class DeriveOptions:
+    """Switches of the derivation (the defaults are the fast path)."""
+
+    sincos_symbols: bool = True
+    tape: bool = True
+    reuse_dD: bool = True
+    expand: bool = False
+    simplify: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def num(x: float) -> sp.Expr:
+    """A model constant as a SymPy number; exact 0 and ±1 so that they fold away."""
+    x = float(x)
+    if x == 0.0:
+        return S.Zero
+    if x == 1.0:
+        return S.One
+    if x == -1.0:
+        return S.NegativeOne
+    return sp.Float(x)
+
+
+class Tape:
+    """A straight-line program of SymPy definitions with forward-mode symbolic derivatives.
+
+    ``put(expr)`` returns a symbol standing for ``expr`` (or ``expr`` itself when it is a number or
+    a symbol, or when the tape is disabled). ``d(expr, k)`` is the total derivative of ``expr``
+    with respect to joint angle ``q_k``, following tape symbols through their definitions.
+    """
+
+    def __init__(self, n: int, sincos_symbols: bool = True, enabled: bool = True, expand: bool = False):
+        self.n = n
+        self.enabled = enabled
+        self.expand = expand
+        self.sincos_symbols = sincos_symbols
+        self.q = sp.symbols(f"q0:{n}", real=True)
+        self.qd = sp.symbols(f"qd0:{n}", real=True)
+        self.defs: list[tuple[sp.Symbol, sp.Expr]] = []
+        self.value: dict[sp.Symbol, sp.Expr] = {}
+        self._memo: dict[sp.Expr, sp.Symbol] = {}
+        self._deps: dict[sp.Symbol, frozenset[int]] = {}
+        self._dmemo: dict[tuple[sp.Expr, int], sp.Expr] = {}
+        if sincos_symbols:
+            self.s = sp.symbols(f"s0:{n}", real=True)
+            self.c = sp.symbols(f"c0:{n}", real=True)
+            for k in range(n):
+                self._deps[self.s[k]] = frozenset([k])
+                self._deps[self.c[k]] = frozenset([k])
+        else:
+            self.s = [None] * n
+            self.c = [None] * n
+            for k in range(n):
+                self._deps[self.q[k]] = frozenset([k])
+
+    def set_angles(self, q0: list[float]) -> None:
+        """In function mode, ``s_k = sin(q_k − q0_k)`` as an explicit SymPy expression."""
+        if not self.sincos_symbols:
+            self.s = [sp.sin(self.q[k] - num(q0[k])) for k in range(self.n)]
+            self.c = [sp.cos(self.q[k] - num(q0[k])) for k in range(self.n)]
+
+    def deps(self, expr: sp.Expr) -> frozenset[int]:
+        out: frozenset[int] = frozenset()
+        for sym in expr.free_symbols:
+            dep = self._deps.get(sym)
+            if dep:
+                out = out | dep
+        return out
+
+    def put(self, expr: sp.Expr) -> sp.Expr:
+        if self.expand:
+            expr = sp.expand(expr)
+        if not self.enabled or expr.is_Number or expr.is_Symbol:
+            return expr
+        hit = self._memo.get(expr)
+        if hit is not None:
+            return hit
+        sym = sp.Symbol(f"t{len(self.defs)}", real=True)
+        self.defs.append((sym, expr))
+        self.value[sym] = expr
+        self._memo[expr] = sym
+        self._deps[sym] = self.deps(expr)
+        return sym
+
+    def _leaf_d(self, sym: sp.Symbol, k: int) -> sp.Expr | None:
+        """Derivative of a leaf symbol w.r.t. q_k, or None if ``sym`` is not a leaf."""
+        if self.sincos_symbols:
+            if sym is self.s[k]:
+                return self.c[k]
+            if sym is self.c[k]:
+                return -self.s[k]
+            return None
+        return S.One if sym is self.q[k] else None
+
+    def d(self, expr: sp.Expr, k: int, memo: bool = True) -> sp.Expr:
+        """Total derivative ``∂expr/∂q_k`` (a tape symbol, an expression or 0)."""
+        if expr.is_Number or k not in self.deps(expr):
+            return S.Zero
+        key = (expr, k)
+        if memo and key in self._dmemo:
+            return self._dmemo[key]
+        if expr in self.value:  # a tape symbol: differentiate its definition, store the result
+            out = self.put(self._td(self.value[expr], k, memo))
+        else:
+            out = self._td(expr, k, memo)
+        if memo:
+            self._dmemo[key] = out
+        return out
+
+    def _td(self, e: sp.Expr, k: int, memo: bool) -> sp.Expr:
+        """Total derivative by one structural pass (sum, product and power rules): much
+        cheaper than ``sympy.diff`` per free symbol on these small tape expressions."""
+        if e.is_Number:
+            return S.Zero
+        if e.is_Symbol:
+            if e in self.value:
+                return self.d(e, k, memo)
+            leaf = self._leaf_d(e, k)
+            return S.Zero if leaf is None else leaf
+        if e.is_Add:
+            return sp.Add(*[self._td(a, k, memo) for a in e.args])
+        if e.is_Mul:
+            args = e.args
+            terms = []
+            for i, a in enumerate(args):
+                da = self._td(a, k, memo)
+                if da is not S.Zero:
+                    terms.append(sp.Mul(*args[:i], da, *args[i + 1 :]))
+            return sp.Add(*terms)
+        if e.is_Pow and e.exp.is_Number:
+            db = self._td(e.base, k, memo)
+            return S.Zero if db is S.Zero else e.exp * e.base ** (e.exp - 1) * db
+        # anything else (sin/cos in function mode): SymPy's chain rule
+        terms = [sp.diff(e, self.q[k])] if not self.sincos_symbols else []
+        for sym in e.free_symbols:
+            if sym in self.value:
+                dsym = self.d(sym, k, memo)
+                if dsym is not S.Zero:
+                    terms.append(sp.diff(e, sym) * dsym)
+        return sp.Add(*terms)
+
+    def substitute(self, expr: sp.Expr) -> sp.Expr:
+        """``expr`` with every tape symbol replaced by its definition (can be huge)."""
+        for sym, value in reversed(self.defs):
+            if sym in expr.free_symbols:
+                expr = expr.subs(sym, value)
+        return expr
+
+
+@dataclass
+class SymbolicEOM:
+    """The derived EOM: entries are SymPy expressions over tape symbols, ``s``, ``c`` and ``qd``.
+
+    ``D`` and ``C`` are ``n×n`` nested lists, ``G`` a list of ``n``; ``dD[i][j][k] = ∂d_jk/∂q_i``.
+    ``tape.defs`` holds the intermediate definitions in evaluation order.
+    """
+
+    n: int
+    joint_names: tuple[str, ...]
+    q0: list[float]  # angle offsets: s_k = sin(q_k - q0[k])
+    tape: Tape
+    D: list[list[sp.Expr]]
+    C: list[list[sp.Expr]]
+    G: list[sp.Expr]
+    dD: list[list[list[sp.Expr]]]
+    timings: dict[str, float] = field(default_factory=dict)
+    options: DeriveOptions = field(default_factory=DeriveOptions)
+
+    def matrices(self) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+        """``D``, ``C``, ``G`` as SymPy matrices (entries still use the tape symbols)."""
+        return sp.Matrix(self.D), sp.Matrix(self.C), sp.Matrix(self.G)
+
+
+# ----------------------------------------------------------------------------- small linear algebra
+def _add(*terms: sp.Expr) -> sp.Expr:
+    return sp.Add(*[t for t in terms if t is not S.Zero])
+
+
+def _matvec(tp: Tape, A: list[list[sp.Expr]], x: list[sp.Expr]) -> list[sp.Expr]:
+    return [tp.put(_add(*[A[i][j] * x[j] for j in range(3)])) for i in range(3)]
+
+
+def _matTvec(tp: Tape, A: list[list[sp.Expr]], x: list[sp.Expr]) -> list[sp.Expr]:
+    return [tp.put(_add(*[A[j][i] * x[j] for j in range(3)])) for i in range(3)]
+
+
+def _matmul(tp: Tape, A: list[list[sp.Expr]], B: list[list[sp.Expr]]) -> list[list[sp.Expr]]:
+    return [[tp.put(_add(*[A[i][k] * B[k][j] for k in range(3)])) for j in range(3)] for i in range(3)]
+
+
+def _vadd(tp: Tape, a: list[sp.Expr], b: list[sp.Expr], sign: int = 1) -> list[sp.Expr]:
+    return [tp.put(a[i] + sign * b[i]) for i in range(3)]
+
+
+def _cross(tp: Tape, a: list[sp.Expr], b: list[sp.Expr]) -> list[sp.Expr]:
+    return [
+        tp.put(_add(a[1] * b[2], -a[2] * b[1])),
+        tp.put(_add(a[2] * b[0], -a[0] * b[2])),
+        tp.put(_add(a[0] * b[1], -a[1] * b[0])),
+    ]
+
+
+def _dot(a: list[sp.Expr], b: list[sp.Expr]) -> sp.Expr:
+    return _add(*[a[i] * b[i] for i in range(len(a))])
+
+
+def _rot(axis: np.ndarray, s: sp.Expr, c: sp.Expr) -> list[list[sp.Expr]]:
+    """Rotation by angle θ (s = sin θ, c = cos θ) about a unit ``axis`` (Rodrigues' formula)."""
+    a = [num(v) for v in axis]
+    omc = 1 - c
+    K = [[S.Zero, -a[2], a[1]], [a[2], S.Zero, -a[0]], [-a[1], a[0], S.Zero]]
+    R = [[S.Zero] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(3):
+            aa = a[i] * a[j]
+            if i == j:
+                # c + (1 - c) a_i² ; exactly 1 when the axis is this coordinate axis
+                R[i][j] = S.One if aa == 1 else (c if aa == 0 else c + omc * aa)
+            else:
+                R[i][j] = _add(s * K[i][j], omc * aa if aa != 0 else S.Zero)
+    return R
+
+
+def _const_mat(M: np.ndarray) -> list[list[sp.Expr]]:
+    return [[num(M[i, j]) for j in range(M.shape[1])] for i in range(M.shape[0])]
+
+
+def _const_vec(v: np.ndarray) -> list[sp.Expr]:
+    return [num(x) for x in v]
+
+
+# ----------------------------------------------------------------------------- derivation
+def derive_symbolic(
+    chain: Chain,
+    options: DeriveOptions = DeriveOptions(),
+    progress: Callable[[str], None] | None = None,
+) -> SymbolicEOM:
+    """Derive ``D``, ``C``, ``G`` of ``chain`` symbolically; stage timings in ``.timings`` (s)."""
+    n = chain.n
+    L = chain.links
+    tp = Tape(n, options.sincos_symbols, enabled=options.tape, expand=options.expand)
+    q0 = [lk.qpos0 for lk in L]
+    tp.set_angles(q0)
+    timings: dict[str, float] = {}
+    say = progress or (lambda msg: None)
+
+    # --- kinematics in the frame F of link 0 (so D is free of q_0)
+    t = time.perf_counter()
+    say("kinematics")
+    R: list[list[list[sp.Expr]]] = []  # link k orientation in F
+    o: list[list[sp.Expr]] = []  # link k origin in F
+    z: list[list[sp.Expr]] = []  # joint k axis in F
+    P: list[list[sp.Expr]] = []  # joint k anchor in F
+    com: list[list[sp.Expr]] = []  # link k COM in F
+    for k, lk in enumerate(L):
+        if k == 0:
+            R.append(_const_mat(np.eye(3)))
+            o.append([S.Zero] * 3)
+            z.append(_const_vec(lk.axis))
+            P.append(_const_vec(lk.anchor))
+        else:
+            Rpre = _matmul(tp, R[k - 1], _const_mat(lk.R_pre))
+            ppre = _vadd(tp, o[k - 1], _matvec(tp, R[k - 1], _const_vec(lk.p_pre)))
+            Rk = _matmul(tp, Rpre, _rot(lk.axis, tp.s[k], tp.c[k]))
+            anchor = _const_vec(lk.anchor)
+            Pk = _vadd(tp, ppre, _matvec(tp, Rpre, anchor))
+            R.append(Rk)
+            o.append(_vadd(tp, Pk, _matvec(tp, Rk, anchor), -1))
+            z.append(_matvec(tp, Rpre, _const_vec(lk.axis)))
+            P.append(Pk)
+        com.append(_vadd(tp, o[k], _matvec(tp, R[k], _const_vec(lk.com))))
+    timings["kinematics"] = time.perf_counter() - t
+
+    # --- D from the link Jacobians
+    t = time.perf_counter()
+    say("mass matrix D")
+    D = [[S.Zero] * n for _ in range(n)]
+    for k, lk in enumerate(L):
+        Jv = [_cross(tp, z[j], _vadd(tp, com[k], P[j], -1)) for j in range(k + 1)]
+        # Rotational part: (R_kᵀ z_i)ᵀ I_k (R_kᵀ z_j), axes taken into the link frame.
+        w = [_matTvec(tp, R[k], z[j]) for j in range(k + 1)]
+        Iw = [_matvec(tp, _const_mat(lk.inertia), w[j]) for j in range(k + 1)]
+        m = num(lk.mass)
+        for i in range(k + 1):
+            for j in range(i, k + 1):
+                D[i][j] = _add(D[i][j], m * tp.put(_dot(Jv[i], Jv[j])), tp.put(_dot(w[i], Iw[j])))
+    for i in range(n):
+        for j in range(i, n):
+            D[i][j] = tp.put(D[i][j] + (num(L[i].armature) if i == j else S.Zero))
+            D[j][i] = D[i][j]
+    timings["D"] = time.perf_counter() - t
+
+    # --- G = ∂P/∂q with P = −Σ m g·c (world frame: c_w = o_F + R_F c)
+    t = time.perf_counter()
+    say("gravity G")
+    l0 = L[0]
+    RF = _matmul(tp, _const_mat(l0.R_pre), _rot(l0.axis, tp.s[0], tp.c[0]))
+    anchor0 = _const_vec(l0.anchor)
+    oF = _vadd(
+        tp,
+        _vadd(tp, _const_vec(l0.p_pre), _matvec(tp, _const_mat(l0.R_pre), anchor0)),
+        _matvec(tp, RF, anchor0),
+        -1,
+    )
+    g = _const_vec(chain.gravity)
+    gF = _matTvec(tp, RF, g)  # gravity in F
+    mtot = num(sum(lk.mass for lk in L))
+    first = [_add(*[num(lk.mass) * com[k][i] for k, lk in enumerate(L)]) for i in range(3)]
+    Pot = tp.put(-_add(mtot * _dot(g, oF), _dot(gF, first)))
+    G = [tp.d(Pot, k) for k in range(n)]
+    if options.simplify:
+        G = [sp.simplify(e) for e in G]
+    timings["G"] = time.perf_counter() - t
+
+    # --- ∂D/∂q (3-D array) and C from the Christoffel symbols
+    t = time.perf_counter()
+    say("dD/dq")
+    dD = [[[S.Zero] * n for _ in range(n)] for _ in range(n)]
+    if options.reuse_dD:
+        for i in range(n):
+            for j in range(n):
+                for k in range(j, n):
+                    dD[i][j][k] = dD[i][k][j] = tp.d(D[j][k], i)
+    timings["dD"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    say("Coriolis C")
+    qd = tp.qd
+    C = [[S.Zero] * n for _ in range(n)]
+    if options.reuse_dD and options.tape:
+        # C_kj = Σ_i c_ijk q̇_i regrouped (same sum): ½ (Ḋ_kj + (∂_j D q̇)_k − (∂_k D q̇)_j)
+        Ddot = [[S.Zero] * n for _ in range(n)]
+        for k in range(n):
+            for j in range(k, n):
+                Ddot[k][j] = Ddot[j][k] = tp.put(_add(*[dD[i][k][j] * qd[i] for i in range(n)]))
+        v = [[tp.put(_add(*[dD[j][k][i] * qd[i] for i in range(n)])) for k in range(n)] for j in range(n)]
+        half = sp.Rational(1, 2)
+        for k in range(n):
+            for j in range(n):
+                C[k][j] = tp.put(half * _add(Ddot[k][j], v[j][k], -v[k][j]))
+    else:
+        for k in range(n):
+            for j in range(n):
+                terms = []
+                for i in range(n):
+                    if options.reuse_dD:
+                        a, b, c = dD[i][k][j], dD[j][k][i], dD[k][i][j]
+                    else:  # recompute every partial derivative for every symbol
+                        a = tp.d(D[k][j], i, memo=False)
+                        b = tp.d(D[k][i], j, memo=False)
+                        c = tp.d(D[i][j], k, memo=False)
+                    cijk = sp.Rational(1, 2) * _add(a, b, -c)
+                    terms.append(cijk * qd[i])
+                C[k][j] = tp.put(_add(*terms))
+    if options.simplify:
+        C = [[sp.simplify(e) for e in row] for row in C]
+        D = [[sp.simplify(e) for e in row] for row in D]
+    timings["C"] = time.perf_counter() - t
+    return SymbolicEOM(
+        n=n,
+        joint_names=chain.joint_names,
+        q0=q0,
+        tape=tp,
+        D=D,
+        C=C,
+        G=G,
+        dD=dD,
+        timings=timings,
+        options=options,
+    )
