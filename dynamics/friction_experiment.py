@@ -1,0 +1,148 @@
+"""The friction-identification experiment: trial model, EOM, fitting and held-out trials.
+
+Data flows one way: MJCF → fingers-welded trial model (MuJoCo, the "measured robot") →
+EOM derived from that same compiled model → MuJoCo trials → fits → held-out comparison.
+The ground truth is read from the model file (``dof_damping``, ``dof_frictionloss``), so
+any torque-actuated MJCF the EOM supports works the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .friction import FrictionModel
+from .identify import FitResult
+from .simulate import SimResult, SimulationError, simulate_fixed
+from .trials import (
+    DEFAULT_DT,
+    Trial,
+    TrialError,
+    excitation_trial,
+    joint_names,
+    torque_trial,
+    trial_model,
+    truth_friction,
+)
+
+__all__ = ["Experiment", "eom_for", "setup", "heldout_errors", "compare_to_truth"]
+
+
+def eom_for(m: mujoco.MjModel, backend: str = "auto"):
+    """EOM derived from the compiled trial model (same bodies, fingers welded the same way)."""
+    from . import derive_eom
+
+    return derive_eom(m, backend=backend)
+
+
+@dataclass
+class Experiment:
+    """Everything a fit and its evaluation need.
+
+    Attributes:
+        model_path: the MJCF the truth is read from.
+        mj: the compiled trial model (MuJoCo, fingers welded, contacts off).
+        eom: the EOM derived from ``mj``.
+        truth: ``{"damping": (n,), "frictionloss": (n,)}`` read from the model.
+        fit_trial: the trial the fits use (PD-tracked excitation, or a loaded log).
+        heldout: a different, open-loop torque trial (never used for fitting).
+    """
+
+    model_path: Path
+    mj: mujoco.MjModel
+    eom: object
+    truth: dict[str, np.ndarray]
+    fit_trial: Trial
+    heldout: Trial
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return joint_names(self.mj)
+
+
+def setup(
+    model: str | Path | None = None,
+    *,
+    seed: int = 0,
+    duration: float = 10.0,
+    heldout_seed: int = 1,
+    heldout_duration: float = 5.0,
+    dt: float = DEFAULT_DT,
+    data: str | Path | None = None,
+    backend: str = "auto",
+    eom=None,
+    progress: bool = False,
+) -> Experiment:
+    """Build the trial model and EOM, and record the fitting and held-out trials.
+
+    The held-out trial replays, open-loop, the torques a PD loop applied while tracking
+    a different seeded excitation (``heldout_seed``), for ``heldout_duration`` s.
+
+    Args:
+        data: fit on this recorded trial (``.npz`` with q, qd, qdd, tau, t/dt) instead of
+            a MuJoCo excitation trial; its joints must match the model's.
+        eom: use this EOM instead of deriving one (tests).
+    """
+    from .trials import _resolve_path
+
+    if seed == heldout_seed and data is None:
+        raise TrialError(f"the held-out seed ({heldout_seed}) must differ from the fitting seed")
+    path = _resolve_path(model)
+    m = trial_model(path, dt=dt)
+    if eom is None:
+        eom = eom_for(m, backend=backend)
+    names = joint_names(m)
+    if list(getattr(eom, "joint_names", names)) != names:
+        raise TrialError(f"EOM joints {list(eom.joint_names)} differ from the model's {names}")
+    if data is not None:
+        fit_trial = Trial.load(data)
+        if fit_trial.joint_names != names:
+            raise TrialError(f"{data}: joints {fit_trial.joint_names} differ from the model's {names}")
+    else:
+        fit_trial, _ = excitation_trial(m, seed=seed, duration=duration, progress=progress)
+    src, _ = excitation_trial(m, seed=heldout_seed, duration=heldout_duration, progress=progress)
+    heldout = torque_trial(m, src.tau, src.q[0], src.qd[0], progress=progress)
+    heldout.meta.update({"kind": "open-loop held-out", "seed": int(heldout_seed)})
+    return Experiment(path, m, eom, truth_friction(m), fit_trial, heldout,
+                      {"seed": seed, "duration": duration, "heldout_seed": heldout_seed,
+                       "heldout_duration": heldout_duration, "dt": dt,
+                       "data": None if data is None else str(data)})
+
+
+def heldout_errors(exp: Experiment, model: FrictionModel | None, params: np.ndarray | None
+                   ) -> tuple[SimResult | None, dict[str, np.ndarray]]:
+    """Simulate the EOM + friction open-loop under the held-out torques (RK4 at the trial dt).
+
+    Returns:
+        (simulation or None if it diverged, {"max_abs_q": (n,) rad, "max_abs_qd": (n,) rad/s}).
+    """
+    h = exp.heldout
+    try:
+        sim = simulate_fixed(exp.eom, h.tau, h.q[0], h.qd[0], h.dt, model, params)
+    except SimulationError:
+        inf = np.full(h.n, np.inf)
+        return None, {"max_abs_q": inf, "max_abs_qd": inf}
+    return sim, {"max_abs_q": np.max(np.abs(sim.q - h.q), axis=0),
+                 "max_abs_qd": np.max(np.abs(sim.qd - h.qd), axis=0)}
+
+
+def compare_to_truth(fit: FitResult, truth: dict[str, np.ndarray], names: list[str]) -> list[dict]:
+    """Rows ``{joint, param, truth, fitted, error_pct}``: viscous slopes vs MJCF damping,
+    Coulomb levels vs MJCF frictionloss (the Stribeck F_s too: MuJoCo's dry friction has
+    no breakaway peak, so its truth is frictionloss)."""
+    rows = []
+    model = fit.model
+    pairs = [(k, v, truth["damping"]) for k, v in model.viscous(fit.params).items()]
+    pairs += [(k, v, truth["frictionloss"]) for k, v in model.coulomb(fit.params).items()]
+    if "F_s" in model.param_names:
+        pairs.append(("F_s", fit.params[:, model.param_names.index("F_s")], truth["frictionloss"]))
+    for i, joint in enumerate(names):
+        for pname, vals, tv in pairs:
+            t, f = float(tv[i]), float(vals[i])
+            err = 100.0 * abs(f - t) / abs(t) if t != 0 else (0.0 if f == 0 else float("inf"))
+            rows.append({"joint": joint, "param": pname, "truth": t, "fitted": f, "error_pct": err})
+    return rows
