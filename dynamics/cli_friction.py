@@ -31,11 +31,24 @@ def _common(p: argparse.ArgumentParser) -> None:
                         "the vx300s wrist)")
     p.add_argument("--backend", default="auto", choices=["auto", "compiled", "numpy"],
                    help="EOM backend")
-    p.add_argument("--v-eps", type=float, default=0.01,
-                   help="smooth-sign width of the friction models in simulation, rad/s")
+    p.add_argument("--v-eps", type=_width, default="auto",
+                   help="smooth-sign width of the friction models in simulation: 'auto' "
+                        "(per joint, F·dt/min D_ii: as sharp as RK4 at dt resolves) or rad/s")
     p.add_argument("--out", type=Path, default=Path("out/friction"), help="plot directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+
+
+def _width(text: str):
+    if text == "auto":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--v-eps must be 'auto' or a number (rad/s), got {text!r}")
+    if not (v >= 0 and np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"--v-eps must be non-negative, got {v}")
+    return v
 
 
 def add_parser(sub) -> None:
@@ -73,11 +86,13 @@ def add_parser(sub) -> None:
                    help="fit this recorded trial (.npz: q, qd, qdd, tau, t or dt) instead")
     f.add_argument("--v-band", type=float, default=0.2,
                    help="lsq: exclude |q̇| below this, rad/s (MuJoCo's soft dry friction)")
-    f.add_argument("--maxfev", type=int, default=1500, help="nelder-mead: cost evaluations")
+    f.add_argument("--maxfev", type=int, default=1000, help="nelder-mead: cost evaluations")
     f.add_argument("--particles", type=int, default=24, help="pso: swarm size")
-    f.add_argument("--iters", type=int, default=60, help="pso: iterations")
-    f.add_argument("--windows", type=int, default=16,
-                   help="nelder-mead/pso: number of 0.3 s shooting windows")
+    f.add_argument("--iters", type=int, default=50, help="pso: iterations")
+    f.add_argument("--windows", type=int, default=8,
+                   help="nelder-mead/pso: number of shooting windows")
+    f.add_argument("--window", type=float, default=0.15,
+                   help="nelder-mead/pso: shooting window length, s")
     f.add_argument("--quiet", action="store_true", help="no progress bars")
     f.set_defaults(func=_fit_cmd)
 
@@ -142,9 +157,12 @@ def run_simulate(args) -> dict:
     names = joint_names(m)
     src, _ = excitation_trial(m, seed=args.seed, duration=args.duration)
     mj = torque_trial(m, src.tau, src.q[0], src.qd[0])
-    model = get_model(args.friction, args.v_eps)
+    model = get_model(args.friction)
     truth = truth_friction(m)
     params = _load_params(args.params, model, args.method, truth, len(names))
+    from .simulate import min_inertia, resolve_width
+
+    model = resolve_width(model, params, args.v_eps, d_min=min_inertia(eom, mj.q), dt=mj.dt)
     t0 = time.perf_counter()
     if args.integrator == "rk4":
         sim = simulate_fixed(eom, mj.tau, mj.q[0], mj.qd[0], mj.dt, model, params)
@@ -218,20 +236,22 @@ def run_fit(args) -> int:
     residual = friction_residual(exp.fit_trial, exp.eom) if not args.no_plots else None
     entries = []
     for mname in models:
-        model = get_model(mname, args.v_eps)
+        model = get_model(mname)
         fits = []
         for method in methods:
             kw = {}
             if method == "lsq":
                 kw = {"v_band": args.v_band}
             elif method == "nelder-mead":
-                kw = {"maxfev": args.maxfev, "n_windows": args.windows, "progress": not args.quiet}
+                kw = {"maxfev": args.maxfev, "n_windows": args.windows, "window": args.window,
+                      "v_eps": args.v_eps, "progress": not args.quiet}
             else:
-                kw = {"n_particles": args.particles, "iters": args.iters,
-                      "n_windows": args.windows, "progress": not args.quiet, "seed": args.seed}
+                kw = {"n_particles": args.particles, "iters": args.iters, "window": args.window,
+                      "n_windows": args.windows, "v_eps": args.v_eps,
+                      "progress": not args.quiet, "seed": args.seed}
             res = fit(method, exp.fit_trial, exp.eom, model, **kw)
             rows = compare_to_truth(res, exp.truth, exp.joint_names)
-            sim, err = heldout_errors(exp, model, res.params)
+            sim, err = heldout_errors(exp, model, res.params, args.v_eps)
             print_table(rows, err, exp.joint_names,
                         title=f"{mname} / {method}: fit {res.wall_time:.2f} s, residual "
                               f"{res.residual:.3g}")

@@ -28,8 +28,12 @@ Models:
 
   (F_s static/breakaway level, v_s Stribeck velocity rad/s).
 
-``v_eps`` (rad/s) is the smooth-sign width; the default 0.01 rad/s is well inside the
-velocity band that identification excludes, so it only matters at reversals.
+``v_eps`` (rad/s) is the smooth-sign width, one number or one per joint (n,); 0 means
+the exact sign. For simulation the width should be as sharp as the integrator can
+resolve: :func:`stable_width` gives ``v_eps,i = F_i dt / min D_ii`` (the tanh slope
+``F/v_eps`` then equals the joint inertia over the step), which is also close to the
+stiffness of MuJoCo's soft dry-friction constraint. Identification does not depend on it
+(the least-squares fit uses the exact sign outside the excluded band).
 
 Ground truth: MJCF ``damping`` ↔ the viscous slope (b, a±), ``frictionloss`` ↔ the
 Coulomb level (F, F_c, b±).
@@ -49,20 +53,35 @@ __all__ = [
     "Stribeck",
     "MODELS",
     "get_model",
+    "stable_width",
 ]
 
 DEFAULT_V_EPS = 0.01  # rad/s, smooth-sign width used in simulation
 
 
-def _sgn(qd: np.ndarray, v_eps: float) -> np.ndarray:
-    return np.sign(qd) if v_eps <= 0 else np.tanh(qd / v_eps)
+def _sgn(qd: np.ndarray, v_eps) -> np.ndarray:
+    v = np.asarray(v_eps, dtype=float)
+    if v.ndim == 0:
+        return np.sign(qd) if v <= 0 else np.tanh(qd / v)
+    return np.where(v > 0, np.tanh(qd / np.where(v > 0, v, 1.0)), np.sign(qd))
 
 
-@dataclass(frozen=True)
+def stable_width(coulomb: np.ndarray, d_min: np.ndarray, dt: float,
+                 floor: float = 1e-4) -> np.ndarray:
+    """Per-joint smooth-sign width (…, n), rad/s: ``max(floor, F dt / D_min)``.
+
+    ``coulomb`` (…, n) N·m, ``d_min`` (n,) the smallest mass-matrix diagonal of each joint
+    over the motion (kg·m²), ``dt`` s. Sharper than this, explicit RK4 at ``dt`` cannot
+    resolve the friction switch and chatters.
+    """
+    return np.maximum(floor, np.abs(coulomb) * dt / np.asarray(d_min, float))
+
+
+@dataclass(frozen=True, eq=False)
 class FrictionModel:
     """Base class: a per-joint friction law with a documented parameter row."""
 
-    v_eps: float = DEFAULT_V_EPS
+    v_eps: float | np.ndarray = DEFAULT_V_EPS
     name: ClassVar[str] = ""
     param_names: ClassVar[tuple[str, ...]] = ()
     param_units: ClassVar[tuple[str, ...]] = ()
@@ -104,6 +123,14 @@ class FrictionModel:
         """Named Coulomb levels (n,), comparable to MJCF frictionloss."""
         raise NotImplementedError
 
+    def coulomb_level(self, p: np.ndarray) -> np.ndarray:
+        """The largest Coulomb level per joint (…, n), N·m (sets the smooth-sign width)."""
+        return np.max(np.stack(list(self.coulomb(np.asarray(p, float)).values()), -1), -1)
+
+    def with_width(self, v_eps) -> "FrictionModel":
+        """The same law with another smooth-sign width (scalar or per joint)."""
+        return type(self)(v_eps=v_eps)
+
     def initial_guess(self, n: int) -> np.ndarray:
         """A neutral start for the simulation-error optimisers, (n, k)."""
         raise NotImplementedError
@@ -113,7 +140,7 @@ class FrictionModel:
         raise NotImplementedError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AsymmetricLinear(FrictionModel):
     name: ClassVar[str] = "asymmetric"
     param_names: ClassVar[tuple[str, ...]] = ("a_pos", "b_pos", "a_neg", "b_neg")
@@ -150,7 +177,7 @@ class AsymmetricLinear(FrictionModel):
         return np.zeros((n, 4)), np.tile([20.0, 5.0, 20.0, 5.0], (n, 1))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CoulombViscous(FrictionModel):
     name: ClassVar[str] = "coulomb-viscous"
     param_names: ClassVar[tuple[str, ...]] = ("b", "F")
@@ -182,7 +209,7 @@ class CoulombViscous(FrictionModel):
         return np.zeros((n, 2)), np.tile([20.0, 5.0], (n, 1))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Stribeck(FrictionModel):
     name: ClassVar[str] = "stribeck"
     param_names: ClassVar[tuple[str, ...]] = ("b", "F_c", "F_s", "v_s")
@@ -214,6 +241,10 @@ class Stribeck(FrictionModel):
     def coulomb(self, p):
         return {"F_c": p[..., 1]}
 
+    def coulomb_level(self, p):
+        p = np.asarray(p, float)
+        return np.maximum(p[..., 1], p[..., 2])
+
     def initial_guess(self, n):
         return np.tile([1.0, 0.2, 0.3, 0.1], (n, 1))
 
@@ -235,6 +266,7 @@ def get_model(name: str, v_eps: float = DEFAULT_V_EPS) -> FrictionModel:
     except KeyError:
         raise ValueError(
             f"unknown friction model {name!r}; choose one of {', '.join(MODELS)}") from None
-    if not (v_eps >= 0 and np.isfinite(v_eps)):
-        raise ValueError(f"v_eps must be a finite, non-negative velocity (rad/s), got {v_eps}")
-    return cls(v_eps=float(v_eps))
+    v = np.asarray(v_eps, dtype=float)
+    if not (np.all(v >= 0) and np.all(np.isfinite(v))):
+        raise ValueError(f"v_eps must be finite, non-negative velocities (rad/s), got {v_eps}")
+    return cls(v_eps=float(v) if v.ndim == 0 else v)

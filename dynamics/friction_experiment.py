@@ -16,7 +16,7 @@ import numpy as np
 
 from .friction import FrictionModel
 from .identify import FitResult
-from .simulate import SimResult, SimulationError, simulate_fixed
+from .simulate import SimResult, SimulationError, min_inertia, resolve_width, simulate_fixed
 from .trials import (
     DEFAULT_DT,
     Trial,
@@ -113,14 +113,19 @@ def setup(
                        "data": None if data is None else str(data)})
 
 
-def heldout_errors(exp: Experiment, model: FrictionModel | None, params: np.ndarray | None
-                   ) -> tuple[SimResult | None, dict[str, np.ndarray]]:
+def heldout_errors(exp: Experiment, model: FrictionModel | None, params: np.ndarray | None,
+                   v_eps="auto") -> tuple[SimResult | None, dict[str, np.ndarray]]:
     """Simulate the EOM + friction open-loop under the held-out torques (RK4 at the trial dt).
+
+    ``v_eps``: smooth-sign width for the simulation, ``"auto"`` (per joint, see
+    :func:`dynamics.friction.stable_width`) or rad/s.
 
     Returns:
         (simulation or None if it diverged, {"max_abs_q": (n,) rad, "max_abs_qd": (n,) rad/s}).
     """
     h = exp.heldout
+    if model is not None:
+        model = resolve_width(model, params, v_eps, d_min=min_inertia(exp.eom, h.q), dt=h.dt)
     try:
         sim = simulate_fixed(exp.eom, h.tau, h.q[0], h.qd[0], h.dt, model, params)
     except SimulationError:

@@ -77,7 +77,6 @@ def result_entry(fit: FitResult, rows: list[dict], heldout: dict[str, np.ndarray
     return {
         "friction": fit.model.name,
         "method": fit.method,
-        "v_eps": fit.model.v_eps,
         "param_names": list(fit.model.param_names),
         "params": fit.params,
         "residual": fit.residual,
@@ -156,7 +155,7 @@ def plot_friction_curves(trial: Trial, residual: np.ndarray, fits: list[FitResul
         tv = truth_model.torque(grid[:, None], p_truth[i:i + 1])[:, 0]
         ax.plot(grid, tv, color="k", lw=2.2, label="MJCF truth")
         for c, fit in zip(colours, fits):
-            fv = fit.model.torque(grid[:, None], fit.params[i:i + 1])[:, 0]
+            fv = fit.model.with_width(0.0).torque(grid[:, None], fit.params[i:i + 1])[:, 0]
             ax.plot(grid, fv, color=c, lw=1.1, ls="--", label=f"{fit.model.name} / {fit.method}")
         if v_band:
             ax.axvspan(-v_band, v_band, color=MUJOCO_COLOUR, alpha=0.08, label="excluded band")

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
 
 from .friction import FrictionModel, Stribeck
-from .simulate import simulate_fixed
+from .simulate import min_inertia, resolve_width
 from .trials import Trial, TrialError
 
 __all__ = [
@@ -166,9 +166,11 @@ class ShootingProblem:
     ``w_vel`` in s. A diverged simulation costs ``1e3``.
     """
 
-    def __init__(self, trial: Trial, eom, model: FrictionModel, *, window: float = 0.3,
-                 n_windows: int = 16, w_vel: float = 0.05):
+    def __init__(self, trial: Trial, eom, model: FrictionModel, *, window: float = 0.15,
+                 n_windows: int = 8, w_vel: float = 0.05, v_eps="auto"):
         _check_trial(trial, eom)
+        self.v_eps = v_eps
+        self.d_min = min_inertia(eom, trial.q)
         self.trial, self.eom, self.model = trial, eom, model
         L = max(int(round(window / trial.dt)), 2)
         N = len(trial)
@@ -192,9 +194,10 @@ class ShootingProblem:
         q0 = np.tile(self.q0, (B, 1))
         qd0 = np.tile(self.qd0, (B, 1))
         Pb = np.repeat(P, W, axis=0)  # (B*W, n, k)
+        model = resolve_width(self.model, Pb, self.v_eps, d_min=self.d_min, dt=self.trial.dt)
         with np.errstate(all="ignore"):
             try:
-                sim = _rollout(self.eom, tau, q0, qd0, self.trial.dt, self.model, Pb)
+                sim = _rollout(self.eom, tau, q0, qd0, self.trial.dt, model, Pb)
             except FloatingPointError:
                 return np.full(B, 1e3)
             dq = sim[0].reshape(self.L, B, W, n) - self.q_ref[:, None]
@@ -247,8 +250,7 @@ def search_bounds(trial: Trial, eom, model: FrictionModel) -> tuple[np.ndarray, 
     The model's own :meth:`~FrictionModel.bounds` give the remaining columns.
     """
     lo, hi = model.bounds(trial.n)
-    sel = np.linspace(0, len(trial) - 1, 50).astype(int)
-    dmin = np.min(np.diagonal(eom.D(trial.q[sel]), axis1=-2, axis2=-1), axis=0)  # (n,)
+    dmin = min_inertia(eom, trial.q)
     tmax = np.max(np.abs(trial.tau), axis=0)
     vmax = np.maximum(np.max(np.abs(trial.qd), axis=0), 1e-3)
     bmax = np.minimum(2.5 * dmin / trial.dt, 2 * tmax / vmax)
@@ -261,8 +263,8 @@ def search_bounds(trial: Trial, eom, model: FrictionModel) -> tuple[np.ndarray, 
 
 
 def fit_nelder_mead(trial: Trial, eom, model: FrictionModel, *, x0: np.ndarray | None = None,
-                    maxfev: int = 1500, window: float = 0.3, n_windows: int = 16,
-                    progress: bool = True) -> FitResult:
+                    maxfev: int = 1000, window: float = 0.15, n_windows: int = 8,
+                    v_eps="auto", progress: bool = True) -> FitResult:
     """Bounded Nelder–Mead simplex on the multiple-shooting simulation error.
 
     Starts from ``x0`` (default: the model's neutral guess, not the truth), with at most
@@ -270,7 +272,7 @@ def fit_nelder_mead(trial: Trial, eom, model: FrictionModel, *, x0: np.ndarray |
     steps are comparable across joints.
     """
     t0 = time.perf_counter()
-    prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows)
+    prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows, v_eps=v_eps)
     lo, hi = search_bounds(trial, eom, model)
     scale = hi - lo
     x0 = model.initial_guess(trial.n) if x0 is None else model.check_params(x0, trial.n)
@@ -311,8 +313,8 @@ def _simplex(z0: np.ndarray, step: float) -> np.ndarray:
     return np.array(pts)
 
 
-def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, iters: int = 60,
-            window: float = 0.3, n_windows: int = 16, seed: int = 0,
+def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, iters: int = 50,
+            window: float = 0.15, n_windows: int = 8, seed: int = 0, v_eps="auto",
             options: dict | None = None, progress: bool = True) -> FitResult:
     """pyswarms ``GlobalBestPSO`` on the same simulation error, the swarm simulated as one batch.
 
@@ -323,7 +325,7 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, i
     import pyswarms as ps
 
     t0 = time.perf_counter()
-    prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows)
+    prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows, v_eps=v_eps)
     lo, hi = search_bounds(trial, eom, model)
     np.random.seed(seed)  # pyswarms uses the global NumPy generator
     opts = {"c1": 1.5, "c2": 1.5, "w": 0.7, **(options or {})}

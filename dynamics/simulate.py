@@ -23,9 +23,10 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .friction import FrictionModel
+from .friction import FrictionModel, stable_width
 
-__all__ = ["SimResult", "SimulationError", "simulate_fixed", "simulate_ivp", "acceleration"]
+__all__ = ["SimResult", "SimulationError", "simulate_fixed", "simulate_ivp", "acceleration",
+           "min_inertia", "resolve_width"]
 
 
 class SimulationError(ValueError):
@@ -51,6 +52,25 @@ def acceleration(eom, q, qd, tau, friction: FrictionModel | None = None, params=
     if friction is not None:
         tau = tau - friction.torque(qd, params)
     return eom.forward_dynamics(q, qd, tau)
+
+
+def min_inertia(eom, q: np.ndarray, samples: int = 50) -> np.ndarray:
+    """(n,) smallest mass-matrix diagonal of each joint over ``samples`` rows of ``q`` (N, n)."""
+    q = np.asarray(q, dtype=float).reshape(-1, np.shape(q)[-1])
+    sel = np.linspace(0, len(q) - 1, min(samples, len(q))).astype(int)
+    return np.min(np.diagonal(eom.D(q[sel]), axis1=-2, axis2=-1), axis=0)
+
+
+def resolve_width(model: FrictionModel, params: np.ndarray, v_eps, *, d_min: np.ndarray,
+                  dt: float) -> FrictionModel:
+    """``model`` with its smooth-sign width set: ``"auto"`` = :func:`stable_width` of the
+    parameters' Coulomb levels (per joint, or per batch row for (B, n, k) parameters),
+    or a number (rad/s)."""
+    if isinstance(v_eps, str):
+        if v_eps != "auto":
+            raise ValueError(f"v_eps must be 'auto' or a velocity in rad/s, got {v_eps!r}")
+        return model.with_width(stable_width(model.coulomb_level(params), d_min, dt))
+    return model.with_width(v_eps)
 
 
 def _check_inputs(tau, q0, qd0, n: int | None):
