@@ -34,6 +34,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from . import scene as sc
@@ -45,8 +46,14 @@ __all__ = ["PourExpert", "run_episodes", "record_episode", "main"]
 SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over the joints)
 DT = 0.04  # env control period, s
 TILT_MAX = 2.1  # final cup tilt, rad
-LIP_CLEARANCE = 0.025  # lowest lip height above the glass rim, m
-KI = 0.15  # integral gain on the joint error, per step
+LIP_CLEARANCE = 0.045  # lowest lip height above the glass rim, m (the lower finger hangs below the tilted cup)
+LIP_BACK = 0.02  # lip aimed this far back from the glass axis (toward the cup body), m
+POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
+KI = 0.1  # integral gain on the joint error, per step
+SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
+SETTLE_MAX = 20  # longest wait for arrival, env steps
+APPROACH = 0.07  # the gripper slides in to the grasp from this far back, m
+GRASP_DEPTH = 0.004  # cup axis beyond the pinch site along the approach, m
 
 
 @dataclass
@@ -55,6 +62,7 @@ class _Segment:
     gripper: float  # gripper command during the segment
     steps: int  # duration, env steps (>= 1)
     name: str
+    settle: bool = False  # at the end, wait (up to SETTLE_MAX steps) until the joints arrive
 
 
 @dataclass
@@ -86,15 +94,49 @@ class PourExpert:
         tilt_max: final cup tilt, rad.
     """
 
-    def __init__(self, speed: float = SPEED, tilt_max: float = TILT_MAX) -> None:
+    def __init__(self, controller: str = "servo", speed: float = SPEED, tilt_max: float = TILT_MAX) -> None:
+        if controller not in ("servo", "ctc"):
+            raise ValueError(f"unknown controller {controller!r}; valid values: 'servo', 'ctc'")
+        self.controller = controller
         self.ik = ArmIK()
         self.speed = speed
         self.tilt_max = tilt_max
+        self._tilts = np.concatenate(
+            [np.linspace(0.0, POUR_START, 8), np.linspace(POUR_START, tilt_max, 8)[1:]]
+        )
+        m = self.ik.model
+        self._kp = m.actuator_gainprm[:6, 0].copy()
+        self._damping = m.dof_damping[self.ik.dadr].copy()
+        self._ff_data = mujoco.MjData(m)
+        self._ff_out = np.zeros(m.nv)
+
+    def _feedforward(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Servo target offset (6,) rad that holds the bare arm against gravity at ``q``.
+
+        A position servo settles where kp (target - q) balances gravity, so the target
+        leads by G(q) / kp (MuJoCo's inverse dynamics of the expert's own arm model); and
+        it follows a moving target like a first-order lag of time constant
+        damping / kp, so the target also leads by that times the reference velocity
+        ``qd`` (6,) rad/s. Computed torque already cancels both: no offset.
+        """
+        if self.controller != "servo":
+            return np.zeros(6)
+        m, d = self.ik.model, self._ff_data
+        d.qpos[self.ik.qadr] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_rne(m, d, 0, self._ff_out)
+        return (self._ff_out[self.ik.dadr] + self._damping * qd) / self._kp
 
     # ------------------------------------------------------------- planning
-    def _seg(self, name: str, q_from: np.ndarray, q_to: np.ndarray, gripper: float, min_steps: int = 4) -> _Segment:
+    def _seg(
+        self, name: str, q_from: np.ndarray, q_to: np.ndarray, gripper: float,
+        min_steps: int = 4, fast: bool = False,
+    ) -> _Segment:
         dist = float(np.max(np.abs(q_to - q_from)))
-        steps = max(min_steps, int(np.ceil(dist / (self.speed * DT))))
+        speed = self.speed * (1.6 if fast else 1.0)
+        steps = max(min_steps, int(np.ceil(dist / (speed * DT))))
         return _Segment(q_to, gripper, steps, name)
 
     def _ik(self, pos: np.ndarray, yaw: float, tilt: float, q0: np.ndarray) -> np.ndarray:
@@ -107,20 +149,24 @@ class PourExpert:
         cup = _obs(obs, "cup_pos")
         yaw = float(np.arctan2(cup[1], cup[0]))
         u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        grasp = cup + np.array([0.0, 0.0, GRASP_HEIGHT])
-        above = grasp - 0.13 * u + np.array([0, 0, 0.08])
-        beside = grasp - 0.13 * u
+        # The cup axis sits 4 mm past the pinch point (toward the finger tips) so the
+        # cup wall clears the gripper's rail behind the pads.
+        grasp = cup + np.array([0.0, 0.0, GRASP_HEIGHT]) - GRASP_DEPTH * u
+        above = grasp - APPROACH * u + np.array([0, 0, 0.08])
+        beside = grasp - APPROACH * u
         lifted = grasp + np.array([0, 0, 0.15])
         q_above = self._ik(above, yaw, 0.0, q)
         q_beside = self._ik(beside, yaw, 0.0, q_above)
         q_grasp = self._ik(grasp, yaw, 0.0, q_beside)
         q_lift = self._ik(lifted, yaw, 0.0, q_grasp)
         segs = [
-            self._seg("approach", q, q_above, 1.0),
+            self._seg("approach", q, q_above, 1.0, fast=True),
             self._seg("approach", q_above, q_beside, 1.0),
-            self._seg("approach", q_beside, q_grasp, 1.0, min_steps=10),
-            _Segment(q_grasp, -1.0, 14, "grasp"),
-            self._seg("lift", q_grasp, q_lift, -1.0, min_steps=12),
+            _Segment(q_beside, 1.0, 1, "approach", settle=True),
+            self._seg("approach", q_beside, q_grasp, 1.0, min_steps=12),
+            _Segment(q_grasp, 1.0, 2, "approach", settle=True),
+            _Segment(q_grasp, -1.0, 10, "grasp"),
+            self._seg("lift", q_grasp, q_lift, -1.0, min_steps=25),
             _Segment(q_lift, -1.0, 5, "lift"),
         ]
         return _Plan(segments=segs, start_q=q.copy(), glass=_obs(obs, "glass_pos"))
@@ -143,11 +189,16 @@ class PourExpert:
             side -= (side @ axis_g) * axis_g
             lip_g = mouth_g + sc.CUP_INNER_RADIUS * side / np.linalg.norm(side)
             qs, ok, q_prev = [], True, q
-            thetas = np.linspace(0.0, self.tilt_max, 15)
             yaw = float(np.arctan2(glass[1], glass[0]))
-            for th in thetas:
-                lip_target = np.array([glass[0], glass[1], rim_z + LIP_CLEARANCE + sc.CUP_HEIGHT * max(np.cos(th), 0.0)])
+            for th in self._tilts:
                 for _ in range(4):  # the gripper points along its own ray: fixed point
+                    r0 = rotmat(quat_from_yaw_tilt(yaw, 0.0))
+                    # The stream leaves the lip moving outward: aim the lip a little
+                    # back from the glass axis so it lands in the middle.
+                    lip_xy = glass[:2] + LIP_BACK * (r0 @ np.array([0.0, sign, 0.0]))[:2]
+                    lip_target = np.array(
+                        [*lip_xy, rim_z + LIP_CLEARANCE + sc.CUP_HEIGHT * max(np.cos(th), 0.0)]
+                    )
                     r = rotmat(quat_from_yaw_tilt(yaw, sign * th))
                     pinch_t = lip_target - r @ lip_g
                     yaw = float(np.arctan2(pinch_t[1], pinch_t[0]))
@@ -160,9 +211,9 @@ class PourExpert:
                 best = (cost, qs)
         qs = best[1]
         segs = [self._seg("carry", q, qs[0], -1.0, min_steps=10)]
-        tilt_steps = 50  # 2 s from upright to full tilt
-        per = max(1, tilt_steps // (len(qs) - 1))
-        for a, b in zip(qs[:-1], qs[1:]):
+        for a, b, th in zip(qs[:-1], qs[1:], self._tilts[1:]):
+            # Quick until the liquid reaches the lip, then slow for a thin stream.
+            per = 3 if th <= POUR_START else 6
             segs.append(_Segment(b, -1.0, max(per, self._seg("", a, b, -1.0, 1).steps), "tilt"))
         segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
         segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
@@ -184,16 +235,28 @@ class PourExpert:
         idx = min(plan.index, len(plan.segments) - 1)
         seg = plan.segments[idx]
         q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
+        # Smoothstep timing: zero velocity at both ends keeps accelerations (and the
+        # grip's inertial load) small.
         s = min(1.0, (plan.k + 1) / seg.steps)
-        q_des = q_from + s * (seg.q - q_from)
+        q_des = q_from + (3 * s**2 - 2 * s**3) * (seg.q - q_from)
+        qd_des = (6 * s - 6 * s**2) / (seg.steps * DT) * (seg.q - q_from)
         # Integral action on the joint error removes the steady sag of the servos (and the
         # payload error of computed torque) without knowing which controller runs.
-        plan.integral = np.clip(plan.integral + KI * (q_des - q), -0.2, 0.2)
+        # Conditional integration (anti-windup): only near the reference, so large moves
+        # (where the error is lag, not sag) do not wind it up into an overshoot.
+        e = q_des - q
+        plan.integral = np.clip(plan.integral + KI * np.where(np.abs(e) < 0.03, e, 0.0), -0.1, 0.1)
         action = np.zeros(7)
-        action[:6] = np.clip((q_des + plan.integral - target) / MAX_DELTA, -1.0, 1.0)
+        cmd = q_des + self._feedforward(q_des, qd_des) + plan.integral
+        action[:6] = np.clip((cmd - target) / MAX_DELTA, -1.0, 1.0)
         action[6] = seg.gripper
         plan.k += 1
-        if plan.k >= seg.steps and plan.index < len(plan.segments):
+        arrived = float(np.max(np.abs(seg.q - q))) < SETTLE_TOL
+        if (
+            plan.k >= seg.steps
+            and plan.index < len(plan.segments)
+            and (not seg.settle or arrived or plan.k >= seg.steps + SETTLE_MAX)
+        ):
             plan.index += 1
             plan.k = 0
         return action.astype(np.float32), plan
@@ -248,7 +311,7 @@ def run_episodes(
     if n_particles is not None:
         kwargs["n_particles"] = n_particles
     env = gym.make("ViperXPour-v0", **kwargs)
-    expert = PourExpert()
+    expert = PourExpert(controller)
     rows = []
     it = range(episodes)
     if progress:
@@ -326,7 +389,7 @@ def record_episode(
         "ViperXPour-v0", controller=controller, render_mode="rgb_array",
         render_width=width, render_height=height,
     )
-    expert = PourExpert()
+    expert = PourExpert(controller)
     obs, info = env.reset(seed=seed)
     frames = [env.render()]
     state, start, done = None, True, False

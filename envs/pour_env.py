@@ -49,7 +49,7 @@ RENDER_MODES = ("rgb_array", "depth_array")
 HOME = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0])
 FINGER_OPEN, FINGER_CLOSED = 0.057, 0.021  # left finger joint, m
 PAD_INSET = 0.008  # pad inner face is this far inside the finger joint position, m
-GRASP_HEIGHT = 0.058  # grasp point above the cup bottom, m (the pads' centre)
+GRASP_HEIGHT = 0.05  # grasp point above the cup bottom, m (the pads centre; near the loaded COM)
 LIFT_HEIGHT = 0.12  # cup lift that earns the full lift term, m
 TILT_TARGET = 2.0  # cup tilt (rad from upright) that earns the full tilt term
 MAX_DELTA = 0.04  # joint target change per env step at |action| = 1, rad
@@ -63,8 +63,8 @@ class ViperXPourEnv(gym.Env):
     **Scene.** The vx300s on its table (``assets`` scene, physics step 4 ms), an open cup
     (outer diameter 54 mm, height 85 mm) holding ``n_particles`` frictionless spheres of
     radius 5.5 mm, and a wider glass (diameter 100 mm, height 70 mm). At each reset the cup
-    and glass are placed upright at random: cup at 0.32..0.46 m from the arm's base axis,
-    glass at 0.30..0.48 m, both within +-0.75 rad of the arm's forward direction, at least
+    and glass are placed upright at random: cup at 0.39..0.52 m from the arm's base axis
+    (where a level side grasp is reachable), glass at 0.30..0.50 m, both within +-0.75 rad of the arm's forward direction, at least
     0.17 m apart and with the glass off the gripper's approach path to the cup. The arm
     starts near the ``home`` keyframe (uniform joint noise of +-``reset_noise`` rad).
 
@@ -287,13 +287,14 @@ class ViperXPourEnv(gym.Env):
 
     def _sample_layout(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         for _ in range(1000):
-            rc, ac = rng.uniform(0.32, 0.46), rng.uniform(-0.75, 0.75)
-            rg, ag = rng.uniform(0.30, 0.48), rng.uniform(-0.75, 0.75)
+            rc, ac = rng.uniform(0.39, 0.52), rng.uniform(-0.75, 0.75)
+            rg, ag = rng.uniform(0.30, 0.50), rng.uniform(-0.75, 0.75)
             cup = rc * np.array([np.cos(ac), np.sin(ac)])
             glass = rg * np.array([np.cos(ag), np.sin(ag)])
             if np.linalg.norm(cup - glass) < 0.17:
                 continue
-            # The gripper comes in along the base->cup ray from 0.14 m short of the cup.
+            # The gripper comes in along the base->cup ray from 0.14 m short of the cup
+            # (the expert starts 0.07 m short; the margin covers the wrist behind it).
             u = cup / np.linalg.norm(cup)
             start = cup - 0.14 * u
             s = np.clip((glass - start) @ u, 0.0, 0.14)

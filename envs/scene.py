@@ -68,16 +68,19 @@ class SceneParams:
         torque: use the torque-motor arm (``scene_torque``) instead of the servos.
         timestep: physics step, s.
         iterations: constraint solver iterations (Newton); ``ls_iterations`` line-search.
-        sleep: let MuJoCo put resting islands to sleep (a resting cup of liquid or a
-            filled glass then costs almost nothing; anything touching them wakes them).
+            Fewer than MuJoCo's default 100 let the solver stop before the pad friction
+            has converged, and a held cup then creeps out of the grasp.
+        sleep: let MuJoCo put resting bodies to sleep. Off by default: a sleeping
+            particle stays where it is when its cup is lifted away from under it (it is
+            woken by new contacts, not by losing one), which breaks the pour.
     """
 
     n_particles: int = 24
     torque: bool = False
     timestep: float = 0.004
-    iterations: int = 20
-    ls_iterations: int = 10
-    sleep: bool = True
+    iterations: int = 100
+    ls_iterations: int = 50
+    sleep: bool = False
 
 
 def _add_container(
@@ -90,10 +93,15 @@ def _add_container(
     mass: float,
     rgba: tuple[float, float, float, float],
     friction: float,
+    grippy: bool = False,
 ) -> mujoco.MjsBody:
     """An open cylinder as a free body: ``N_WALL`` boxes on a ring plus a disc bottom."""
     body = world.add_body(name=name)
     body.add_freejoint(name=f"{name}_free")
+    # The cup's outside is gripped: a rubber-like torsional friction (m) so that a side
+    # grasp resists the cup swinging about the finger axis (MuJoCo takes the larger
+    # coefficient of the two geoms in contact).
+    torsion = 0.05 if grippy else 0.005
     mid_r = radius - wall / 2
     # Tangential half-width a bit larger than the polygon's side so neighbours overlap
     # (no gaps for particles to leak through).
@@ -111,7 +119,7 @@ def _add_container(
             quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)],
             rgba=list(rgba),
             density=density,
-            friction=[friction, 0.005, 0.0001],
+            friction=[friction, torsion, 0.0001],
             # Walls skip the table (the bottom disc carries the container): saves
             # box-box tests without losing the arm, pads, particles or the other wall.
             contype=2,
@@ -151,7 +159,7 @@ def build_spec(params: SceneParams = SceneParams()) -> mujoco.MjSpec:
 
     cup = _add_container(
         world, "cup", CUP_RADIUS, CUP_WALL, CUP_HEIGHT, CUP_BOTTOM, CUP_MASS,
-        (0.85, 0.85, 0.9, 1.0), friction=1.0,
+        (0.85, 0.85, 0.9, 1.0), friction=1.5, grippy=True,
     )
     cup.pos = [0.35, -0.15, 0.0]
     glass = _add_container(
