@@ -18,13 +18,17 @@ class CameraRenderer:
         cameras: camera names, e.g. ``("overview", "wrist_cam")``.
         height, width: image size in pixels (must fit the model's offscreen buffer,
             ``<visual><global offheight/offwidth>``, 640×480 by default).
+        shadows, reflections: render shadows / floor reflections (off by default: on the
+            software renderer, llvmpipe, they cost 5-15× the rest of a small frame).
 
     Raises:
         ValueError: an unknown camera (lists the model's cameras) or a bad size.
     """
 
     def __init__(
-        self, model: mujoco.MjModel, cameras: Sequence[str] = ("overview",), *, height: int = 84, width: int = 84
+        self, model: mujoco.MjModel, cameras: Sequence[str] = ("overview",), *, height: int = 84, width: int = 84,
+        shadows: bool = False,
+        reflections: bool = False,
     ) -> None:
         valid = [model.camera(i).name for i in range(model.ncam)]
         unknown = [c for c in cameras if c not in valid]
@@ -40,6 +44,8 @@ class CameraRenderer:
             )
         self.cameras = list(cameras)
         self._renderer = mujoco.Renderer(model, height=height, width=width)
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)
 
     def render(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """Camera name -> fresh (H, W, 3) uint8 image of ``data``'s current state."""

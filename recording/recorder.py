@@ -2,7 +2,7 @@
 
 Typical use in a command that runs episodes::
 
-    with open_recording(args.rerun, "viperx-pour/expert") as rec:   # no-op when None
+    with open_recording(args.rerun, "viperx-pour-expert") as rec:   # no-op when None
         for k in range(episodes):
             obs, info = env.reset(seed=seed + k)
             with rec.episode(env.unwrapped.model, meta={"seed": seed + k}) as ep:
@@ -22,6 +22,7 @@ so an exception or Ctrl-C still leaves a readable file with everything that ran.
 
 from __future__ import annotations
 
+import re
 import sys
 import uuid
 from collections.abc import Mapping, Sequence
@@ -34,7 +35,7 @@ import rerun as rr
 
 from .paths import validate_rrd_path
 from .scene import ScenePoses, SceneLogger
-from .series import JOINT_QUANTITIES, JointSignals, ScalarBuffer
+from .series import JOINT_QUANTITIES, JointSignals, ScalarBuffer, time_columns
 
 __all__ = [
     "Recorder",
@@ -147,6 +148,10 @@ class Episode:
         if self.closed:
             raise RuntimeError(f"episode {self.name!r} is closed; start a new one with recorder.episode()")
         rec = self.recorder.stream
+        # Everything that can refuse the input runs before any buffer is touched, so a
+        # rejected call leaves the episode consistent.
+        joint_snapshot = self.joints.capture(data, tau_cmd)
+        frames = {cam: self._check_image(cam, np.asarray(img)) for cam, img in (images or {}).items()}
         if time is None:
             if self._data_t0 is None:
                 self._data_t0 = float(data.time)
@@ -156,7 +161,7 @@ class Episode:
         if not self._shapes_logged:
             rec.set_time(STEP, sequence=step)
             rec.set_time(SIM_TIME, duration=t)
-            self.scene.log_shapes(rec, data)
+            self._fk_forward(data)
             self._shapes_logged = True
         if self.n_steps:
             self._dt = t - self._last_time
@@ -164,7 +169,7 @@ class Episode:
         self._steps.append(step)
         self._times.append(t)
         self._poses.append(self.scene.capture(data))
-        self._joint_rows.append(self.joints.capture(data, tau_cmd))
+        self._joint_rows.append(joint_snapshot)
         sc = self._scalars
         if reward is not None:
             sc.add(f"{self.name}/reward", step, t, reward)
@@ -177,14 +182,25 @@ class Episode:
         if scalars:
             for key, value in scalars.items():
                 sc.add(f"{self.name}/{key}", step, t, value)
-        if images:
-            for cam, img in images.items():
-                self._add_image(cam, np.asarray(img), step, t)
+        for cam, img in frames.items():
+            steps, times, buf = self._images.setdefault(cam, ([], [], []))
+            steps.append(step)
+            times.append(t)
+            buf.append(img)
         self.n_steps += 1
         if len(self._steps) >= self.recorder.chunk_steps:
             self.flush()
 
-    def _add_image(self, cam: str, img: np.ndarray, step: int, t: float) -> None:
+    def _fk_forward(self, data: mujoco.MjData) -> None:
+        """Log the shapes, with fixed bodies posed by the private kinematics of ``data``."""
+        fk = self.scene._fk
+        fk.qpos[:] = data.qpos
+        fk.mocap_pos[:] = data.mocap_pos
+        fk.mocap_quat[:] = data.mocap_quat
+        mujoco.mj_kinematics(self.model, fk)
+        self.scene.log_shapes(self.recorder.stream, fk)
+
+    def _check_image(self, cam: str, img: np.ndarray) -> np.ndarray:
         shape = self._image_shape.get(cam)
         if shape is None:
             fmt = _image_format(cam, img)
@@ -197,10 +213,7 @@ class Episode:
                 f"camera {cam!r}: image shape/dtype changed within an episode: "
                 f"{img.shape} {img.dtype} after {shape} uint8"
             )
-        steps, times, frames = self._images.setdefault(cam, ([], [], []))
-        steps.append(step)
-        times.append(t)
-        frames.append(img.copy())  # the env may reuse its render buffer
+        return img.copy()  # the env may reuse its render buffer
 
     def _image_entity(self, cam: str) -> str:
         return f"{self.name}/camera/{rr.escape_entity_path_part(cam)}"
@@ -211,12 +224,9 @@ class Episode:
         """Send everything buffered so far to the recording (no-op when nothing is)."""
         rec = self.recorder.stream
         if self._steps:
-            idx = [
-                rr.TimeColumn(STEP, sequence=self._steps),
-                rr.TimeColumn(SIM_TIME, duration=self._times),
-            ]
+            idx = time_columns(self._steps, self._times, STEP, SIM_TIME)
             self.scene.send(rec, idx, self._poses)
-            rows = np.stack(self._joint_rows)  # (T, 4, n)
+            rows = self.joints.rows(self._joint_rows)  # (T, 4, n)
             for qi, qty_entities in enumerate(self._joint_entities):
                 for j, path in enumerate(qty_entities):
                     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=rows[:, qi, j]))
@@ -227,7 +237,7 @@ class Episode:
                 continue
             rec.send_columns(
                 self._image_entity(cam),
-                indexes=[rr.TimeColumn(STEP, sequence=steps), rr.TimeColumn(SIM_TIME, duration=times)],
+                indexes=time_columns(steps, times, STEP, SIM_TIME),
                 columns=rr.Image.columns(buffer=np.stack(frames).reshape(len(frames), -1)),
             )
         self._images = {cam: ([], [], []) for cam in self._images}
@@ -264,7 +274,8 @@ class Recorder:
 
     Args:
         path: the ``.rrd`` file; checked with :func:`validate_rrd_path` first.
-        app_id: rerun application id (e.g. ``"viperx-pour/expert"``).
+        app_id: rerun application id (e.g. ``"viperx-pour-expert"``; characters other
+            than letters, digits, ``-`` and ``_`` become ``-``).
         chunk_steps: steps buffered before they are sent (bounds memory and what a hard
             kill can lose).
         meta: shown as a Markdown document at ``info`` (command line, seeds, ...).
@@ -284,7 +295,9 @@ class Recorder:
             raise ValueError(f"chunk_steps must be >= 1, got {chunk_steps}")
         self.path = validate_rrd_path(path)
         self.chunk_steps = int(chunk_steps)
-        self.stream = rr.RecordingStream(app_id, recording_id=uuid.uuid4())
+        # rerun application ids are entry names: letters, digits, '-' and '_' only.
+        self.app_id = re.sub(r"[^A-Za-z0-9_-]", "-", app_id) or "viperx-pour"
+        self.stream = rr.RecordingStream(self.app_id, recording_id=uuid.uuid4())
         self.stream.save(self.path)
         self._next_step = 0
         self._next_time = 0.0
@@ -379,7 +392,7 @@ class Recorder:
         rec = self.stream
         steps = self._next_step + np.arange(t.size)
         times = self._next_time + (t - t[0])
-        idx = [rr.TimeColumn(STEP, sequence=steps), rr.TimeColumn(SIM_TIME, duration=times)]
+        idx = time_columns(steps, times, STEP, SIM_TIME)
         if meta:
             text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items())
             rec.log(f"{name}/meta", rr.TextDocument(text, media_type="text/markdown"), static=True)
@@ -430,17 +443,17 @@ class Recorder:
                 continue
             tint = None if s_i == 0 else (1.0, 0.5, 0.05, 0.45)
             scene = SceneLogger(model, f"{name}/scene_{rr.escape_entity_path_part(src)}", liquid_prefix="", tint=tint)
-            poses = []
-            for k, q in enumerate(quantities["q"]):
-                data.qpos[:] = base
-                data.qpos[adr] = q
-                mujoco.mj_kinematics(model, data)
-                if k == 0:
-                    rec.set_time(STEP, sequence=int(steps[0]))
-                    rec.set_time(SIM_TIME, duration=float(times[0]))
-                    scene.log_shapes(rec, data)
-                poses.append(scene.capture(data))
-            scene.send(rec, idx, poses)
+            states = []
+            for q in quantities["q"]:
+                qpos = base.copy()
+                qpos[adr] = q
+                states.append(ScenePoses(qpos, data.mocap_pos.copy(), data.mocap_quat.copy()))
+            data.qpos[:] = states[0].qpos
+            mujoco.mj_kinematics(model, data)
+            rec.set_time(STEP, sequence=int(steps[0]))
+            rec.set_time(SIM_TIME, duration=float(times[0]))
+            scene.log_shapes(rec, data)
+            scene.send(rec, idx, states)
 
     # -- bookkeeping ---------------------------------------------------------------
 

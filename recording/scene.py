@@ -50,17 +50,22 @@ def _rgba_u8(model: mujoco.MjModel, geom: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ScenePoses:
-    """One step's worth of poses, copied out of an ``MjData``.
+    """One step's configuration, copied out of an ``MjData``.
+
+    Poses are recomputed from it with ``mj_kinematics`` when the buffer is sent, so the
+    3D scene matches the logged joint positions exactly (after ``mj_step`` the data's own
+    ``xpos`` still describe the state before the last integration) and the caller's
+    ``MjData`` is never touched.
 
     Attributes:
-        body_pos: (n_moving_bodies, 3) world positions, m.
-        body_quat: (n_moving_bodies, 4) world orientations, (x, y, z, w).
-        liquid_pos: (n_particles, 3) particle centres, m.
+        qpos: (nq,) generalised positions.
+        mocap_pos: (nmocap, 3) mocap body positions, m.
+        mocap_quat: (nmocap, 4) mocap body orientations (w, x, y, z).
     """
 
-    body_pos: np.ndarray
-    body_quat: np.ndarray
-    liquid_pos: np.ndarray
+    qpos: np.ndarray
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
 
 
 class SceneLogger:
@@ -116,6 +121,7 @@ class SceneLogger:
             [b for b in self._geoms_by_body if b not in set(self.moving_bodies.tolist())],
             dtype=int,
         )
+        self._fk = mujoco.MjData(model)  # private: forward kinematics of buffered states
 
     @property
     def n_particles(self) -> int:
@@ -219,34 +225,51 @@ class SceneLogger:
     # -- per-step part -------------------------------------------------------------
 
     def capture(self, data: mujoco.MjData) -> ScenePoses:
-        """Copy this step's poses out of ``data`` (cheap: three fancy-index copies)."""
-        return ScenePoses(
-            body_pos=data.xpos[self.moving_bodies],
-            body_quat=data.xquat[self.moving_bodies][:, [1, 2, 3, 0]],
-            liquid_pos=data.geom_xpos[self.liquid_geoms],
-        )
+        """Copy this step's configuration out of ``data`` (whole-array copies, ~1 µs)."""
+        return ScenePoses(data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy())
+
+    def poses(self, states: list[ScenePoses]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of buffered states.
+
+        Returns:
+            body positions (T, n_moving, 3), body quaternions (T, n_moving, 4) as
+            (x, y, z, w), particle centres (T, n_particles, 3).
+        """
+        m, d = self.model, self._fk
+        T = len(states)
+        pos = np.empty((T, self.moving_bodies.size, 3))
+        quat = np.empty((T, self.moving_bodies.size, 4))
+        pts = np.empty((T, self.n_particles, 3))
+        for k, s in enumerate(states):
+            d.qpos[:] = s.qpos
+            d.mocap_pos[:] = s.mocap_pos
+            d.mocap_quat[:] = s.mocap_quat
+            mujoco.mj_kinematics(m, d)
+            pos[k] = d.xpos[self.moving_bodies]
+            quat[k] = d.xquat[self.moving_bodies][:, [1, 2, 3, 0]]
+            pts[k] = d.geom_xpos[self.liquid_geoms]
+        return pos, quat, pts
 
     def send(
-        self, rec: rr.RecordingStream, indexes: list[rr.TimeColumn], poses: list[ScenePoses]
+        self, rec: rr.RecordingStream, indexes: list[rr.TimeColumn], states: list[ScenePoses]
     ) -> None:
-        """Send buffered poses (one per index row) as columns: one call per entity."""
-        if not poses:
+        """Send buffered states (one per index row) as columns: one call per entity."""
+        if not states:
             return
-        if self.moving_bodies.size:
-            pos = np.stack([p.body_pos for p in poses])  # (T, nb, 3)
-            quat = np.stack([p.body_quat for p in poses])  # (T, nb, 4)
-            for i, b in enumerate(self.moving_bodies):
-                rec.send_columns(
-                    self._body_entity[int(b)],
-                    indexes=indexes,
-                    columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
-                )
+        pos, quat, pts = self.poses(states)
+        for i, b in enumerate(self.moving_bodies):
+            rec.send_columns(
+                self._body_entity[int(b)],
+                indexes=indexes,
+                columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
+            )
         if self.n_particles:
-            pts = np.concatenate([p.liquid_pos for p in poses])
             rec.send_columns(
                 f"{self.root}/liquid",
                 indexes=indexes,
-                columns=rr.Points3D.columns(positions=pts).partition([self.n_particles] * len(poses)),
+                columns=rr.Points3D.columns(positions=pts.reshape(-1, 3)).partition(
+                    [self.n_particles] * len(states)
+                ),
             )
 
     def clear(self, rec: rr.RecordingStream) -> None:

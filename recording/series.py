@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-__all__ = ["JointSignals", "ScalarBuffer", "JOINT_QUANTITIES"]
+__all__ = ["JointSignals", "ScalarBuffer", "JOINT_QUANTITIES", "time_columns"]
 
 #: Per-joint quantities, their entity names and units.
 JOINT_QUANTITIES: dict[str, str] = {
@@ -100,35 +100,54 @@ class JointSignals:
         return len(self.names)
 
     def commanded(self, data: mujoco.MjData) -> np.ndarray:
-        """(n,) commanded joint torque/force (see the class docstring)."""
-        tau = np.zeros(self.n)
-        if self._aff.size:
-            a = self._aff
-            ctrl = np.clip(data.ctrl[a], self._lo, self._hi)
-            force = (
-                self._gain * ctrl
-                + self._bias[:, 0]
-                + self._bias[:, 1] * data.actuator_length[a]
-                + self._bias[:, 2] * data.actuator_velocity[a]
-            )
-            np.add.at(tau, self._aff_col, self._gear * force)
-        if self._fb.size:
-            np.add.at(tau, self._fb_col, self._fb_gear * data.actuator_force[self._fb])
-        return tau
+        """(n,) commanded joint torque/force now (see the class docstring)."""
+        snap = self.capture(data)
+        return self.rows([snap])[0, 2]
 
-    def capture(self, data: mujoco.MjData, tau_cmd: np.ndarray | None = None) -> np.ndarray:
-        """(4, n): rows q, qd, tau_cmd, tau_applied (order of :data:`JOINT_QUANTITIES`)."""
-        if tau_cmd is None:
-            tau_cmd = self.commanded(data)
-        else:
-            tau_cmd = np.asarray(tau_cmd, dtype=float)
+    def capture(self, data: mujoco.MjData, tau_cmd: np.ndarray | None = None) -> tuple:
+        """Copy the raw signals of this step (whole-array copies; converted in :meth:`rows`)."""
+        if tau_cmd is not None:
+            tau_cmd = np.array(tau_cmd, dtype=float)
             if tau_cmd.shape != (self.n,):
                 raise ValueError(
                     f"tau_cmd must have shape ({self.n},) for joints {self.names}, got {tau_cmd.shape}"
                 )
-        return np.stack(
-            (data.qpos[self.qpos_adr], data.qvel[self.dof_adr], tau_cmd, data.qfrc_actuator[self.dof_adr])
+        return (
+            data.qpos.copy(),
+            data.qvel.copy(),
+            data.qfrc_actuator.copy(),
+            data.ctrl.copy(),
+            data.actuator_length.copy(),
+            data.actuator_velocity.copy(),
+            data.actuator_force.copy(),
+            tau_cmd,
         )
+
+    def rows(self, snaps: Sequence[tuple]) -> np.ndarray:
+        """(T, 4, n) from T captures: q, qd, tau_cmd, tau_applied (:data:`JOINT_QUANTITIES` order)."""
+        T = len(snaps)
+        out = np.empty((T, 4, self.n))
+        out[:, 0] = np.stack([s[0] for s in snaps])[:, self.qpos_adr]
+        out[:, 1] = np.stack([s[1] for s in snaps])[:, self.dof_adr]
+        out[:, 3] = np.stack([s[2] for s in snaps])[:, self.dof_adr]
+        tau = np.zeros((T, self.n))
+        if self._aff.size:
+            a = self._aff
+            ctrl = np.clip(np.stack([s[3] for s in snaps])[:, a], self._lo, self._hi)
+            length = np.stack([s[4] for s in snaps])[:, a]
+            vel = np.stack([s[5] for s in snaps])[:, a]
+            force = self._gain * ctrl + self._bias[:, 0] + self._bias[:, 1] * length + self._bias[:, 2] * vel
+            for k, col in enumerate(self._aff_col):
+                tau[:, col] += self._gear[k] * force[:, k]
+        if self._fb.size:
+            fb = np.stack([s[6] for s in snaps])[:, self._fb]
+            for k, col in enumerate(self._fb_col):
+                tau[:, col] += self._fb_gear[k] * fb[:, k]
+        given = [i for i, s in enumerate(snaps) if s[7] is not None]
+        if given:
+            tau[given] = np.stack([snaps[i][7] for i in given])
+        out[:, 2] = tau
+        return out
 
 
 class ScalarBuffer:
@@ -152,10 +171,19 @@ class ScalarBuffer:
                 continue
             rec.send_columns(
                 entity,
-                indexes=[
-                    rr.TimeColumn(step_timeline, sequence=steps),
-                    rr.TimeColumn(time_timeline, duration=times),
-                ],
+                indexes=time_columns(steps, times, step_timeline, time_timeline),
                 columns=rr.Scalars.columns(scalars=np.asarray(values)),
             )
         self._rows.clear()
+
+
+def time_columns(
+    steps: Sequence[int], times: Sequence[float], step_timeline: str, time_timeline: str
+) -> list[rr.TimeColumn]:
+    """The two index columns; times in seconds rounded to whole nanoseconds (rerun's own
+    float conversion truncates, turning 0.02 s into 19 999 999 ns)."""
+    ns = np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+    return [
+        rr.TimeColumn(step_timeline, sequence=np.asarray(steps, dtype=np.int64)),
+        rr.TimeColumn(time_timeline, duration=ns),
+    ]
