@@ -16,6 +16,13 @@ finger target, and advance the physics by ``n_substeps`` MuJoCo steps.
   frequency ``w`` rad/s in the ideal case). The EOM has the fingers fixed and knows
   nothing of the cup or of joint friction: the PD terms absorb them. The fingers use the
   torque model's ``gripper`` motor as a PD servo with the servo model's gain.
+
+  The EOM has no joint friction, and for the wrist joints (tiny link inertia, so small
+  ``D Kp``) the joints' viscous damping alone would make them lag by ~0.15 rad at
+  0.7 rad/s. With ``friction_ff=True`` (the default) the controller therefore adds the
+  model's joint friction as a feed-forward on the *reference* velocity:
+  ``tau_f = b qd* + f_c tanh(qd* / 0.05 rad/s)`` (``b`` = ``dof_damping``, ``f_c`` =
+  ``dof_frictionloss`` of the MJCF, the project's ground truth).
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ GRIPPER_KP = 300.0  # N/m, the servo model's gripper gain (the finger joint damp
 # Natural frequency of the computed-torque error dynamics per arm joint, rad/s. The wrist
 # joints have tiny link inertia and the same dry friction as bigger joints, so they get a
 # faster loop (the torque stays far inside the limits; stable for w * dt << 1).
-CTC_OMEGA = np.array([25.0, 25.0, 25.0, 40.0, 60.0, 60.0])
+CTC_OMEGA = np.array([40.0, 40.0, 40.0, 50.0, 80.0, 80.0])
 
 
 class ServoController:
@@ -37,7 +44,9 @@ class ServoController:
 
     name = "servo"
 
-    def __init__(self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray) -> None:
+    def __init__(
+        self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray, **_: object
+    ) -> None:
         self.model = model
 
     def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
@@ -67,7 +76,13 @@ class ComputedTorqueController:
 
     name = "ctc"
 
-    def __init__(self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        arm_dofs: np.ndarray,
+        arm_qpos: np.ndarray,
+        friction_ff: bool = True,
+    ) -> None:
         try:
             from dynamics import derive_eom
         except ImportError as exc:  # dynamics is part of this project; say what is missing
@@ -88,6 +103,9 @@ class ComputedTorqueController:
         self.finger_dof = model.joint("left_finger").dofadr[0]
         self.kp = CTC_OMEGA**2
         self.kd = 2.0 * CTC_OMEGA
+        self.friction_ff = bool(friction_ff)
+        self.damping = model.dof_damping[self.dofs].copy()
+        self.frictionloss = model.dof_frictionloss[self.dofs].copy()
         self.lo = model.actuator_ctrlrange[:, 0].copy()
         self.hi = model.actuator_ctrlrange[:, 1].copy()
         self.reset_stats()
@@ -107,7 +125,10 @@ class ComputedTorqueController:
         """Arm torques (6,) N·m for state (q, qd) and reference (q_ref, qd_ref), qdd_ref = 0."""
         e = q_ref - q
         ed = qd_ref - qd
-        return self.eom.D(q) @ (self.kp * e + self.kd * ed) + self.eom.bias(q, qd)
+        tau = self.eom.D(q) @ (self.kp * e + self.kd * ed) + self.eom.bias(q, qd)
+        if self.friction_ff:
+            tau += self.damping * qd_ref + self.frictionloss * np.tanh(qd_ref / 0.05)
+        return tau
 
     def step(
         self,

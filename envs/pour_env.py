@@ -120,6 +120,8 @@ class ViperXPourEnv(gym.Env):
     * ``start_grasped_prob`` (0.0): probability that an episode starts with the cup
       already lifted in the closed gripper above its drawn position (a curriculum start
       for learning); ``info["start_grasped"]`` says which start was used.
+    * ``ctc_friction_ff`` (True): with ``controller="ctc"``, add the model's joint friction
+      as a feed-forward on the reference velocity (see :mod:`envs.controllers`).
 
     **Version history.** v0: first version.
     """
@@ -128,7 +130,7 @@ class ViperXPourEnv(gym.Env):
 
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "image_size", "camera",
-        "render_width", "render_height", "reset_noise", "start_grasped_prob",
+        "render_width", "render_height", "reset_noise", "start_grasped_prob", "ctc_friction_ff",
     )
 
     def __init__(
@@ -143,6 +145,7 @@ class ViperXPourEnv(gym.Env):
         render_height: int = 480,
         reset_noise: float = 0.02,
         start_grasped_prob: float = 0.0,
+        ctc_friction_ff: bool = True,
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -217,7 +220,9 @@ class ViperXPourEnv(gym.Env):
             mujoco.mjtWarning.mjWARN_BADQPOS,
             mujoco.mjtWarning.mjWARN_BADQVEL,
         )
-        self.controller = CONTROLLERS[controller](m, self.arm_dofs, self.arm_qpos)
+        self.controller = CONTROLLERS[controller](
+            m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
+        )
         self._ik: ArmIK | None = None
         self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
