@@ -1,0 +1,127 @@
+"""Training pipeline smoke tests on the real env: each algorithm trains a few hundred steps,
+checkpoints, resumes with its replay buffer, survives Ctrl-C, and its saved policy acts."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+
+from training.checkpoint import latest_checkpoint
+from training.policy_io import load_policy
+from training.train import build_parser, run_training
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[1]
+
+# Small everything: few steps, tiny networks, quick eval; the pipeline is what is under test.
+SMOKE = ["--set", "demos.expert_episodes=0", "--set", "eval.freq=100", "--set", "eval.episodes=1",
+         "--set", "env_kwargs.max_episode_steps=40",
+         "--set", "checkpoint.freq=100", "--set", "policy_kwargs.net_arch=[32, 32]", "--no-progress"]
+PER_ALGO = {
+    "sac": ["--set", "hyperparameters.learning_starts=50", "--set", "hyperparameters.batch_size=32"],
+    "td3": ["--set", "hyperparameters.learning_starts=50", "--set", "hyperparameters.batch_size=32"],
+    "ppo": ["--set", "hyperparameters.n_steps=64", "--set", "hyperparameters.batch_size=32",
+            "--set", "hyperparameters.n_epochs=1", "--set", 'policy_kwargs.net_arch={"pi": [32], "vf": [32]}'],
+}
+
+
+def _ns(tmp: Path, algo: str, steps: int, n_envs: int = 1, extra: list[str] | None = None, resume=False):
+    argv = ["--algo", algo, "--obs", "state", "--controller", "servo", "--steps", str(steps),
+            "--n-envs", str(n_envs), "--seed", "3", "--out", str(tmp)] + SMOKE + PER_ALGO[algo] + (extra or [])
+    if resume:
+        argv = ["--out", str(tmp), "--resume", "--steps", str(steps), "--no-progress"]
+    return build_parser().parse_args(argv)
+
+
+class _StopAt(BaseCallback):
+    """Simulates Ctrl-C: raises KeyboardInterrupt once ``n`` RL steps are done."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self.n = n
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.n:
+            raise KeyboardInterrupt
+        return True
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_smoke_train_interrupt_resume_and_act(tmp_path, algo):
+    run = tmp_path / algo
+    n_envs = 2 if algo == "sac" else 1  # SAC exercises SubprocVecEnv, the others DummyVecEnv
+    stop_at = 128 if algo == "ppo" else 110
+    out = run_training(_ns(run, algo, 200, n_envs), extra_callbacks=[_StopAt(stop_at)])
+    assert out["status"] == "interrupted"
+    ck = latest_checkpoint(run)
+    assert ck is not None and ck.num_timesteps >= stop_at  # saved at the interrupt, not an older one
+    assert ck.model.is_file() and ck.vecnormalize.is_file()
+    assert ck.replay_buffer.is_file() == (algo != "ppo")
+    if algo != "ppo":
+        from stable_baselines3.common.save_util import load_from_pkl
+
+        buf = load_from_pkl(ck.replay_buffer)
+        assert buf.size() * buf.n_envs >= stop_at - 50  # the transitions collected so far travel with it
+
+    out = run_training(_ns(run, algo, 200 if algo != "ppo" else 256, resume=True))
+    assert out["status"] == "done" and out["rl_timesteps"] >= 200
+    rows = (run / "evaluations.csv").read_text().splitlines()
+    assert rows[0].startswith("phase,env_steps_total") and len(rows) >= 3
+    assert list((run / "sb3_logs").glob("session_*/progress.csv"))  # CSV logs of both sessions
+    assert (run / "curve.png").stat().st_size > 1000
+
+    policy = load_policy(run / "final" / "model.zip")
+    assert policy.meta["algo"] == algo and policy.vecnorm is not None
+    env = gym.make("envs:ViperXPour-v0", obs_mode="state", controller="servo")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        action, _ = policy.predict(obs)
+        assert action.shape == (7,) and np.all(np.abs(action) <= 1.0)
+        obs, *_ = env.step(action)
+    env.close()
+
+
+def test_resume_refuses_changed_settings(tmp_path):
+    run = tmp_path / "r"
+    run_training(_ns(run, "td3", 100))
+    with pytest.raises(ValueError, match="only --steps may change"):
+        run_training(build_parser().parse_args(["--out", str(run), "--resume", "--algo", "sac"]))
+    with pytest.raises(FileExistsError, match="--resume"):
+        run_training(_ns(run, "td3", 100))
+
+
+def test_ctrl_c_in_a_real_process_saves_a_checkpoint(tmp_path):
+    """SIGINT to the trainer (its SubprocVecEnv workers ignore it) -> checkpoint, exit code 130."""
+    run = tmp_path / "sig"
+    cmd = [sys.executable, "-m", "training.train", "--algo", "sac", "--steps", "100000", "--n-envs", "2",
+           "--out", str(run)] + SMOKE + PER_ALGO["sac"]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        pointer = run / "checkpoints" / "latest.json"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if pointer.is_file() and json.loads(pointer.read_text())["num_timesteps"] >= 100:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stdout.read()
+        before = json.loads(pointer.read_text())["num_timesteps"]
+        proc.send_signal(signal.SIGINT)
+        text, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, text
+    assert "interrupted: saved checkpoint" in text
+    assert latest_checkpoint(run).num_timesteps >= before

@@ -1,0 +1,86 @@
+"""Per-algorithm hyperparameter files (``training/configs/<algo>.json``) and their validation."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+from typing import Any
+
+from training import ALGOS
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+# Top-level keys every config must have; anything else is a typo and is refused.
+REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "reward_scale",
+                 "env_kwargs", "demos", "eval", "checkpoint")
+OPTIONAL_KEYS = ("about", "action_noise_std")
+DEMO_KEYS = ("expert_episodes", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
+             "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")
+
+
+def check_algo(algo: str) -> str:
+    """Return ``algo`` lower-cased, or raise ``ValueError`` listing the known algorithms."""
+    name = str(algo).lower()
+    if name not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    return name
+
+
+def config_path(algo: str) -> Path:
+    """Path of the shipped config file for ``algo``."""
+    return CONFIG_DIR / f"{check_algo(algo)}.json"
+
+
+def load_config(algo: str, path: str | Path | None = None,
+                overrides: list[str] | None = None) -> dict[str, Any]:
+    """Load and validate a config.
+
+    ``path`` defaults to the shipped file for ``algo``. ``overrides`` are ``"dotted.key=value"``
+    strings where value is parsed as JSON when possible (``demos.expert_episodes=0``,
+    ``hyperparameters.ent_coef="auto"``); an override of a key that does not exist is refused
+    so that a typo cannot silently do nothing.
+    """
+    algo = check_algo(algo)
+    p = Path(path) if path is not None else config_path(algo)
+    if not p.is_file():
+        raise FileNotFoundError(f"config file not found: {p}")
+    try:
+        cfg = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"config file {p} is not valid JSON: {exc}") from None
+    missing = [k for k in REQUIRED_KEYS if k not in cfg]
+    unknown = [k for k in cfg if k not in REQUIRED_KEYS + OPTIONAL_KEYS]
+    if missing or unknown:
+        raise ValueError(f"config {p}: missing keys {missing}, unknown keys {unknown}; "
+                         f"valid keys are {list(REQUIRED_KEYS + OPTIONAL_KEYS)}")
+    bad_demo = [k for k in cfg["demos"] if k not in DEMO_KEYS]
+    if bad_demo:
+        raise ValueError(f"config {p}: unknown demos keys {bad_demo}; valid: {list(DEMO_KEYS)}")
+    for item in overrides or []:
+        apply_override(cfg, item)
+    cfg["algo"] = algo
+    return cfg
+
+
+def apply_override(cfg: dict[str, Any], item: str) -> None:
+    """Apply one ``"a.b.c=value"`` override in place (value parsed as JSON, else kept as a string)."""
+    if "=" not in item:
+        raise ValueError(f"override {item!r} must look like key.subkey=value")
+    key, raw = item.split("=", 1)
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    parts = key.strip().split(".")
+    node = cfg
+    for part in parts[:-1]:
+        if not isinstance(node.get(part), dict):
+            raise ValueError(f"override {item!r}: {part!r} is not a section of the config")
+        node = node[part]
+    # New keys are allowed only inside free-form sections (hyperparameters, env_kwargs, policy_kwargs).
+    free_form = parts[0] in ("hyperparameters", "env_kwargs", "policy_kwargs")
+    if parts[-1] not in node and not free_form:
+        raise ValueError(f"override {item!r}: no key {parts[-1]!r} in that section; "
+                         f"valid: {sorted(node)}")
+    node[parts[-1]] = copy.deepcopy(value)

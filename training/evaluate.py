@@ -1,0 +1,153 @@
+"""Evaluate a saved policy next to the random policy and the model-based expert.
+
+    python -m training.evaluate --policy training/policies/sac_state_servo.zip --episodes 50 --seed 1000
+
+prints success rate, poured fraction and spilled fraction (mean ± std over episodes with seeds
+``seed, seed+1, ...``) for the trained policy, a uniform random policy and the scripted expert;
+``--json PATH`` writes the same numbers (and per-episode rows), ``--video PATH.mp4`` writes the
+trained policy's first episode from the overview camera.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from training import POUR_ENV_ID
+from training.policy_io import atomic_write_json, check_policy_matches_env, load_policy
+from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
+from training.vec import env_kwargs_for, is_pour_env, make_env
+
+WHO = ("trained", "random", "expert")
+
+
+def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False):
+    env_id = meta.get("env_id", POUR_ENV_ID)
+    kwargs = dict(meta.get("env_kwargs", {}))
+    if is_pour_env(env_id):
+        if obs is not None:
+            kwargs["obs_mode"] = obs
+        if controller is not None:
+            kwargs["controller"] = controller
+    env = make_env(env_id, kwargs, monitor=False, render_mode="rgb_array" if render else None)
+    return env, env_id, kwargs
+
+
+def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000, obs: str | None = None,
+                         controller: str | None = None, on_step: StepHook | None = None,
+                         progress: bool = False) -> dict[str, Any]:
+    """Evaluate the policy at ``path`` for ``episodes`` episodes (seeds ``seed..``) in the env it was
+    trained for (``obs``/``controller`` override the env kwargs; a mismatched observation mode is
+    refused). Returns the summary dict of :func:`training.rollout.summarize`."""
+    policy = load_policy(path)
+    env, _, kwargs = _env_for(policy.meta, obs, controller)
+    try:
+        check_policy_matches_env(policy, kwargs, env.observation_space)
+        return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress,
+                                 desc="trained", on_step=on_step)
+    finally:
+        env.close()
+
+
+def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str | None = None,
+                      controller: str | None = None, progress: bool = False) -> dict[str, Any]:
+    """The random policy or the scripted expert on the same env and seeds."""
+    env, env_id, kwargs = _env_for(meta, obs, controller)
+    try:
+        if who == "random":
+            policy = RandomPolicy(env.action_space)
+        elif who == "expert":
+            if not is_pour_env(env_id):
+                raise ValueError(f"env {env_id!r} has no expert")
+            from training.train import expert_factory_for
+
+            policy = expert_factory_for(kwargs)()
+        else:
+            raise ValueError(f"unknown baseline {who!r}; choose random or expert")
+        return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress, desc=who)
+    finally:
+        env.close()
+
+
+def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str | None = None,
+                controller: str | None = None, fps: int = 25) -> Path:
+    """Render the trained policy's episode with ``seed`` to an MP4 (or GIF by extension)."""
+    import imageio.v2 as imageio
+
+    policy = load_policy(policy_path)
+    env, _, kwargs = _env_for(policy.meta, obs, controller, render=True)
+    frames: list[np.ndarray] = []
+
+    def grab(env_, *_):
+        frames.append(np.asarray(env_.render()))
+
+    try:
+        check_policy_matches_env(policy, kwargs, env.observation_space)
+        run_episode(env, policy, seed, on_step=grab)
+    finally:
+        env.close()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, fps=fps) if path.suffix != ".mp4" else imageio.mimsave(path, frames, fps=fps,
+                                                                                        macro_block_size=1)
+    return path
+
+
+def _fmt(stat: dict[str, float]) -> str:
+    return "n/a" if math.isnan(stat["mean"]) else f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+
+def format_table(results: dict[str, dict]) -> str:
+    lines = [f"{'policy':<10} {'success':>16} {'poured fraction':>18} {'spilled fraction':>18} {'return':>18}"]
+    for who, r in results.items():
+        lines.append(f"{who:<10} {_fmt(r['success_rate']):>16} {_fmt(r['fraction_in_glass']):>18} "
+                     f"{_fmt(r['fraction_spilled']):>18} {_fmt(r['episode_return']):>18}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True, help="policy zip (or the name of a shipped one)")
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=1000, help="first evaluation seed (unseen in training)")
+    ap.add_argument("--obs", default=None, help="observation mode (default: the policy's)")
+    ap.add_argument("--controller", default=None, help="servo or ctc (default: the policy's)")
+    ap.add_argument("--compare", default="random,expert",
+                    help="comma list of baselines to run on the same seeds (random, expert; '' for none)")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--video", type=Path, default=None, help="write the first episode as MP4/GIF")
+    a = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    if a.episodes < 1:
+        print(f"error: --episodes must be >= 1, got {a.episodes}", file=sys.stderr)
+        return 2
+    try:
+        results = {"trained": evaluate_policy_file(a.policy, a.episodes, a.seed, a.obs, a.controller,
+                                                   progress=True)}
+        meta = load_policy(a.policy).meta
+        for who in [w.strip() for w in a.compare.split(",") if w.strip()]:
+            results[who] = evaluate_baseline(who, meta, a.episodes, a.seed, a.obs, a.controller, progress=True)
+        if a.video is not None:
+            print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
+    print(format_table(results))
+    if a.json is not None:
+        atomic_write_json(a.json, {"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
+                                   "results": results})
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,74 @@
+"""Training curve: success rate (and poured fraction) vs environment steps, from ``evaluations.csv``."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def read_evaluations(path: Path) -> list[dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no evaluations file: {path}")
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[str, float] | None = None) -> Path:
+    """Plot success rate and poured fraction vs total env steps (expert demos and DAgger rollouts
+    included on the x axis); ``reference`` maps labels (e.g. "expert") to success rates drawn as lines."""
+    rows = read_evaluations(csv_path)
+    if not rows:
+        raise ValueError(f"{csv_path} has no evaluation rows")
+    x = [int(r["env_steps_total"]) for r in rows]
+    succ = [float(r["success_rate"]) for r in rows]
+    poured = [float(r["fraction_in_glass"]) for r in rows]
+    phases = [r["phase"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    ax.plot(x, succ, "-o", color="C0", label="success rate", ms=4)
+    ax.plot(x, poured, "--s", color="C1", label="poured fraction (mean)", ms=3)
+    for xi, yi, ph in zip(x, succ, phases):
+        if ph != "rl":
+            ax.annotate(ph, (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7, ha="center")
+    for i, (label, value) in enumerate((reference or {}).items()):
+        ax.axhline(value, color=f"C{i + 2}", lw=0.8, ls=":", label=f"{label} ({value:.2f})")
+    ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
+    ax.set_ylabel("rate / fraction")
+    ax.set_ylim(-0.03, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png_path)
+    plt.close(fig)
+    return png_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("run", type=Path, help="training run folder (holds evaluations.csv)")
+    ap.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/curve.png)")
+    ap.add_argument("--title", default="")
+    ap.add_argument("--ref", action="append", default=[], metavar="LABEL=RATE",
+                    help="horizontal reference line, e.g. expert=0.96")
+    a = ap.parse_args(argv)
+    ref = {}
+    for item in a.ref:
+        label, _, val = item.partition("=")
+        ref[label] = float(val)
+    out = plot_curve(a.run / "evaluations.csv", a.out or a.run / "curve.png", a.title, ref)
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,168 @@
+"""A saved policy as one object: SB3 zip + optional ``VecNormalize`` statistics + metadata.
+
+On disk a policy is ``NAME.zip`` with optional siblings ``NAME.vecnormalize.pkl`` (observation
+normalisation) and ``NAME.json`` (algorithm, env id and kwargs, command, evaluation stats). Files sit
+side by side so the whole policy is package data under ``training/policies/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecNormalize
+
+from training.config import check_algo
+from training.vec import obs_space_signature
+
+ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "ppo": PPO, "td3": TD3}
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+
+
+def sibling(path: Path, suffix: str) -> Path:
+    """``runs/x/model.zip`` -> ``runs/x/model<suffix>``."""
+    return path.with_name(path.stem + suffix)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temp file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def save_model_atomic(model: BaseAlgorithm, path: Path) -> None:
+    """``model.save`` to a temp name (suffix ``.tmp`` so SB3 adds no ``.zip``), then ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    model.save(tmp)
+    os.replace(tmp, path)
+
+
+def save_vecnormalize_atomic(vecnorm: VecNormalize, path: Path) -> None:
+    # VecNormalize pickles without its venv (see its __getstate__).
+    atomic_write_bytes(path, pickle.dumps(vecnorm))
+
+
+def save_policy(model: BaseAlgorithm, path: Path, vecnorm: VecNormalize | None, meta: dict) -> None:
+    """Write ``path`` (zip), its normalisation stats and its metadata json, each atomically."""
+    path = Path(path)
+    save_model_atomic(model, path)
+    vn = sibling(path, ".vecnormalize.pkl")
+    if vecnorm is not None:
+        save_vecnormalize_atomic(vecnorm, vn)
+    elif vn.exists():
+        vn.unlink()
+    atomic_write_json(sibling(path, ".json"), meta)
+
+
+class LoadedPolicy:
+    """An SB3 model plus its fixed observation normalisation, acting on raw env observations.
+
+    ``predict`` has SB3's signature so evaluation treats it like the expert or any SB3 model.
+    """
+
+    def __init__(self, model: BaseAlgorithm, vecnorm: VecNormalize | None, meta: dict):
+        self.model = model
+        self.vecnorm = vecnorm
+        self.meta = meta
+        self.observation_space = model.observation_space
+        self.action_space = model.action_space
+
+    def normalize(self, obs):
+        return self.vecnorm.normalize_obs(obs) if self.vecnorm is not None else obs
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def resolve_policy_path(path: str | Path) -> Path:
+    """Accept ``NAME.zip``, ``NAME`` or a bare name of a shipped policy; raise a clear error if absent."""
+    p = Path(path)
+    candidates = [p, p.with_name(p.name + ".zip"), POLICY_DIR / p.name, POLICY_DIR / (p.name + ".zip")]
+    for c in candidates:
+        if c.is_file():
+            return c
+    shipped = sorted(x.name for x in POLICY_DIR.glob("*.zip"))
+    raise FileNotFoundError(f"policy file not found: {path} (shipped policies in {POLICY_DIR}: "
+                            f"{shipped or 'none'})")
+
+
+def read_meta(path: Path) -> dict:
+    mp = sibling(path, ".json")
+    if not mp.is_file():
+        return {}
+    try:
+        return json.loads(mp.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"policy metadata {mp} is not valid JSON: {exc}") from None
+
+
+def load_policy(path: str | Path, algo: str | None = None, device: str = "cpu") -> LoadedPolicy:
+    """Load a saved policy; ``algo`` defaults to the metadata's, else it is tried for each algorithm."""
+    p = resolve_policy_path(path)
+    meta = read_meta(p)
+    algo = algo or meta.get("algo")
+    names = [check_algo(algo)] if algo else list(ALGO_CLASSES)
+    model, errors = None, []
+    for name in names:
+        try:
+            model = ALGO_CLASSES[name].load(p, device=device)
+            meta.setdefault("algo", name)
+            break
+        except Exception as exc:  # noqa: BLE001 - report every attempt below
+            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    if model is None:
+        raise ValueError(f"could not load policy {p} as {'/'.join(names)}: " + "; ".join(errors))
+    vecnorm = None
+    vn = sibling(p, ".vecnormalize.pkl")
+    if vn.is_file():
+        with vn.open("rb") as f:
+            vecnorm = pickle.load(f)
+        if not isinstance(vecnorm, VecNormalize):
+            raise ValueError(f"{vn} does not hold VecNormalize statistics")
+        vecnorm.training = False
+    return LoadedPolicy(model, vecnorm, meta)
+
+
+def check_policy_matches_env(policy: LoadedPolicy, env_kwargs: dict, observation_space) -> None:
+    """Refuse to run a policy on an env whose observation mode/space it was not trained for."""
+    trained_mode = policy.meta.get("env_kwargs", {}).get("obs_mode")
+    mode = env_kwargs.get("obs_mode")
+    if trained_mode is not None and mode is not None and trained_mode != mode:
+        raise ValueError(f"observation mode mismatch: the policy was trained with obs_mode={trained_mode!r}"
+                         f" but the env uses obs_mode={mode!r}")
+    want, got = obs_space_signature(policy.observation_space), obs_space_signature(observation_space)
+    if want != got:
+        raise ValueError(f"observation space mismatch: the policy expects {want} but the env gives {got}")

@@ -1,0 +1,119 @@
+"""The per-step episode loop, shared by evaluation, in-training evaluation and video writing.
+
+Any object with stable-baselines3's ``predict(obs, state=None, episode_start=None,
+deterministic=True) -> (action, state)`` can drive it: a trained policy, the env's scripted expert
+or :class:`RandomPolicy`. Hooks (``on_step``) see every step, e.g. to grab video frames or to log
+a recording, so the loop itself stays in one place.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Iterable, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+
+class Policy(Protocol):
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True) -> tuple[Any, Any]: ...
+
+
+class RandomPolicy:
+    """Uniform random actions from the env's action space (re-seeded per episode by ``reseed``)."""
+
+    def __init__(self, action_space: gym.Space):
+        self.action_space = action_space
+
+    def reseed(self, seed: int) -> None:
+        self.action_space.seed(seed)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.action_space.sample(), state
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    steps: int
+    episode_return: float
+    is_success: bool
+    fraction_in_glass: float
+    fraction_spilled: float
+    terminated: bool
+    truncated: bool
+    unstable: bool
+
+
+# on_step(env, obs, action, reward, info, t): called after reset (action None, t=0) and after each step.
+StepHook = Callable[[gym.Env, Any, Any, float, dict, int], None]
+
+
+def _info_float(info: dict, key: str) -> float:
+    v = info.get(key)
+    return float(v) if v is not None else math.nan
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = True,
+                on_step: StepHook | None = None, max_steps: int | None = None) -> EpisodeResult:
+    """Run one episode from ``env.reset(seed=seed)`` until termination/truncation (or ``max_steps``)."""
+    if hasattr(policy, "reseed"):
+        policy.reseed(seed)
+    obs, info = env.reset(seed=seed)
+    if on_step is not None:
+        on_step(env, obs, None, 0.0, info, 0)
+    state, episode_start = None, np.ones((1,), dtype=bool)
+    ret, t, terminated, truncated = 0.0, 0, False, False
+    while not (terminated or truncated):
+        action, state = policy.predict(obs, state=state, episode_start=episode_start,
+                                       deterministic=deterministic)
+        episode_start = np.zeros((1,), dtype=bool)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ret += float(reward)
+        t += 1
+        if on_step is not None:
+            on_step(env, obs, action, float(reward), info, t)
+        if max_steps is not None and t >= max_steps:
+            truncated = True
+    return EpisodeResult(seed=int(seed), steps=t, episode_return=ret,
+                         is_success=bool(info.get("is_success", False)),
+                         fraction_in_glass=_info_float(info, "fraction_in_glass"),
+                         fraction_spilled=_info_float(info, "fraction_spilled"),
+                         terminated=bool(terminated), truncated=bool(truncated),
+                         unstable=bool(info.get("unstable", False)))
+
+
+def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
+    """Mean ± std of success, poured fraction, spill, return and length over episodes."""
+    if not results:
+        raise ValueError("no episodes to summarize")
+
+    def stat(values: Iterable[float]) -> dict[str, float]:
+        a = np.asarray(list(values), dtype=float)
+        return {"mean": float(np.mean(a)), "std": float(np.std(a))}
+
+    return {
+        "episodes": len(results),
+        "success_rate": stat(r.is_success for r in results),
+        "fraction_in_glass": stat(r.fraction_in_glass for r in results),
+        "fraction_spilled": stat(r.fraction_spilled for r in results),
+        "episode_return": stat(r.episode_return for r in results),
+        "episode_length": stat(r.steps for r in results),
+        "unstable_episodes": int(sum(r.unstable for r in results)),
+        "per_episode": [asdict(r) for r in results],
+    }
+
+
+def evaluate_episodes(env: gym.Env, policy: Policy, seeds: Iterable[int], deterministic: bool = True,
+                      progress: bool = False, desc: str = "eval",
+                      on_step: StepHook | None = None) -> dict[str, Any]:
+    """Run one episode per seed and summarise them."""
+    seeds = list(seeds)
+    it: Iterable[int] = seeds
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(seeds, desc=desc, unit="ep")
+    results = [run_episode(env, policy, s, deterministic=deterministic, on_step=on_step) for s in it]
+    return summarize(results)

@@ -1,0 +1,335 @@
+"""Train a pouring policy with stable-baselines3.
+
+    python -m training.train --algo sac --obs state --controller servo --steps 50000 \\
+        --n-envs 2 --seed 0 --out runs/sac_state
+
+Pipeline (each stage configured in ``training/configs/<algo>.json``): expert demonstrations ->
+behaviour cloning -> DAgger iterations -> (SAC/TD3) replay buffer prefilled with all of it and a
+critic warm-up -> RL fine-tuning on the env's own reward for ``--steps`` environment steps, with
+periodic evaluation (success rate, poured fraction, spill -> ``RUN/evaluations.csv``), the best
+policy kept in ``RUN/best/``, atomic checkpoints in ``RUN/checkpoints/`` and logs in ``RUN/sb3_logs/``
+(CSV + stdout; TensorBoard too when the ``tensorboard`` package is installed).
+
+Resume an interrupted run with ``--out RUN --resume`` (same settings, from the last checkpoint,
+replay buffer included). Ctrl-C (or SIGTERM) during RL saves a checkpoint before exiting (code 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import shlex
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecNormalize
+
+from training import ALGOS, POUR_ENV_ID
+from training.callbacks import Evaluator, TrainerCallback
+from training.checkpoint import latest_checkpoint, save_checkpoint
+from training.config import check_algo, load_config
+from training.plot import plot_curve
+from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, save_policy
+from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature
+
+OBS_MODES = ("state", "rgb", "state+rgb")
+CONTROLLERS = ("servo", "ctc")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m training.train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--algo", default=None, help=f"one of {', '.join(ALGOS)} (default sac)")
+    ap.add_argument("--obs", default=None, help=f"observation mode: {', '.join(OBS_MODES)} (default state)")
+    ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLERS)} (default servo)")
+    ap.add_argument("--steps", type=int, default=None, help="RL environment steps (after demos/DAgger)")
+    ap.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv), default 2")
+    ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
+    ap.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/sac_state")
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    ap.add_argument("--config", type=Path, default=None, help="config file (default training/configs/ALGO.json)")
+    ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
+                    help="override a config value, e.g. --set demos.expert_episodes=10 (repeatable)")
+    ap.add_argument("--env-id", default=None, help=f"Gymnasium id (default {POUR_ENV_ID})")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return ap
+
+
+DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "seed": 0,
+            "env_id": POUR_ENV_ID, "config": None, "overrides": []}
+
+
+def resolve_args(ns: argparse.Namespace) -> dict[str, Any]:
+    """Merge CLI values with defaults (fresh run) or with the run's saved settings (``--resume``)."""
+    run_dir: Path = ns.out
+    given = {k: getattr(ns, k) for k in DEFAULTS if getattr(ns, k) is not None}
+    if ns.resume:
+        saved_path = run_dir / "run.json"
+        if not saved_path.is_file():
+            raise FileNotFoundError(f"--resume: {saved_path} not found (was {run_dir} started by training.train?)")
+        saved = json.loads(saved_path.read_text())["args"]
+        # Only the step budget may change on resume; anything else would silently mix two runs.
+        for k, v in given.items():
+            if k != "steps" and v != saved.get(k) and not (k == "config" and str(v) == str(saved.get(k))):
+                raise ValueError(f"--resume: --{k.replace('_', '-')}={v!r} differs from the run's saved "
+                                 f"{saved.get(k)!r}; only --steps may change when resuming")
+        args = dict(saved, steps=given.get("steps", saved["steps"]))
+    else:
+        if (run_dir / "checkpoints" / "latest.json").is_file():
+            raise FileExistsError(f"{run_dir} already holds a training run; pass --resume to continue it "
+                                  f"or choose another --out")
+        args = dict(DEFAULTS, **given)
+        if args["config"] is not None:
+            args["config"] = str(args["config"])
+    args["algo"] = check_algo(args["algo"])
+    if args["obs"] not in OBS_MODES:
+        raise ValueError(f"unknown observation mode {args['obs']!r}; choose one of {', '.join(OBS_MODES)}")
+    if args["controller"] not in CONTROLLERS:
+        raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLERS)}")
+    if args["steps"] < 0 or args["n_envs"] < 1:
+        raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
+    return args
+
+
+def expert_factory_for(env_kwargs: dict):
+    """A zero-argument constructor of the env's scripted expert for these env kwargs."""
+    from envs.expert import PourExpert  # imported lazily: stand-in envs have no expert
+
+    if env_kwargs.get("obs_mode", "state") != "state":
+        raise ValueError(f"the expert reads the 'state' observation; demos need obs_mode='state', "
+                         f"got {env_kwargs.get('obs_mode')!r}")
+    controller = env_kwargs.get("controller", "servo")
+    return lambda: PourExpert(controller=controller)
+
+
+def _make_model(algo: str, cfg: dict, env, seed: int, device: str) -> BaseAlgorithm:
+    cls = ALGO_CLASSES[algo]
+    policy = cfg["policy"]
+    if policy == "auto":
+        policy = "MultiInputPolicy" if hasattr(env.observation_space, "spaces") else "MlpPolicy"
+    kwargs = dict(cfg["hyperparameters"])
+    if algo == "td3" and cfg.get("action_noise_std"):
+        dim = env.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), cfg["action_noise_std"] * np.ones(dim))
+    try:
+        return cls(policy, env, seed=seed, device=device, verbose=0, policy_kwargs=cfg["policy_kwargs"], **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"config for {algo}: bad hyperparameter ({exc})") from None
+
+
+def _make_vecnorm(cfg: dict, venv, resume_path: Path | None) -> VecNormalize | None:
+    norm = cfg["normalize"]
+    if not (norm["obs"] or norm["reward"]):
+        return None
+    if resume_path is not None and resume_path.is_file():
+        return VecNormalize.load(str(resume_path), venv)
+    keys = None
+    space = venv.observation_space
+    if hasattr(space, "spaces"):  # images are left to the CNN's own /255 scaling
+        keys = [k for k, s in space.spaces.items() if np.dtype(s.dtype) != np.uint8]
+    return VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
+                        gamma=cfg["hyperparameters"].get("gamma", 0.99), norm_obs_keys=keys)
+
+
+class _Interrupt(KeyboardInterrupt):
+    pass
+
+
+def _sigterm_to_interrupt(signum, frame):  # noqa: ARG001
+    raise _Interrupt()
+
+
+def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
+    """Run (or resume) training; returns a summary dict (``status`` is "done" or "interrupted")."""
+    args = resolve_args(ns)
+    run_dir: Path = ns.out
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg = load_config(args["algo"], args["config"], args["overrides"])
+    torch.set_num_threads(1)
+    progress = not ns.no_progress
+    algo, env_id = args["algo"], args["env_id"]
+    env_kwargs = env_kwargs_for(env_id, args["obs"], args["controller"], cfg["env_kwargs"])
+    if cfg["demos"]["expert_episodes"] > 0 and is_pour_env(env_id) and args["obs"] != "state":
+        # Checked before any env starts: the scripted expert reads the state vector only.
+        raise ValueError(f"demos need obs_mode='state' (the expert reads the state vector), got "
+                         f"--obs {args['obs']}; pass --set demos.expert_episodes=0 for image policies")
+    ckpt = latest_checkpoint(run_dir) if ns.resume else None
+    if ns.resume and ckpt is None:
+        raise FileNotFoundError(f"--resume: {run_dir} has no checkpoint yet (interrupted before the first "
+                                f"one); start it again without --resume")
+    command = "python -m training.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if Path(sys.argv[0]).stem in ("train", "__main__") else None
+    if not ns.resume:
+        atomic_write_json(run_dir / "run.json", {"args": args, "config": cfg, "command": command,
+                                                  "env_kwargs": env_kwargs})
+    session = len(list((run_dir / "sb3_logs").glob("session_*"))) if (run_dir / "sb3_logs").is_dir() else 0
+
+    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], args["seed"] + 1000 * session, cfg["reward_scale"])
+    vecnorm = None
+    try:
+        vecnorm = _make_vecnorm(cfg, venv, ckpt.vecnormalize if ckpt else None)
+        env = vecnorm if vecnorm is not None else venv
+        if ckpt is not None:
+            model = ALGO_CLASSES[algo].load(ckpt.model, env=env, device=ns.device)
+            if isinstance(model, OffPolicyAlgorithm) and ckpt.replay_buffer.is_file():
+                model.load_replay_buffer(ckpt.replay_buffer)
+            state = dict(ckpt.state)
+            print(f"resuming {run_dir} from {ckpt.folder.name} (RL step {model.num_timesteps})", flush=True)
+        else:
+            model = _make_model(algo, cfg, env, args["seed"], ns.device)
+            state = {"demo_env_steps": 0, "wall_time_s": 0.0, "demo_summary": {}}
+        formats = ["stdout", "csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
+        model.set_logger(configure(str(run_dir / "sb3_logs" / f"session_{session}"), formats))
+        meta = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": args["seed"],
+                "observation_space": obs_space_signature(model.observation_space),
+                "train_command": command, "config": cfg}
+        evaluator = Evaluator(run_dir, lambda: make_env(env_id, env_kwargs, monitor=False),
+                              cfg["eval"]["episodes"], cfg["eval"]["seed"], meta)
+        t0 = time.monotonic()
+        wall0 = float(state.get("wall_time_s", 0.0))
+
+        def bookkeeping() -> dict[str, Any]:
+            return dict(state, wall_time_s=wall0 + time.monotonic() - t0)
+
+        old_term = signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
+        try:
+            if ckpt is None:
+                demos_used = _demo_stage(model, cfg, venv, vecnorm, env_kwargs, env_id, evaluator, state,
+                                         lambda: wall0 + time.monotonic() - t0)
+                state["demos_used"] = demos_used
+                save_checkpoint(run_dir, model, vecnorm, bookkeeping(), keep=cfg["checkpoint"]["keep"])
+            if vecnorm is not None:
+                # Stats fitted on demos stay fixed so the cloned actor and the replayed demos keep their
+                # meaning; without demos the normaliser learns from RL rollouts as usual.
+                vecnorm.training = bool(cfg["normalize"]["update_during_rl"] or not state.get("demos_used"))
+            cb = TrainerCallback(run_dir, evaluator, cfg["eval"]["freq"], cfg["checkpoint"]["freq"],
+                                 cfg["checkpoint"]["keep"], vecnorm, bookkeeping,
+                                 env_steps_offset=int(state["demo_env_steps"]),
+                                 wall_time=lambda: wall0 + time.monotonic() - t0)
+            remaining = args["steps"] - model.num_timesteps
+            status = "done"
+            try:
+                if remaining > 0:
+                    model.learn(remaining, callback=CallbackList([cb] + list(extra_callbacks or [])),
+                                progress_bar=progress, reset_num_timesteps=False)
+            except KeyboardInterrupt:
+                status = "interrupted"
+                c = save_checkpoint(run_dir, model, vecnorm, bookkeeping(), keep=cfg["checkpoint"]["keep"])
+                print(f"\ninterrupted: saved checkpoint {c.folder} (RL step {c.num_timesteps}); resume with "
+                      f"python -m training.train --out {run_dir} --resume", flush=True)
+            if status == "done":
+                last = _last_eval_steps(evaluator)
+                if last != int(state["demo_env_steps"]) + model.num_timesteps:
+                    evaluator(model, vecnorm, "rl", int(state["demo_env_steps"]) + model.num_timesteps,
+                              wall0 + time.monotonic() - t0)
+                save_checkpoint(run_dir, model, vecnorm, bookkeeping(), keep=cfg["checkpoint"]["keep"])
+                save_policy(model, run_dir / "final" / "model.zip", vecnorm,
+                            dict(meta, phase="final", rl_timesteps=model.num_timesteps))
+        finally:
+            signal.signal(signal.SIGTERM, old_term)
+            evaluator.close()
+        summary = {"status": status, "run_dir": str(run_dir), "rl_timesteps": int(model.num_timesteps),
+                   "demo_env_steps": int(state["demo_env_steps"]), "wall_time_s": bookkeeping()["wall_time_s"],
+                   "best_eval": [x if np.isfinite(x) else None for x in evaluator.best_key]}
+        try:
+            summary["curve"] = str(plot_curve(run_dir / "evaluations.csv", run_dir / "curve.png",
+                                              f"{algo.upper()} {args['obs']} {args['controller']}"))
+        except (FileNotFoundError, ValueError):
+            pass
+        atomic_write_json(run_dir / "summary.json", summary)
+        return summary
+    finally:
+        close_vec_env(vecnorm or venv)
+
+
+def _last_eval_steps(evaluator: Evaluator) -> int | None:
+    from training.plot import read_evaluations
+
+    try:
+        rows = read_evaluations(evaluator.csv_path)
+    except FileNotFoundError:
+        return None
+    return int(rows[-1]["env_steps_total"]) if rows else None
+
+
+def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | None, env_kwargs: dict,
+                env_id: str, evaluator: Evaluator, state: dict, wall_time) -> bool:
+    """Expert demos -> BC -> DAgger -> replay prefill + critic warm-up. Returns whether demos were used."""
+    from training import demos
+
+    d = cfg["demos"]
+    if d["expert_episodes"] <= 0:
+        return False
+    if not is_pour_env(env_id):
+        raise ValueError(f"demos need the pour env's expert; env {env_id!r} has none "
+                         f"(set demos.expert_episodes=0)")
+    factory = expert_factory_for(env_kwargs)
+    data = [demos.collect(venv, factory, d["expert_episodes"], desc="expert demos")]
+    state["demo_summary"]["expert"] = {"episodes": data[0].episodes, "successes": data[0].successes,
+                                       "steps": data[0].steps}
+    state["demo_env_steps"] = data[0].steps
+    if vecnorm is not None:
+        demos.update_obs_stats(vecnorm, data)
+    normalize = vecnorm.normalize_obs if vecnorm is not None else (lambda o: o)
+
+    def fit(epochs: int, desc: str) -> float:
+        obs = demos._obs_concat([x.flat_obs() for x in data])
+        acts = np.concatenate([x.flat_expert_actions() for x in data])
+        return demos.behaviour_clone(model, normalize(obs), acts, epochs, d["bc_batch_size"],
+                                     d["bc_learning_rate"], desc=desc)
+
+    mse = fit(d["bc_epochs"], "behaviour cloning")
+    print(f"BC on {data[0].steps} expert steps: action MSE {mse:.4f}", flush=True)
+    evaluator(model, vecnorm, "bc", state["demo_env_steps"], wall_time())
+    for it in range(1, d["dagger_iterations"] + 1):
+        learner = LoadedPolicy(model, vecnorm, {})
+        beta = d["dagger_beta"] ** it  # expert share of the executed actions decays: beta, beta^2, ...
+        new = demos.collect(venv, factory, d["dagger_episodes"], learner=learner, beta=beta, seed=it,
+                            desc=f"DAgger {it} rollouts (beta {beta:.2f})")
+        data.append(new)
+        state["demo_env_steps"] += new.steps
+        state["demo_summary"][f"dagger{it}"] = {"episodes": new.episodes, "successes": new.successes,
+                                                "steps": new.steps}
+        mse = fit(d["dagger_epochs"], f"DAgger {it} fit")
+        print(f"DAgger {it}: learner success in its rollouts {new.successes}/{new.episodes}, "
+              f"dataset {sum(x.steps for x in data)} steps, action MSE {mse:.4f}", flush=True)
+        evaluator(model, vecnorm, f"dagger{it}", state["demo_env_steps"], wall_time())
+    if isinstance(model, OffPolicyAlgorithm) and d["prefill_replay_buffer"]:
+        n = demos.prefill_replay_buffer(model, data)
+        print(f"replay buffer prefilled with {n} transitions", flush=True)
+        demos.warmup_critic(model, d["critic_warmup_steps"])
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    # A process started in the background by a shell inherits SIGINT as ignored; the trainer always
+    # wants Ctrl-C/SIGINT to reach it so that it can save a checkpoint.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        summary = run_training(ns)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted before the first checkpoint (during expert demos / cloning): nothing to resume; "
+              "run the same command again", file=sys.stderr)
+        return 130
+    print(json.dumps(summary, indent=2))
+    return 130 if summary["status"] == "interrupted" else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,129 @@
+"""Vectorised training environments.
+
+Workers are separate processes (``SubprocVecEnv``) that create the env from its registered id
+``"envs:ViperXPour-v0"`` (the ``envs:`` prefix imports the package inside the worker). Workers ignore
+SIGINT so that Ctrl-C reaches only the trainer, which then saves a checkpoint while the workers are
+still alive.
+"""
+
+from __future__ import annotations
+
+import signal
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from training import POUR_ENV_ID
+
+INFO_KEYS = ("is_success", "fraction_in_glass", "fraction_spilled")
+
+
+def is_pour_env(env_id: str) -> bool:
+    return env_id.split(":")[-1].startswith("ViperXPour")
+
+
+def env_kwargs_for(env_id: str, obs_mode: str, controller: str, extra: dict[str, Any] | None) -> dict:
+    """Keyword arguments for ``gymnasium.make``: obs mode and controller only for the pour env
+    (stand-in envs such as ``Pendulum-v1`` take neither)."""
+    kwargs: dict[str, Any] = {}
+    if is_pour_env(env_id):
+        kwargs.update(obs_mode=obs_mode, controller=controller)
+    kwargs.update(extra or {})
+    return kwargs
+
+
+class _ScaleReward(gym.RewardWrapper):
+    """Multiply the env's own reward by a constant (reward scaling; the reward terms are unchanged)."""
+
+    def __init__(self, env: gym.Env, scale: float):
+        super().__init__(env)
+        self.scale = float(scale)
+
+    def reward(self, reward):  # noqa: D102
+        return self.scale * reward
+
+
+def make_env(env_id: str = POUR_ENV_ID, env_kwargs: dict | None = None, reward_scale: float = 1.0,
+             render_mode: str | None = None, monitor: bool = True) -> gym.Env:
+    """One env, optionally reward-scaled and wrapped in SB3's ``Monitor`` (episode stats)."""
+    kwargs = dict(env_kwargs or {})
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    try:
+        env = gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise ValueError(f"could not make env {env_id!r} with kwargs {kwargs}: {exc}") from None
+    if reward_scale != 1.0:
+        env = _ScaleReward(env, reward_scale)
+    if monitor:
+        # The pour env's outcome keys go into the Monitor's episode records (stand-in envs lack them).
+        env = Monitor(env, info_keywords=INFO_KEYS if is_pour_env(env_id) else ())
+    return env
+
+
+def _worker_env_fn(env_id: str, env_kwargs: dict, reward_scale: float, seed: int) -> Callable[[], gym.Env]:
+    def _init() -> gym.Env:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the trainer handles Ctrl-C, not the workers
+        try:
+            import torch
+
+            torch.set_num_threads(1)
+        except ImportError:  # pragma: no cover - torch is a dependency
+            pass
+        env = make_env(env_id, env_kwargs, reward_scale)
+        env.action_space.seed(seed)
+        return env
+
+    return _init
+
+
+
+
+def make_vec_env(env_id: str, env_kwargs: dict, n_envs: int, seed: int, reward_scale: float = 1.0,
+                 subprocess: bool = True) -> VecEnv:
+    """``n_envs`` envs seeded ``seed, seed+1, ...``; ``SubprocVecEnv`` unless ``subprocess`` is False
+    or ``n_envs == 1``."""
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    fns = [_worker_env_fn(env_id, env_kwargs, reward_scale, seed + i) for i in range(n_envs)]
+    if subprocess and n_envs > 1:
+        venv: VecEnv = SubprocVecEnv(fns)
+    else:
+        venv = DummyVecEnv(fns)
+    venv.seed(seed)
+    return venv
+
+
+def close_vec_env(venv: VecEnv) -> None:
+    """Close ``venv`` even after an interrupted ``step``: a ``KeyboardInterrupt`` between the workers'
+    replies leaves ``SubprocVecEnv.waiting`` set, and its ``close`` would then wait forever for a
+    reply that was already read, so only replies actually pending are drained first."""
+    base = venv
+    while hasattr(base, "venv"):
+        base = base.venv
+    if isinstance(base, SubprocVecEnv) and base.waiting:
+        for remote in base.remotes:
+            try:
+                if remote.poll(5.0):
+                    remote.recv()
+            except (EOFError, OSError):
+                pass
+        base.waiting = False
+    try:
+        venv.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        if isinstance(base, SubprocVecEnv):
+            for p in base.processes:
+                p.terminate()
+
+
+def obs_space_signature(space: gym.Space) -> str:
+    """A short description of an observation space for error messages and metadata."""
+    if isinstance(space, gym.spaces.Dict):
+        return "Dict(" + ", ".join(f"{k}:{obs_space_signature(v)}" for k, v in space.spaces.items()) + ")"
+    if isinstance(space, gym.spaces.Box):
+        return f"Box{tuple(space.shape)}:{np.dtype(space.dtype).name}"
+    return repr(space)
