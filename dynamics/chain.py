@@ -195,7 +195,7 @@ def extract_chain(
         if name not in names:
             raise ChainError(f"fixed: no joint named {name!r}; joints: {', '.join(names)}")
         j = names.index(name)
-        if m.jnt_type[j] not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+        if _JNT_NAMES[int(m.jnt_type[j])] not in ("hinge", "slide"):
             raise ChainError(f"fixed: joint {name!r} is not a hinge or slide joint")
         if j in index:
             raise ChainError(f"fixed: joint {name!r} is in the chain; it cannot also be fixed")

@@ -339,6 +339,7 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, i
     params = np.asarray(pos).reshape(lo.shape)
     return FitResult(model, "pso", params, float(best), time.perf_counter() - t0,
                      {"n_particles": n_particles, "iters": iters, "evaluations": prob.evaluations,
+                      "bounds": (lo, hi),
                       "window": window, "n_windows": prob.W, "seed": seed})
 
 

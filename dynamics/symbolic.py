@@ -134,13 +134,15 @@ class Tape:
 
     def _leaf_d(self, sym: sp.Symbol, k: int) -> sp.Expr | None:
         """Derivative of a leaf symbol w.r.t. q_k, or None if ``sym`` is not a leaf."""
+        # Compare with ==, never `is`: SymPy's LRU cache may hand back an equal but distinct
+        # Symbol object built in an earlier derivation (this once silently dropped terms).
         if self.sincos_symbols:
-            if sym is self.s[k]:
+            if sym == self.s[k]:
                 return self.c[k]
-            if sym is self.c[k]:
+            if sym == self.c[k]:
                 return -self.s[k]
             return None
-        return S.One if sym is self.q[k] else None
+        return S.One if sym == self.q[k] else None
 
     def d(self, expr: sp.Expr, k: int, memo: bool = True) -> sp.Expr:
         """Total derivative ``∂expr/∂q_k`` (a tape symbol, an expression or 0)."""
