@@ -87,7 +87,7 @@ def add_parser(sub) -> None:
     f.add_argument("--v-band", type=float, default=0.2,
                    help="lsq: exclude |q̇| below this, rad/s (MuJoCo's soft dry friction)")
     f.add_argument("--maxfev", type=int, default=1000, help="nelder-mead: cost evaluations")
-    f.add_argument("--particles", type=int, default=24, help="pso: swarm size")
+    f.add_argument("--particles", type=int, default=32, help="pso: swarm size")
     f.add_argument("--iters", type=int, default=50, help="pso: iterations")
     f.add_argument("--windows", type=int, default=8,
                    help="nelder-mead/pso: number of shooting windows")

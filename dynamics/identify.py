@@ -313,12 +313,16 @@ def _simplex(z0: np.ndarray, step: float) -> np.ndarray:
     return np.array(pts)
 
 
-def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, iters: int = 50,
+def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 32, iters: int = 50,
             window: float = 0.15, n_windows: int = 8, seed: int = 0, v_eps="auto",
-            options: dict | None = None, progress: bool = True) -> FitResult:
+            log_space: bool = True, options: dict | None = None,
+            progress: bool = True) -> FitResult:
     """pyswarms ``GlobalBestPSO`` on the same simulation error, the swarm simulated as one batch.
 
-    ``seed`` seeds NumPy's global generator, which pyswarms draws from.
+    With ``log_space`` the particles move in log10 of the parameters, over
+    ``[max(lower, 1e-3·upper), upper]``: the Coulomb levels span two decades across the
+    joints, and a linear box would almost never sample the small ones. ``seed`` seeds
+    NumPy's global generator, which pyswarms draws from.
     """
     import logging
 
@@ -329,17 +333,24 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 24, i
     lo, hi = search_bounds(trial, eom, model)
     np.random.seed(seed)  # pyswarms uses the global NumPy generator
     opts = {"c1": 1.5, "c2": 1.5, "w": 0.7, **(options or {})}
+    if log_space:
+        lo = np.maximum(lo, 1e-3 * hi)
+        to_params = lambda X: 10.0 ** X.reshape((-1,) + lo.shape)  # noqa: E731
+        box = (np.log10(lo).ravel(), np.log10(hi).ravel())
+    else:
+        to_params = lambda X: X.reshape((-1,) + lo.shape)  # noqa: E731
+        box = (lo.ravel(), hi.ravel())
     opt = ps.single.GlobalBestPSO(n_particles=n_particles, dimensions=lo.size, options=opts,
-                                  bounds=(lo.ravel(), hi.ravel()))
+                                  bounds=box)
     # pyswarms logs every run at INFO; keep the console to its progress bar.
     logging.getLogger("pyswarms").setLevel(logging.WARNING)
     opt.rep.logger.setLevel(logging.WARNING)
-    best, pos = opt.optimize(lambda X: prob.cost_batch(X.reshape((-1,) + lo.shape)),
-                             iters=iters, verbose=progress)
-    params = np.asarray(pos).reshape(lo.shape)
+    best, pos = opt.optimize(lambda X: prob.cost_batch(to_params(X)), iters=iters,
+                             verbose=progress)
+    params = to_params(np.asarray(pos)[None])[0]
     return FitResult(model, "pso", params, float(best), time.perf_counter() - t0,
                      {"n_particles": n_particles, "iters": iters, "evaluations": prob.evaluations,
-                      "bounds": (lo, hi),
+                      "bounds": (lo, hi), "log_space": log_space,
                       "window": window, "n_windows": prob.W, "seed": seed})
 
 
