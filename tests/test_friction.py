@@ -272,3 +272,28 @@ def test_cli_simulate_and_errors(tmp_path, capsys):
     rc = cli_main(["fit-friction", "--model", str(model_path("arm")), "--no-plots"])
     assert rc == 2
     assert "not a direct torque motor" in capsys.readouterr().err
+
+
+def test_cli_fits_a_recorded_log(tmp_path, excitation, model):
+    """A log saved as .npz (what a real robot would provide) is fitted the same way."""
+    log = tmp_path / "log.npz"
+    excitation.save(log)
+    loaded = Trial.load(log)
+    np.testing.assert_array_equal(loaded.qdd, excitation.qdd)
+    assert loaded.joint_names == excitation.joint_names
+    out_json = tmp_path / "fit.json"
+    rc = cli_main(["fit-friction", "--data", str(log), "--heldout-duration", "1", "--no-plots",
+                   "--json", str(out_json), "--quiet"])
+    assert rc == 0
+    (entry,) = json.loads(out_json.read_text())["results"]
+    np.testing.assert_allclose(np.array(entry["params"])[:, 0], model.dof_damping, rtol=0.01)
+    # A log without accelerations gets them by differentiation (less exact, still close).
+    with np.load(log) as z:
+        np.savez(tmp_path / "noacc.npz", **{k: z[k] for k in ("t", "q", "qd", "tau", "joint_names")})
+    no_acc = Trial.load(tmp_path / "noacc.npz")
+    from dynamics.identify import fit_lsq as _fit
+    res = _fit(no_acc, derive_eom(model), get_model("coulomb-viscous"))
+    np.testing.assert_allclose(res.params[:, 0], model.dof_damping, rtol=0.05)
+    with pytest.raises(TrialError, match="missing arrays"):
+        np.savez(tmp_path / "bad.npz", q=np.zeros((3, 6)))
+        Trial.load(tmp_path / "bad.npz")
