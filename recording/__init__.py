@@ -22,6 +22,8 @@ from .recorder import (
 )
 from .scene import SceneLogger
 from .series import JOINT_QUANTITIES, JointSignals
+from .simulation import log_simulation
+from .trials import NullTrialLogger, TrialLogger, trial_logger
 
 __all__ = [
     "CameraRenderer",
@@ -29,6 +31,8 @@ __all__ = [
     "INFO_FRACTIONS",
     "JOINT_QUANTITIES",
     "JointSignals",
+    "NullTrialLogger",
+    "TrialLogger",
     "NullEpisode",
     "NullRecorder",
     "Recorder",
@@ -38,6 +42,8 @@ __all__ = [
     "STEP",
     "SceneLogger",
     "add_rerun_argument",
+    "log_simulation",
+    "trial_logger",
     "open_recording",
     "read_recording",
     "rerun_path",

@@ -91,7 +91,9 @@ class Episode:
         self.model = model
         self.name = name
         self.scene = SceneLogger(model, f"{name}/scene", liquid_prefix=liquid_prefix)
-        self.joints = JointSignals(model, joints)
+        self.joints = JointSignals(
+            model, joints, exclude_bodies=np.unique(model.geom_bodyid[self.scene.liquid_geoms])
+        )
         self._joint_entities = [
             [f"{name}/joints/{rr.escape_entity_path_part(j)}/{qty}" for j in self.joints.names]
             for qty in JOINT_QUANTITIES
@@ -111,9 +113,6 @@ class Episode:
         self._images: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = {}
         self._image_shape: dict[str, tuple[int, ...]] = {}
         rec = recorder.stream
-        for qty_entities in self._joint_entities:
-            for path, joint in zip(qty_entities, self.joints.names):
-                rec.log(path, rr.SeriesLines(names=joint), static=True)
         if meta:
             text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items())
             rec.log(f"{name}/meta", rr.TextDocument(text, media_type="text/markdown"), static=True)

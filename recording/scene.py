@@ -177,11 +177,6 @@ class SceneLogger:
     def _log_geom(self, rec: rr.RecordingStream, g: int, static: bool) -> None:
         m = self.model
         path = f"{self._body_entity[int(m.geom_bodyid[g])]}/{_entity_name(self._geom_names[g], f'geom_{g}')}"
-        rec.log(
-            path,
-            rr.Transform3D(translation=m.geom_pos[g], quaternion=_wxyz_to_xyzw(m.geom_quat[g])),
-            static=static,
-        )
         size = m.geom_size[g]
         color = self._color(g)
         t = int(m.geom_type[g])
@@ -220,7 +215,9 @@ class SceneLogger:
             )
         else:  # pragma: no cover - every other type was filtered in __init__
             return
-        rec.log(path, shape, static=static)
+        # One call for the geom's pose in its body and its shape (one row per episode).
+        pose = rr.Transform3D(translation=m.geom_pos[g], quaternion=_wxyz_to_xyzw(m.geom_quat[g]))
+        rec.log(path, pose, shape, static=static)
 
     # -- per-step part -------------------------------------------------------------
 

@@ -37,14 +37,22 @@ class JointSignals:
 
     Args:
         model: the compiled model.
-        joints: joint names; default every hinge and slide joint (free/ball joints of
-            loose objects are left out: those show up as body poses in the scene).
+        joints: joint names; default every hinge and slide joint except those of
+            ``exclude_bodies`` (free/ball joints of loose objects are left out too: those
+            show up as body poses in the scene).
+        exclude_bodies: body ids whose joints the default leaves out (the liquid
+            particles, which may sit on slide joints).
 
     Raises:
         ValueError: a joint name is unknown or not a hinge/slide (lists the valid ones).
     """
 
-    def __init__(self, model: mujoco.MjModel, joints: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        joints: Sequence[str] | None = None,
+        exclude_bodies: Sequence[int] = (),
+    ) -> None:
         scalar = [
             j
             for j in range(model.njnt)
@@ -52,7 +60,8 @@ class JointSignals:
         ]
         valid = {model.joint(j).name or f"joint_{j}": j for j in scalar}
         if joints is None:
-            ids = scalar
+            excluded = {int(b) for b in exclude_bodies}
+            ids = [j for j in scalar if int(model.jnt_bodyid[j]) not in excluded]
         else:
             unknown = [n for n in joints if n not in valid]
             if unknown:
@@ -166,13 +175,15 @@ class ScalarBuffer:
         return sum(len(r[0]) for r in self._rows.values())
 
     def send(self, rec: rr.RecordingStream, step_timeline: str, time_timeline: str) -> None:
+        indexes: dict[tuple[int, ...], list[rr.TimeColumn]] = {}  # most entities share the steps
         for entity, (steps, times, values) in self._rows.items():
             if not steps:
                 continue
+            key = tuple(steps)
+            if key not in indexes:
+                indexes[key] = time_columns(steps, times, step_timeline, time_timeline)
             rec.send_columns(
-                entity,
-                indexes=time_columns(steps, times, step_timeline, time_timeline),
-                columns=rr.Scalars.columns(scalars=np.asarray(values)),
+                entity, indexes=indexes[key], columns=rr.Scalars.columns(scalars=np.asarray(values))
             )
         self._rows.clear()
 
