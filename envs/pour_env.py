@@ -340,7 +340,7 @@ class ViperXPourEnv(gym.Env):
         if self._unstable():
             info = self._info(self._fr, False, {})
             info["unstable"] = True
-            return self._last_obs, 0.0, False, True, info
+            return _copy_obs(self._last_obs), 0.0, False, True, info
 
         fr = self._fractions()
         grasped = self._is_grasped()
@@ -491,6 +491,12 @@ class ViperXPourEnv(gym.Env):
             if r is not None:
                 r.close()
         self._obs_renderer = self._renderer = None
+
+
+def _copy_obs(obs: Any) -> Any:
+    if isinstance(obs, dict):
+        return {k: v.copy() for k, v in obs.items()}
+    return obs.copy()
 
 
 def _choice(name: str, value: Any, valid: tuple[str, ...]) -> None:

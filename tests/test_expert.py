@@ -1,0 +1,93 @@
+"""The scripted expert: pours on fixed seeds with both controllers; SB3-style interface; CLI."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the env)
+from envs.expert import PourExpert, main, record_episode, run_episodes
+from envs.kinematics import ArmIK, quat_from_yaw_tilt
+
+
+def test_ik_reaches_a_grasp_pose():
+    ik = ArmIK()
+    goal = np.array([0.42, 0.15, 0.05])
+    quat = quat_from_yaw_tilt(np.arctan2(0.15, 0.42), 0.7)
+    q, err = ik.solve(goal, quat, np.array([0, -0.96, 1.16, 0, -0.3, 0]))
+    pos, got = ik.fk(q)
+    np.testing.assert_allclose(pos, goal, atol=1e-5)
+    assert abs(abs(float(np.dot(got, quat))) - 1.0) < 1e-8  # same rotation
+    assert err < 1e-5
+
+
+@pytest.mark.parametrize("controller, seed", [("servo", 4), ("ctc", 2)])
+def test_expert_pours_successfully(controller, seed):
+    res = run_episodes(1, seed=seed, controller=controller, progress=False)
+    ep = res["per_episode"][0]
+    assert ep["success"], ep
+    assert ep["fraction_in_glass"] >= 0.8 and ep["fraction_spilled"] <= 0.1
+    if controller == "ctc":
+        assert res["tracking_rms_rad"] < 0.02
+
+
+def test_predict_is_sb3_shaped_and_batched():
+    venv = gym.vector.SyncVectorEnv([lambda: gym.make("ViperXPour-v0") for _ in range(2)])
+    obs, _ = venv.reset(seed=[0, 1])
+    expert = PourExpert()
+    actions, state = expert.predict(obs, None, episode_start=np.array([True, True]))
+    assert actions.shape == (2, 7) and actions.dtype == np.float32
+    assert np.all(np.abs(actions) <= 1.0)
+    assert len(state) == 2 and state[0] is not state[1]
+    # The two plans were made for two different cups.
+    assert not np.allclose(state[0].segments[2].q, state[1].segments[2].q)
+    single, st1 = expert.predict(obs[0])
+    assert single.shape == (7,) and len(st1) == 1
+    # Passing state back continues the plan; episode_start resets it.
+    _, st2 = expert.predict(obs[0], st1)
+    assert st2[0] is st1[0] and st2[0].k == 2
+    _, st3 = expert.predict(obs[0], st2, episode_start=True)
+    assert st3[0] is not st2[0] and st3[0].k == 1
+    venv.close()
+
+
+def test_predict_rejects_wrong_observations():
+    expert = PourExpert()
+    with pytest.raises(ValueError, match="'state' observation"):
+        expert.predict({"image": np.zeros((8, 8, 3)), "proprio": np.zeros(20)})
+    with pytest.raises(ValueError, match=r"shape \(42,\)"):
+        expert.predict(np.zeros(41))
+    with pytest.raises(ValueError, match="unknown controller"):
+        PourExpert(controller="pid")
+
+
+def test_cli_writes_json(tmp_path, capsys):
+    path = tmp_path / "expert.json"
+    assert main(["--episodes", "1", "--seed", "3", "--controller", "servo", "--json", str(path)]) == 0
+    data = json.loads(path.read_text())
+    assert data["episodes"] == 1 and data["controller"] == "servo"
+    assert {"success_rate", "mean_fraction_in_glass", "mean_fraction_spilled", "per_episode"} <= set(data)
+    assert data["per_episode"][0]["seed"] == 3
+    assert "success=" in capsys.readouterr().out
+
+
+def test_cli_rejects_bad_arguments():
+    with pytest.raises(SystemExit):
+        main(["--episodes", "0"])
+    with pytest.raises(SystemExit):
+        main(["--controller", "pid"])
+
+
+def test_record_episode_writes_gif_and_still(tmp_path):
+    res = record_episode(tmp_path / "pour.gif", seed=1, width=96, height=72, still=tmp_path / "still.png")
+    assert (tmp_path / "pour.gif").stat().st_size > 1000
+    import imageio.v2 as imageio
+
+    still = imageio.imread(tmp_path / "still.png")
+    assert still.shape == (72, 96, 3)
+    assert res["frames"] > 100 and res["is_success"]
+    with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
+        record_episode(tmp_path / "pour.avi")
