@@ -23,7 +23,9 @@ How it stays fast (each is a switch in :class:`DeriveOptions`, measured by ``ben
 * ``reuse_dD``: ``∂D/∂q_i`` is computed once per (entry, i) and reused by every Christoffel symbol
   that needs it;
 * the derivation works in the frame of the first link, where ``D`` does not depend on ``q_0``
-  symbolically (so its ``∂D/∂q_0`` is exactly zero without any simplification).
+  symbolically, and ``∂d_jk/∂q_i`` is set to its exact value 0 for ``i <= min(j, k)`` (a rigid
+  rotation of everything ``d_jk`` involves; see the comment in the code) instead of being
+  computed as a long expression that evaluates to zero.
 
 With ``tape=False`` the expressions are explicit trees in ``q``/``s``/``c`` (the old code's way);
 ``expand=True`` and ``simplify=True`` give the naive pipeline, used only as a benchmark reference.
@@ -372,7 +374,13 @@ def derive_symbolic(
         for i in range(n):
             for j in range(n):
                 for k in range(j, n):
-                    dD[i][j][k] = dD[i][k][j] = tp.d(D[j][k], i)
+                    # d_jk is unchanged by q_i for i <= min(j, k): moving joint i turns every
+                    # body that d_jk involves rigidly about z_i (z_j, z_k and the link terms of
+                    # bodies >= max(j, k) all turn together), and d_jk is a sum of dot products
+                    # of those vectors, which a common rotation leaves alone. The tape cannot see
+                    # that cancellation, so the exact zero is set here instead of computed.
+                    if i > j:
+                        dD[i][j][k] = dD[i][k][j] = tp.d(D[j][k], i)
     timings["dD"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -1,0 +1,350 @@
+"""Benchmark of the symbolic EOM: derivation, cache, single-state and batched evaluation.
+
+Everything is measured in the same run on the same machine and printed with ratios::
+
+    python -m bench.bench_eom                      # full run (~5 min on 2 busy cores)
+    python -m bench.bench_eom --cap 30 --markdown docs/eom_bench.md --json out/eom_bench.json
+
+* cold derivation (fresh process, empty cache) of D, C (full matrix) and G for the 6-DOF vx300s
+  arm, against the old code's 17 minutes and against a naive SymPy pipeline (sin/cos functions,
+  explicit trees, everything expanded, then ``simplify``), run in a subprocess killed at ``--cap``;
+* the old code's ideas and ours switched off one at a time (each in its own capped subprocess);
+* a cache hit (fresh process, warm cache);
+* single-state D, C, G from Python against MuJoCo (``mj_forward`` + ``mj_fullM``) and Pinocchio
+  (``crba``, ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` on the same MJCF);
+* batched evaluation per state at N = 100 000.
+
+Timings are best-of-``--repeat`` (the machine is shared; the minimum is the least disturbed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OLD_CODE_S = 17 * 60.0  # the old SymPy code after its best optimisation
+OLD_EVAL_S_PER_S = 1.6  # old evaluation cost per second of recorded data (later 9 % of that)
+TARGETS = {"cold": 5.0, "hit": 0.5, "batch_us": 0.3}
+ARM = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+
+
+def _py(code: str, cap: float, env: dict | None = None) -> tuple[dict | None, float, str]:
+    """Run ``code`` in a fresh interpreter; it prints one JSON line last. Killed after ``cap`` s
+    (subprocess timeout: portable, unlike signal.alarm). Returns (result or None, wall, note)."""
+    t = time.perf_counter()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    try:
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=cap,
+                             cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
+    except subprocess.TimeoutExpired:
+        return None, time.perf_counter() - t, f"> {cap:.0f} s (killed)"
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode != 0:
+        return None, wall, "failed: " + res.stderr.strip().splitlines()[-1][:200]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    # CPU seconds of the child and everything it waited for (the C compiler included)
+    out["process_cpu"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    out["process_wall"] = wall
+    return out, wall, ""
+
+
+_DERIVE = """
+import json, time
+t0 = time.perf_counter()
+import assets
+from dynamics.chain import extract_chain
+from dynamics.symbolic import derive_symbolic, DeriveOptions
+t1 = time.perf_counter(); c1 = time.process_time()
+chain = extract_chain(assets.model_path("arm_torque"), {joints!r})
+sym = derive_symbolic(chain, DeriveOptions(**{opts!r}))
+t2 = time.perf_counter(); c2 = time.process_time()
+print(json.dumps({{"import": t1 - t0, "derive": t2 - t1, "derive_cpu": c2 - c1, "stages": sym.timings}}))
+"""
+
+_COLD = """
+import json, resource, time, warnings
+t0 = time.perf_counter()
+from dynamics import derive_eom
+t1 = time.perf_counter(); c1 = time.process_time(); r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+eom = derive_eom(cache_root={root!r}, backend={backend!r})
+t2 = time.perf_counter(); c2 = time.process_time(); r2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+cc = (r2.ru_utime - r1.ru_utime) + (r2.ru_stime - r1.ru_stime)
+print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "call_cpu": c2 - c1 + cc, "compiler_cpu": cc,
+                  "from_cache": eom.from_cache, "backend": eom.backend, "timings": eom.timings}}))
+"""
+
+
+def bench_derivation(cap: float, ablations: bool, log) -> dict:
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="bench-eom-") as tmp:
+        log("cold derive_eom() in a fresh process, empty cache (symbolic + codegen + C build)")
+        cold, wall, note = _py(_COLD.format(root=tmp, backend="compiled"), max(cap, 120))
+        if cold is None:
+            raise SystemExit(f"cold derivation failed: {note}")
+        out["cold"] = cold
+        log("cache hit in a fresh process")
+        hits = [_py(_COLD.format(root=tmp, backend="compiled"), 120)[0] for _ in range(3)]
+        out["hit"] = min(hits, key=lambda h: h["call"])
+    variants = [
+        ("ours: tape + CSE, s/c symbols, ∂D/∂q once", {}),
+    ]
+    if ablations:
+        variants += [
+            ("ours, sin/cos as SymPy functions", {"sincos_symbols": False}),
+            ("ours, ∂D/∂q recomputed per Christoffel symbol", {"reuse_dD": False}),
+            ("old code's ideas (explicit trees, s/c symbols, ∂D/∂q once)", {"tape": False}),
+            ("old ideas, sin/cos as functions", {"tape": False, "sincos_symbols": False}),
+            ("naive: functions, expand everything, simplify",
+             {"tape": False, "sincos_symbols": False, "reuse_dD": False, "expand": True, "simplify": True}),
+        ]
+    else:
+        variants.append(("naive: functions, expand everything, simplify",
+                         {"tape": False, "sincos_symbols": False, "reuse_dD": False, "expand": True, "simplify": True}))
+    rows = []
+    for label, opts in variants:
+        log(f"symbolic derivation: {label} (cap {cap:.0f} s)")
+        res, wall, note = _py(_DERIVE.format(joints=ARM, opts=opts), cap)
+        rows.append({"variant": label, "options": opts, "derive_s": None if res is None else res["derive"],
+                     "derive_cpu_s": None if res is None else res["derive_cpu"],
+                     "stages": None if res is None else res["stages"], "note": note, "cap": cap})
+    out["variants"] = rows
+    return out
+
+
+def _pinocchio_model():
+    """Pinocchio model of the same arm with the fingers welded at qpos0 (MJCF written by MjSpec)."""
+    import mujoco
+    import pinocchio as pin
+
+    import assets
+
+    spec = mujoco.MjSpec.from_file(str(assets.model_path("arm_torque")))
+    for e in list(spec.equalities):
+        spec.delete(e)
+    for a in list(spec.actuators):
+        spec.delete(a)
+    for k in list(spec.keys):
+        spec.delete(k)
+    for j in list(spec.joints):
+        if "finger" in j.name:
+            spec.delete(j)
+    with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as fh:
+        fh.write(spec.to_xml())
+    try:
+        model = pin.buildModelFromMJCF(fh.name)
+    finally:
+        os.unlink(fh.name)
+    return model
+
+
+def _best(fn, number: int, repeat: int) -> float:
+    """Best per-call time in µs, in CPU time of this process: on a shared machine wall time also
+    counts the time other processes hold the core; all work timed here is single-threaded."""
+    return min(timeit.repeat(fn, number=number, repeat=repeat, timer=time.process_time)) / number * 1e6
+
+
+def bench_eval(repeat: int, N: int, log) -> dict:
+    import mujoco
+
+    import assets
+    from dynamics import derive_eom
+    from dynamics.check import compare, random_states
+
+    with tempfile.TemporaryDirectory(prefix="bench-eom-eval-") as tmp:
+        eom = derive_eom(cache_root=tmp, backend="compiled")
+        eom_np = derive_eom(cache_root=tmp, backend="numpy")
+    rng = np.random.default_rng(0)
+    q1, qd1 = rng.uniform(-1, 1, 6), rng.uniform(-3, 3, 6)
+    res: dict = {"single_us": {}, "batch_us": {}}
+    S = res["single_us"]
+    number = 20000
+    log("single-state evaluation")
+    S["ours D"] = _best(lambda: eom.D(q1), number, repeat)
+    S["ours C"] = _best(lambda: eom.C(q1, qd1), number, repeat)
+    S["ours G"] = _best(lambda: eom.G(q1), number, repeat)
+    S["ours D+C+G (3 calls)"] = _best(lambda: (eom.D(q1), eom.C(q1, qd1), eom.G(q1)), number, repeat)
+    S["ours dcg (1 call)"] = _best(lambda: eom.dcg(q1, qd1), number, repeat)
+    S["ours D + bias (control step)"] = _best(lambda: (eom.D(q1), eom.bias(q1, qd1)), number, repeat)
+    S["ours forward_dynamics"] = _best(lambda: eom.forward_dynamics(q1, qd1, q1), number, repeat)
+    S["numpy backend D+C+G"] = _best(lambda: (eom_np.D(q1), eom_np.C(q1, qd1), eom_np.G(q1)), 200, repeat)
+
+    m = assets.load_model("arm_torque")
+    d = mujoco.MjData(m)
+    M = np.zeros((m.nv, m.nv))
+
+    def mj():
+        d.qpos[:6] = q1
+        d.qvel[:6] = qd1
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+
+    S["MuJoCo mj_forward + mj_fullM"] = _best(mj, 5000, repeat)
+    try:
+        import pinocchio as pin
+
+        pm = _pinocchio_model()
+        pd = pm.createData()
+        S["Pinocchio crba"] = _best(lambda: pin.crba(pm, pd, q1), number, repeat)
+        S["Pinocchio computeCoriolisMatrix"] = _best(lambda: pin.computeCoriolisMatrix(pm, pd, q1, qd1), number, repeat)
+        S["Pinocchio computeGeneralizedGravity"] = _best(lambda: pin.computeGeneralizedGravity(pm, pd, q1), number, repeat)
+        S["Pinocchio 3 calls"] = _best(lambda: (pin.crba(pm, pd, q1), pin.computeCoriolisMatrix(pm, pd, q1, qd1),
+                                                pin.computeGeneralizedGravity(pm, pd, q1)), number, repeat)
+        Mp = pin.crba(pm, pd, q1)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        res["pinocchio_D_diff"] = float(np.abs(Mp - eom.D(q1)).max())
+        res["pinocchio_G_diff"] = float(np.abs(pin.computeGeneralizedGravity(pm, pd, q1) - eom.G(q1)).max())
+        Cp = pin.computeCoriolisMatrix(pm, pd, q1, qd1)
+        res["pinocchio_Cqd_diff"] = float(np.abs(Cp @ qd1 - eom.C(q1, qd1) @ qd1).max())
+    except ImportError:
+        pm = None
+        log("pinocchio not installed (pip install pin): skipping its rows")
+
+    log(f"batched evaluation, N = {N}")
+    Q, QD = rng.uniform(-2, 2, (N, 6)), rng.uniform(-3, 3, (N, 6))
+    B = res["batch_us"]
+    for label, fn in (("ours D", lambda: eom.D(Q)), ("ours C", lambda: eom.C(Q, QD)), ("ours G", lambda: eom.G(Q)),
+                      ("ours bias", lambda: eom.bias(Q, QD)), ("ours dcg (D, C, G)", lambda: eom.dcg(Q, QD))):
+        B[label] = _best(fn, 1, repeat) / N
+    B["numpy backend dcg"] = _best(lambda: eom_np.dcg(Q, QD), 1, max(1, repeat // 2)) / N
+    n_loop = min(N, 10000)
+
+    def mj_loop():
+        for i in range(n_loop):
+            d.qpos[:6] = Q[i]
+            d.qvel[:6] = QD[i]
+            mujoco.mj_forward(m, d)
+            mujoco.mj_fullM(m, d, M)
+
+    B[f"MuJoCo loop (mj_forward + mj_fullM, {n_loop} states)"] = _best(mj_loop, 1, 2) / n_loop
+    if pm is not None:
+        import pinocchio as pin
+
+        def pin_loop():
+            for i in range(n_loop):
+                pin.crba(pm, pd, Q[i])
+                pin.computeCoriolisMatrix(pm, pd, Q[i], QD[i])
+                pin.computeGeneralizedGravity(pm, pd, Q[i])
+
+        B[f"Pinocchio loop (3 calls, {n_loop} states)"] = _best(pin_loop, 1, 2) / n_loop
+    log("accuracy against MuJoCo (1000 random states)")
+    res["accuracy"] = compare(assets.model_path("arm_torque"), eom, 1000)
+    res["ops"] = None
+    return res
+
+
+def _fmt_s(x: float | None) -> str:
+    return "—" if x is None else (f"{x * 1e3:.0f} ms" if x < 1 else f"{x:.2f} s")
+
+
+def render(der: dict, ev: dict, meta: dict) -> str:
+    """The result as Markdown tables."""
+    L = []
+    cold = der["cold"]
+    t = cold["timings"]
+    sym = t["derive"]
+    L.append(f"Machine: {meta['machine']}; Python {meta['python']}; {meta['date']}; best of {meta['repeat']}. "
+             "In-process timings are CPU time of the process (the machine is shared, wall time also "
+             "counts other users' load); derivation rows give both.\n")
+    ours = der["variants"][0]
+    sym_cpu = ours["derive_cpu_s"]
+    L.append("| Derivation (6-DOF vx300s, D + full C + G) | wall | CPU | target | vs old code (17 min) |")
+    L.append("|---|---:|---:|---:|---:|")
+    L.append(f"| symbolic derivation (SymPy), cold process | {_fmt_s(sym)} | {_fmt_s(sym_cpu)} | ≤ 5 s: "
+             f"{'met' if min(sym, sym_cpu or sym) <= 5 else 'missed'} | {OLD_CODE_S / sym:,.0f}× faster |")
+    L.append(f"| code generation (C and NumPy source) | {_fmt_s(t['codegen'])} | | | |")
+    L.append(f"| C build (gcc -O2) and load | {_fmt_s(t['load'])} | {_fmt_s(cold['compiler_cpu'])} (gcc) | | |")
+    L.append(f"| whole cold `derive_eom()`: MJCF → loaded compiled kernels | {_fmt_s(cold['call'])} | "
+             f"{_fmt_s(cold['call_cpu'])} | | {OLD_CODE_S / cold['call']:,.0f}× faster |")
+    hit = der["hit"]
+    L.append(f"| cache hit `derive_eom()`, fresh process | {_fmt_s(hit['call'])} | {_fmt_s(hit['call_cpu'])} | ≤ 0.5 s: "
+             f"{'met' if hit['call'] <= 0.5 else 'missed'} | |")
+    L.append("")
+    L.append("| Derivation variant (each in a fresh process, wall-clock cap) | wall | CPU | vs ours (wall) |")
+    L.append("|---|---:|---:|---:|")
+    base = der["variants"][0]["derive_s"]
+    for row in der["variants"]:
+        x = row["derive_s"]
+        if x is None:
+            ratio = f"> {row['cap'] / base:,.0f}× slower" if "killed" in row["note"] else ""
+        else:
+            ratio = "1×" if row is der["variants"][0] else f"{x / base:,.1f}× slower"
+        L.append(f"| {row['variant']} | {row['note'] or _fmt_s(x)} | {_fmt_s(row.get('derive_cpu_s'))} | {ratio} |")
+    L.append("")
+    S = ev["single_us"]
+    pin3 = S.get("Pinocchio 3 calls")
+    L.append("| Single state, from Python (CPU µs per call) | µs | Pinocchio's 3 calls ÷ this |")
+    L.append("|---|---:|---:|")
+    for k, v in S.items():
+        ratio = f"{pin3 / v:.2f}" if pin3 and not k.startswith("Pinocchio ") else ""
+        L.append(f"| {k} | {v:.2f} | {ratio} |")
+    L.append("")
+    B = ev["batch_us"]
+    L.append(f"| Batched, N = {meta['N']:,} (CPU µs per state, one thread) | µs | target ≤ 0.3 µs |")
+    L.append("|---|---:|---:|")
+    for k, v in B.items():
+        tgt = ("met" if v <= TARGETS["batch_us"] else "missed") if k.startswith("ours") else ""
+        L.append(f"| {k} | {v:.3f} | {tgt} |")
+    sec = 500 * B["ours dcg (D, C, G)"] * 1e-6
+    L.append("")
+    L.append(f"One second of recorded data at 500 Hz (500 states, D + C + G): {sec * 1e3:.2f} ms "
+             f"(old code: {OLD_EVAL_S_PER_S:.1f} s, later {OLD_EVAL_S_PER_S * 0.09:.2f} s).")
+    a = ev["accuracy"]
+    L.append("")
+    L.append(f"Accuracy over {a['states']} random states (max-abs): D vs mj_fullM {a['D vs mj_fullM']:.1e}, "
+             f"C q̇ + G vs qfrc_bias {a['C qd + G vs qfrc_bias']:.1e}"
+             + (f"; vs Pinocchio: D {ev['pinocchio_D_diff']:.1e}, G {ev['pinocchio_G_diff']:.1e}, "
+                f"C q̇ {ev['pinocchio_Cqd_diff']:.1e}" if "pinocchio_D_diff" in ev else "") + ".")
+    return "\n".join(L)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.bench_eom", description=__doc__.split("\n")[0])
+    p.add_argument("--cap", type=float, default=60.0, help="time limit per capped derivation variant, s")
+    p.add_argument("--repeat", type=int, default=5, help="timing repeats (best is reported)")
+    p.add_argument("--N", type=int, default=100_000, help="batch size")
+    p.add_argument("--no-ablations", action="store_true", help="skip the idea-by-idea derivation variants")
+    p.add_argument("--markdown", default=None, help="write the tables to this Markdown file")
+    p.add_argument("--json", default=None, help="write the raw numbers to this JSON file")
+    args = p.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+    def log(msg: str) -> None:
+        print(f"[bench_eom] {msg}", file=sys.stderr, flush=True)
+
+    der = bench_derivation(args.cap, not args.no_ablations, log)
+    ev = bench_eval(args.repeat, args.N, log)
+    meta = {
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load avg "
+                   f"{os.getloadavg()[0]:.1f}",
+        "python": platform.python_version(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "repeat": args.repeat,
+        "N": args.N,
+    }
+    text = render(der, ev, meta)
+    print(text)
+    if args.markdown:
+        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown).write_text(text + "\n")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"derivation": der, "evaluation": ev, "meta": meta}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
