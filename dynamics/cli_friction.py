@@ -71,6 +71,9 @@ def add_parser(sub) -> None:
                         "restarts at velocity zero crossings)")
     s.add_argument("--save", type=Path, default=None,
                    help="save both trajectories (t, q, qd, qdd, tau; eom_*) to this .npz")
+    from recording import add_rerun_argument
+
+    add_rerun_argument(s)
     s.set_defaults(func=_simulate_cmd)
 
     f = sub.add_parser("fit-friction", help="identify joint friction and compare to the MJCF",
@@ -116,7 +119,10 @@ def _guard(fn, args) -> int:
 
 
 def _simulate_cmd(args) -> int:
-    return _guard(lambda a: _print_simulate(run_simulate(a), a), args)
+    from recording import log_simulation, open_recording
+
+    with open_recording(args.rerun, "viperx-pour-dynamics") as rec:
+        return _guard(lambda a: _print_simulate(log_simulation(rec, run_simulate(a)), a), args)
 
 
 def _fit_cmd(args) -> int:
@@ -210,6 +216,8 @@ def _print_simulate(out: dict, args) -> int:
     con.print(f"EOM simulation wall time {out['info']['eom_wall_s']:.2f} s")
     if "plot" in out:
         con.print(f"plot: {out['plot']}")
+    if getattr(args, "rerun", None) is not None:
+        con.print(f"rerun recording: {args.rerun} (open it with: rerun {args.rerun})")
     return 0
 
 

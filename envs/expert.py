@@ -47,7 +47,7 @@ SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over t
 DT = 0.04  # env control period, s
 TILT_MAX = 2.1  # final cup tilt, rad
 LIP_CLEARANCE = 0.045  # lowest lip height above the glass rim, m (the lower finger hangs below the tilted cup)
-LIP_BACK = 0.02  # lip aimed this far back from the glass axis (toward the cup body), m
+LIP_BACK = 0.035  # lip aimed this far back from the glass axis (toward the cup body), m
 POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
 KI = 0.1  # integral gain on the joint error, per step
 SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
@@ -211,10 +211,13 @@ class PourExpert:
                 best = (cost, qs)
         qs = best[1]
         segs = [self._seg("carry", q, qs[0], -1.0, min_steps=10)]
+        segs.append(_Segment(qs[0], -1.0, 1, "carry", settle=True))
         for a, b, th in zip(qs[:-1], qs[1:], self._tilts[1:]):
-            # Quick until the liquid reaches the lip, then slow for a thin stream.
+            # Quick until the liquid reaches the lip, then slow for a thin stream; arrive
+            # precisely at the lip pose before the liquid starts to run.
             per = 3 if th <= POUR_START else 6
-            segs.append(_Segment(b, -1.0, max(per, self._seg("", a, b, -1.0, 1).steps), "tilt"))
+            steps = max(per, self._seg("", a, b, -1.0, 1).steps)
+            segs.append(_Segment(b, -1.0, steps, "tilt", settle=bool(np.isclose(th, POUR_START))))
         segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
         segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
         up = qs[0].copy()
@@ -295,13 +298,18 @@ def run_episodes(
     controller: str = "servo",
     n_particles: int | None = None,
     progress: bool = True,
+    rerun: str | Path | None = None,
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
+
+    ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
 
     Returns a dict with per-episode results and the overall success rate, mean poured
     fraction and spill (and, for ``"ctc"``, the joint-tracking RMS and max error, rad).
     """
     import gymnasium as gym
+
+    from recording import open_recording, trial_logger
 
     from . import ENV_ID  # noqa: F401  (registers the env)
 
@@ -318,32 +326,37 @@ def run_episodes(
         from tqdm import tqdm
 
         it = tqdm(it, desc=f"expert ({controller})", unit="ep")
-    for e in it:
-        obs, info = env.reset(seed=seed + e)
-        state, start = None, True
-        steps, ret, done = 0, 0.0, False
-        while not done:
-            action, state = expert.predict(obs, state, episode_start=start)
-            start = False
-            obs, r, term, trunc, info = env.step(action)
-            ret += r
-            steps += 1
-            done = term or trunc
-        row = {
-            "seed": seed + e,
-            "success": bool(info["is_success"]),
-            "fraction_in_glass": info["fraction_in_glass"],
-            "fraction_spilled": info["fraction_spilled"],
-            "fraction_in_container": info["fraction_in_container"],
-            "return": ret,
-            "steps": steps,
-            "unstable": bool(info.get("unstable", False)),
-        }
-        ctrl = env.unwrapped.controller
-        if hasattr(ctrl, "track_rms"):
-            row["tracking_rms_rad"] = ctrl.track_rms
-            row["tracking_max_rad"] = ctrl.track_max
-        rows.append(row)
+    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller}) as rec:
+        log = trial_logger(rec, env)
+        for e in it:
+            obs, info = env.reset(seed=seed + e)
+            log.reset(obs, info, meta={"seed": seed + e, "controller": controller})
+            state, start = None, True
+            steps, ret, done = 0, 0.0, False
+            while not done:
+                action, state = expert.predict(obs, state, episode_start=start)
+                start = False
+                obs, r, term, trunc, info = env.step(action)
+                log.step(obs, action, r, info)
+                ret += r
+                steps += 1
+                done = term or trunc
+            row = {
+                "seed": seed + e,
+                "success": bool(info["is_success"]),
+                "fraction_in_glass": info["fraction_in_glass"],
+                "fraction_spilled": info["fraction_spilled"],
+                "fraction_in_container": info["fraction_in_container"],
+                "return": ret,
+                "steps": steps,
+                "unstable": bool(info.get("unstable", False)),
+            }
+            ctrl = env.unwrapped.controller
+            if hasattr(ctrl, "track_rms"):
+                row["tracking_rms_rad"] = ctrl.track_rms
+                row["tracking_max_rad"] = ctrl.track_max
+            rows.append(row)
+        log.close()
     env.close()
     summary = {
         "controller": controller,
@@ -421,6 +434,8 @@ def record_episode(
 
 
 def main(argv: list[str] | None = None) -> int:
+    from recording import add_rerun_argument
+
     p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
     p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
@@ -429,10 +444,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     p.add_argument("--video", type=Path, default=None, help="also record episode --seed to .mp4/.gif")
     p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
+    add_rerun_argument(p)
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
-    summary = run_episodes(args.episodes, args.seed, args.controller, args.particles)
+    summary = run_episodes(args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun)
     print(
         f"controller={args.controller} episodes={args.episodes} "
         f"success={summary['success_rate']:.0%} "
@@ -450,6 +466,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.video is not None:
         res = record_episode(args.video, args.seed, args.controller, still=args.still)
         print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
+    if args.rerun is not None:
+        print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
     return 0
 
 

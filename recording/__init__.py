@@ -23,7 +23,7 @@ from .recorder import (
 from .scene import SceneLogger
 from .series import JOINT_QUANTITIES, JointSignals
 from .simulation import log_simulation
-from .trials import NullTrialLogger, TrialLogger, trial_logger
+from .trials import NullTrialLogger, StepHookLogger, TrialLogger, step_hook, trial_logger
 
 __all__ = [
     "CameraRenderer",
@@ -41,11 +41,13 @@ __all__ = [
     "SIM_TIME",
     "STEP",
     "SceneLogger",
+    "StepHookLogger",
     "add_rerun_argument",
     "log_simulation",
     "trial_logger",
     "open_recording",
     "read_recording",
     "rerun_path",
+    "step_hook",
     "validate_rrd_path",
 ]

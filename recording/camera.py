@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import mujoco
@@ -20,6 +21,9 @@ class CameraRenderer:
             ``<visual><global offheight/offwidth>``, 640×480 by default).
         shadows, reflections: render shadows / floor reflections (off by default: on the
             software renderer, llvmpipe, they cost 5-15× the rest of a small frame).
+        antialias: keep the model's multisampling (``offsamples``); off by default, which
+            makes llvmpipe frames ~2.5× cheaper. The renderer works on its own copy of the
+            model, so the caller's model (and the env's own renderers) are not changed.
 
     Raises:
         ValueError: an unknown camera (lists the model's cameras) or a bad size.
@@ -29,6 +33,7 @@ class CameraRenderer:
         self, model: mujoco.MjModel, cameras: Sequence[str] = ("overview",), *, height: int = 84, width: int = 84,
         shadows: bool = False,
         reflections: bool = False,
+        antialias: bool = False,
     ) -> None:
         valid = [model.camera(i).name for i in range(model.ncam)]
         unknown = [c for c in cameras if c not in valid]
@@ -43,6 +48,9 @@ class CameraRenderer:
                 f"buffer {offh}×{offw} (set <visual><global offheight/offwidth>)"
             )
         self.cameras = list(cameras)
+        if not antialias:
+            model = copy.copy(model)  # a full copy: only its GL context settings differ
+            model.vis.quality.offsamples = 0
         self._renderer = mujoco.Renderer(model, height=height, width=width)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)

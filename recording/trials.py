@@ -21,7 +21,7 @@ import numpy as np
 from .camera import CameraRenderer
 from .recorder import Episode, NullRecorder, Recorder
 
-__all__ = ["TrialLogger", "NullTrialLogger", "trial_logger", "DEFAULT_CAMERAS"]
+__all__ = ["TrialLogger", "NullTrialLogger", "StepHookLogger", "trial_logger", "step_hook", "DEFAULT_CAMERAS"]
 
 #: Cameras rendered for the recording when the observation carries no image.
 DEFAULT_CAMERAS = ("overview",)
@@ -139,3 +139,34 @@ def trial_logger(recorder: Recorder | NullRecorder, env: Any, **kwargs: Any) -> 
     if not recorder.enabled:
         return NullTrialLogger()
     return TrialLogger(recorder, env, **kwargs)
+
+
+class StepHookLogger:
+    """A ``(env, obs, action, reward, info, t)`` step hook that records every env it sees.
+
+    For evaluation loops that already call such a hook (``t == 0`` after each reset):
+    ``on_step=step_hook(rec)``. One :class:`TrialLogger` per env, made on first sight.
+    """
+
+    def __init__(self, recorder: Recorder, **kwargs: Any) -> None:
+        self.recorder = recorder
+        self.kwargs = kwargs
+        self._loggers: dict[int, TrialLogger] = {}
+
+    def __call__(self, env: Any, obs: Any, action: Any, reward: float, info: Mapping[str, Any], t: int) -> None:
+        logger = self._loggers.get(id(env))
+        if logger is None:
+            logger = self._loggers[id(env)] = TrialLogger(self.recorder, env, **self.kwargs)
+        logger.on_step(env, obs, action, reward, info, t)
+
+    def close(self) -> None:
+        for logger in self._loggers.values():
+            logger.close()
+        self._loggers.clear()
+
+
+def step_hook(recorder: Recorder | NullRecorder, **kwargs: Any) -> StepHookLogger | None:
+    """A recording step hook for an enabled recorder, else ``None`` (hook off)."""
+    if not recorder.enabled:
+        return None
+    return StepHookLogger(recorder, **kwargs)
