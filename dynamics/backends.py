@@ -37,8 +37,23 @@ __all__ = [
     "load_extension",
 ]
 
-CFLAGS = ["-O2", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno", "-ffp-contract=off",
-          "-fvisibility=hidden"]
+# -march=native: the lane kernels then use the widest vectors of this CPU (AVX2 here); the
+# build key below includes the CPU's identity, so a cache shared between machines stays safe.
+# -ffp-contract=off: no fused multiply-add, so C and NumPy backends round identically.
+CFLAGS = ["-O2", "-march=native", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno",
+          "-ffp-contract=off", "-fvisibility=hidden"]
+
+
+def _cpu_id() -> str:
+    """The CPU model and feature flags (Linux), else what ``platform`` knows."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as fh:
+            lines = [ln for ln in fh if ln.startswith(("model name", "flags", "Features"))]
+        return "".join(sorted(set(lines)))
+    except OSError:
+        return platform.processor() + platform.machine()
 
 
 class CompilerUnavailable(RuntimeError):
@@ -79,7 +94,7 @@ def build_key(compiler: str, pyext: bool) -> str:
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
     parts = [compiler, *version, *CFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
-             np.__version__, sys.platform]
+             np.__version__, sys.platform, _cpu_id()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 

@@ -150,21 +150,14 @@ class _Printer:
         raise TypeError(f"codegen cannot print {sp.srepr(e)[:200]}")
 
 
-def _input_lines_c(sym: SymbolicEOM, inputs: tuple[str, ...]) -> list[str]:
-    n = sym.n
-    lines = []
-    for k in range(n):
-        lines.append(f"  double s{k}, c{k};")
-        lines.append(f"  sincos(q[{k}] - ({sym.q0[k]!r}), &s{k}, &c{k});")
-    if "qd" in inputs:
-        for k in range(n):
-            lines.append(f"  const double qd{k} = qd[{k}];")
-    return lines
-
-
 def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: str = "") -> str:
-    """C99 source: ``static`` kernels, exported batch loops and (under ``VXP_PYEXT``) a
-    CPython extension module named ``module`` wrapping them with NumPy arrays."""
+    """C source: lane-vectorised kernels, exported batch loops and (under ``VXP_PYEXT``) a
+    CPython extension module named ``module`` wrapping them with NumPy arrays.
+
+    Each kernel ``kv_<name>(lanes, q, [qd,] outs...)`` evaluates ``lanes`` (1..VXP_W) consecutive
+    states at once: every tape variable is a GCC/Clang vector of VXP_W doubles, so the same
+    straight-line code runs VXP_W states per instruction (AVX2: 4). One state uses lane 0.
+    """
     n = sym.n
     pr = _Printer()
     out = [
@@ -174,22 +167,48 @@ def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: 
         "#include <math.h>",
         "#include <stddef.h>",
         f"#define VXP_N {n}",
+        "#ifndef VXP_W",
+        "#define VXP_W 4",
+        "#endif",
+        "#define NN (VXP_N * VXP_N)",
         f"#define VXP_MODNAME {module}",
         f'#define VXP_MODULE "{module}"',
+        "typedef double vd __attribute__((vector_size(VXP_W * sizeof(double))));",
         "",
     ]
     for name, kern in kernels.items():
         inputs, outputs = KERNELS[name]
-        args = ["const double *restrict q"]
+        args = ["int lanes", "const double *restrict q"]
         if "qd" in inputs:
             args.append("const double *restrict qd")
         args += [f"double *restrict {o}" for o, _ in outputs]
-        out.append(f"static void k_{name}({', '.join(args)}) {{")
-        out += _input_lines_c(sym, inputs)
-        for s, e in kern.body:
-            out.append(f"  const double {s} = {pr(e)};")
+        out.append(f"static void kv_{name}({', '.join(args)}) {{")
+        out.append("  vd " + ", ".join(f"s{k}, c{k}" for k in range(n)) + ";")
+        if "qd" in inputs:
+            out.append("  vd " + ", ".join(f"qd{k}" for k in range(n)) + ";")
+        out.append("  for (int l = 0; l < VXP_W; ++l) {")
+        out.append("    double a, b;")
+        out.append("    if (l >= lanes) { /* unused lanes repeat lane 0 (finite, results dropped) */")
+        fill = [f"s{k}[l] = s{k}[0]; c{k}[l] = c{k}[0];" for k in range(n)]
+        if "qd" in inputs:
+            fill += [f"qd{k}[l] = qd{k}[0];" for k in range(n)]
+        out.append("      " + " ".join(fill))
+        out.append("      continue;")
+        out.append("    }")
+        for k in range(n):
+            out.append(f"    sincos(q[l * VXP_N + {k}] - ({sym.q0[k]!r}), &a, &b); s{k}[l] = a; c{k}[l] = b;")
+        if "qd" in inputs:
+            for k in range(n):
+                out.append(f"    qd{k}[l] = qd[l * VXP_N + {k}];")
+        out.append("  }")
+        for sy, e in kern.body:
+            out.append(f"  const vd {sy} = {pr(e)};")
+        stride = {o: ("NN" if kind == "mat" else "VXP_N") for o, kind in outputs}
         for arr, i, e in kern.outs:
-            out.append(f"  {arr}[{i}] = {pr(e)};")
+            if e == 0:
+                out.append(f"  for (int l = 0; l < lanes; ++l) {arr}[l * {stride[arr]} + {i}] = 0.0;")
+            else:
+                out.append(f"  {{ const vd o = {pr(e)}; for (int l = 0; l < lanes; ++l) {arr}[l * {stride[arr]} + {i}] = o[l]; }}")
         out.append("}")
         out.append("")
     out.append(_C_RUNTIME)
@@ -232,8 +251,6 @@ def numpy_source(sym: SymbolicEOM, kernels: dict[str, Kernel]) -> str:
 
 # The hand-written part of the C file: batch loops, Cholesky solve, CPython wrappers.
 _C_RUNTIME = r"""
-#define NN (VXP_N * VXP_N)
-
 /* Solve D x = b for symmetric positive definite D (n×n, row-major) by Cholesky; D is
    overwritten. Returns 0, or -1 if D is not positive definite (x is then NaN). */
 static int chol_solve(double *D, const double *b, double *x) {
@@ -263,69 +280,69 @@ static int chol_solve(double *D, const double *b, double *x) {
   return 0;
 }
 
-static void k_C(const double *q, const double *qd, double *C) {
-  double D[NN], G[VXP_N];
-  k_dcg(q, qd, D, C, G);
-}
-
-static void k_dbias(const double *q, const double *qd, double *D, double *b) {
-  double C[NN];
-  k_dcg(q, qd, D, C, b);
+/* h = C qd + G for one state */
+static void bias1(const double *C, const double *qd, const double *G, double *h) {
   for (int i = 0; i < VXP_N; ++i) {
-    double s = b[i];
+    double s = G[i];
     for (int j = 0; j < VXP_N; ++j) s += C[i * VXP_N + j] * qd[j];
-    b[i] = s;
+    h[i] = s;
   }
 }
 
-static void k_bias(const double *q, const double *qd, double *b) {
-  double D[NN];
-  k_dbias(q, qd, D, b);
-}
-
-static void k_inverse(const double *q, const double *qd, const double *qdd, double *tau) {
-  double D[NN], b[VXP_N];
-  k_dbias(q, qd, D, b);
-  for (int i = 0; i < VXP_N; ++i) {
-    double s = b[i];
-    for (int j = 0; j < VXP_N; ++j) s += D[i * VXP_N + j] * qdd[j];
-    tau[i] = s;
-  }
-}
-
-static void k_forward(const double *q, const double *qd, const double *tau, double *qdd) {
-  double D[NN], b[VXP_N], r[VXP_N];
-  k_dbias(q, qd, D, b);
-  for (int i = 0; i < VXP_N; ++i) r[i] = tau[i] - b[i];
-  chol_solve(D, r, qdd);
-}
-
-/* Exported batch entry points (also used through ctypes when no Python headers exist). */
+/* Exported batch entry points (also used through ctypes when no Python headers exist).
+   States are processed VXP_W at a time by the lane kernels. */
 #define EXPORT __attribute__((visibility("default")))
+#define LANES(N, i) ((N) - (i) < VXP_W ? (int)((N) - (i)) : VXP_W)
 EXPORT int vxp_n(void) { return VXP_N; }
 EXPORT void vxp_D(const double *q, double *D, long N) {
-  for (long i = 0; i < N; ++i) k_D(q + i * VXP_N, D + i * NN);
-}
-EXPORT void vxp_C(const double *q, const double *qd, double *C, long N) {
-  for (long i = 0; i < N; ++i) k_C(q + i * VXP_N, qd + i * VXP_N, C + i * NN);
+  for (long i = 0; i < N; i += VXP_W) kv_D(LANES(N, i), q + i * VXP_N, D + i * NN);
 }
 EXPORT void vxp_G(const double *q, double *G, long N) {
-  for (long i = 0; i < N; ++i) k_G(q + i * VXP_N, G + i * VXP_N);
-}
-EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
-  for (long i = 0; i < N; ++i) k_bias(q + i * VXP_N, qd + i * VXP_N, b + i * VXP_N);
+  for (long i = 0; i < N; i += VXP_W) kv_G(LANES(N, i), q + i * VXP_N, G + i * VXP_N);
 }
 EXPORT void vxp_dcg(const double *q, const double *qd, double *D, double *C, double *G, long N) {
-  for (long i = 0; i < N; ++i)
-    k_dcg(q + i * VXP_N, qd + i * VXP_N, D + i * NN, C + i * NN, G + i * VXP_N);
+  for (long i = 0; i < N; i += VXP_W)
+    kv_dcg(LANES(N, i), q + i * VXP_N, qd + i * VXP_N, D + i * NN, C + i * NN, G + i * VXP_N);
+}
+EXPORT void vxp_C(const double *q, const double *qd, double *C, long N) {
+  double D[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = 0; i < N; i += VXP_W)
+    kv_dcg(LANES(N, i), q + i * VXP_N, qd + i * VXP_N, D, C + i * NN, G);
+}
+EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
+  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = 0; i < N; i += VXP_W) {
+    const int lanes = LANES(N, i);
+    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
+    for (int l = 0; l < lanes; ++l)
+      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, b + (i + l) * VXP_N);
+  }
 }
 EXPORT void vxp_inverse(const double *q, const double *qd, const double *qdd, double *tau, long N) {
-  for (long i = 0; i < N; ++i)
-    k_inverse(q + i * VXP_N, qd + i * VXP_N, qdd + i * VXP_N, tau + i * VXP_N);
+  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = 0; i < N; i += VXP_W) {
+    const int lanes = LANES(N, i);
+    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
+    for (int l = 0; l < lanes; ++l) {
+      double *t = tau + (i + l) * VXP_N;
+      const double *a = qdd + (i + l) * VXP_N;
+      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, t);
+      for (int r = 0; r < VXP_N; ++r)
+        for (int c = 0; c < VXP_N; ++c) t[r] += D[l * NN + r * VXP_N + c] * a[c];
+    }
+  }
 }
 EXPORT void vxp_forward(const double *q, const double *qd, const double *tau, double *qdd, long N) {
-  for (long i = 0; i < N; ++i)
-    k_forward(q + i * VXP_N, qd + i * VXP_N, tau + i * VXP_N, qdd + i * VXP_N);
+  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N], h[VXP_N];
+  for (long i = 0; i < N; i += VXP_W) {
+    const int lanes = LANES(N, i);
+    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
+    for (int l = 0; l < lanes; ++l) {
+      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, h);
+      for (int r = 0; r < VXP_N; ++r) h[r] = tau[(i + l) * VXP_N + r] - h[r];
+      chol_solve(D + l * NN, h, qdd + (i + l) * VXP_N);
+    }
+  }
 }
 
 #ifdef VXP_PYEXT

@@ -106,8 +106,12 @@ class EOM:
 
 def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) -> tuple[str, str, dict]:
     """Derive symbolically and generate the C and NumPy sources; returns (c, py, info)."""
+    t = time.perf_counter()
+    # SymPy is imported only here: a cache hit never pays for it.
     from dynamics.codegen import build_kernels, c_source, numpy_source
     from dynamics.symbolic import derive_symbolic
+
+    timings["import_sympy"] = time.perf_counter() - t
 
     bar = None
     if progress:
@@ -203,9 +207,11 @@ def derive_eom(
     from_cache = entry is not None
     if entry is None:
         c_src, py_src, info = _derive_sources(chain, module, progress, timings)
+        t = time.perf_counter()
         numpy_impl = bk.NumpyBackend(py_src)
         q, qd = _selftest_states(chain.n)
-        D, C, G = numpy_impl.dcg(q, qd)
+        D, C, G = numpy_impl.dcg(q, qd)  # reference values every later load must reproduce
+        timings["numpy_load"] = time.perf_counter() - t
         meta = {
             "key": key,
             "joint_names": list(chain.joint_names),
@@ -216,6 +222,7 @@ def derive_eom(
             "selftest": {"q": q.tolist(), "qd": qd.tolist(), "D": D.tolist(), "C": C.tolist(), "G": G.tolist()},
         }
         files = {"kernels.c": c_src, "kernels_numpy.py": py_src}
+        t = time.perf_counter()
         if cache:
             try:
                 path = write_entry(root, key, files, meta)
@@ -227,6 +234,7 @@ def derive_eom(
             path = Path(tempfile.mkdtemp(prefix="viperx-eom-"))
             for fname, content in files.items():
                 (path / fname).write_text(content)
+        timings["cache_write"] = time.perf_counter() - t
     else:
         path, meta = entry
         numpy_impl = None
