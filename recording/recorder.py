@@ -220,24 +220,30 @@ class Episode:
     # -- sending -------------------------------------------------------------------
 
     def flush(self) -> None:
-        """Send everything buffered so far to the recording (no-op when nothing is)."""
+        """Send everything buffered so far to the recording (no-op when nothing is).
+
+        A Ctrl-C can land between two appends of one :meth:`log_step`; every buffer is
+        cut to its complete rows so the columns sent always have equal lengths.
+        """
         rec = self.recorder.stream
-        if self._steps:
-            idx = time_columns(self._steps, self._times, STEP, SIM_TIME)
-            self.scene.send(rec, idx, self._poses)
-            rows = self.joints.rows(self._joint_rows)  # (T, 4, n)
+        n = min(len(self._steps), len(self._times), len(self._poses), len(self._joint_rows))
+        if n:
+            idx = time_columns(self._steps[:n], self._times[:n], STEP, SIM_TIME)
+            self.scene.send(rec, idx, self._poses[:n])
+            rows = self.joints.rows(self._joint_rows[:n])  # (n, 4, n_joints)
             for qi, qty_entities in enumerate(self._joint_entities):
                 for j, path in enumerate(qty_entities):
                     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=rows[:, qi, j]))
-            self._steps, self._times, self._poses, self._joint_rows = [], [], [], []
+        self._steps, self._times, self._poses, self._joint_rows = [], [], [], []
         self._scalars.send(rec, STEP, SIM_TIME)
         for cam, (steps, times, frames) in self._images.items():
-            if not steps:
+            k = min(len(steps), len(times), len(frames))
+            if not k:
                 continue
             rec.send_columns(
                 self._image_entity(cam),
-                indexes=time_columns(steps, times, STEP, SIM_TIME),
-                columns=rr.Image.columns(buffer=np.stack(frames).reshape(len(frames), -1)),
+                indexes=time_columns(steps[:k], times[:k], STEP, SIM_TIME),
+                columns=rr.Image.columns(buffer=np.stack(frames[:k]).reshape(k, -1)),
             )
         self._images = {cam: ([], [], []) for cam in self._images}
 

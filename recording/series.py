@@ -177,13 +177,14 @@ class ScalarBuffer:
     def send(self, rec: rr.RecordingStream, step_timeline: str, time_timeline: str) -> None:
         indexes: dict[tuple[int, ...], list[rr.TimeColumn]] = {}  # most entities share the steps
         for entity, (steps, times, values) in self._rows.items():
-            if not steps:
+            n = min(len(steps), len(times), len(values))  # complete rows only (see Episode.flush)
+            if not n:
                 continue
-            key = tuple(steps)
+            key = tuple(steps[:n])
             if key not in indexes:
-                indexes[key] = time_columns(steps, times, step_timeline, time_timeline)
+                indexes[key] = time_columns(steps[:n], times[:n], step_timeline, time_timeline)
             rec.send_columns(
-                entity, indexes=indexes[key], columns=rr.Scalars.columns(scalars=np.asarray(values))
+                entity, indexes=indexes[key], columns=rr.Scalars.columns(scalars=np.asarray(values[:n]))
             )
         self._rows.clear()
 

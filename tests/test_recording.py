@@ -398,11 +398,14 @@ def test_ctrl_c_leaves_readable_recording(tmp_path):
         out, _ = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    n = int(out.strip())
+    n = int(out.strip())  # log_step calls that returned
     assert n >= 50
     back = read_recording(path)
-    assert back.entities["/episode_000/joints/waist/q"].rows == n
-    assert back.entities["/episode_000/joints/waist/q"].time_range["step"] == (0, n - 1)
+    # the interrupted call may or may not have completed its row
+    rows = back.entities["/episode_000/joints/waist/q"].rows
+    assert rows in (n, n + 1)
+    assert back.entities["/episode_000/joints/waist/q"].time_range["step"] == (0, rows - 1)
+    assert back.entities["/episode_000/reward"].rows in (rows - 1, rows)
 
 
 # -- dynamics comparison -------------------------------------------------------------
