@@ -91,8 +91,8 @@ def test_energy_conserved_without_torque_and_friction(frictionless, eom):
     e_ivp = _energy(frictionless, ivp.q, ivp.qd)
     scale = np.ptp(_energy(frictionless, rk4.q, np.zeros_like(rk4.qd)))  # potential swing, J
     assert scale > 0.5  # the arm really moves through the gravity field
-    assert np.max(np.abs(e_rk4 - e_rk4[0])) < 1e-6 * scale
-    assert np.max(np.abs(e_ivp - e_ivp[0])) < 1e-8 * scale
+    assert np.max(np.abs(e_rk4 - e_rk4[0])) < 1e-7 * scale  # measured 3.6e-9
+    assert np.max(np.abs(e_ivp - e_ivp[0])) < 1e-10 * scale  # measured 2.4e-12
     # ... and with damping the energy must fall: the check can fail.
     damped = simulate_fixed(eom, tau, q0, qd0, 1e-3, get_model("coulomb-viscous"),
                             np.tile([0.05, 0.0], (N_JOINTS, 1)))
