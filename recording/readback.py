@@ -47,6 +47,7 @@ class Recording:
             raise ValueError(f"{str(path)!r} holds no rerun recording")
         self.application_id = stores[0].application_id
         self._batches: dict[str, list[pa.RecordBatch]] = {}
+        self._static: dict[str, list[pa.RecordBatch]] = {}
         self.entities: dict[str, EntityInfo] = {}
         for chunk in reader.stream():
             rb = chunk.to_record_batch()
@@ -55,6 +56,7 @@ class Recording:
             if chunk.is_static:
                 info.static_rows += chunk.num_rows
                 info.static_components |= comps
+                self._static.setdefault(chunk.entity_path, []).append(rb)
                 continue
             info.rows += chunk.num_rows
             info.components |= comps
@@ -98,6 +100,20 @@ class Recording:
                     values.append(v)
         order = np.argsort(times, kind="stable")
         return np.asarray(times)[order], [values[i] for i in order]
+
+    def static(self, entity: str, component: str) -> list:
+        """The static value of one component (the last one logged), as a Python list."""
+        entity = "/" + entity.strip("/")
+        values = [
+            v
+            for rb in self._static.get(entity, [])
+            if component in rb.schema.names
+            for v in rb.column(component).to_pylist()
+            if v is not None
+        ]
+        if not values:
+            raise KeyError(f"no static {component!r} at {entity!r} in {str(self.path)!r}")
+        return values[-1]
 
     def scalars(self, entity: str, timeline: str = "step") -> tuple[np.ndarray, np.ndarray]:
         """(times, values) of a ``Scalars`` entity with one scalar per row."""

@@ -143,3 +143,41 @@ def test_comparison_draws_both_robots(simulate_recording):
         p = np.array([row[0] for row in pos])
         assert np.ptp(p, axis=0).max() > 1e-3 and np.linalg.norm(p, axis=1).max() < 0.9
     assert "/simulate/scene_eom/upper_arm_link/upper_arm" in rec.entities
+
+
+# -- policy evaluation ---------------------------------------------------------------
+
+
+def test_evaluate_records_the_policy_episode(tmp_path):
+    """``python -m training.evaluate --rerun``: an (untrained) SAC policy's episode is recorded."""
+    import gymnasium as gym
+    import json
+
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import envs  # noqa: F401  (registers ViperXPour-v0)
+    from training import evaluate
+    from training.policy_io import save_policy
+
+    torch.set_num_threads(1)
+    venv = DummyVecEnv([lambda: gym.make("ViperXPour-v0", obs_mode="state")])
+    model = SAC("MlpPolicy", venv, policy_kwargs={"net_arch": [16]}, buffer_size=100, seed=0, device="cpu")
+    policy = tmp_path / "p.zip"
+    save_policy(model, policy, None, {"algo": "sac", "env_id": "envs:ViperXPour-v0",
+                                      "env_kwargs": {"obs_mode": "state", "controller": "servo"}})
+    venv.close()
+    rrd, js = tmp_path / "eval.rrd", tmp_path / "eval.json"
+    code = evaluate.main(["--policy", str(policy), "--episodes", "1", "--seed", "7", "--compare", "",
+                          "--json", str(js), "--rerun", str(rrd)])
+    assert code == 0
+    ep = json.loads(js.read_text())["results"]["trained"]["per_episode"][0]
+    rec = read_recording(rrd)
+    assert rec.application_id == "viperx-pour-evaluate"
+    assert rec.entities["/episode_000/joints/elbow/q"].rows == ep["steps"] + 1
+    _, reward = rec.scalars("episode_000/reward")
+    assert len(reward) == ep["steps"] and reward.sum() == pytest.approx(ep["episode_return"], rel=1e-9)
+    assert rec.entities["/episode_000/camera/overview"].time_range["step"][1] == ep["steps"] + 1  # + clear
+    assert "**seed**: 7" in rec.static("episode_000/meta", "TextDocument:text")[0]
+    assert str(policy) in rec.static("info", "TextDocument:text")[0]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
 from training.policy_io import atomic_write_json, check_policy_matches_env, load_policy
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
@@ -124,14 +125,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma list of baselines to run on the same seeds (random, expert; '' for none)")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--video", type=Path, default=None, help="write the first episode as MP4/GIF")
+    add_rerun_argument(ap)  # records the trained policy's episodes
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     if a.episodes < 1:
         print(f"error: --episodes must be >= 1, got {a.episodes}", file=sys.stderr)
         return 2
     try:
-        results = {"trained": evaluate_policy_file(a.policy, a.episodes, a.seed, a.obs, a.controller,
-                                                   progress=True)}
+        with open_recording(a.rerun, "viperx-pour-evaluate", meta={"policy": a.policy}) as rec:
+            results = {"trained": evaluate_policy_file(a.policy, a.episodes, a.seed, a.obs, a.controller,
+                                                       on_step=step_hook(rec), progress=True)}
         meta = load_policy(a.policy).meta
         for who in [w.strip() for w in a.compare.split(",") if w.strip()]:
             results[who] = evaluate_baseline(who, meta, a.episodes, a.seed, a.obs, a.controller, progress=True)
@@ -140,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if a.rerun is not None:
+        print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(results))
     if a.json is not None:
