@@ -25,6 +25,7 @@ from __future__ import annotations
 import re
 import sys
 import uuid
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 
+from .blueprint import EpisodeContents, default_blueprint
 from .paths import validate_rrd_path
 from .scene import ScenePoses, SceneLogger
 from .series import JOINT_QUANTITIES, JointSignals, ScalarBuffer, time_columns
@@ -110,6 +112,7 @@ class Episode:
         self._poses: list[ScenePoses] = []
         self._joint_rows: list[np.ndarray] = []
         self._scalars = ScalarBuffer()
+        self._plotted: dict[str, None] = {}  # reward / liquid / success entities, in order
         self._images: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = {}
         self._image_shape: dict[str, tuple[int, ...]] = {}
         rec = recorder.stream
@@ -172,12 +175,15 @@ class Episode:
         sc = self._scalars
         if reward is not None:
             sc.add(f"{self.name}/reward", step, t, reward)
+            self._plotted.setdefault(f"{self.name}/reward")
         if info:
             for key in INFO_FRACTIONS:
                 if key in info:
                     sc.add(f"{self.name}/liquid/{key}", step, t, info[key])
+                    self._plotted.setdefault(f"{self.name}/liquid/{key}")
             if "is_success" in info:
                 sc.add(f"{self.name}/is_success", step, t, float(bool(info["is_success"])))
+                self._plotted.setdefault(f"{self.name}/is_success")
         if scalars:
             for key, value in scalars.items():
                 sc.add(f"{self.name}/{key}", step, t, value)
@@ -266,6 +272,15 @@ class Episode:
             for cam in self._image_shape:
                 rec.log(self._image_entity(cam), rr.Clear(recursive=False))
         self.recorder._episode_closed(self, end_step, end_time)
+        self.recorder._contents.append(
+            EpisodeContents(
+                self.name,
+                joints=[rr.escape_entity_path_part(j) for j in self.joints.names],
+                cameras=[rr.escape_entity_path_part(c) for c in self._image_shape],
+                scalars=list(self._plotted),
+                scenes=[self.scene.root],
+            )
+        )
 
     def __enter__(self) -> Episode:
         return self
@@ -308,6 +323,7 @@ class Recorder:
         self._next_time = 0.0
         self._episode: Episode | None = None
         self.episode_names: list[str] = []
+        self._contents: list[EpisodeContents] = []
         self._closed = False
         lines = [f"- **command**: `{' '.join(sys.argv)}`"]
         lines += [f"- **{k}**: {v}" for k, v in (meta or {}).items()]
@@ -417,8 +433,15 @@ class Recorder:
                     path = f"{name}/error/{qty}/{rr.escape_entity_path_part(joint)}"
                     rec.log(path, rr.SeriesLines(names=f"{b_src} - {a_src}"), static=True)
                     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=diff[:, j]))
+        scenes = []
         if model is not None:
             self._log_comparison_scenes(name, model, joint_names, arrays, idx, qpos_ref, steps, times)
+            scenes = [f"{name}/scene_{rr.escape_entity_path_part(s)}" for s in sources if "q" in arrays[s]]
+        quantities = list(dict.fromkeys(q for src in sources for q in arrays[src]))
+        joints_esc = [rr.escape_entity_path_part(j) for j in joint_names]
+        self._contents.append(
+            EpisodeContents(name, compare={q: joints_esc for q in quantities}, scenes=scenes)
+        )
         dt = float(times[-1] - times[-2]) if t.size > 1 else 0.0
         self._next_step = int(steps[-1]) + 1
         self._next_time = float(times[-1]) + dt
@@ -490,6 +513,7 @@ class Recorder:
         try:
             if self._episode is not None:
                 self._episode.close()
+            self._send_blueprint()
             if error is not None:
                 self.stream.log(
                     "info/interrupted",
@@ -499,6 +523,13 @@ class Recorder:
             self._closed = True
             self.stream.flush()
             self.stream.disconnect()
+
+    def _send_blueprint(self) -> None:
+        """The default layout (see :mod:`recording.blueprint`); never fatal to the data."""
+        try:
+            self.stream.send_blueprint(default_blueprint(self._contents), make_active=True, make_default=True)
+        except Exception as exc:  # the layout is a convenience; the data must still be saved
+            warnings.warn(f"rerun blueprint not written to {self.path}: {exc}", stacklevel=2)
 
     def __enter__(self) -> Recorder:
         return self

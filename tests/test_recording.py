@@ -466,3 +466,26 @@ def test_summary_cli(scene_recording):
         capture_output=True, text=True, cwd="/", env=dict(os.environ, PYTHONPATH=str(REPO)),
     )
     assert bad.returncode == 2 and "no rerun recording at '/nonexistent.rrd'" in bad.stderr
+
+
+def _blueprint_queries(path) -> list[list[str]]:
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    assert len(reader.blueprints()) == 1
+    out = []
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        rb = chunk.to_record_batch()
+        if "ViewContents:query" in rb.schema.names:
+            out += [q for q in rb.column("ViewContents:query").to_pylist() if q]
+    return out
+
+
+def test_default_layout_names_logged_entities(scene_recording):
+    _, path, rec, _ = scene_recording
+    queries = _blueprint_queries(path)
+    assert ["+ /episode_000/scene/**", "+ /episode_001/scene/**"] in queries
+    q_view = next(q for q in queries if "+ /episode_000/joints/waist/q" in q)
+    assert len(q_view) == 2 * 8  # both episodes, every joint
+    referenced = {p[2:] for q in queries for p in q if not p.endswith("/**")}
+    assert referenced <= set(rec.entities)  # the layout points only at entities that exist
