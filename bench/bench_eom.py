@@ -108,6 +108,7 @@ def bench_derivation(cap: float, ablations: bool, log) -> dict:
             ("ours, ∂D/∂q recomputed per Christoffel symbol", {"reuse_dD": False}),
             ("old code's ideas (explicit trees, s/c symbols, ∂D/∂q once)", {"tape": False}),
             ("old ideas, sin/cos as functions", {"tape": False, "sincos_symbols": False}),
+            ("old ideas + full expansion (the old code's pipeline)", {"tape": False, "expand": True}),
             ("naive: functions, expand everything, simplify",
              {"tape": False, "sincos_symbols": False, "reuse_dD": False, "expand": True, "simplify": True}),
         ]
@@ -311,6 +312,46 @@ def render(der: dict, ev: dict, meta: dict) -> str:
     return "\n".join(L)
 
 
+def plot(der: dict, ev: dict, path: str) -> None:
+    """Two panels: derivation time per variant (log scale) and single-state cost per call."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.25, 1]})
+    rows = der["variants"]
+    labels = [r["variant"] for r in rows] + ["old code (reported)"]
+    vals = [r["derive_s"] if r["derive_s"] is not None else r["cap"] for r in rows] + [OLD_CODE_S]
+    capped = [r["derive_s"] is None for r in rows] + [False]
+    colors = ["tab:green"] + ["tab:blue"] * (len(rows) - 1) + ["tab:gray"]
+    y = np.arange(len(labels))[::-1]
+    bars = a1.barh(y, vals, color=colors)
+    for b, c in zip(bars, capped):
+        if c:
+            b.set_hatch("//")
+            b.set_alpha(0.6)
+    a1.set_xscale("log")
+    a1.set_yticks(y, [f"{lb}{' (killed at cap)' if c else ''}" for lb, c in zip(labels, capped)], fontsize=7)
+    a1.axvline(TARGETS["cold"], color="k", ls="--", lw=0.8)
+    a1.text(TARGETS["cold"], len(labels) - 0.4, " 5 s target", fontsize=7, va="top")
+    a1.set_xlabel("symbolic derivation of D, C, G, 6-DOF arm [s, wall, log]")
+    S = ev["single_us"]
+    keys = [k for k in ("ours D", "ours C", "ours G", "ours D+C+G (3 calls)", "ours dcg (1 call)",
+                        "Pinocchio crba", "Pinocchio computeCoriolisMatrix", "Pinocchio computeGeneralizedGravity",
+                        "Pinocchio 3 calls", "MuJoCo mj_forward + mj_fullM") if k in S]
+    y2 = np.arange(len(keys))[::-1]
+    a2.barh(y2, [S[k] for k in keys], color=["tab:green" if k.startswith("ours") else
+                                             ("tab:orange" if k.startswith("Pin") else "tab:purple") for k in keys])
+    a2.set_yticks(y2, keys, fontsize=7)
+    a2.set_xlabel("one state from Python [µs CPU per call]")
+    fig.suptitle("viperx-pour EOM benchmark (bench/bench_eom.py)", fontsize=10)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_eom", description=__doc__.split("\n")[0])
     p.add_argument("--cap", type=float, default=60.0, help="time limit per capped derivation variant, s")
@@ -319,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-ablations", action="store_true", help="skip the idea-by-idea derivation variants")
     p.add_argument("--markdown", default=None, help="write the tables to this Markdown file")
     p.add_argument("--json", default=None, help="write the raw numbers to this JSON file")
+    p.add_argument("--plot", default=None, help="write a PNG bar chart to this path")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -340,6 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.markdown:
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown).write_text(text + "\n")
+    if args.plot:
+        plot(der, ev, args.plot)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"derivation": der, "evaluation": ev, "meta": meta}, indent=1))

@@ -109,6 +109,9 @@ def compile_c(source_path: Path, out_path: Path, module: str, pyext: bool, compi
         cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        if res.returncode != 0 and "-march=native" in cmd:  # a compiler/CPU without it
+            cmd.remove("-march=native")
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
     if res.returncode != 0:
