@@ -89,9 +89,9 @@ def add_parser(sub) -> None:
                    help="fit this recorded trial (.npz: q, qd, qdd, tau, t or dt) instead")
     f.add_argument("--v-band", type=float, default=0.2,
                    help="lsq: exclude |q̇| below this, rad/s (MuJoCo's soft dry friction)")
-    f.add_argument("--maxfev", type=int, default=1000, help="nelder-mead: cost evaluations")
-    f.add_argument("--particles", type=int, default=32, help="pso: swarm size")
-    f.add_argument("--iters", type=int, default=50, help="pso: iterations")
+    f.add_argument("--maxfev", type=int, default=2500, help="nelder-mead: cost evaluations")
+    f.add_argument("--particles", type=int, default=48, help="pso: swarm size")
+    f.add_argument("--iters", type=int, default=150, help="pso: iterations")
     f.add_argument("--windows", type=int, default=8,
                    help="nelder-mead/pso: number of shooting windows")
     f.add_argument("--window", type=float, default=0.15,
@@ -206,7 +206,7 @@ def _print_simulate(out: dict, args) -> int:
     from rich.table import Table
 
     tab = Table(title=f"EOM ({out['info']['integrator']['integrator']}) + {out['info']['friction']} "
-                      f"[{args.params}] vs MuJoCo RK4, {args.duration:g} s open-loop")
+                      f"({args.params}) vs MuJoCo RK4, {args.duration:g} s open-loop")
     for c in ("joint", "max |Δq| rad", "max |Δq̇| rad/s"):
         tab.add_column(c, justify="left" if c == "joint" else "right")
     for i, name in enumerate(out["joint_names"]):

@@ -63,7 +63,9 @@ def _sgn(qd: np.ndarray, v_eps) -> np.ndarray:
     v = np.asarray(v_eps, dtype=float)
     if v.ndim == 0:
         return np.sign(qd) if v <= 0 else np.tanh(qd / v)
-    return np.where(v > 0, np.tanh(qd / np.where(v > 0, v, 1.0)), np.sign(qd))
+    # Per-joint widths: one multiply and one tanh (this is the inner loop of the fits);
+    # a zero width becomes 1e-12 rad/s, i.e. the sign for any resolvable velocity.
+    return np.tanh(qd * (1.0 / np.maximum(v, 1e-12)))
 
 
 def stable_width(coulomb: np.ndarray, d_min: np.ndarray, dt: float,

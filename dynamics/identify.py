@@ -233,10 +233,12 @@ def _rollout(eom, tau, q0, qd0, dt, model, P):
         a4 = acceleration(eom, q4, qd4, u, model, P)
         q = q + h / 6 * (qd + 2 * qd2 + 2 * qd3 + qd4)
         qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        # Diverged rows would poison the batched solve: clamp them (their cost is capped).
-        bad = ~np.isfinite(qd).all(-1) | (np.abs(qd) > 1e3).any(-1)
-        if bad.any():
-            q[bad], qd[bad] = q0[bad], 1e3
+        # Diverged rows would poison the batched solve: reset them (their cost is capped,
+        # and a reset row keeps a velocity of 1e3 so it stays costly). Checked every 8 steps.
+        if k % 8 == 7:
+            bad = ~(np.abs(qd) < 1e3).all(-1)  # also catches NaN
+            if bad.any():
+                q[bad], qd[bad] = q0[bad], 1e3
     return Q, QD
 
 
@@ -263,7 +265,7 @@ def search_bounds(trial: Trial, eom, model: FrictionModel) -> tuple[np.ndarray, 
 
 
 def fit_nelder_mead(trial: Trial, eom, model: FrictionModel, *, x0: np.ndarray | None = None,
-                    maxfev: int = 1000, window: float = 0.15, n_windows: int = 8,
+                    maxfev: int = 2500, window: float = 0.15, n_windows: int = 8,
                     v_eps="auto", progress: bool = True) -> FitResult:
     """Bounded Nelder–Mead simplex on the multiple-shooting simulation error.
 
@@ -313,7 +315,7 @@ def _simplex(z0: np.ndarray, step: float) -> np.ndarray:
     return np.array(pts)
 
 
-def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 32, iters: int = 50,
+def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 48, iters: int = 150,
             window: float = 0.15, n_windows: int = 8, seed: int = 0, v_eps="auto",
             log_space: bool = True, options: dict | None = None,
             progress: bool = True) -> FitResult:
@@ -321,8 +323,11 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 32, i
 
     With ``log_space`` the particles move in log10 of the parameters, over
     ``[max(lower, 1e-3·upper), upper]``: the Coulomb levels span two decades across the
-    joints, and a linear box would almost never sample the small ones. ``seed`` seeds
-    NumPy's global generator, which pyswarms draws from.
+    joints, and a linear box would almost never sample the small ones. The inertia weight
+    falls linearly from 0.9 to 0.4 (pyswarms' ``lin_variation``) and particles reflect off
+    the box: with pyswarms' defaults (constant w = 0.7 here, periodic wrap-around) the
+    swarm collapsed within ~20 iterations at a 300× higher cost on this problem.
+    ``seed`` seeds NumPy's global generator, which pyswarms draws from.
     """
     import logging
 
@@ -332,7 +337,7 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 32, i
     prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows, v_eps=v_eps)
     lo, hi = search_bounds(trial, eom, model)
     np.random.seed(seed)  # pyswarms uses the global NumPy generator
-    opts = {"c1": 1.5, "c2": 1.5, "w": 0.7, **(options or {})}
+    opts = {"c1": 1.5, "c2": 1.5, "w": 0.9, **(options or {})}
     if log_space:
         lo = np.maximum(lo, 1e-3 * hi)
         to_params = lambda X: 10.0 ** X.reshape((-1,) + lo.shape)  # noqa: E731
@@ -341,7 +346,8 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 32, i
         to_params = lambda X: X.reshape((-1,) + lo.shape)  # noqa: E731
         box = (lo.ravel(), hi.ravel())
     opt = ps.single.GlobalBestPSO(n_particles=n_particles, dimensions=lo.size, options=opts,
-                                  bounds=box)
+                                  bounds=box, oh_strategy={"w": "lin_variation"},
+                                  bh_strategy="reflective")
     # pyswarms logs every run at INFO; keep the console to its progress bar.
     logging.getLogger("pyswarms").setLevel(logging.WARNING)
     opt.rep.logger.setLevel(logging.WARNING)
