@@ -179,7 +179,8 @@ def bench_eval(repeat: int, N: int, log) -> dict:
     S["ours G"] = _best(lambda: eom.G(q1), number, repeat)
     S["ours D+C+G (3 calls)"] = _best(lambda: (eom.D(q1), eom.C(q1, qd1), eom.G(q1)), number, repeat)
     S["ours dcg (1 call)"] = _best(lambda: eom.dcg(q1, qd1), number, repeat)
-    S["ours D + bias (control step)"] = _best(lambda: (eom.D(q1), eom.bias(q1, qd1)), number, repeat)
+    S["ours D + bias (control step, 2 calls)"] = _best(lambda: (eom.D(q1), eom.bias(q1, qd1)), number, repeat)
+    S["ours dbias (control step, 1 call)"] = _best(lambda: eom.dbias(q1, qd1), number, repeat)
     S["ours forward_dynamics"] = _best(lambda: eom.forward_dynamics(q1, qd1, q1), number, repeat)
     S["numpy backend D+C+G"] = _best(lambda: (eom_np.D(q1), eom_np.C(q1, qd1), eom_np.G(q1)), 200, repeat)
 

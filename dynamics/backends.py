@@ -7,7 +7,7 @@
 * ``numpy``: the same straight-line code as Python source; scalar floats for one state,
   NumPy-vectorised over a batch. Needs no compiler.
 
-Every backend object has ``D(q)``, ``C(q, qd)``, ``G(q)``, ``bias(q, qd)``, ``dcg(q, qd)``,
+Every backend object has ``D(q)``, ``C(q, qd)``, ``G(q)``, ``bias(q, qd)``, ``dcg(q, qd)``, ``dbias(q, qd)``,
 ``inverse_dynamics(q, qd, qdd)``, ``forward_dynamics(q, qd, tau)`` taking ``(n,)`` or
 ``(N, n)`` inputs.
 """
@@ -223,6 +223,10 @@ class NumpyBackend:
         _, C, G, qd = self._dcg(q, qd)
         return np.einsum("...ij,...j->...i", C, qd) + G
 
+    def dbias(self, q, qd):
+        D, C, G, qd = self._dcg(q, qd)
+        return D, np.einsum("...ij,...j->...i", C, qd) + G
+
     def _third(self, q, qd, x, name):
         D, C, G, qd = self._dcg(q, qd)
         x, _ = as_states(x, name, self.n)
@@ -246,7 +250,7 @@ class CtypesBackend:
     def __init__(self, path: Path):
         lib = ctypes.CDLL(str(path))
         P, L = ctypes.c_void_p, ctypes.c_long
-        sig = {"vxp_D": 2, "vxp_G": 2, "vxp_C": 3, "vxp_bias": 3, "vxp_dcg": 5,
+        sig = {"vxp_D": 2, "vxp_G": 2, "vxp_C": 3, "vxp_bias": 3, "vxp_dcg": 5, "vxp_dbias": 4,
                "vxp_inverse": 4, "vxp_forward": 4}
         for fn, nptr in sig.items():
             f = getattr(lib, fn)
@@ -297,6 +301,12 @@ class CtypesBackend:
         self._lib.vxp_dcg(q.ctypes.data, qd.ctypes.data, D.ctypes.data, C.ctypes.data, G.ctypes.data, N)
         return D, C, G
 
+    def dbias(self, q, qd):
+        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
+        D, h = self._out(b, N, True), self._out(b, N, False)
+        self._lib.vxp_dbias(q.ctypes.data, qd.ctypes.data, D.ctypes.data, h.ctypes.data, N)
+        return D, h
+
     def inverse_dynamics(self, q, qd, qdd):
         (q, qd, qdd), b, N = self._args(("q", "qd", "qdd"), (q, qd, qdd))
         out = self._out(b, N, False)
@@ -318,5 +328,5 @@ class ExtensionBackend:
     def __init__(self, module):
         self.module = module
         self.n = None
-        for fn in ("D", "C", "G", "bias", "dcg", "inverse_dynamics", "forward_dynamics"):
+        for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
             setattr(self, fn, getattr(module, fn))

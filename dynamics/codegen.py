@@ -321,6 +321,15 @@ EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
       bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, b + (i + l) * VXP_N);
   }
 }
+EXPORT void vxp_dbias(const double *q, const double *qd, double *D, double *b, long N) {
+  double C[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = 0; i < N; i += VXP_W) {
+    const int lanes = LANES(N, i);
+    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D + i * NN, C, G);
+    for (int l = 0; l < lanes; ++l)
+      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, b + (i + l) * VXP_N);
+  }
+}
 EXPORT void vxp_inverse(const double *q, const double *qd, const double *qdd, double *tau, long N) {
   double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N];
   for (long i = 0; i < N; i += VXP_W) {
@@ -472,6 +481,20 @@ static PyObject *py_dcg(PyObject *self, PyObject *args) {
   Py_DECREF(a[0]); Py_DECREF(a[1]);
   return res;
 }
+static PyObject *py_dbias(PyObject *self, PyObject *args) {
+  static const char *names[] = {"q", "qd"};
+  PyArrayObject *a[2]; npy_intp b;
+  if (get_states(args, 2, names, a, &b)) return NULL;
+  PyObject *D = new_out(b, 1), *h = new_out(b, 0);
+  PyObject *res = NULL;
+  if (D && h) {
+    NOGIL_BEGIN(b) vxp_dbias(DATA(a[0]), DATA(a[1]), ODATA(D), ODATA(h), COUNT(b)); NOGIL_END
+    res = PyTuple_Pack(2, D, h);
+  }
+  Py_XDECREF(D); Py_XDECREF(h);
+  Py_DECREF(a[0]); Py_DECREF(a[1]);
+  return res;
+}
 static PyObject *py_inverse(PyObject *self, PyObject *args) {
   static const char *names[] = {"q", "qd", "qdd"};
   PyArrayObject *a[3]; npy_intp b;
@@ -497,6 +520,7 @@ static PyMethodDef methods[] = {
   {"G", py_G, METH_VARARGS, "G(q) -> gravity vector (n,) or (N, n)"},
   {"bias", py_bias, METH_VARARGS, "bias(q, qd) -> C(q, qd) qd + G(q)"},
   {"dcg", py_dcg, METH_VARARGS, "dcg(q, qd) -> (D, C, G)"},
+  {"dbias", py_dbias, METH_VARARGS, "dbias(q, qd) -> (D, C qd + G)"},
   {"inverse_dynamics", py_inverse, METH_VARARGS, "inverse_dynamics(q, qd, qdd) -> tau"},
   {"forward_dynamics", py_forward, METH_VARARGS, "forward_dynamics(q, qd, tau) -> qdd"},
   {NULL, NULL, 0, NULL}};

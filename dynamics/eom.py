@@ -62,7 +62,7 @@ class EOM:
         self._impl = impl
         # Bind the backend's functions as instance attributes: for the compiled extension the
         # call goes straight to C, with no Python frame in between (matters per control step).
-        for fn in ("D", "C", "G", "bias", "dcg", "inverse_dynamics", "forward_dynamics"):
+        for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
             setattr(self, fn, getattr(impl, fn))
 
     # Documented signatures; __init__ replaces them per instance with the backend's functions.
@@ -85,6 +85,10 @@ class EOM:
     def dcg(self, q, qd):
         """``(D, C, G)`` in one call (shares the kinematics between the three)."""
         return self._impl.dcg(q, qd)
+
+    def dbias(self, q, qd):
+        """``(D, C q̇ + G)`` in one call: what a computed-torque controller needs per step."""
+        return self._impl.dbias(q, qd)
 
     def inverse_dynamics(self, q, qd, qdd):
         """Joint torques ``τ = D q̈ + C q̇ + G``: ``(n,)`` or ``(N, n)``."""

@@ -204,6 +204,18 @@ def test_single_and_batch_and_backends_agree(arm, arm_np):
             np.testing.assert_allclose(batch, other, rtol=1e-12, atol=1e-12, err_msg=fn)
 
 
+@pytest.mark.parametrize("which", ["arm", "arm_np"])
+def test_dbias_is_D_and_bias_in_one_call(which, request, arm_ref):
+    eom = request.getfixturevalue(which)
+    q, qd, M, b = arm_ref
+    D, h = eom.dbias(q[:100], qd[:100])
+    assert np.abs(D - M[:100]).max() <= TOL and np.abs(h - b[:100]).max() <= TOL
+    D1, h1 = eom.dbias(q[3], qd[3])
+    assert D1.shape == (6, 6) and h1.shape == (6,)
+    np.testing.assert_allclose(D1, D[3], atol=1e-14)
+    np.testing.assert_allclose(h1, h[3], atol=1e-14)
+
+
 def test_inputs_other_than_float_arrays(arm):
     q = [0.1, -0.5, 0.7, 0.0, 0.2, 0.0]
     np.testing.assert_array_equal(arm.D(q), arm.D(np.array(q)))
@@ -341,6 +353,8 @@ def test_ctypes_path_without_python_headers(tmp_path, monkeypatch, skew):
     q, qd = _states(eom, 20, seed=12)
     for fn, args in (("D", (q,)), ("C", (q, qd)), ("bias", (q, qd)), ("forward_dynamics", (q, qd, qd))):
         np.testing.assert_allclose(getattr(eom, fn)(*args), getattr(skew, fn)(*args), atol=1e-13)
+    for x, y in zip(eom.dbias(q, qd), skew.dbias(q, qd)):
+        np.testing.assert_allclose(x, y, atol=1e-13)
         np.testing.assert_allclose(getattr(eom, fn)(*(a[0] for a in args)), getattr(skew, fn)(*(a[0] for a in args)), atol=1e-13)
 
 
