@@ -22,7 +22,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.under != "/":
         rec.entities = {p: rec.entities[p] for p in rec.entity_paths(args.under)}
-    print(rec.summary())
+    try:
+        print(rec.summary())
+    except BrokenPipeError:  # e.g. piped into `head`
+        sys.stderr.close()
     return 0
 
 

@@ -152,6 +152,11 @@ class Episode:
         rec = self.recorder.stream
         # Everything that can refuse the input runs before any buffer is touched, so a
         # rejected call leaves the episode consistent.
+        if data.qpos.shape != (self.model.nq,) or data.ctrl.shape != (self.model.nu,):
+            raise ValueError(
+                f"episode {self.name!r}: data does not belong to the episode's model "
+                f"(nq {data.qpos.shape[0]} vs {self.model.nq}, nu {data.ctrl.shape[0]} vs {self.model.nu})"
+            )
         joint_snapshot = self.joints.capture(data, tau_cmd)
         frames = {cam: self._check_image(cam, np.asarray(img)) for cam, img in (images or {}).items()}
         if time is None:
@@ -337,20 +342,23 @@ class Recorder:
         joints: Sequence[str] | None = None,
         liquid_prefix: str = "liquid_",
         meta: Mapping[str, Any] | None = None,
+        prefix: str = "episode",
     ) -> Episode:
         """Start the next episode (closing the previous one if still open).
 
         Args:
             model: the model being simulated (its geoms become the 3D scene).
-            name: entity subtree; default ``episode_000``, ``episode_001``, ...
+            name: entity subtree; default ``<prefix>_000``, ``<prefix>_001``, ...
             joints: joints for the time series (default all hinge/slide joints).
             liquid_prefix: geom-name prefix of the liquid particles.
             meta: shown as a Markdown document at ``<name>/meta`` (seed, controller, ...).
+            prefix: of default names (e.g. ``"expert"``, ``"policy"`` when one recording
+                holds episodes of several kinds).
         """
         self._check_open()
         if self._episode is not None:
             self._episode.close()
-        name = self._unique_name(name)
+        name = self._unique_name(name, prefix=prefix)
         self._episode = Episode(self, model, name, joints=joints, liquid_prefix=liquid_prefix, meta=meta)
         self.episode_names.append(name)
         return self._episode
@@ -587,14 +595,37 @@ class NullRecorder:
         pass
 
 
+class _Borrowed:
+    """An already open recorder handed to code that opens its own: the ``with`` block
+    does not close it (its owner does)."""
+
+    def __init__(self, recorder: Recorder | NullRecorder) -> None:
+        self._recorder = recorder
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._recorder, name)
+
+    def __enter__(self) -> Recorder | NullRecorder:
+        return self._recorder
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
 def open_recording(
-    path: str | Path | None,
+    path: str | Path | Recorder | NullRecorder | None,
     app_id: str = "viperx-pour",
     *,
     chunk_steps: int = 200,
     meta: Mapping[str, Any] | None = None,
-) -> Recorder | NullRecorder:
-    """A :class:`Recorder` writing ``path``, or a :class:`NullRecorder` when ``path`` is None."""
+) -> Recorder | NullRecorder | _Borrowed:
+    """A :class:`Recorder` writing ``path``, or a :class:`NullRecorder` when ``path`` is None.
+
+    ``path`` may also be an open recorder (so one file can collect several commands'
+    runs, e.g. in the tour): then it is used as is and not closed by the ``with`` block.
+    """
     if path is None:
         return NullRecorder()
+    if isinstance(path, (Recorder, NullRecorder)):
+        return _Borrowed(path)
     return Recorder(path, app_id, chunk_steps=chunk_steps, meta=meta)

@@ -39,6 +39,7 @@ class TrialLogger:
         env: a Gymnasium env (wrappers allowed) whose ``unwrapped`` has ``model``/``data``.
         cameras: cameras to render when the observation has no image (``()`` for none).
         image_size: (H, W) of rendered images.
+        prefix: episode names are ``<prefix>_000``, ``<prefix>_001``, ...
     """
 
     enabled = True
@@ -50,6 +51,7 @@ class TrialLogger:
         *,
         cameras: Sequence[str] = DEFAULT_CAMERAS,
         image_size: tuple[int, int] = (120, 160),
+        prefix: str = "episode",
     ) -> None:
         base = env.unwrapped
         if not (hasattr(base, "model") and hasattr(base, "data")):
@@ -58,6 +60,7 @@ class TrialLogger:
         self.env = env
         self.cameras = tuple(cameras)
         self.image_size = image_size
+        self.prefix = prefix
         self._renderer: CameraRenderer | None = None
         self._renderer_model = None
         self.episode: Episode | None = None
@@ -84,7 +87,7 @@ class TrialLogger:
         if meta is None:
             seed = getattr(base, "np_random_seed", None)
             meta = {"seed": seed} if seed is not None and seed >= 0 else None
-        self.episode = self.recorder.episode(base.model, meta=meta)
+        self.episode = self.recorder.episode(base.model, meta=meta, prefix=self.prefix)
         self.episodes += 1
         self.episode.log_step(base.data, info=info, images=self._images(obs))
 

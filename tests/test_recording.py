@@ -345,6 +345,9 @@ def test_bad_inputs_name_the_problem(tmp_path):
             rec.log_comparison(np.arange(5.0), {"eom": {"q": np.zeros((4, 6))}}, joint_names=ARM_JOINTS)
         with pytest.raises(ValueError, match="already used"):
             rec.episode(model, name="episode_000")
+        other = assets.load_model("arm")
+        with pytest.raises(ValueError, match=r"does not belong to the episode's model \(nq 8 vs 15"):
+            rec.episode(model).log_step(mujoco.MjData(other))
 
 
 # -- interruption --------------------------------------------------------------------
@@ -489,3 +492,23 @@ def test_default_layout_names_logged_entities(scene_recording):
     assert len(q_view) == 2 * 8  # both episodes, every joint
     referenced = {p[2:] for q in queries for p in q if not p.endswith("/**")}
     assert referenced <= set(rec.entities)  # the layout points only at entities that exist
+
+
+def test_one_file_can_collect_several_runs(tmp_path):
+    """An open recorder passed where a path is expected is used, not closed (the tour's case)."""
+    model = scene_with_particles(2)
+    path = tmp_path / "tour.rrd"
+    with open_recording(path, "viperx-pour-tour") as rec:
+        for prefix in ("expert", "policy"):
+            with open_recording(rec) as same:  # what a command does with its --rerun value
+                assert same is rec
+                data = home(model)
+                with same.episode(model, prefix=prefix) as ep:
+                    for _ in range(3):
+                        mujoco.mj_step(model, data)
+                        ep.log_step(data, reward=1.0)
+        rec.log_comparison(np.arange(4) * 0.1, {"mujoco": {"q": np.zeros((4, 1))}}, joint_names=["waist"])
+    back = read_recording(path)
+    assert back.entities["/expert_000/reward"].time_range["step"] == (0, 2)
+    assert back.entities["/policy_000/reward"].time_range["step"] == (3, 5)
+    assert back.entities["/comparison_000/compare/q/waist/mujoco"].time_range["step"] == (6, 9)
