@@ -275,15 +275,18 @@ def render(der: dict, ev: dict, meta: dict) -> str:
     L.append(f"| cache hit `derive_eom()`, fresh process | {_fmt_s(hit['call'])} | {_fmt_s(hit['call_cpu'])} | ≤ 0.5 s: "
              f"{'met' if hit['call'] <= 0.5 else 'missed'} | |")
     L.append("")
-    L.append("| Derivation variant (each in a fresh process, wall-clock cap) | wall | CPU | vs ours (wall) |")
+    L.append("| Derivation variant (each in a fresh process, wall-clock cap) | wall | CPU | CPU time ÷ ours |")
     L.append("|---|---:|---:|---:|")
     base = der["variants"][0]["derive_s"]
+    base_cpu = der["variants"][0].get("derive_cpu_s")
     for row in der["variants"]:
-        x = row["derive_s"]
-        if x is None:
-            ratio = f"> {row['cap'] / base:,.0f}× slower" if "killed" in row["note"] else ""
+        x, xc = row["derive_s"], row.get("derive_cpu_s")
+        if x is None:  # killed: at least cap (wall) / our wall time
+            ratio = f"> {row['cap'] / base:,.0f} (wall)" if "killed" in row["note"] else ""
+        elif xc is not None and base_cpu:
+            ratio = f"{xc / base_cpu:,.1f}"
         else:
-            ratio = "1×" if row is der["variants"][0] else f"{x / base:,.1f}× slower"
+            ratio = f"{x / base:,.1f} (wall)"
         L.append(f"| {row['variant']} | {row['note'] or _fmt_s(x)} | {_fmt_s(row.get('derive_cpu_s'))} | {ratio} |")
     L.append("")
     S = ev["single_us"]
