@@ -11,6 +11,9 @@ allows), in the same run:
 
 Targets (reported, not asserted): >= 400 steps/s in ``"state"`` and >= 150 steps/s in
 ``"rgb"`` at the default particle count. Each number is the median of ``--repeats`` runs.
+Both wall-clock rates and rates per CPU-second of this process are printed: on a shared,
+busy machine the wall-clock rate mostly measures the other jobs, while CPU time still
+measures this code (Mesa's llvmpipe is kept to one thread so CPU time is one core's).
 
 Run: ``python -m bench.bench_env [--particles 8,16,24,40] [--steps 1500] [--repeats 3]
 [--json PATH] [--markdown PATH]``.
@@ -26,6 +29,8 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# One core: keep Mesa's software rasteriser (llvmpipe) to a single thread as well.
+os.environ.setdefault("LP_NUM_THREADS", "1")
 
 STATE_TARGET = 400.0
 RGB_TARGET = 150.0
@@ -40,53 +45,62 @@ def _pin_one_core() -> str:
         return "not pinned (no sched_setaffinity)"
 
 
-def _random_steps(env, steps: int, seed: int) -> float:
-    """Steps/s of ``steps`` random-action steps (resets excluded from the timing)."""
-    import numpy as np
+class _Clock:
+    """Wall time and this process's CPU time (all its threads), accumulated."""
 
+    def __init__(self) -> None:
+        self.wall = self.cpu = 0.0
+
+    def __enter__(self):
+        self._w, self._c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall += time.perf_counter() - self._w
+        self.cpu += time.process_time() - self._c
+
+
+def _random_steps(env, steps: int, seed: int) -> tuple[float, float]:
+    """(wall, CPU) steps/s of ``steps`` random-action steps (resets not timed)."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(steps)]
-    elapsed = 0.0
-    t = time.perf_counter()
+    clock = _Clock()
     for a in actions:
-        _, _, term, trunc, _ = env.step(a)
+        with clock:
+            _, _, term, trunc, _ = env.step(a)
         if term or trunc:
-            elapsed += time.perf_counter() - t
             env.reset()
-            t = time.perf_counter()
-    elapsed += time.perf_counter() - t
-    del np
-    return steps / elapsed
+    return steps / clock.wall, steps / clock.cpu
 
 
-def _expert_steps(controller: str, episodes: int, seed: int) -> float:
-    """Steps/s of expert episodes, timing only ``env.step`` (not the expert's planning)."""
+def _expert_steps(controller: str, episodes: int, seed: int) -> tuple[float, float]:
+    """(wall, CPU) steps/s of expert episodes, timing only ``env.step``."""
     import gymnasium as gym
 
     from envs.expert import PourExpert
 
     env = gym.make("ViperXPour-v0", controller=controller)
     expert = PourExpert(controller)
-    steps, elapsed = 0, 0.0
+    steps, clock = 0, _Clock()
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         state, start, done = None, True, False
         while not done:
             action, state = expert.predict(obs, state, episode_start=start)
             start = False
-            t = time.perf_counter()
-            obs, _, term, trunc, _ = env.step(action)
-            elapsed += time.perf_counter() - t
+            with clock:
+                obs, _, term, trunc, _ = env.step(action)
             steps += 1
             done = term or trunc
     env.close()
-    return steps / elapsed
+    return steps / clock.wall, steps / clock.cpu
 
 
-def _median(xs: list[float]) -> float:
-    xs = sorted(xs)
-    return xs[len(xs) // 2]
+def _median(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    """Per-column median of (wall, CPU) rates."""
+    cols = [sorted(c) for c in zip(*runs)]
+    return tuple(c[len(c) // 2] for c in cols)
 
 
 def run(particles: list[int], steps: int, repeats: int, default: int, progress: bool = True) -> dict:
@@ -111,39 +125,48 @@ def run(particles: list[int], steps: int, repeats: int, default: int, progress: 
     for env_id, mode, n, how, kw in it:
         env = gym.make(env_id, **kw)
         _random_steps(env, 50, 0)  # warm-up (renderer, caches)
-        rate = _median([_random_steps(env, steps, 1 + r) for r in range(repeats)])
+        wall, cpu = _median([_random_steps(env, steps, 1 + r) for r in range(repeats)])
         env.close()
         if env_id == "Pusher-v5":
-            pusher.append(rate)
+            pusher.append((wall, cpu))
             continue
-        rows.append({"env": env_id, "obs_mode": mode, "particles": n, "actions": how, "steps_per_s": rate})
+        rows.append({"env": env_id, "obs_mode": mode, "particles": n, "actions": how,
+                     "steps_per_s": wall, "steps_per_cpu_s": cpu})
     for ctrl in ("servo", "ctc"):
-        rate = _median([_expert_steps(ctrl, 1, 100 + r) for r in range(repeats)])
+        wall, cpu = _median([_expert_steps(ctrl, 1, 100 + r) for r in range(repeats)])
         rows.append({"env": "ViperXPour-v0", "obs_mode": "state", "particles": default,
-                     "actions": f"expert, {ctrl}", "steps_per_s": rate})
-    ref = sum(pusher) / len(pusher)
+                     "actions": f"expert, {ctrl}", "steps_per_s": wall, "steps_per_cpu_s": cpu})
+    ref = sum(p[0] for p in pusher) / len(pusher)
+    ref_cpu = sum(p[1] for p in pusher) / len(pusher)
     for r in rows:
         r["vs_pusher"] = r["steps_per_s"] / ref
+        r["vs_pusher_cpu"] = r["steps_per_cpu_s"] / ref_cpu
         if r["particles"] == default and r["actions"] == "random":
             r["target"] = STATE_TARGET if r["obs_mode"] == "state" else RGB_TARGET
             r["meets_target"] = r["steps_per_s"] >= r["target"]
-    return {"pusher_v5_steps_per_s": pusher, "pusher_mean": ref, "default_particles": default, "rows": rows}
+            r["meets_target_cpu"] = r["steps_per_cpu_s"] >= r["target"]
+    return {"pusher_v5": pusher, "pusher_mean": ref, "pusher_mean_cpu": ref_cpu,
+            "default_particles": default, "rows": rows}
 
 
 def markdown(res: dict) -> str:
     lines = [
-        f"Pusher-v5 (same run, random actions): {res['pusher_mean']:.0f} steps/s",
+        f"Pusher-v5 (same run, random actions): {res['pusher_mean']:.0f} steps/s wall, "
+        f"{res['pusher_mean_cpu']:.0f} steps per CPU-second",
         "",
-        "| obs_mode | particles | actions | steps/s | vs Pusher-v5 | target |",
-        "|---|---:|---|---:|---:|---|",
+        "| obs_mode | particles | actions | steps/s (wall) | steps/CPU-s | vs Pusher-v5 (wall / CPU) | target |",
+        "|---|---:|---|---:|---:|---:|---|",
     ]
     for r in res["rows"]:
         tgt = ""
         if "target" in r:
-            tgt = f"≥ {r['target']:.0f}: {'met' if r['meets_target'] else 'missed'}"
+            tgt = (
+                f"≥ {r['target']:.0f}: wall {'met' if r['meets_target'] else 'missed'}, "
+                f"CPU {'met' if r['meets_target_cpu'] else 'missed'}"
+            )
         lines.append(
             f"| {r['obs_mode']} | {r['particles']} | {r['actions']} | {r['steps_per_s']:.0f} | "
-            f"{r['vs_pusher']:.2f} | {tgt} |"
+            f"{r['steps_per_cpu_s']:.0f} | {r['vs_pusher']:.2f} / {r['vs_pusher_cpu']:.2f} | {tgt} |"
         )
     return "\n".join(lines)
 

@@ -299,10 +299,12 @@ def run_episodes(
     n_particles: int | None = None,
     progress: bool = True,
     rerun: str | Path | None = None,
+    env_kwargs: dict | None = None,
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
 
     ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
+    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
 
     Returns a dict with per-episode results and the overall success rate, mean poured
     fraction and spill (and, for ``"ctc"``, the joint-tracking RMS and max error, rad).
@@ -315,7 +317,7 @@ def run_episodes(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    kwargs = {"controller": controller}
+    kwargs = {"controller": controller, **(env_kwargs or {})}
     if n_particles is not None:
         kwargs["n_particles"] = n_particles
     env = gym.make("ViperXPour-v0", **kwargs)
@@ -381,12 +383,14 @@ def record_episode(
     width: int = 640,
     height: int = 480,
     fps: int = 25,
+    camera: str = "closeup",
 ) -> dict:
     """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
 
     Args:
         path: output file; its suffix chooses the format.
         still: optional PNG path for one frame at the height of the pour.
+        camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
     Returns: the final ``info`` plus ``frames`` and the written paths.
     """
     import gymnasium as gym
@@ -400,7 +404,7 @@ def record_episode(
     path.parent.mkdir(parents=True, exist_ok=True)
     env = gym.make(
         "ViperXPour-v0", controller=controller, render_mode="rgb_array",
-        render_width=width, render_height=height,
+        render_width=width, render_height=height, render_camera=camera,
     )
     expert = PourExpert(controller)
     obs, info = env.reset(seed=seed)
@@ -441,6 +445,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument("--controller", default="servo", choices=["servo", "ctc"])
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
+    p.add_argument(
+        "--no-friction-ff", action="store_true",
+        help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     p.add_argument("--video", type=Path, default=None, help="also record episode --seed to .mp4/.gif")
     p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
@@ -448,7 +456,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
-    summary = run_episodes(args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun)
+    summary = run_episodes(
+        args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
+        env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None,
+    )
     print(
         f"controller={args.controller} episodes={args.episodes} "
         f"success={summary['success_rate']:.0%} "

@@ -44,6 +44,7 @@ PROPRIO_DIM = 20
 
 OBS_MODES = ("state", "rgb", "state+rgb")
 CAMERAS = ("overview", "wrist_cam")
+RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
 
 HOME = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0])
@@ -114,8 +115,9 @@ class ViperXPourEnv(gym.Env):
     **Arguments.**
 
     * ``obs_mode`` ("state"), ``controller`` ("servo"), ``render_mode`` (None,
-      "rgb_array", "depth_array"), ``n_particles`` (24), ``image_size`` (84),
+      "rgb_array", "depth_array"), ``n_particles`` (16), ``image_size`` (84),
       ``camera`` ("overview"), ``render_width``/``render_height`` (640/480, for render()),
+      ``render_camera`` ("overview", "wrist_cam", or "closeup": a view of the glass),
       ``reset_noise`` (0.02 rad).
     * ``start_grasped_prob`` (0.0): probability that an episode starts with the cup
       already lifted in the closed gripper above its drawn position (a curriculum start
@@ -130,7 +132,8 @@ class ViperXPourEnv(gym.Env):
 
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "image_size", "camera",
-        "render_width", "render_height", "reset_noise", "start_grasped_prob", "ctc_friction_ff",
+        "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
+        "ctc_friction_ff",
     )
 
     def __init__(
@@ -138,11 +141,12 @@ class ViperXPourEnv(gym.Env):
         obs_mode: str = "state",
         controller: str = "servo",
         render_mode: str | None = None,
-        n_particles: int = 24,
+        n_particles: int = 16,
         image_size: int | tuple[int, int] = 84,
         camera: str = "overview",
         render_width: int = 640,
         render_height: int = 480,
+        render_camera: str = "overview",
         reset_noise: float = 0.02,
         start_grasped_prob: float = 0.0,
         ctc_friction_ff: bool = True,
@@ -156,6 +160,7 @@ class ViperXPourEnv(gym.Env):
         _choice("obs_mode", obs_mode, OBS_MODES)
         _choice("controller", controller, tuple(CONTROLLERS))
         _choice("camera", camera, CAMERAS)
+        _choice("render_camera", render_camera, RENDER_CAMERAS)
         if render_mode is not None:
             _choice("render_mode", render_mode, RENDER_MODES)
         if isinstance(image_size, (int, np.integer)):
@@ -187,6 +192,7 @@ class ViperXPourEnv(gym.Env):
         self.n_particles = int(n_particles)
         self.image_size = tuple(int(v) for v in image_size)
         self.camera = camera
+        self.render_camera = render_camera
         self.render_width, self.render_height = int(render_width), int(render_height)
         self.reset_noise = float(reset_noise)
         self.start_grasped_prob = float(start_grasped_prob)
@@ -469,9 +475,21 @@ class ViperXPourEnv(gym.Env):
     def _camera_image(self) -> np.ndarray:
         if self._obs_renderer is None:
             h, w = self.image_size
-            self._obs_renderer = mujoco.Renderer(self.model, h, w)
-            # Shadows cost more than the rest of a small render; observations go without.
-            self._obs_renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            vis = self.model.vis
+            saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
+            # The GL context sizes its offscreen buffer from the model: an image-sized
+            # buffer without multisampling renders several times faster on a software
+            # GL (llvmpipe) than the big anti-aliased one that render() uses.
+            vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = w, h, 0
+            try:
+                self._obs_renderer = mujoco.Renderer(self.model, h, w)
+            finally:
+                vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
+            # Shadows and the floor's reflection cost more than the rest of a small
+            # render; observations go without them.
+            flags = self._obs_renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._obs_renderer.update_scene(self.data, camera=self.camera)
         return self._obs_renderer.render().copy()
 
@@ -483,7 +501,14 @@ class ViperXPourEnv(gym.Env):
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
-        self._renderer.update_scene(self.data, camera="overview")
+        if self.render_camera == "closeup":
+            # A free camera on the glass, from the overview camera's side of the table.
+            cam = mujoco.MjvCamera()
+            cam.lookat[:] = self.data.xpos[self.glass_id] + np.array([0.0, 0.0, 0.1])
+            cam.distance, cam.azimuth, cam.elevation = 0.75, 135.0, -28.0
+            self._renderer.update_scene(self.data, camera=cam)
+        else:
+            self._renderer.update_scene(self.data, camera=self.render_camera)
         return self._renderer.render().copy()
 
     def close(self):

@@ -75,7 +75,7 @@ class SceneParams:
             woken by new contacts, not by losing one), which breaks the pour.
     """
 
-    n_particles: int = 24
+    n_particles: int = 16
     torque: bool = False
     timestep: float = 0.004
     iterations: int = 100

@@ -69,6 +69,10 @@ def test_rgb_image_size_camera_and_render_modes():
     frame = env.render()
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
     env.close()
+    env = make(render_mode="rgb_array", render_camera="closeup", render_width=64, render_height=48)
+    env.reset(seed=1)
+    assert env.render().shape == (48, 64, 3)
+    env.close()
     env = make(render_mode="depth_array", render_width=64, render_height=48)
     env.reset(seed=1)
     depth = env.render()
@@ -262,6 +266,7 @@ def test_non_finite_and_misshapen_actions_raise():
         ({"obs_mode": "pixels"}, "valid values: 'state', 'rgb', 'state\\+rgb'"),
         ({"controller": "pid"}, "valid values: 'servo', 'ctc'"),
         ({"camera": "top"}, "valid values: 'overview', 'wrist_cam'"),
+        ({"render_camera": "top"}, "valid values: 'overview', 'wrist_cam', 'closeup'"),
         ({"render_mode": "human"}, "valid values: 'rgb_array', 'depth_array'"),
         ({"n_particles": 0}, "n_particles must be an integer in 1\\.\\."),
         ({"n_particles": 10_000}, "n_particles must be an integer in 1\\.\\."),
