@@ -224,6 +224,34 @@ class SymbolicEOM:
         """``D``, ``C``, ``G`` as SymPy matrices (entries still use the tape symbols)."""
         return sp.Matrix(self.D), sp.Matrix(self.C), sp.Matrix(self.G)
 
+    def christoffel(self) -> list[list[list[sp.Expr]]]:
+        """``c[i][j][k] = ½ (∂d_kj/∂q_i + ∂d_ki/∂q_j − ∂d_ij/∂q_k)`` from the ``dD`` array."""
+        n, dD = self.n, self.dD
+        half = sp.Rational(1, 2)
+        return [[[half * (dD[i][k][j] + dD[j][k][i] - dD[k][i][j]) for k in range(n)]
+                 for j in range(n)] for i in range(n)]
+
+    def evaluate(self, exprs, q, qd=None) -> np.ndarray:
+        """Plain-float evaluation of expressions (nested lists) over the tape at one state, by
+        substituting number after number: slow, independent of the generated code (for checks)."""
+        tp = self.tape
+        vals: dict = {}
+        for k in range(self.n):
+            a = float(q[k]) - self.q0[k]
+            vals[tp.q[k]] = sp.Float(float(q[k]))
+            if tp.sincos_symbols:
+                vals[tp.s[k]], vals[tp.c[k]] = sp.Float(np.sin(a)), sp.Float(np.cos(a))
+            vals[tp.qd[k]] = sp.Float(0.0 if qd is None else float(qd[k]))
+        for sym, e in tp.defs:
+            vals[sym] = sp.Float(float(e.xreplace(vals).evalf()))
+
+        def ev(x):
+            if isinstance(x, (list, tuple)):
+                return [ev(y) for y in x]
+            return float(sp.sympify(x).xreplace(vals).evalf())
+
+        return np.array(ev(exprs), dtype=np.float64)
+
 
 # ----------------------------------------------------------------------------- small linear algebra
 def _add(*terms: sp.Expr) -> sp.Expr:

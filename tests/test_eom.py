@@ -371,3 +371,32 @@ def test_cli_check_and_derive(capsys, cache_root, tmp_path):
     assert "derive.dD" in out and js.is_file()
     assert main(["derive", "--model", str(MODELS / "bad_ball.xml"), "--cache-dir", str(cache_root)]) == 2
     assert "error: " in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the symbolic result itself
+def test_C_is_the_christoffel_sum_and_options_agree():
+    """The regrouped C equals Σ_i c_ijk q̇_i built literally from the ∂D/∂q array, and the
+    derivation switches measured by the benchmark do not change the result (a 3-joint chain,
+    evaluated by plain substitution, independent of the generated code)."""
+    from dynamics.chain import extract_chain
+    from dynamics.symbolic import DeriveOptions, derive_symbolic
+
+    chain = extract_chain(SKEW, ["j0", "j1", "j2"])
+    q, qd = np.array([0.3, -0.7, 1.1]), np.array([1.5, -2.0, 0.8])
+    sym = derive_symbolic(chain)
+    c = sym.christoffel()
+    C_lit = [[sum(c[i][j][k] * sym.tape.qd[i] for i in range(3)) for j in range(3)] for k in range(3)]
+    C = sym.evaluate(sym.C, q, qd)
+    np.testing.assert_allclose(sym.evaluate(C_lit, q, qd), C, atol=1e-12)
+    assert np.abs(C).max() > 0.01  # not trivially zero
+    # the switches, on two joints (the explicit-tree variants are slow to evaluate by substitution)
+    chain = extract_chain(SKEW, ["j1", "j2"])
+    q, qd = q[1:], qd[1:]
+    sym = derive_symbolic(chain)
+    D, C, G = sym.evaluate(sym.D, q), sym.evaluate(sym.C, q, qd), sym.evaluate(sym.G, q)
+    for opts in (DeriveOptions(sincos_symbols=False), DeriveOptions(reuse_dD=False),
+                 DeriveOptions(tape=False), DeriveOptions(tape=False, sincos_symbols=False)):
+        other = derive_symbolic(chain, opts)
+        np.testing.assert_allclose(other.evaluate(other.D, q), D, atol=1e-12, err_msg=str(opts))
+        np.testing.assert_allclose(other.evaluate(other.C, q, qd), C, atol=1e-12, err_msg=str(opts))
+        np.testing.assert_allclose(other.evaluate(other.G, q), G, atol=1e-12, err_msg=str(opts))
