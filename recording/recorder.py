@@ -333,6 +333,8 @@ class Recorder:
         lines = [f"- **command**: `{' '.join(sys.argv)}`"]
         lines += [f"- **{k}**: {v}" for k, v in (meta or {}).items()]
         self.stream.log("info", rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
+        # The layout's 3D view has its origin at the root: z up, like MuJoCo's world.
+        self.stream.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def episode(
         self,

@@ -488,6 +488,7 @@ def test_default_layout_names_logged_entities(scene_recording):
     _, path, rec, _ = scene_recording
     queries = _blueprint_queries(path)
     assert ["+ /episode_000/scene/**", "+ /episode_001/scene/**"] in queries
+    assert "ViewCoordinates:xyz" in rec.entities["/"].static_components  # z up at the 3D view's origin
     q_view = next(q for q in queries if "+ /episode_000/joints/waist/q" in q)
     assert len(q_view) == 2 * 8  # both episodes, every joint
     referenced = {p[2:] for q in queries for p in q if not p.endswith("/**")}
