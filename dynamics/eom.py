@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 import time
 import warnings
@@ -147,6 +149,14 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     return c_src, py_src, info
 
 
+def _scratch_dir(prefix: str) -> Path:
+    """A temporary directory for ``cache=False`` builds, removed when the process exits
+    (a loaded shared library stays usable after its file is gone)."""
+    path = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, path, True)
+    return path
+
+
 def _selftest(impl, ref: dict) -> str | None:
     """None if ``impl`` reproduces the stored reference values, else what differs."""
     q, qd = np.array(ref["q"]), np.array(ref["qd"])
@@ -235,7 +245,7 @@ def derive_eom(
                               CacheWarning, stacklevel=2)
                 cache = False
         if not cache:
-            path = Path(tempfile.mkdtemp(prefix="viperx-eom-"))
+            path = _scratch_dir("viperx-eom-")
             for fname, content in files.items():
                 (path / fname).write_text(content)
         timings["cache_write"] = time.perf_counter() - t
@@ -289,7 +299,7 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
                 if root is not None:
                     lib_dir = write_entry(root, name, {libname: out}, {"compiler": compiler, "pyext": pyext})
                 else:
-                    lib_dir = Path(tempfile.mkdtemp(prefix="viperx-eom-lib-"))
+                    lib_dir = _scratch_dir("viperx-eom-lib-")
                     (lib_dir / libname).write_bytes(out.read_bytes())
         else:
             lib_dir = entry[0]
