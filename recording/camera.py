@@ -23,7 +23,8 @@ class CameraRenderer:
             software renderer, llvmpipe, they cost 5-15× the rest of a small frame).
         antialias: keep the model's multisampling (``offsamples``); off by default, which
             makes llvmpipe frames ~2.5× cheaper. The renderer works on its own copy of the
-            model, so the caller's model (and the env's own renderers) are not changed.
+            model (with an image-sized offscreen buffer), so the caller's model and the
+            env's own renderers are not changed.
 
     Raises:
         ValueError: an unknown camera (lists the model's cameras) or a bad size.
@@ -48,8 +49,12 @@ class CameraRenderer:
                 f"buffer {offh}×{offw} (set <visual><global offheight/offwidth>)"
             )
         self.cameras = list(cameras)
+        # A private copy whose GL context gets an image-sized offscreen buffer (the
+        # default 640×480 one, cleared and resolved every frame, costs several times more
+        # on a software GL) and no multisampling unless asked for.
+        model = copy.copy(model)
+        model.vis.global_.offwidth, model.vis.global_.offheight = width, height
         if not antialias:
-            model = copy.copy(model)  # a full copy: only its GL context settings differ
             model.vis.quality.offsamples = 0
         self._renderer = mujoco.Renderer(model, height=height, width=width)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
