@@ -97,6 +97,7 @@ def add_parser(sub) -> None:
     f.add_argument("--window", type=float, default=0.15,
                    help="nelder-mead/pso: shooting window length, s")
     f.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_rerun_argument(f)  # records each fit's held-out MuJoCo-vs-EOM trial
     f.set_defaults(func=_fit_cmd)
 
 
@@ -126,7 +127,10 @@ def _simulate_cmd(args) -> int:
 
 
 def _fit_cmd(args) -> int:
-    return _guard(run_fit, args)
+    from recording import open_recording
+
+    with open_recording(args.rerun, "viperx-pour-friction") as args.recorder:
+        return _guard(run_fit, args)
 
 
 def _load_params(spec: str, model, method: str, truth: dict, n: int) -> np.ndarray:
@@ -276,6 +280,14 @@ def run_fit(args) -> int:
                 con.print(f"  plot: {p}")
             entries.append(entry)
             fits.append(res)
+            if sim is not None:
+                from recording import log_simulation
+
+                log_simulation(getattr(args, "recorder", None),
+                               {"t": exp.heldout.t, "joint_names": exp.joint_names,
+                                "mujoco": exp.heldout.arrays(), "eom": sim.arrays(), "errors": err,
+                                "info": {"model": str(exp.model_path), "friction": mname}},
+                               name=f"heldout/{mname}/{method}")
         if not args.no_plots:
             p = plot_friction_curves(exp.fit_trial, residual, fits, exp.truth,
                                      args.out / f"friction_curves_{mname}.png", v_band=args.v_band)

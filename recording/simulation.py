@@ -20,11 +20,14 @@ def _trial_model(info: Mapping[str, Any]) -> mujoco.MjModel | None:
     except ImportError:  # recording is usable without the dynamics package
         return None
     name = str(info.get("model", "arm_torque"))
-    return trial_model(None if name == "arm_torque" else name)
+    try:
+        return trial_model(None if name == "arm_torque" else name)
+    except Exception:  # e.g. a recorded log without a model file: plot without 3D robots
+        return None
 
 
 def log_simulation(
-    recorder: Recorder | NullRecorder,
+    recorder: Recorder | NullRecorder | None,
     out: dict,
     *,
     model: mujoco.MjModel | None = None,
@@ -33,7 +36,8 @@ def log_simulation(
     """Log one EOM-vs-MuJoCo simulation and return ``out`` unchanged (so it chains).
 
     Args:
-        recorder: from :func:`recording.open_recording` (a no-op when recording is off).
+        recorder: from :func:`recording.open_recording` (``None`` or a
+            :class:`NullRecorder`: recording is off, nothing happens).
         out: the dict of ``dynamics.cli_friction.run_simulate``: ``t`` (T,),
             ``joint_names`` (n), ``mujoco`` and ``eom`` (quantity -> (T, n) arrays, e.g.
             ``q, qd, qdd`` and MuJoCo's ``tau``), optional ``info``.
@@ -45,7 +49,7 @@ def log_simulation(
     ``simulate/error/<q|qd|qdd>/<joint>`` (EOM minus MuJoCo), ``simulate/scene_mujoco``
     and ``simulate/scene_eom`` (the two robots, the EOM one translucent orange).
     """
-    if not recorder.enabled:
+    if recorder is None or not recorder.enabled:
         return out
     t = np.asarray(out["t"], dtype=float)
     names = list(out["joint_names"])

@@ -96,12 +96,18 @@ def test_expert_cli_rejects_bad_rerun_path_before_running(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def simulate_recording(tmp_path_factory):
+def eom_cache(tmp_path_factory):
+    """One EOM cache for this module's dynamics commands (derived once, by the first)."""
+    return tmp_path_factory.mktemp("eom_cache")
+
+
+@pytest.fixture(scope="module")
+def simulate_recording(tmp_path_factory, eom_cache):
     tmp = tmp_path_factory.mktemp("simulate")
     res = _run(
         ["-m", "dynamics", "simulate", "--duration", "0.3", "--no-plots",
          "--save", str(tmp / "sim.npz"), "--rerun", str(tmp / "sim.rrd")],
-        tmp, VIPERX_POUR_CACHE=str(tmp / "cache"),
+        tmp, VIPERX_POUR_CACHE=str(eom_cache),
     )
     assert res.returncode == 0, res.stderr
     return np.load(tmp / "sim.npz"), read_recording(tmp / "sim.rrd"), res.stdout
@@ -143,6 +149,24 @@ def test_comparison_draws_both_robots(simulate_recording):
         p = np.array([row[0] for row in pos])
         assert np.ptp(p, axis=0).max() > 1e-3 and np.linalg.norm(p, axis=1).max() < 0.9
     assert "/simulate/scene_eom/upper_arm_link/upper_arm" in rec.entities
+
+
+def test_fit_friction_records_each_heldout_comparison(tmp_path, eom_cache):
+    res = _run(
+        ["-m", "dynamics", "fit-friction", "--method", "lsq", "--duration", "2", "--heldout-duration", "0.5",
+         "--no-plots", "--quiet", "--rerun", str(tmp_path / "fit.rrd")],
+        tmp_path, VIPERX_POUR_CACHE=str(eom_cache),
+    )
+    assert res.returncode == 0, res.stderr
+    rec = read_recording(tmp_path / "fit.rrd")
+    assert rec.application_id == "viperx-pour-friction"
+    root = "heldout/coulomb-viscous/lsq"
+    for joint in ARM_JOINTS:
+        for src in ("mujoco", "eom"):
+            assert rec.entities[f"/{root}/compare/q/{joint}/{src}"].rows == 501  # 0.5 s at 1 ms
+        _, err = rec.scalars(f"{root}/error/q/{joint}")
+        assert err[0] == 0.0 and np.max(np.abs(err)) < 0.01  # the issue's held-out target
+    assert rec.entities[f"/{root}/scene_eom/gripper_link"].rows == 501
 
 
 # -- policy evaluation ---------------------------------------------------------------
