@@ -100,6 +100,8 @@ def setup(
         raise TrialError(f"EOM joints {list(eom.joint_names)} differ from the model's {names}")
     if data is not None:
         fit_trial = Trial.load(data)
+        if fit_trial.joint_names == [f"joint{i}" for i in range(fit_trial.n)] and fit_trial.n == len(names):
+            fit_trial.joint_names = list(names)  # a log without names: columns in model order
         if fit_trial.joint_names != names:
             raise TrialError(f"{data}: joints {fit_trial.joint_names} differ from the model's {names}")
     else:

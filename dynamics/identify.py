@@ -326,7 +326,7 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 48, i
     joints, and a linear box would almost never sample the small ones. The inertia weight
     falls linearly from 0.9 to 0.4 (pyswarms' ``lin_variation``) and particles reflect off
     the box: with pyswarms' defaults (constant w = 0.7 here, periodic wrap-around) the
-    swarm collapsed within ~20 iterations at a 300× higher cost on this problem.
+    swarm collapsed within ~20 iterations at a 200× higher cost on this problem.
     ``seed`` seeds NumPy's global generator, which pyswarms draws from.
     """
     import logging
