@@ -297,3 +297,19 @@ def test_cli_fits_a_recorded_log(tmp_path, excitation, model):
     with pytest.raises(TrialError, match="missing arrays"):
         np.savez(tmp_path / "bad.npz", q=np.zeros((3, 6)))
         Trial.load(tmp_path / "bad.npz")
+
+
+def test_excitation_is_seeded_inside_limits_and_rich(model, excitation):
+    """Same seed → the same trial; every joint moves both ways at several speeds."""
+    again, _ = excitation_trial(model, seed=0, duration=8.0)
+    np.testing.assert_array_equal(again.tau, excitation.tau)
+    other, _ = excitation_trial(model, seed=1, duration=8.0)
+    assert np.max(np.abs(other.q - excitation.q)) > 0.1
+    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    assert np.all(excitation.q > lo) and np.all(excitation.q < hi)
+    bins = np.array([0.2, 0.6, 1.0, 1.4])  # rad/s
+    for i, name in enumerate(excitation.joint_names):
+        v = excitation.qd[:, i]
+        for sign in (1, -1):
+            hits = [np.mean((sign * v > a) & (sign * v <= b)) for a, b in zip(bins[:-1], bins[1:])]
+            assert min(hits) > 0.02, (name, sign, hits)  # ≥ 2 % of samples in each speed band
