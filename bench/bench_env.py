@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
 
     default = inspect.signature(ViperXPourEnv.__init__).parameters["n_particles"].default
     p = argparse.ArgumentParser(prog="python -m bench.bench_env", description=__doc__.split("\n")[0])
-    p.add_argument("--particles", default=f"8,16,{default},40", help="comma-separated particle counts")
+    p.add_argument("--particles", default="8,16,24,40", help="comma-separated particle counts (the default count is always added)")
     p.add_argument("--steps", type=int, default=1500, help="random-action steps per measurement")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--json", type=Path, default=None)

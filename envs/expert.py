@@ -10,13 +10,17 @@ Jacobians on a private ``MjData``):
 3. *lift*: raise the cup 0.15 m;
 4. re-plan from the observed cup pose in the hand (the grasp is never exact), then
    *carry*: bring the cup so that its pouring lip is above the glass;
-5. *tilt*: roll the wrist to 2.1 rad, keeping the lip over the glass axis and lowering it
-   as the cup turns (so the cup body always clears the glass rim);
-6. *hold*: wait for the last drops; 7. *return*: roll back upright and lift away.
+5. *tilt*: roll the wrist to 2.1 rad, keeping the lip over the glass (35 mm back from
+   its axis, since the stream leaves the lip moving outward) and lowering it as the cup
+   turns so the cup body always clears the rim; quick to 1.4 rad, then slow once the
+   liquid reaches the lip, after waiting until the joints have arrived;
+6. *hold*: wait for the last drops; 7. *return*: roll back upright.
 
 It drives the env through the normal action: joint-target increments toward the
-interpolated waypoint (plus an integral term that removes the servos' steady-state sag
-under gravity) and the gripper command. ``predict`` has stable-baselines3's signature
+waypoints, interpolated with smoothstep timing, and the gripper command. With the
+servos the targets lead by a model feed-forward (gravity / kp and damping / kp x the
+reference velocity, from the expert's own arm model); with either controller a small
+conditional integral term removes what is left (payload, dry friction). ``predict`` has stable-baselines3's signature
 and accepts one observation (42,) or a batch (n, 42); the plan per environment is carried
 in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
 does).
@@ -24,6 +28,7 @@ does).
 CLI::
 
     python -m envs.expert --episodes 50 --seed 0 --controller servo --json out/expert.json
+    python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from . import scene as sc
 from .controllers import CONTROLLERS
-from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt, rotmat
+from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, liquid_fractions
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT"]
@@ -476,15 +476,21 @@ class ViperXPourEnv(gym.Env):
         if self._obs_renderer is None:
             h, w = self.image_size
             vis = self.model.vis
-            saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
-            # The GL context sizes its offscreen buffer from the model: an image-sized
-            # buffer without multisampling renders several times faster on a software
-            # GL (llvmpipe) than the big anti-aliased one that render() uses.
-            vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = w, h, 0
+            q = vis.quality
+            saved = (vis.global_.offwidth, vis.global_.offheight, q.offsamples,
+                     q.numslices, q.numstacks, q.numquads)
+            # The GL context takes its offscreen buffer size and its primitive meshes
+            # from the model when it is made. For small observation images: a buffer of
+            # the image's size without multisampling, and coarse spheres/cylinders
+            # (invisible at 84 px) render several times faster on a software GL
+            # (llvmpipe) than the anti-aliased, finely tessellated render() context.
+            vis.global_.offwidth, vis.global_.offheight, q.offsamples = w, h, 0
+            q.numslices, q.numstacks, q.numquads = 10, 6, 1
             try:
                 self._obs_renderer = mujoco.Renderer(self.model, h, w)
             finally:
-                vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
+                (vis.global_.offwidth, vis.global_.offheight, q.offsamples,
+                 q.numslices, q.numstacks, q.numquads) = saved
             # Shadows and the floor's reflection cost more than the rest of a small
             # render; observations go without them.
             flags = self._obs_renderer.scene.flags
