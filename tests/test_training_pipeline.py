@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -20,6 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from training.checkpoint import latest_checkpoint
 from training.policy_io import load_policy
 from training.train import build_parser, run_training
+from training.vec import make_env
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -83,7 +83,8 @@ def test_smoke_train_interrupt_resume_and_act(tmp_path, algo):
 
     policy = load_policy(run / "final" / "model.zip")
     assert policy.meta["algo"] == algo and policy.vecnorm is not None
-    env = gym.make("envs:ViperXPour-v0", obs_mode="state", controller="servo")
+    assert policy.meta["env_kwargs"]["obs_mode"] == "state"
+    env = make_env(policy.meta["env_id"], policy.meta["env_kwargs"], monitor=False)
     obs, _ = env.reset(seed=0)
     for _ in range(5):
         action, _ = policy.predict(obs)
@@ -125,3 +126,24 @@ def test_ctrl_c_in_a_real_process_saves_a_checkpoint(tmp_path):
     assert proc.returncode == 130, text
     assert "interrupted: saved checkpoint" in text
     assert latest_checkpoint(run).num_timesteps >= before
+
+
+def test_demo_pipeline_expert_bc_dagger_prefill_then_rl(tmp_path):
+    """Expert demos -> BC -> DAgger -> replay prefill -> critic warm-up -> RL, on short episodes."""
+    run = tmp_path / "demo"
+    extra = ["--set", "demos.expert_episodes=1", "--set", "demos.bc_epochs=2", "--set", "demos.dagger_iterations=1",
+             "--set", "demos.dagger_episodes=1", "--set", "demos.dagger_epochs=1",
+             "--set", "demos.critic_warmup_steps=20"]
+    argv = ["--algo", "td3", "--steps", "60", "--n-envs", "1", "--out", str(run)] + SMOKE + PER_ALGO["td3"] + extra
+    # SMOKE turns demos off first; the later --set values win.
+    out = run_training(build_parser().parse_args(argv))
+    assert out["status"] == "done"
+    assert out["demo_env_steps"] == 80  # one expert + one DAgger episode of 40 steps
+    phases = [line.split(",")[0] for line in (run / "evaluations.csv").read_text().splitlines()[1:]]
+    assert phases[:2] == ["bc", "dagger1"] and phases[-1] == "rl"
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    buf = load_from_pkl(latest_checkpoint(run).replay_buffer)
+    assert buf.size() == 80 + 60  # demos and DAgger rollouts were replayed, then RL steps added
+    state = json.loads((latest_checkpoint(run).folder / "state.json").read_text())
+    assert state["demo_summary"]["expert"]["steps"] == 40

@@ -15,7 +15,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "reward_scale",
                  "env_kwargs", "demos", "eval", "checkpoint")
 OPTIONAL_KEYS = ("about", "action_noise_std")
-DEMO_KEYS = ("expert_episodes", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
+DEMO_KEYS = ("expert_episodes", "expert_noise_std", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
              "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")
 
 

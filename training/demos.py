@@ -92,7 +92,7 @@ ExpertFactory = Callable[[], Any]
 
 
 def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=None, beta: float = 0.0,
-            seed: int = 0, desc: str = "expert demos") -> Transitions:
+            noise_std: float = 0.0, seed: int = 0, desc: str = "expert demos") -> Transitions:
     """Roll out ``learner`` (or the expert when None) until ``episodes`` episodes have finished,
     labelling every observation with the expert's action.
 
@@ -100,6 +100,10 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
     (DAgger's mixture policy): the scripted expert follows a timed plan, so its labels are most
     meaningful near its own trajectory, and mixing keeps the visited states there while still
     exposing the learner's own mistakes.
+
+    Without a learner, ``noise_std`` adds Gaussian noise to the executed expert actions while the
+    labels stay the expert's clean actions (DART, Laskey et al. 2017): the expert is shown
+    recovering from small perturbations, on its own clock, so its labels stay consistent.
 
     ``venv`` must be the raw env (not the ``VecNormalize`` wrapper): raw observations are what the
     expert needs and what SB3 stores in replay buffers. ``learner`` acts on raw observations
@@ -121,6 +125,8 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
             expert_act[i] = a
         if learner is None:
             act = expert_act
+            if noise_std > 0:
+                act = np.clip(expert_act + rng.normal(0.0, noise_std, expert_act.shape), -1, 1).astype(np.float32)
         else:
             act, _ = learner.predict(obs, deterministic=True)
             act = np.asarray(act, dtype=np.float32).reshape(expert_act.shape).copy()
@@ -186,6 +192,10 @@ def behaviour_clone(model: BaseAlgorithm, obs: Obs, actions: np.ndarray, epochs:
     params = list(model.actor.parameters()) if isinstance(model, (SAC, TD3)) else list(policy.parameters())
     opt = th.optim.Adam(params, lr=lr)
     n = _obs_len(obs)
+    # Cosine decay to 5 % of lr over the whole fit: large steps first, then a fine fit of the
+    # expert's steep (high-gain) feedback law.
+    total_steps = epochs * int(np.ceil(n / batch_size))
+    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total_steps, 1), eta_min=0.05 * lr)
     target_all = np.clip(actions.astype(np.float32), -1.0, 1.0)
     rng = np.random.default_rng(0)
     mse_epoch = float("nan")
@@ -209,6 +219,7 @@ def behaviour_clone(model: BaseAlgorithm, obs: Obs, actions: np.ndarray, epochs:
             opt.zero_grad()
             loss.backward()
             opt.step()
+            sched.step()
             total += mse.item() * len(idx)
             count += len(idx)
         mse_epoch = total / max(count, 1)

@@ -41,6 +41,14 @@ def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool =
     return env, env_id, kwargs
 
 
+def _check_obs_mode(meta: dict, obs: str | None) -> None:
+    """Refuse a requested observation mode other than the policy's before any env is built."""
+    trained = meta.get("env_kwargs", {}).get("obs_mode")
+    if obs is not None and trained is not None and obs != trained:
+        raise ValueError(f"observation mode mismatch: the policy was trained with obs_mode={trained!r}"
+                         f" but obs_mode={obs!r} was asked for")
+
+
 def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000, obs: str | None = None,
                          controller: str | None = None, on_step: StepHook | None = None,
                          progress: bool = False) -> dict[str, Any]:
@@ -48,6 +56,7 @@ def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000,
     trained for (``obs``/``controller`` override the env kwargs; a mismatched observation mode is
     refused). Returns the summary dict of :func:`training.rollout.summarize`."""
     policy = load_policy(path)
+    _check_obs_mode(policy.meta, obs)
     env, _, kwargs = _env_for(policy.meta, obs, controller)
     try:
         check_policy_matches_env(policy, kwargs, env.observation_space)
@@ -83,6 +92,7 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
     import imageio.v2 as imageio
 
     policy = load_policy(policy_path)
+    _check_obs_mode(policy.meta, obs)
     env, _, kwargs = _env_for(policy.meta, obs, controller, render=True)
     frames: list[np.ndarray] = []
 

@@ -111,7 +111,20 @@ def expert_factory_for(env_kwargs: dict):
         raise ValueError(f"the expert reads the 'state' observation; demos need obs_mode='state', "
                          f"got {env_kwargs.get('obs_mode')!r}")
     controller = env_kwargs.get("controller", "servo")
+    if env_kwargs.get("time_feature"):
+        return lambda: _StripTimeFeature(PourExpert(controller=controller))
     return lambda: PourExpert(controller=controller)
+
+
+class _StripTimeFeature:
+    """The expert on observations that carry the time feature (last entry), which it does not read."""
+
+    def __init__(self, expert):
+        self.expert = expert
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.expert.predict(np.asarray(obs)[..., :-1], state=state, episode_start=episode_start,
+                                   deterministic=deterministic)
 
 
 def _make_model(algo: str, cfg: dict, env, seed: int, device: str) -> BaseAlgorithm:
@@ -219,6 +232,13 @@ def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | N
                                  env_steps_offset=int(state["demo_env_steps"]),
                                  wall_time=lambda: wall0 + time.monotonic() - t0)
             remaining = args["steps"] - model.num_timesteps
+            if remaining > 0 and state.get("demos_used") and not state.get("critic_warmed") \
+                    and isinstance(model, OffPolicyAlgorithm) and cfg["demos"]["prefill_replay_buffer"]:
+                # Before the first RL step (not in the demo stage, so a BC/DAgger-only run skips it).
+                from training import demos
+
+                demos.warmup_critic(model, cfg["demos"]["critic_warmup_steps"])
+                state["critic_warmed"] = True
             status = "done"
             try:
                 if remaining > 0:
@@ -276,7 +296,8 @@ def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | N
         raise ValueError(f"demos need the pour env's expert; env {env_id!r} has none "
                          f"(set demos.expert_episodes=0)")
     factory = expert_factory_for(env_kwargs)
-    data = [demos.collect(venv, factory, d["expert_episodes"], desc="expert demos")]
+    data = [demos.collect(venv, factory, d["expert_episodes"], noise_std=d["expert_noise_std"],
+                          desc=f"expert demos (noise {d['expert_noise_std']})")]
     state["demo_summary"]["expert"] = {"episodes": data[0].episodes, "successes": data[0].successes,
                                        "steps": data[0].steps}
     state["demo_env_steps"] = data[0].steps
@@ -306,11 +327,24 @@ def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | N
         print(f"DAgger {it}: learner success in its rollouts {new.successes}/{new.episodes}, "
               f"dataset {sum(x.steps for x in data)} steps, action MSE {mse:.4f}", flush=True)
         evaluator(model, vecnorm, f"dagger{it}", state["demo_env_steps"], wall_time())
+    _save_dataset(Path(evaluator.run_dir) / "demos.npz", data)
     if isinstance(model, OffPolicyAlgorithm) and d["prefill_replay_buffer"]:
         n = demos.prefill_replay_buffer(model, data)
         print(f"replay buffer prefilled with {n} transitions", flush=True)
-        demos.warmup_critic(model, d["critic_warmup_steps"])
     return True
+
+
+def _save_dataset(path: Path, data) -> None:
+    """Keep the aggregated (raw obs, expert action) dataset of BC/DAgger next to the run (Box obs)."""
+    from training import demos
+
+    obs = demos._obs_concat([x.flat_obs() for x in data])
+    if isinstance(obs, dict):
+        return
+    acts = np.concatenate([x.flat_expert_actions() for x in data])
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, obs=obs, expert_actions=acts)
+    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,16 +46,56 @@ class _ScaleReward(gym.RewardWrapper):
         return self.scale * reward
 
 
+class TimeFeature(gym.Wrapper):
+    """Append the remaining-time fraction ``1 - t / T`` to a Box observation (T = the episode's
+    step limit). The scripted expert follows a timed plan; this clock lets a memoryless policy tell
+    apart states the expert treats differently only by when they occur (e.g. waiting for the grip)."""
+
+    def __init__(self, env: gym.Env, max_steps: int):
+        super().__init__(env)
+        space = env.observation_space
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"time feature needs a flat Box observation, got {space}")
+        self.max_steps = int(max_steps)
+        low = np.append(space.low, 0.0).astype(space.dtype)
+        high = np.append(space.high, 1.0).astype(space.dtype)
+        self.observation_space = gym.spaces.Box(low, high, dtype=space.dtype)
+        self._t = 0
+
+    def _aug(self, obs):
+        return np.append(obs, 1.0 - self._t / self.max_steps).astype(self.observation_space.dtype)
+
+    def reset(self, **kwargs):
+        self._t = 0
+        obs, info = self.env.reset(**kwargs)
+        return self._aug(obs), info
+
+    def step(self, action):
+        self._t += 1
+        obs, r, term, trunc, info = self.env.step(action)
+        return self._aug(obs), r, term, trunc, info
+
+
+# Keys in env_kwargs that are ours (wrappers), not the env's.
+WRAPPER_KEYS = ("time_feature",)
+
+
 def make_env(env_id: str = POUR_ENV_ID, env_kwargs: dict | None = None, reward_scale: float = 1.0,
              render_mode: str | None = None, monitor: bool = True) -> gym.Env:
-    """One env, optionally reward-scaled and wrapped in SB3's ``Monitor`` (episode stats)."""
+    """One env, optionally with the time feature (``env_kwargs["time_feature"]``), reward-scaled and
+    wrapped in SB3's ``Monitor`` (episode stats)."""
     kwargs = dict(env_kwargs or {})
+    time_feature = bool(kwargs.pop("time_feature", False))
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
     try:
         env = gym.make(env_id, **kwargs)
     except gym.error.Error as exc:
         raise ValueError(f"could not make env {env_id!r} with kwargs {kwargs}: {exc}") from None
+    if time_feature:
+        if env.spec is None or env.spec.max_episode_steps is None:
+            raise ValueError(f"time_feature needs an env with a step limit; {env_id!r} has none")
+        env = TimeFeature(env, env.spec.max_episode_steps)
     if reward_scale != 1.0:
         env = _ScaleReward(env, reward_scale)
     if monitor:
