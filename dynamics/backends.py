@@ -37,11 +37,13 @@ __all__ = [
     "load_extension",
 ]
 
-# -march=native: the lane kernels then use the widest vectors of this CPU (AVX2 here); the
-# build key below includes the CPU's identity, so a cache shared between machines stays safe.
-# -ffp-contract=off: no fused multiply-add, so C and NumPy backends round identically.
-CFLAGS = ["-O2", "-march=native", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno",
-          "-ffp-contract=off", "-fvisibility=hidden"]
+# -march=native: the lane kernels then use the widest vectors of this CPU (AVX2 here) and its
+# fused multiply-add; the build key below includes the CPU's identity, so a cache shared between
+# machines stays safe. -O3 (vs -O2) is ~10 % faster on the large kernels. Contracting a*b + c to
+# an FMA changes results only at the rounding level (backends agree to ~1e-15, tested to 1e-12).
+# -pthread: large batches are split over threads (see run_batch in the generated C).
+CFLAGS = ["-O3", "-march=native", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno",
+          "-ffp-contract=fast", "-fvisibility=hidden", "-pthread"]
 
 
 def _cpu_id() -> str:
@@ -147,6 +149,12 @@ def as_states(x, name: str, n: int) -> tuple[np.ndarray, bool]:
     raise ValueError(f"{name} must have shape ({n},) or (N, {n}), got {a.shape}")
 
 
+def _check_threads(n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
 def _same(name0: str, a0: np.ndarray, others: list[tuple[str, np.ndarray]]) -> None:
     for name, a in others:
         if a.shape != a0.shape:
@@ -219,19 +227,31 @@ class NumpyBackend:
     def dcg(self, q, qd):
         return self._dcg(q, qd)[:3]
 
+    def _dbias(self, q, qd):
+        q, qd, b = self._two(q, qd)
+        s, c = self._sc(q, b)
+        D = np.zeros(self._shape(b, len(q), True))
+        h = np.zeros(self._shape(b, len(q), False))
+        self._k["k_dbias"](s, c, self._qd(qd, b), D, h)
+        return D, h, qd
+
     def bias(self, q, qd):
-        _, C, G, qd = self._dcg(q, qd)
-        return np.einsum("...ij,...j->...i", C, qd) + G
+        return self._dbias(q, qd)[1]
 
     def dbias(self, q, qd):
-        D, C, G, qd = self._dcg(q, qd)
-        return D, np.einsum("...ij,...j->...i", C, qd) + G
+        return self._dbias(q, qd)[:2]
 
     def _third(self, q, qd, x, name):
-        D, C, G, qd = self._dcg(q, qd)
+        D, h, qd = self._dbias(q, qd)
         x, _ = as_states(x, name, self.n)
         _same("qd", qd, [(name, x)])
-        return D, np.einsum("...ij,...j->...i", C, qd) + G, x
+        return D, h, x
+
+    threads = 1
+
+    def set_threads(self, n: int) -> None:
+        """Accepted for symmetry with the compiled backend; NumPy code runs on one thread."""
+        _check_threads(n)
 
     def inverse_dynamics(self, q, qd, qdd):
         D, h, qdd = self._third(q, qd, qdd, "qdd")
@@ -257,8 +277,18 @@ class CtypesBackend:
             f.argtypes = [P] * nptr + [L]
             f.restype = None
         lib.vxp_n.restype = ctypes.c_int
+        lib.vxp_get_threads.restype = ctypes.c_int
+        lib.vxp_set_threads.argtypes = [ctypes.c_int]
+        lib.vxp_set_threads.restype = None
         self._lib = lib
         self.n = int(lib.vxp_n())
+
+    @property
+    def threads(self) -> int:
+        return int(self._lib.vxp_get_threads())
+
+    def set_threads(self, n: int) -> None:
+        self._lib.vxp_set_threads(_check_threads(n))
 
     def _out(self, batched, N, mat):
         n = self.n
@@ -330,3 +360,10 @@ class ExtensionBackend:
         self.n = None
         for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
             setattr(self, fn, getattr(module, fn))
+
+    @property
+    def threads(self) -> int:
+        return int(self.module.get_threads())
+
+    def set_threads(self, n: int) -> None:
+        self.module.set_threads(_check_threads(n))

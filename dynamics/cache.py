@@ -23,7 +23,7 @@ from pathlib import Path
 __all__ = ["CacheWarning", "cache_dir", "digest", "read_entry", "write_entry", "remove_entry"]
 
 #: Bump when the derivation or generated code changes in a way the key does not capture.
-CODE_VERSION = "eom-6"
+CODE_VERSION = "eom-7"
 
 
 class CacheWarning(UserWarning):

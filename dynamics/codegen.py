@@ -8,8 +8,10 @@ over them, and print one straight-line function. Constants are printed with ``re
 Kernels (``q``, ``qd``, ``qdd``, ``tau`` are ``(n,)``; outputs row-major):
 
     D(q) -> D (n×n)      G(q) -> G (n)      dcg(q, qd) -> D, C (n×n), G
+    dbias(q, qd) -> D (n×n), bias = C q̇ + G (n)
 
-(``C``, ``bias``, inverse and forward dynamics are built on ``dcg`` in the C runtime / backend.)
+(``C`` is built on ``dcg``; ``bias``, inverse and forward dynamics on ``dbias``, whose
+``C q̇ = V q̇ − ½ Vᵀ q̇`` skips Ḋ and the matrix C.)
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
     "G": (("q",), (("G", "vec"),)),
     # C needs nearly all of the tape anyway, so C, bias and the dynamics share this kernel.
     "dcg": (("q", "qd"), (("D", "mat"), ("C", "mat"), ("G", "vec"))),
+    # D and C q̇ + G without the matrix C (see SymbolicEOM.Cqd): bias, the dynamics, control.
+    "dbias": (("q", "qd"), (("D", "mat"), ("bias", "vec"))),
 }
 
 class Kernel:
@@ -54,10 +58,7 @@ def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
     if kind == "G":
         return [("G", i, sym.G[i]) for i in range(n)]
     if kind == "bias":
-        qd = sym.tape.qd
-        return [
-            ("bias", k, sp.Add(*[sym.C[k][j] * qd[j] for j in range(n)], sym.G[k])) for k in range(n)
-        ]
+        return [("bias", k, sp.Add(sym.Cqd[k], sym.G[k])) for k in range(n)]
     raise KeyError(kind)
 
 
@@ -177,7 +178,7 @@ def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: 
         f"#define VXP_MODNAME {module}",
         f'#define VXP_MODULE "{module}"',
         "typedef double vd __attribute__((vector_size(VXP_W * sizeof(double))));",
-        "",
+        _C_SINCOS,
     ]
     for name, kern in kernels.items():
         inputs, outputs = KERNELS[name]
@@ -189,21 +190,19 @@ def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: 
         out.append("  vd " + ", ".join(f"s{k}, c{k}" for k in range(n)) + ";")
         if "qd" in inputs:
             out.append("  vd " + ", ".join(f"qd{k}" for k in range(n)) + ";")
+        # Angles of the used lanes (unused lanes repeat lane 0: finite, results dropped), then
+        # sin/cos of all lanes at once (vsincos: polynomial, ~1 ulp; far cheaper than libm).
+        out.append("  vd " + ", ".join(f"a{k}" for k in range(n)) + ";")
         out.append("  for (int l = 0; l < VXP_W; ++l) {")
-        out.append("    double a, b;")
-        out.append("    if (l >= lanes) { /* unused lanes repeat lane 0 (finite, results dropped) */")
-        fill = [f"s{k}[l] = s{k}[0]; c{k}[l] = c{k}[0];" for k in range(n)]
-        if "qd" in inputs:
-            fill += [f"qd{k}[l] = qd{k}[0];" for k in range(n)]
-        out.append("      " + " ".join(fill))
-        out.append("      continue;")
-        out.append("    }")
+        out.append("    const int m = l < lanes ? l : 0;")
         for k in range(n):
-            out.append(f"    sincos(q[l * VXP_N + {k}] - ({sym.q0[k]!r}), &a, &b); s{k}[l] = a; c{k}[l] = b;")
+            out.append(f"    a{k}[l] = q[m * VXP_N + {k}] - ({sym.q0[k]!r});")
         if "qd" in inputs:
             for k in range(n):
-                out.append(f"    qd{k}[l] = qd[l * VXP_N + {k}];")
+                out.append(f"    qd{k}[l] = qd[m * VXP_N + {k}];")
         out.append("  }")
+        for k in range(n):
+            out.append(f"  vsincos(a{k}, &s{k}, &c{k});")
         for sy, e in kern.body:
             out.append(f"  const vd {sy} = {pr(e)};")
         stride = {o: ("NN" if kind == "mat" else "VXP_N") for o, kind in outputs}
@@ -252,6 +251,41 @@ def numpy_source(sym: SymbolicEOM, kernels: dict[str, Kernel]) -> str:
     return "\n".join(out)
 
 
+# Vector sin/cos for the kernels' prologue (GCC/Clang vector extensions, any VXP_W).
+_C_SINCOS = r"""
+typedef long long vl __attribute__((vector_size(VXP_W * sizeof(long long))));
+/* sin and cos of every lane of x. |x| <= 1e5: reduction by k·π/2 with π/2 split into three
+   parts (the first two with 33 significant bits, so k·part is exact for |k| < 2^20), then
+   minimax polynomials on [-π/4, π/4]; error about 1 ulp. Other lanes (huge, inf, NaN) use libm. */
+static inline void vsincos(vd x, vd *s_out, vd *c_out) {
+  const vd zero = {0.0};
+  const vd magic = zero + 6755399441055744.0; /* 1.5·2^52: adding it rounds to an integer */
+  vd t = x * 0.63661977236758134308 + magic;     /* 2/π */
+  vl k = (vl)t;                                   /* low mantissa bits hold k (two's complement) */
+  t = t - magic;                                  /* k as a double */
+  vd r = x - t * 1.57079632673412561417e+00;
+  r = r - t * 6.07710050630396597660e-11;
+  r = r - t * 2.02226624879595063154e-21;
+  const vd z = r * r;
+  const vd ps = -1.66666666666666324348e-01 + z * (8.33333333332248946124e-03 + z * (-1.98412698298579493134e-04
+              + z * (2.75573137070700676789e-06 + z * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10))));
+  const vd pc = 4.16666666666666019037e-02 + z * (-1.38888888888741095749e-03 + z * (2.48015872894767294178e-05
+              + z * (-2.75573143513906633035e-07 + z * (2.08757232129817482790e-09 + z * -1.13596475577881948265e-11))));
+  const vd sr = r + r * z * ps;
+  const vd cr = 1.0 - 0.5 * z + z * z * pc;
+  const vl swap = (k & 1) != 0;                   /* odd quadrant: sin <-> cos */
+  const vl signbit = (k & 0) + (-0x7fffffffffffffffLL - 1); /* 0x8000000000000000 in every lane */
+  vl sv = ((vl)cr & swap) | ((vl)sr & ~swap);
+  vl cv = ((vl)sr & swap) | ((vl)cr & ~swap);
+  sv ^= ((k & 2) != 0) & signbit;                 /* quadrants 2, 3: sin < 0 */
+  cv ^= (((k + 1) & 2) != 0) & signbit;           /* quadrants 1, 2: cos < 0 */
+  vd s = (vd)sv, c = (vd)cv;
+  for (int l = 0; l < VXP_W; ++l)
+    if (!(__builtin_fabs(x[l]) <= 1e5)) { double a, b; sincos(x[l], &a, &b); s[l] = a; c[l] = b; }
+  *s_out = s; *c_out = c;
+}
+"""
+
 # The hand-written part of the C file: batch loops, Cholesky solve, CPython wrappers.
 _C_RUNTIME = r"""
 /* Solve D x = b for symmetric positive definite D (n×n, row-major) by Cholesky; D is
@@ -283,78 +317,117 @@ static int chol_solve(double *D, const double *b, double *x) {
   return 0;
 }
 
-/* h = C qd + G for one state */
-static void bias1(const double *C, const double *qd, const double *G, double *h) {
-  for (int i = 0; i < VXP_N; ++i) {
-    double s = G[i];
-    for (int j = 0; j < VXP_N; ++j) s += C[i * VXP_N + j] * qd[j];
-    h[i] = s;
+/* Exported batch entry points (also used through ctypes when no Python headers exist).
+   States are processed VXP_W at a time by the lane kernels; a batch of at least
+   2 * VXP_MIN_PER_THREAD states is split over up to vxp_threads POSIX threads (created per call
+   and joined before returning: nothing outlives the call, so it is safe with fork()). */
+#include <pthread.h>
+#define EXPORT __attribute__((visibility("default")))
+#define LANES(N, i) ((N) - (i) < VXP_W ? (int)((N) - (i)) : VXP_W)
+#define VXP_MIN_PER_THREAD 2048
+#define VXP_MAX_THREADS 256
+static int vxp_threads = 1;
+EXPORT int vxp_n(void) { return VXP_N; }
+EXPORT void vxp_set_threads(int t) { vxp_threads = t < 1 ? 1 : (t > VXP_MAX_THREADS ? VXP_MAX_THREADS : t); }
+EXPORT int vxp_get_threads(void) { return vxp_threads; }
+
+typedef void (*range_fn)(const double *const *in, double *const *out, long lo, long hi);
+typedef struct { range_fn fn; const double *const *in; double *const *out; long lo, hi; } job_t;
+static void *job_run(void *p) { job_t *j = (job_t *)p; j->fn(j->in, j->out, j->lo, j->hi); return NULL; }
+static void run_batch(range_fn fn, const double *const *in, double *const *out, long N) {
+  long T = vxp_threads;
+  if (T > N / VXP_MIN_PER_THREAD) T = N / VXP_MIN_PER_THREAD;
+  if (T <= 1) { fn(in, out, 0, N); return; }
+  job_t jobs[VXP_MAX_THREADS];
+  pthread_t tid[VXP_MAX_THREADS];
+  int started[VXP_MAX_THREADS];
+  const long chunk = ((N + T - 1) / T + VXP_W - 1) / VXP_W * VXP_W; /* lane-aligned chunks */
+  for (long t = 0; t < T; ++t) {
+    const long lo = t * chunk < N ? t * chunk : N, hi = (t + 1) * chunk < N ? (t + 1) * chunk : N;
+    jobs[t] = (job_t){fn, in, out, lo, hi};
+  }
+  for (long t = 1; t < T; ++t) started[t] = pthread_create(&tid[t], NULL, job_run, &jobs[t]) == 0;
+  job_run(&jobs[0]);
+  for (long t = 1; t < T; ++t) {
+    if (started[t]) pthread_join(tid[t], NULL);
+    else job_run(&jobs[t]); /* no thread available: do that chunk here */
   }
 }
 
-/* Exported batch entry points (also used through ctypes when no Python headers exist).
-   States are processed VXP_W at a time by the lane kernels. */
-#define EXPORT __attribute__((visibility("default")))
-#define LANES(N, i) ((N) - (i) < VXP_W ? (int)((N) - (i)) : VXP_W)
-EXPORT int vxp_n(void) { return VXP_N; }
+static void r_D(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W) kv_D(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * NN);
+}
+static void r_G(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W) kv_G(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * VXP_N);
+}
+static void r_dcg(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * NN,
+           out[2] + i * VXP_N);
+}
+static void r_C(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * NN, G);
+}
+static void r_bias(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN];
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * VXP_N);
+}
+static void r_dbias(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * VXP_N);
+}
+static void r_inverse(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN];
+  for (long i = lo; i < hi; i += VXP_W) {
+    const int lanes = LANES(hi, i);
+    double *tau = out[0] + i * VXP_N;
+    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, tau);
+    for (int l = 0; l < lanes; ++l) {
+      const double *a = in[2] + (i + l) * VXP_N;
+      for (int r = 0; r < VXP_N; ++r)
+        for (int c = 0; c < VXP_N; ++c) tau[l * VXP_N + r] += D[l * NN + r * VXP_N + c] * a[c];
+    }
+  }
+}
+static void r_forward(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN], h[VXP_W * VXP_N];
+  for (long i = lo; i < hi; i += VXP_W) {
+    const int lanes = LANES(hi, i);
+    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, h);
+    for (int l = 0; l < lanes; ++l) {
+      const double *tau = in[2] + (i + l) * VXP_N;
+      for (int r = 0; r < VXP_N; ++r) h[l * VXP_N + r] = tau[r] - h[l * VXP_N + r];
+      chol_solve(D + l * NN, h + l * VXP_N, out[0] + (i + l) * VXP_N);
+    }
+  }
+}
+
 EXPORT void vxp_D(const double *q, double *D, long N) {
-  for (long i = 0; i < N; i += VXP_W) kv_D(LANES(N, i), q + i * VXP_N, D + i * NN);
+  const double *in[] = {q}; double *out[] = {D}; run_batch(r_D, in, out, N);
 }
 EXPORT void vxp_G(const double *q, double *G, long N) {
-  for (long i = 0; i < N; i += VXP_W) kv_G(LANES(N, i), q + i * VXP_N, G + i * VXP_N);
+  const double *in[] = {q}; double *out[] = {G}; run_batch(r_G, in, out, N);
 }
 EXPORT void vxp_dcg(const double *q, const double *qd, double *D, double *C, double *G, long N) {
-  for (long i = 0; i < N; i += VXP_W)
-    kv_dcg(LANES(N, i), q + i * VXP_N, qd + i * VXP_N, D + i * NN, C + i * NN, G + i * VXP_N);
+  const double *in[] = {q, qd}; double *out[] = {D, C, G}; run_batch(r_dcg, in, out, N);
 }
 EXPORT void vxp_C(const double *q, const double *qd, double *C, long N) {
-  double D[VXP_W * NN], G[VXP_W * VXP_N];
-  for (long i = 0; i < N; i += VXP_W)
-    kv_dcg(LANES(N, i), q + i * VXP_N, qd + i * VXP_N, D, C + i * NN, G);
+  const double *in[] = {q, qd}; double *out[] = {C}; run_batch(r_C, in, out, N);
 }
 EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
-  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N];
-  for (long i = 0; i < N; i += VXP_W) {
-    const int lanes = LANES(N, i);
-    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
-    for (int l = 0; l < lanes; ++l)
-      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, b + (i + l) * VXP_N);
-  }
+  const double *in[] = {q, qd}; double *out[] = {b}; run_batch(r_bias, in, out, N);
 }
 EXPORT void vxp_dbias(const double *q, const double *qd, double *D, double *b, long N) {
-  double C[VXP_W * NN], G[VXP_W * VXP_N];
-  for (long i = 0; i < N; i += VXP_W) {
-    const int lanes = LANES(N, i);
-    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D + i * NN, C, G);
-    for (int l = 0; l < lanes; ++l)
-      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, b + (i + l) * VXP_N);
-  }
+  const double *in[] = {q, qd}; double *out[] = {D, b}; run_batch(r_dbias, in, out, N);
 }
 EXPORT void vxp_inverse(const double *q, const double *qd, const double *qdd, double *tau, long N) {
-  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N];
-  for (long i = 0; i < N; i += VXP_W) {
-    const int lanes = LANES(N, i);
-    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
-    for (int l = 0; l < lanes; ++l) {
-      double *t = tau + (i + l) * VXP_N;
-      const double *a = qdd + (i + l) * VXP_N;
-      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, t);
-      for (int r = 0; r < VXP_N; ++r)
-        for (int c = 0; c < VXP_N; ++c) t[r] += D[l * NN + r * VXP_N + c] * a[c];
-    }
-  }
+  const double *in[] = {q, qd, qdd}; double *out[] = {tau}; run_batch(r_inverse, in, out, N);
 }
 EXPORT void vxp_forward(const double *q, const double *qd, const double *tau, double *qdd, long N) {
-  double D[VXP_W * NN], C[VXP_W * NN], G[VXP_W * VXP_N], h[VXP_N];
-  for (long i = 0; i < N; i += VXP_W) {
-    const int lanes = LANES(N, i);
-    kv_dcg(lanes, q + i * VXP_N, qd + i * VXP_N, D, C, G);
-    for (int l = 0; l < lanes; ++l) {
-      bias1(C + l * NN, qd + (i + l) * VXP_N, G + l * VXP_N, h);
-      for (int r = 0; r < VXP_N; ++r) h[r] = tau[(i + l) * VXP_N + r] - h[r];
-      chol_solve(D + l * NN, h, qdd + (i + l) * VXP_N);
-    }
-  }
+  const double *in[] = {q, qd, tau}; double *out[] = {qdd}; run_batch(r_forward, in, out, N);
 }
 
 #ifdef VXP_PYEXT
@@ -514,7 +587,18 @@ static PyObject *py_forward(PyObject *self, PyObject *args) {
   return o;
 }
 
+static PyObject *py_set_threads(PyObject *self, PyObject *arg) {
+  long t = PyLong_AsLong(arg);
+  if (t == -1 && PyErr_Occurred()) return NULL;
+  if (t < 1) { PyErr_Format(PyExc_ValueError, "threads must be >= 1, got %ld", t); return NULL; }
+  vxp_set_threads(t > VXP_MAX_THREADS ? VXP_MAX_THREADS : (int)t);
+  Py_RETURN_NONE;
+}
+static PyObject *py_get_threads(PyObject *self, PyObject *unused) { return PyLong_FromLong(vxp_get_threads()); }
+
 static PyMethodDef methods[] = {
+  {"set_threads", py_set_threads, METH_O, "set_threads(n): threads for batches of >= 4096 states"},
+  {"get_threads", py_get_threads, METH_NOARGS, "get_threads() -> threads used for large batches"},
   {"D", py_D, METH_VARARGS, "D(q) -> mass matrix (n, n) or (N, n, n)"},
   {"C", py_C, METH_VARARGS, "C(q, qd) -> Coriolis matrix (n, n) or (N, n, n)"},
   {"G", py_G, METH_VARARGS, "G(q) -> gravity vector (n,) or (N, n)"},

@@ -67,6 +67,17 @@ class EOM:
         for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
             setattr(self, fn, getattr(impl, fn))
 
+    @property
+    def threads(self) -> int:
+        """Threads a large batch (≥ 4096 states) is split over (compiled backend; default
+        ``os.cpu_count()``). Single states and small batches always run on the calling thread."""
+        return self._impl.threads
+
+    def set_threads(self, n: int | None = None) -> None:
+        """Use ``n`` threads (``None``: ``os.cpu_count()``) for large batches. The setting
+        belongs to the loaded kernel library, so it is shared by every EOM of the same model."""
+        self._impl.set_threads((os.cpu_count() or 1) if n is None else n)
+
     # Documented signatures; __init__ replaces them per instance with the backend's functions.
     def D(self, q):  # noqa: D401
         """Mass matrix ``D(q)`` (armature on the diagonal): ``(n, n)`` or ``(N, n, n)``."""
@@ -286,9 +297,9 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
     libname = f"{module}{bk.sysconfig.get_config_var('EXT_SUFFIX')}" if pyext else f"lib{module}.so"
 
     def load(path: Path):
-        if pyext:
-            return bk.ExtensionBackend(bk.load_extension(path, module))
-        return bk.CtypesBackend(path)
+        impl = bk.ExtensionBackend(bk.load_extension(path, module)) if pyext else bk.CtypesBackend(path)
+        impl.set_threads(os.cpu_count() or 1)
+        return impl
 
     for attempt in range(2):
         entry = read_entry(root, name) if root is not None else None

@@ -56,6 +56,7 @@ class DeriveOptions:
     reuse_dD: bool = True
     expand: bool = False
     simplify: bool = False
+    lie_derivatives: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -217,6 +218,8 @@ class SymbolicEOM:
     C: list[list[sp.Expr]]
     G: list[sp.Expr]
     dD: list[list[list[sp.Expr]]]
+    #: ``C(q, q̇) q̇`` (n): the Coriolis/centrifugal torques, from the same Christoffel sum
+    Cqd: list[sp.Expr] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     options: DeriveOptions = field(default_factory=DeriveOptions)
 
@@ -311,6 +314,40 @@ def _const_vec(v: np.ndarray) -> list[sp.Expr]:
     return [num(x) for x in v]
 
 
+def _seed_joint_derivatives(tp: Tape, R, o, z, P, com) -> None:
+    """Store the exact derivatives of the kinematic quantities w.r.t. q_i (i ≥ 1) on the tape.
+
+    Turning joint i rotates everything beyond it about the axis z_i through the anchor P_i, so
+    for every link k ≥ i: ∂R_k/∂q_i = [z_i]× R_k, ∂x/∂q_i = z_i × (x − P_i) for a point x of
+    link k (o_k, com_k, and P_k, z_k of the joints k > i that sit on link k−1 ≥ i), and
+    ∂z_k/∂q_i = z_i × z_k. These are the same derivatives the chain rule through the rotation-matrix
+    products gives (3 cross products instead of a 3×3 matrix product per link), so ∂D/∂q, and
+    with it every Christoffel symbol, is unchanged but cheaper to evaluate. Joint 0 needs
+    nothing: everything here is in link 0's frame, which q_0 does not move.
+    """
+    n = len(R)
+
+    def seed(expr, i, value):
+        if expr in tp.value and i in tp.deps(expr):
+            tp._dmemo[(expr, i)] = tp.put(value)
+
+    for i in range(1, n):
+        zi, Pi = z[i], P[i]
+        for k in range(i, n):
+            cols = [_cross(tp, zi, [R[k][r][c] for r in range(3)]) for c in range(3)]
+            for r in range(3):
+                for c in range(3):
+                    seed(R[k][r][c], i, cols[c][r])
+            for x in (o[k], com[k]) + ((P[k],) if k > i else ()):
+                dx = _cross(tp, zi, _vadd(tp, x, Pi, -1))
+                for r in range(3):
+                    seed(x[r], i, dx[r])
+            if k > i:
+                dz = _cross(tp, zi, z[k])
+                for r in range(3):
+                    seed(z[k][r], i, dz[r])
+
+
 # ----------------------------------------------------------------------------- derivation
 def derive_symbolic(
     chain: Chain,
@@ -351,6 +388,8 @@ def derive_symbolic(
             z.append(_matvec(tp, Rpre, _const_vec(lk.axis)))
             P.append(Pk)
         com.append(_vadd(tp, o[k], _matvec(tp, R[k], _const_vec(lk.com))))
+    if options.lie_derivatives and options.tape:
+        _seed_joint_derivatives(tp, R, o, z, P, com)
     timings["kinematics"] = time.perf_counter() - t
 
     # --- D from the link Jacobians
@@ -426,7 +465,14 @@ def derive_symbolic(
         for k in range(n):
             for j in range(n):
                 C[k][j] = tp.put(half * _add(Ddot[k][j], v[j][k], -v[k][j]))
+        # C q̇ needs neither Ḋ nor C: with V_kj = v[j][k], Ḋ q̇ = V q̇ (both are
+        # Σ_ij ∂_i d_kj q̇_i q̇_j), so C q̇ = ½ (Ḋ q̇ + V q̇ − Vᵀ q̇) = V q̇ − ½ Vᵀ q̇ (the
+        # Euler–Lagrange form Ḋ q̇ − ½ ∂(q̇ᵀ D q̇)/∂q): 2n dot products instead of Ḋ and C.
+        Cqd = [tp.put(_add(*[v[j][k] * qd[j] for j in range(n)],
+                           *[-half * v[k][j] * qd[j] for j in range(n)])) for k in range(n)]
     else:
+        Cqd = None
+    if not (options.reuse_dD and options.tape):
         for k in range(n):
             for j in range(n):
                 terms = []
@@ -440,6 +486,7 @@ def derive_symbolic(
                     cijk = sp.Rational(1, 2) * _add(a, b, -c)
                     terms.append(cijk * qd[i])
                 C[k][j] = tp.put(_add(*terms))
+        Cqd = [tp.put(_add(*[C[k][j] * qd[j] for j in range(n)])) for k in range(n)]
     if options.simplify:
         C = [[sp.simplify(e) for e in row] for row in C]
         D = [[sp.simplify(e) for e in row] for row in D]
@@ -453,6 +500,7 @@ def derive_symbolic(
         C=C,
         G=G,
         dD=dD,
+        Cqd=Cqd,
         timings=timings,
         options=options,
     )

@@ -216,6 +216,50 @@ def test_dbias_is_D_and_bias_in_one_call(which, request, arm_ref):
     np.testing.assert_allclose(h1, h[3], atol=1e-14)
 
 
+def test_threaded_batches_give_the_same_numbers(arm, arm_np):
+    """A large batch split over threads returns exactly what one thread returns (lane-aligned
+    chunks, the same kernels), for every function; the thread knob checks its argument."""
+    q, qd = _states(arm, 9001, seed=11)  # > 2 x 2048 per thread, not a multiple of 4
+    qdd = np.random.default_rng(12).normal(size=q.shape)
+    calls = (("D", (q,)), ("G", (q,)), ("C", (q, qd)), ("bias", (q, qd)), ("dcg", (q, qd)),
+             ("dbias", (q, qd)), ("inverse_dynamics", (q, qd, qdd)), ("forward_dynamics", (q, qd, qdd)))
+    default = arm.threads
+    assert default == (__import__("os").cpu_count() or 1)
+    try:
+        arm.set_threads(1)
+        assert arm.threads == 1
+        one = {fn: getattr(arm, fn)(*args) for fn, args in calls}
+        for t in (2, 3):
+            arm.set_threads(t)
+            for fn, args in calls:
+                got = getattr(arm, fn)(*args)
+                for x, y in zip(got if isinstance(got, tuple) else (got,),
+                                one[fn] if isinstance(one[fn], tuple) else (one[fn],)):
+                    np.testing.assert_array_equal(x, y, err_msg=f"{fn}, {t} threads")
+        np.testing.assert_allclose(arm.bias(q, qd), arm_np.bias(q, qd), rtol=1e-12, atol=1e-12)
+        for bad in (0, -2, 1.5, "2"):
+            with pytest.raises((ValueError, TypeError), match="threads"):
+                arm.set_threads(bad)
+        arm_np.set_threads(4)  # accepted; NumPy code runs on one thread
+        assert arm_np.threads == 1
+    finally:
+        arm.set_threads(default)
+
+
+def test_vector_sincos_far_from_zero(arm, arm_np):
+    """The kernels' polynomial sin/cos (range reduction by k·π/2) against NumPy's libm-based
+    backend at large angles, and the libm fallback lanes (|angle| > 1e5) mixed with normal ones."""
+    rng = np.random.default_rng(5)
+    base = rng.uniform(-1, 1, (16, 6))
+    for scale in (1e2, 1e4, 9e4, 1e6, 1e9):
+        q = base * scale
+        q[::3] = base[::3]  # normal lanes next to far ones in the same vector
+        for fn in ("D", "G"):
+            np.testing.assert_allclose(getattr(arm, fn)(q), getattr(arm_np, fn)(q), rtol=1e-12,
+                                       atol=1e-12, err_msg=f"{fn} at scale {scale}")
+    assert np.isnan(arm.D(np.full(6, np.nan))).all()
+
+
 def test_inputs_other_than_float_arrays(arm):
     q = [0.1, -0.5, 0.7, 0.0, 0.2, 0.0]
     np.testing.assert_array_equal(arm.D(q), arm.D(np.array(q)))
@@ -389,12 +433,22 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     C = sym.evaluate(sym.C, q, qd)
     np.testing.assert_allclose(sym.evaluate(C_lit, q, qd), C, atol=1e-12)
     assert np.abs(C).max() > 0.01  # not trivially zero
+    # C q̇ as V q̇ − ½ Vᵀ q̇ (what bias uses) is the same vector as the matrix C times q̇
+    np.testing.assert_allclose(sym.evaluate(sym.Cqd, q, qd), C @ qd, atol=1e-12)
+    # ∂D/∂q through the stored joint derivatives ([z_i]× R, z_i × (x − P_i)) equals the plain
+    # chain rule through the rotation-matrix products, entry by entry, on all three joints
+    plain = derive_symbolic(chain, DeriveOptions(lie_derivatives=False))
+    n3 = range(3)
+    for a, b in ((sym.dD, plain.dD), (sym.G, plain.G), (sym.C, plain.C), (sym.Cqd, plain.Cqd)):
+        np.testing.assert_allclose(sym.evaluate(a, q, qd), plain.evaluate(b, q, qd), atol=1e-12)
+    assert np.abs(sym.evaluate([[[sym.dD[i][j][k] for k in n3] for j in n3] for i in n3], q)).max() > 0.01
     # the switches, on two joints (the explicit-tree variants are slow to evaluate by substitution)
     chain = extract_chain(SKEW, ["j1", "j2"])
     q, qd = q[1:], qd[1:]
     sym = derive_symbolic(chain)
     D, C, G = sym.evaluate(sym.D, q), sym.evaluate(sym.C, q, qd), sym.evaluate(sym.G, q)
     for opts in (DeriveOptions(sincos_symbols=False), DeriveOptions(reuse_dD=False),
+                 DeriveOptions(lie_derivatives=False),
                  DeriveOptions(tape=False), DeriveOptions(tape=False, sincos_symbols=False)):
         other = derive_symbolic(chain, opts)
         np.testing.assert_allclose(other.evaluate(other.D, q), D, atol=1e-12, err_msg=str(opts))
