@@ -236,7 +236,8 @@ def test_2000_random_steps_no_nan():
     env.close()
 
 
-def test_unstable_simulation_truncates_with_finite_obs():
+def test_unstable_simulation_truncates_with_finite_obs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     env = make()
     obs0, _ = env.reset(seed=0)
     env.unwrapped.data.qvel[:] = 1e12  # blows up the next step
