@@ -58,6 +58,8 @@ def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
     if kind == "G":
         return [("G", i, sym.G[i]) for i in range(n)]
     if kind == "bias":
+        if sym.bias:  # Euler–Lagrange momentum form, O(n)
+            return [("bias", k, sym.bias[k]) for k in range(n)]
         return [("bias", k, sp.Add(sym.Cqd[k], sym.G[k])) for k in range(n)]
     raise KeyError(kind)
 

@@ -57,6 +57,7 @@ class DeriveOptions:
     expand: bool = False
     simplify: bool = False
     lie_derivatives: bool = True
+    momentum_bias: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -220,6 +221,9 @@ class SymbolicEOM:
     dD: list[list[list[sp.Expr]]]
     #: ``C(q, q̇) q̇`` (n): the Coriolis/centrifugal torques, from the same Christoffel sum
     Cqd: list[sp.Expr] = field(default_factory=list)
+    #: ``C q̇ + G`` (n) from the Euler–Lagrange equations in momentum form (see
+    #: ``_euler_lagrange_bias``); empty when that option is off (then ``Cqd + G`` is used)
+    bias: list[sp.Expr] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     options: DeriveOptions = field(default_factory=DeriveOptions)
 
@@ -346,6 +350,63 @@ def _seed_joint_derivatives(tp: Tape, R, o, z, P, com) -> None:
                 dz = _cross(tp, zi, z[k])
                 for r in range(3):
                     seed(z[k][r], i, dz[r])
+
+
+def _scale(tp: Tape, a: sp.Expr, x: list[sp.Expr]) -> list[sp.Expr]:
+    return [tp.put(a * xi) for xi in x]
+
+
+def _euler_lagrange_bias(tp: Tape, chain: Chain, R, z, P, com, G) -> list[sp.Expr]:
+    """``C(q, q̇) q̇ + G(q)`` as ``d/dt ∂K/∂q̇ − ∂K/∂q + ∂P/∂q`` at q̈ = 0, in O(n) operations.
+
+    With link COM velocities ``v_b``, angular velocities ``ω_b`` and ``h_b = Ī_b ω_b``
+    (``Ī_b = R_b I_b R_bᵀ``), the generalised momentum is ``∂K/∂q̇_i = z_i·(L_i − P_i × M_i +
+    H_i)`` (+ armature·q̇_i), where ``L_i, M_i, H_i`` sum ``m_b c_b × v_b``, ``m_b v_b``, ``h_b``
+    over the links ``b ≥ i``. Using ``∂v_b/∂q_i = ż_i × (c_b − P_i) + z_i × (v_b − Ṗ_i)`` and
+    ``∂ω_b/∂q_i = ż_i`` (q̇ fixed; ``ż_i = ω_{i−1} × z_i``), the ``ż_i`` and ``Ṗ_i × M_i`` terms
+    of ``d/dt ∂K/∂q̇_i`` and ``∂K/∂q_i`` cancel, leaving
+
+        (C q̇)_i = z_i · Σ_{b ≥ i} (m_b (c_b − P_i) × a_b + ω_b × h_b + Ī_b α_b)
+
+    with the q̈ = 0 accelerations ``a_b`` (COM) and ``α_b`` (angular) from the usual recursions.
+    The same vector as the Christoffel ``C`` times ``q̇`` (tested), without ∂D/∂q. Vectors are
+    inertial quantities written in link 0's frame, whose own rotation ω_0 is included.
+    """
+    L = chain.links
+    n = len(L)
+    qd = tp.qd
+    zero = [S.Zero] * 3
+    w_prev, al_prev = zero, zero  # ω and α of link i−1 (the fixed base for i = 0)
+    Pd_prev, Pdd_prev, P_prev = zero, zero, None
+    terms = []  # per link b: (m_b a_b, m_b c_b × a_b + ω_b × h_b + Ī_b α_b)
+    for i, lk in enumerate(L):
+        if i == 0:
+            Pd, Pdd = zero, zero  # joint 0's anchor sits on the fixed base
+        else:
+            r = _vadd(tp, P[i], P_prev, -1)
+            Pd = _vadd(tp, Pd_prev, _cross(tp, w_prev, r))
+            Pdd = _vadd(tp, _vadd(tp, Pdd_prev, _cross(tp, al_prev, r)),
+                        _cross(tp, w_prev, _cross(tp, w_prev, r)))
+        zdot = _cross(tp, w_prev, z[i])
+        w = _vadd(tp, w_prev, _scale(tp, qd[i], z[i]))
+        al = _vadd(tp, al_prev, _scale(tp, qd[i], zdot))
+        d = _vadd(tp, com[i], P[i], -1)
+        wd = _cross(tp, w, d)
+        a = _vadd(tp, _vadd(tp, Pdd, _cross(tp, al, d)), _cross(tp, w, wd))
+        Iw = _matvec(tp, _const_mat(lk.inertia), _matTvec(tp, R[i], w))
+        h = _matvec(tp, R[i], Iw)
+        Ia = _matvec(tp, R[i], _matvec(tp, _const_mat(lk.inertia), _matTvec(tp, R[i], al)))
+        ma = _scale(tp, num(lk.mass), a)
+        terms.append((ma, _vadd(tp, _vadd(tp, _cross(tp, com[i], ma), _cross(tp, w, h)), Ia)))
+        w_prev, al_prev, Pd_prev, Pdd_prev, P_prev = w, al, Pd, Pdd, P[i]
+    out = [S.Zero] * n
+    F, N_ = zero, zero  # Σ_{b ≥ i} m_b a_b and Σ_{b ≥ i} (m_b c_b × a_b + ω_b × h_b + Ī_b α_b)
+    for i in reversed(range(n)):
+        F = _vadd(tp, F, terms[i][0])
+        N_ = _vadd(tp, N_, terms[i][1])
+        moment = _vadd(tp, N_, _cross(tp, P[i], F), -1)  # about the anchor P_i
+        out[i] = tp.put(_add(_dot(z[i], moment), G[i]))
+    return out
 
 
 # ----------------------------------------------------------------------------- derivation
@@ -491,6 +552,9 @@ def derive_symbolic(
         C = [[sp.simplify(e) for e in row] for row in C]
         D = [[sp.simplify(e) for e in row] for row in D]
     timings["C"] = time.perf_counter() - t
+    t = time.perf_counter()
+    bias = _euler_lagrange_bias(tp, chain, R, z, P, com, G) if options.momentum_bias and options.tape else []
+    timings["bias"] = time.perf_counter() - t
     return SymbolicEOM(
         n=n,
         joint_names=chain.joint_names,
@@ -501,6 +565,7 @@ def derive_symbolic(
         G=G,
         dD=dD,
         Cqd=Cqd,
+        bias=bias,
         timings=timings,
         options=options,
     )

@@ -435,6 +435,9 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     assert np.abs(C).max() > 0.01  # not trivially zero
     # C q̇ as V q̇ − ½ Vᵀ q̇ (what bias uses) is the same vector as the matrix C times q̇
     np.testing.assert_allclose(sym.evaluate(sym.Cqd, q, qd), C @ qd, atol=1e-12)
+    # ... and so is the Euler–Lagrange momentum form that the bias kernels print (no ∂D/∂q)
+    np.testing.assert_allclose(sym.evaluate(sym.bias, q, qd), C @ qd + sym.evaluate(sym.G, q), atol=1e-12)
+    assert not derive_symbolic(chain, DeriveOptions(momentum_bias=False)).bias
     # ∂D/∂q through the stored joint derivatives ([z_i]× R, z_i × (x − P_i)) equals the plain
     # chain rule through the rotation-matrix products, entry by entry, on all three joints
     plain = derive_symbolic(chain, DeriveOptions(lie_derivatives=False))
