@@ -230,12 +230,28 @@ class PourExpert:
         plan.segments.extend(segs)
         plan.replanned = True
 
+    @staticmethod
+    def _holding(obs: np.ndarray) -> bool:
+        """The gripper is closed on the cup (pads around its grasp point) and it is lifted."""
+        return bool(
+            np.linalg.norm(_obs(obs, "pinch_to_grasp")) < 0.03
+            and _obs(obs, "gripper_gap")[0] < 2 * sc.CUP_RADIUS + 0.01
+            and _obs(obs, "cup_pos")[2] > 0.02
+        )
+
     # --------------------------------------------------------------- acting
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
         """One action (7,) float32 for one observation (42,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
         if plan is None:
-            plan = self.plan_grasp(obs)
+            if self._holding(obs):
+                # Started with the cup in the hand (start_grasped_prob): keep the grip a
+                # moment, then plan the pour from the cup as it is held.
+                q = _obs(obs, "qpos")
+                plan = _Plan(segments=[_Segment(q, -1.0, 3, "grasp")], start_q=q.copy(),
+                             glass=_obs(obs, "glass_pos"))
+            else:
+                plan = self.plan_grasp(obs)
         if plan.index >= len(plan.segments) and not plan.replanned:
             self.plan_pour(obs, plan)
         q = _obs(obs, "qpos")

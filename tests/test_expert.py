@@ -91,3 +91,19 @@ def test_record_episode_writes_gif_and_still(tmp_path):
     assert res["frames"] > 100 and res["is_success"]
     with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
         record_episode(tmp_path / "pour.avi")
+
+
+def test_expert_pours_from_a_grasped_start():
+    env = gym.make("ViperXPour-v0", start_grasped_prob=1.0)
+    expert = PourExpert()
+    obs, info = env.reset(seed=6)
+    assert info["start_grasped"]
+    state, start, done = None, True, False
+    while not done:
+        action, state = expert.predict(obs, state, episode_start=start)
+        start = False
+        obs, _, term, trunc, info = env.step(action)
+        done = term or trunc
+    assert state[0].segments[0].name == "grasp"  # no approach: the cup was in the hand
+    assert info["is_success"], info
+    env.close()
