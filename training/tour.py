@@ -3,8 +3,17 @@
 Run it with ``make demo`` (or ``python -m training.tour --out out``). Each stage prints what
 it measured and saves its artefacts under ``--out``; the last line is the folder's path.
 
-Stages:
-  1. model   load the vx300s MJCF, print its joints and parameters, render the scene.
+Stages (``--only`` picks some):
+  model     load the vx300s MJCF, print its joints and parameters, render the scene
+  eom       derive the Lagrangian EOM (or load it from the cache), check it against MuJoCo
+  friction  fit joint friction by least squares, print truth vs fitted, plot the held-out trial
+  expert    the model-based expert pours once: video, still, rerun recording
+  policy    the shipped SB3 policy pours once: video, rerun recording
+
+Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
+``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``;
+``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``summary.json``. Open a recording
+with ``rerun out/expert.rrd``.
 """
 
 from __future__ import annotations
@@ -71,7 +80,74 @@ def stage_model(out: Path) -> dict:
             "pinch_home_m": data.site("pinch").xpos.tolist(), "scene_png": str(image)}
 
 
-STAGES = {"model": stage_model}
+def _run(main, argv: list[str], what: str) -> None:
+    """Run a command's ``main(argv)`` in-process; a non-zero exit stops the tour."""
+    console.print(f"[dim]$ python -m {what} {' '.join(argv)}[/dim]")
+    rc = main(argv)
+    if rc:
+        raise SystemExit(f"tour: `python -m {what}` failed with exit code {rc}")
+
+
+def stage_eom(out: Path) -> dict:
+    """Derive (or load) the EOM and print its errors against MuJoCo."""
+    from dynamics.cli import main as dynamics_main
+
+    _run(dynamics_main, ["derive"], "dynamics")
+    _run(dynamics_main, ["check", "--states", "1000"], "dynamics")
+    from dynamics import derive_eom
+    from dynamics.check import compare
+
+    eom = derive_eom()
+    return {"backend": eom.backend, "joints": list(eom.joint_names),
+            **{k: float(v) for k, v in compare(model_path("arm_torque"), eom, 1000).items()}}
+
+
+def stage_friction(out: Path) -> dict:
+    """Least-squares friction fit against the MJCF truth, with plots and a recording."""
+    from dynamics.cli import main as dynamics_main
+
+    fit_json = out / "friction" / "fit.json"
+    _run(dynamics_main, ["fit-friction", "--quiet", "--out", str(out / "friction"), "--json", str(fit_json),
+                         "--rerun", str(out / "friction.rrd")], "dynamics")
+    return {"json": str(fit_json), "plots": sorted(str(p) for p in (out / "friction").glob("*.png")),
+            "rerun": str(out / "friction.rrd")}
+
+
+def stage_expert(out: Path) -> dict:
+    """One expert pour, recorded three ways: video + still, JSON, rerun."""
+    from envs.expert import main as expert_main
+
+    _run(expert_main, ["--episodes", "1", "--seed", "0", "--json", str(out / "expert.json"),
+                       "--video", str(out / "expert_pour.mp4"), "--still", str(out / "expert_pour.png"),
+                       "--rerun", str(out / "expert.rrd")], "envs.expert")
+    res = json.loads((out / "expert.json").read_text())
+    return {"success_rate": res["success_rate"], "fraction_in_glass": res["mean_fraction_in_glass"],
+            "fraction_spilled": res["mean_fraction_spilled"], "video": str(out / "expert_pour.mp4"),
+            "rerun": str(out / "expert.rrd")}
+
+
+def shipped_policy() -> Path:
+    """The policy shipped in ``training/policies/`` (the first zip, by name)."""
+    policies = sorted((Path(__file__).parent / "policies").glob("*.zip"))
+    if not policies:
+        raise SystemExit("tour: no shipped policy in training/policies/")
+    return policies[0]
+
+
+def stage_policy(out: Path) -> dict:
+    """The shipped trained policy on one unseen-seed episode."""
+    from training.evaluate import main as evaluate_main
+
+    policy = shipped_policy()
+    _run(evaluate_main, ["--policy", str(policy), "--episodes", "1", "--compare", "",
+                         "--json", str(out / "policy.json"), "--video", str(out / "policy_pour.mp4"),
+                         "--rerun", str(out / "policy.rrd")], "training.evaluate")
+    return {"policy": str(policy), "results": json.loads((out / "policy.json").read_text()),
+            "video": str(out / "policy_pour.mp4"), "rerun": str(out / "policy.rrd")}
+
+
+STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
+          "expert": stage_expert, "policy": stage_policy}
 
 
 def main(argv: list[str] | None = None) -> int:
