@@ -158,6 +158,18 @@ def _best(fn, number: int, repeat: int) -> float:
     return min(timeit.repeat(fn, number=number, repeat=repeat, timer=time.process_time)) / number * 1e6
 
 
+def _best_both(fn, repeat: int) -> tuple[float, float]:
+    """Best CPU time and best wall time of one call, in µs, over ``repeat`` calls (CPU time of
+    the process counts every thread, so with threads it is the work, wall time the latency)."""
+    cpu, wall = [], []
+    for _ in range(repeat):
+        c0, w0 = time.process_time(), time.perf_counter()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return min(cpu) * 1e6, min(wall) * 1e6
+
+
 def bench_eval(repeat: int, N: int, log) -> dict:
     import mujoco
 
@@ -218,9 +230,20 @@ def bench_eval(repeat: int, N: int, log) -> dict:
     log(f"batched evaluation, N = {N}")
     Q, QD = rng.uniform(-2, 2, (N, 6)), rng.uniform(-3, 3, (N, 6))
     B = res["batch_us"]
-    for label, fn in (("ours D", lambda: eom.D(Q)), ("ours C", lambda: eom.C(Q, QD)), ("ours G", lambda: eom.G(Q)),
-                      ("ours bias", lambda: eom.bias(Q, QD)), ("ours dcg (D, C, G)", lambda: eom.dcg(Q, QD))):
-        B[label] = _best(fn, 1, repeat) / N
+    T = os.cpu_count() or 1
+    res["threads"] = T
+    res["batch_threads"] = {}
+    batch = (("ours D", lambda: eom.D(Q)), ("ours C", lambda: eom.C(Q, QD)), ("ours G", lambda: eom.G(Q)),
+             ("ours bias", lambda: eom.bias(Q, QD)), ("ours dcg (D, C, G)", lambda: eom.dcg(Q, QD)),
+             ("ours dbias (D, bias)", lambda: eom.dbias(Q, QD)))
+    for label, fn in batch:
+        eom.set_threads(1)
+        cpu1, wall1 = _best_both(fn, repeat)
+        eom.set_threads(T)
+        cpuT, wallT = _best_both(fn, repeat)
+        B[label] = cpu1 / N
+        res["batch_threads"][label] = {"cpu_1": cpu1 / N, "wall_1": wall1 / N, "cpu_T": cpuT / N, "wall_T": wallT / N}
+    eom.set_threads(T)
     B["numpy backend dcg"] = _best(lambda: eom_np.dcg(Q, QD), 1, max(1, repeat // 2)) / N
     n_loop = min(N, 10000)
 
@@ -244,7 +267,12 @@ def bench_eval(repeat: int, N: int, log) -> dict:
         B[f"Pinocchio loop (3 calls, {n_loop} states)"] = _best(pin_loop, 1, 2) / n_loop
     log("accuracy against MuJoCo (1000 random states)")
     res["accuracy"] = compare(assets.model_path("arm_torque"), eom, 1000)
-    res["ops"] = None
+    try:  # operation counts of the generated kernels (stored with the cache entry)
+        with tempfile.TemporaryDirectory(prefix="bench-eom-ops-") as tmp:
+            e2 = derive_eom(cache_root=tmp, backend="numpy")
+            res["ops"] = json.loads((e2.cache_path / "meta.json").read_text())["info"]["ops"]
+    except (OSError, KeyError, ValueError, TypeError):
+        res["ops"] = None
     return res
 
 
@@ -268,7 +296,7 @@ def render(der: dict, ev: dict, meta: dict) -> str:
     L.append(f"| symbolic derivation (SymPy), cold process | {_fmt_s(sym)} | {_fmt_s(sym_cpu)} | ≤ 5 s: "
              f"{'met' if min(sym, sym_cpu or sym) <= 5 else 'missed'} | {OLD_CODE_S / sym:,.0f}× faster |")
     L.append(f"| code generation (C and NumPy source) | {_fmt_s(t['codegen'])} | | | |")
-    L.append(f"| C build (gcc -O2) and load | {_fmt_s(t['load'])} | {_fmt_s(cold['compiler_cpu'])} (gcc) | | |")
+    L.append(f"| C build (gcc -O3) and load | {_fmt_s(t['load'])} | {_fmt_s(cold['compiler_cpu'])} (gcc) | | |")
     L.append(f"| whole cold `derive_eom()`: MJCF → loaded compiled kernels | {_fmt_s(cold['call'])} | "
              f"{_fmt_s(cold['call_cpu'])} | | {OLD_CODE_S / cold['call']:,.0f}× faster |")
     hit = der["hit"]
@@ -298,11 +326,29 @@ def render(der: dict, ev: dict, meta: dict) -> str:
         L.append(f"| {k} | {v:.2f} | {ratio} |")
     L.append("")
     B = ev["batch_us"]
-    L.append(f"| Batched, N = {meta['N']:,} (CPU µs per state, one thread) | µs | target ≤ 0.3 µs |")
-    L.append("|---|---:|---:|")
+    BT = ev.get("batch_threads", {})
+    T = ev.get("threads", 1)
+    ops = ev.get("ops") or {}
+    L.append(f"| Batched, N = {meta['N']:,} (µs per state) | 1 thread, CPU | 1 thread, wall | {T} threads, wall "
+             f"| {T} threads, CPU (all threads) | target ≤ 0.3 µs |")
+    L.append("|---|---:|---:|---:|---:|---|")
+    tgt_us = TARGETS["batch_us"]
     for k, v in B.items():
-        tgt = ("met" if v <= TARGETS["batch_us"] else "missed") if k.startswith("ours") else ""
-        L.append(f"| {k} | {v:.3f} | {tgt} |")
+        row = BT.get(k)
+        if row is None:
+            L.append(f"| {k} | {v:.3f} | | | | |")
+            continue
+        verdict = []
+        if row["cpu_1"] <= tgt_us:
+            verdict.append("met (1 thread, CPU)")
+        if row["wall_T"] <= tgt_us:
+            verdict.append(f"met ({T} threads, wall)")
+        L.append(f"| {k} | {row['cpu_1']:.3f} | {row['wall_1']:.3f} | {row['wall_T']:.3f} | {row['cpu_T']:.3f} | "
+                 f"{'; '.join(verdict) or 'missed'} |")
+    if ops:
+        L.append("")
+        L.append("Generated kernel sizes (arithmetic operations per state, sin/cos not counted): "
+                 + ", ".join(f"{k} {v:,}" for k, v in ops.items()) + ".")
     sec = 500 * B["ours dcg (D, C, G)"] * 1e-6
     L.append("")
     L.append(f"One second of recorded data at 500 Hz (500 states, D + C + G): {sec * 1e3:.2f} ms "
