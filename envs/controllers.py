@@ -125,7 +125,8 @@ class ComputedTorqueController:
         """Arm torques (6,) N·m for state (q, qd) and reference (q_ref, qd_ref), qdd_ref = 0."""
         e = q_ref - q
         ed = qd_ref - qd
-        tau = self.eom.D(q) @ (self.kp * e + self.kd * ed) + self.eom.bias(q, qd)
+        D, bias = self.eom.dbias(q, qd)  # one compiled call: D(q) and C(q, q̇)q̇ + G(q)
+        tau = D @ (self.kp * e + self.kd * ed) + bias
         if self.friction_ff:
             tau += self.damping * qd_ref + self.frictionloss * np.tanh(qd_ref / 0.05)
         return tau
