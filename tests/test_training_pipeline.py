@@ -98,6 +98,8 @@ def test_resume_refuses_changed_settings(tmp_path):
     run_training(_ns(run, "td3", 100))
     with pytest.raises(ValueError, match="only --steps may change"):
         run_training(build_parser().parse_args(["--out", str(run), "--resume", "--algo", "sac"]))
+    with pytest.raises(ValueError, match=r"only eval\.\* and checkpoint\.\* settings may change"):
+        run_training(build_parser().parse_args(["--out", str(run), "--resume", "--set", "hyperparameters.gamma=0.5"]))
     with pytest.raises(FileExistsError, match="--resume"):
         run_training(_ns(run, "td3", 100))
 

@@ -123,3 +123,21 @@ def test_evaluate_bad_arguments(tmp_path, capsys):
     assert "observation mode mismatch" in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown algorithm 'ddpg'"):
         load_policy(path, algo="ddpg")
+
+
+def test_curves_plot_from_evaluation_rows(tmp_path):
+    from training.callbacks import EVAL_FIELDS
+    from training.plot import plot_curve, plot_runs, read_evaluations
+
+    for name, rate in (("a", 0.4), ("b", 0.6)):
+        run = tmp_path / name
+        run.mkdir()
+        rows = [",".join(EVAL_FIELDS), f"bc,1000,0,1.0,10,{rate},0.5,0.05,10.0,300",
+                f"rl,2000,1000,2.0,10,{rate + 0.1},0.6,0.04,12.0,300"]
+        (run / "evaluations.csv").write_text("\n".join(rows) + "\n")
+    assert [float(r["success_rate"]) for r in read_evaluations(tmp_path / "b" / "evaluations.csv")] == [0.6, 0.7]
+    assert plot_curve(tmp_path / "a" / "evaluations.csv", tmp_path / "a.png").stat().st_size > 1000
+    png = plot_runs({"A": tmp_path / "a", "B": tmp_path / "b"}, tmp_path / "ab.png", reference={"expert": 1.0})
+    assert png.stat().st_size > 1000
+    with pytest.raises(FileNotFoundError, match="no evaluations file"):
+        read_evaluations(tmp_path / "missing.csv")

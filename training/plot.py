@@ -53,10 +53,40 @@ def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[
     return png_path
 
 
+def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
+              reference: dict[str, float] | None = None) -> Path:
+    """Success rate vs total env steps for several runs (label -> run folder), one line each."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8), dpi=100)
+    for i, (label, run) in enumerate(runs.items()):
+        rows = read_evaluations(Path(run) / "evaluations.csv")
+        x = [int(r["env_steps_total"]) for r in rows]
+        y = [float(r["success_rate"]) for r in rows]
+        ax.plot(x, y, "-o", color=f"C{i}", label=label, ms=4)
+        for xi, yi, r in zip(x, y, rows):
+            ax.annotate(r["phase"], (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7,
+                        ha="center", color=f"C{i}")
+    for j, (label, value) in enumerate((reference or {}).items()):
+        ax.axhline(value, color="0.4" if j == 0 else "0.7", lw=0.9, ls=":", label=f"{label} ({value:.2f})")
+    ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
+    ax.set_ylabel("success rate (eval seeds 100000..)")
+    ax.set_ylim(-0.03, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png_path)
+    plt.close(fig)
+    return png_path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("run", type=Path, help="training run folder (holds evaluations.csv)")
-    ap.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/curve.png)")
+    ap.add_argument("run", type=Path, nargs="+",
+                    help="training run folder(s) holding evaluations.csv; LABEL=FOLDER names a line")
+    ap.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/curve.png for one run)")
     ap.add_argument("--title", default="")
     ap.add_argument("--ref", action="append", default=[], metavar="LABEL=RATE",
                     help="horizontal reference line, e.g. expert=0.96")
@@ -65,7 +95,16 @@ def main(argv: list[str] | None = None) -> int:
     for item in a.ref:
         label, _, val = item.partition("=")
         ref[label] = float(val)
-    out = plot_curve(a.run / "evaluations.csv", a.out or a.run / "curve.png", a.title, ref)
+    if len(a.run) == 1 and "=" not in str(a.run[0]):
+        out = plot_curve(a.run[0] / "evaluations.csv", a.out or a.run[0] / "curve.png", a.title, ref)
+    else:
+        if a.out is None:
+            ap.error("--out is needed with several runs")
+        runs = {}
+        for item in map(str, a.run):
+            label, _, folder = item.rpartition("=")
+            runs[label or Path(folder).name] = Path(folder)
+        out = plot_runs(runs, a.out, a.title, ref)
     print(out)
     return 0
 

@@ -80,12 +80,18 @@ def resolve_args(ns: argparse.Namespace) -> dict[str, Any]:
         if not saved_path.is_file():
             raise FileNotFoundError(f"--resume: {saved_path} not found (was {run_dir} started by training.train?)")
         saved = json.loads(saved_path.read_text())["args"]
-        # Only the step budget may change on resume; anything else would silently mix two runs.
+        # Only the step budget and the evaluation/checkpoint schedule may change on resume;
+        # anything else would silently mix two runs.
+        extra = [o for o in given.pop("overrides", []) if o not in saved.get("overrides", [])]
+        bad = [o for o in extra if not o.startswith(("eval.", "checkpoint."))]
+        if bad:
+            raise ValueError(f"--resume: only eval.* and checkpoint.* settings may change, not {bad}")
         for k, v in given.items():
             if k != "steps" and v != saved.get(k) and not (k == "config" and str(v) == str(saved.get(k))):
                 raise ValueError(f"--resume: --{k.replace('_', '-')}={v!r} differs from the run's saved "
                                  f"{saved.get(k)!r}; only --steps may change when resuming")
-        args = dict(saved, steps=given.get("steps", saved["steps"]))
+        args = dict(saved, steps=given.get("steps", saved["steps"]),
+                    overrides=list(saved.get("overrides", [])) + extra)
     else:
         if (run_dir / "checkpoints" / "latest.json").is_file():
             raise FileExistsError(f"{run_dir} already holds a training run; pass --resume to continue it "
