@@ -1,0 +1,49 @@
+"""The shipped policy (``training/policies/``) loads on a fresh clone and its evaluation runs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from training import evaluate
+from training.policy_io import POLICY_DIR, load_policy
+
+torch.set_num_threads(1)
+SHIPPED = POLICY_DIR / "sac_state_servo.zip"
+
+
+def test_shipped_policy_files_and_metadata():
+    assert SHIPPED.is_file(), f"{SHIPPED} missing"
+    policy = load_policy(SHIPPED)
+    assert policy.meta["algo"] == "sac"
+    assert policy.meta["env_kwargs"]["obs_mode"] == "state"
+    assert policy.meta["train_command"].startswith("python -m training.train")
+    assert policy.vecnorm is not None and not policy.vecnorm.training  # frozen normalisation
+
+
+def test_shipped_policy_evaluates_a_few_episodes(tmp_path):
+    out = tmp_path / "eval.json"
+    # Two episodes of the trained policy next to one of the random policy (the expert is covered
+    # by the env's own tests); --json must hold the same numbers the table prints.
+    assert evaluate.main(["--policy", str(SHIPPED), "--episodes", "2", "--seed", "1000",
+                          "--compare", "random", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())["results"]
+    trained, rand = res["trained"], res["random"]
+    assert trained["episodes"] == 2 and len(trained["per_episode"]) == 2
+    for r in (trained, rand):
+        for key in ("fraction_in_glass", "fraction_spilled"):
+            assert 0.0 <= r[key]["mean"] <= 1.0
+    assert rand["success_rate"]["mean"] == 0.0  # random flailing never pours
+    # The trained policy pours: it gets liquid into the glass, unlike the random policy.
+    assert trained["fraction_in_glass"]["mean"] > 0.2 > rand["fraction_in_glass"]["mean"]
+
+
+def test_evaluate_policy_file_api_for_the_tour():
+    res = evaluate.evaluate_policy_file(SHIPPED, episodes=1, seed=1000)
+    assert res["episodes"] == 1 and set(res) >= {"success_rate", "fraction_in_glass", "fraction_spilled"}
+    with pytest.raises(ValueError, match="observation mode mismatch"):
+        evaluate.evaluate_policy_file(SHIPPED, episodes=1, seed=0, obs="rgb")
+    assert np.isfinite(res["episode_return"]["mean"])
