@@ -35,6 +35,7 @@ import numpy as np
 import rerun as rr
 
 from .blueprint import EpisodeContents, default_blueprint
+from .interrupts import sigint_deferred
 from .paths import validate_rrd_path
 from .scene import ScenePoses, SceneLogger
 from .series import JOINT_QUANTITIES, JointSignals, ScalarBuffer, time_columns
@@ -234,8 +235,14 @@ class Episode:
         """Send everything buffered so far to the recording (no-op when nothing is).
 
         A Ctrl-C can land between two appends of one :meth:`log_step`; every buffer is
-        cut to its complete rows so the columns sent always have equal lengths.
+        cut to its complete rows so the columns sent always have equal lengths. A Ctrl-C
+        during the sending itself is held back until it is done (:func:`sigint_deferred`),
+        so no row is sent twice or lost.
         """
+        with sigint_deferred():
+            self._send_buffered()
+
+    def _send_buffered(self) -> None:
         rec = self.recorder.stream
         n = min(len(self._steps), len(self._times), len(self._poses), len(self._joint_rows))
         if n:
@@ -520,6 +527,11 @@ class Recorder:
         """Send what is buffered and finish the file; safe to call twice."""
         if self._closed:
             return
+        # A second Ctrl-C while the file is being finished waits until it is finished.
+        with sigint_deferred():
+            self._finish(error)
+
+    def _finish(self, error: BaseException | None) -> None:
         try:
             if self._episode is not None:
                 self._episode.close()

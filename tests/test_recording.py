@@ -30,6 +30,7 @@ from recording import (
     read_recording,
     validate_rrd_path,
 )
+from recording.interrupts import sigint_deferred
 
 REPO = Path(__file__).resolve().parents[1]
 N_PARTICLES = 7
@@ -374,10 +375,15 @@ def test_exception_leaves_readable_recording(tmp_path):
 def test_ctrl_c_leaves_readable_recording(tmp_path):
     """A real SIGINT to a process in the middle of a long trial."""
     path = tmp_path / "sigint.rrd"
+    # The child restores Python's Ctrl-C handler: a process started with SIGINT ignored
+    # (as background jobs of a non-interactive shell, e.g. some CI runners, are) inherits
+    # that, never sees the signal and would loop forever. If it still hangs, faulthandler
+    # prints where, and the child exits, well before the parent's own timeout.
     script = textwrap.dedent(
         f"""
-        import sys, mujoco, assets
+        import faulthandler, signal, sys, mujoco, assets
         from recording import open_recording
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         m = assets.load_model("scene"); d = mujoco.MjData(m)
         n = 0
         try:
@@ -388,19 +394,23 @@ def test_ctrl_c_leaves_readable_recording(tmp_path):
                     ep.log_step(d, reward=1.0)
                     n += 1
                     if n == 50:
+                        faulthandler.dump_traceback_later(90, exit=True)
                         print("ready", flush=True)
         except KeyboardInterrupt:
             print(n, flush=True)
         """
     )
     env = dict(os.environ, PYTHONPATH=str(REPO), MUJOCO_GL="egl")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     try:
         assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=120)
     finally:
         proc.kill()
+    assert proc.returncode == 0, f"child exited with {proc.returncode} after SIGINT:\n{err[-4000:]}"
     n = int(out.strip())  # log_step calls that returned
     assert n >= 50
     back = read_recording(path)
@@ -409,6 +419,77 @@ def test_ctrl_c_leaves_readable_recording(tmp_path):
     assert rows in (n, n + 1)
     assert back.entities["/episode_000/joints/waist/q"].time_range["step"] == (0, rows - 1)
     assert back.entities["/episode_000/reward"].rows in (rows - 1, rows)
+
+
+@pytest.fixture
+def python_ctrl_c():
+    """Python's own SIGINT handler for the test, whatever the runner inherited (a runner
+    started with SIGINT ignored passes that on, and then no KeyboardInterrupt comes)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_sigint_is_held_back_until_the_section_ends(python_ctrl_c):
+    ran_to_end = False
+    with pytest.raises(KeyboardInterrupt):
+        with sigint_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # plenty of bytecodes at which Python runs handlers
+                pass
+            ran_to_end = True
+    assert ran_to_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:  # an ignored SIGINT stays ignored (and nothing is raised)
+        with sigint_deferred():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_ctrl_c_during_a_flush_sends_each_row_once(tmp_path, python_ctrl_c):
+    """SIGINT arriving between two entities' columns: the flush completes, then the
+    KeyboardInterrupt comes, and closing sends no row a second time. Truth: the same
+    episode recorded without interruption."""
+    model = scene_with_particles(2)
+    n = 20
+
+    def record(path, interrupt):
+        data = home(model)
+        with open_recording(path, chunk_steps=1000) as rec:
+            ep = rec.episode(model)
+            for _ in range(n):
+                mujoco.mj_step(model, data)
+                ep.log_step(data, reward=1.0)
+            send = rec.stream.send_columns
+            calls = []
+
+            def send_then_ctrl_c(*args, **kwargs):  # the user's Ctrl-C after the first entity
+                send(*args, **kwargs)
+                calls.append(args[0])
+                if interrupt and len(calls) == 1:
+                    os.kill(os.getpid(), signal.SIGINT)
+
+            rec.stream.send_columns = send_then_ctrl_c
+            ep.flush()
+            return calls
+
+    ref_calls = record(tmp_path / "ref.rrd", interrupt=False)
+    with pytest.raises(KeyboardInterrupt):
+        record(tmp_path / "flush.rrd", interrupt=True)
+    ref = read_recording(tmp_path / "ref.rrd")
+    back = read_recording(tmp_path / "flush.rrd")
+    assert len(ref_calls) > 10 and "/episode_000/joints/waist/q" in back.entities
+    differ = {
+        e: (info.rows, back.entities[e].rows if e in back.entities else None)
+        for e, info in ref.entities.items()
+        if e not in back.entities or back.entities[e].rows != info.rows
+    }
+    assert not differ, f"rows (uninterrupted, interrupted) that differ: {differ}"
+    _, msg = back.column("info/interrupted", "TextLog:text")
+    assert "KeyboardInterrupt" in msg[0][0]
 
 
 # -- dynamics comparison -------------------------------------------------------------
