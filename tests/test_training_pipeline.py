@@ -149,3 +149,22 @@ def test_demo_pipeline_expert_bc_dagger_prefill_then_rl(tmp_path):
     assert buf.size() == 80 + 60  # demos and DAgger rollouts were replayed, then RL steps added
     state = json.loads((latest_checkpoint(run).folder / "state.json").read_text())
     assert state["demo_summary"]["expert"]["steps"] == 40
+
+
+def test_rgb_observations_train_a_cnn_policy(tmp_path):
+    """`--obs rgb` (camera image + proprioception + clock) trains SAC's MultiInputPolicy (no demos)."""
+    run = tmp_path / "rgb"
+    argv = ["--algo", "sac", "--obs", "rgb", "--steps", "60", "--n-envs", "1", "--out", str(run)] + SMOKE + [
+        "--set", "hyperparameters.learning_starts=40", "--set", "hyperparameters.batch_size=8",
+        "--set", "hyperparameters.buffer_size=200", "--set", "env_kwargs.image_size=48",
+        "--set", "eval.freq=1000"]
+    out = run_training(build_parser().parse_args(argv))
+    assert out["status"] == "done" and out["rl_timesteps"] >= 60
+    policy = load_policy(run / "final" / "model.zip")
+    assert "image" in policy.observation_space.spaces and "time" in policy.observation_space.spaces
+    env = make_env(policy.meta["env_id"], policy.meta["env_kwargs"], monitor=False)
+    obs, _ = env.reset(seed=1)
+    assert obs["image"].shape == (48, 48, 3) and obs["image"].dtype == np.uint8
+    action, _ = policy.predict(obs)
+    assert action.shape == (7,)
+    env.close()

@@ -56,7 +56,7 @@ def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[
 def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
               reference: dict[str, float] | None = None) -> Path:
     """Success rate vs total env steps for several runs (label -> run folder), one line each."""
-    fig, ax = plt.subplots(figsize=(6.4, 3.8), dpi=100)
+    fig, ax = plt.subplots(figsize=(9.6, 3.8), dpi=100)
     for i, (label, run) in enumerate(runs.items()):
         rows = read_evaluations(Path(run) / "evaluations.csv")
         x = [int(r["env_steps_total"]) for r in rows]
@@ -71,7 +71,7 @@ def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
     ax.set_ylabel("success rate (eval seeds 100000..)")
     ax.set_ylim(-0.03, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: keep the lines visible
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()

@@ -33,7 +33,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 
 from training import ALGOS, POUR_ENV_ID
 from training.callbacks import Evaluator, TrainerCallback
@@ -196,6 +197,11 @@ def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | N
     session = len(list((run_dir / "sb3_logs").glob("session_*"))) if (run_dir / "sb3_logs").is_dir() else 0
 
     venv = make_vec_env(env_id, env_kwargs, args["n_envs"], args["seed"] + 1000 * session, cfg["reward_scale"])
+    if is_image_space(venv.observation_space) or any(
+            is_image_space(sp) for sp in getattr(venv.observation_space, "spaces", {}).values()):
+        # Channel-first images *below* VecNormalize, so the replay buffer (which stores
+        # VecNormalize's original observations) holds what the CNN expects.
+        venv = VecTransposeImage(venv)
     vecnorm = None
     try:
         vecnorm = _make_vecnorm(cfg, venv, ckpt.vecnormalize if ckpt else None)

@@ -54,16 +54,23 @@ class TimeFeature(gym.Wrapper):
     def __init__(self, env: gym.Env, max_steps: int):
         super().__init__(env)
         space = env.observation_space
-        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"time feature needs a flat Box observation, got {space}")
         self.max_steps = int(max_steps)
-        low = np.append(space.low, 0.0).astype(space.dtype)
-        high = np.append(space.high, 1.0).astype(space.dtype)
-        self.observation_space = gym.spaces.Box(low, high, dtype=space.dtype)
         self._t = 0
+        if isinstance(space, gym.spaces.Dict):  # image observations: the clock is its own key
+            self.observation_space = gym.spaces.Dict(
+                {**space.spaces, "time": gym.spaces.Box(0.0, 1.0, (1,), np.float32)})
+        elif isinstance(space, gym.spaces.Box) and len(space.shape) == 1:
+            low = np.append(space.low, 0.0).astype(space.dtype)
+            high = np.append(space.high, 1.0).astype(space.dtype)
+            self.observation_space = gym.spaces.Box(low, high, dtype=space.dtype)
+        else:
+            raise ValueError(f"time feature needs a flat Box or a Dict observation, got {space}")
 
     def _aug(self, obs):
-        return np.append(obs, 1.0 - self._t / self.max_steps).astype(self.observation_space.dtype)
+        remaining = 1.0 - self._t / self.max_steps
+        if isinstance(obs, dict):
+            return {**obs, "time": np.array([remaining], dtype=np.float32)}
+        return np.append(obs, remaining).astype(self.observation_space.dtype)
 
     def reset(self, **kwargs):
         self._t = 0
