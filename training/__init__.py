@@ -10,7 +10,8 @@ Modules (data flows top to bottom):
 - ``checkpoint`` : atomic checkpoints (model, replay buffer, normalisation) and resuming.
 - ``callbacks``  : SB3 callbacks for periodic success evaluation and checkpointing.
 - ``plot``       : training-curve PNG (success rate vs environment steps).
-- ``train`` / ``evaluate`` : the command-line entry points.
+- ``train`` / ``evaluate`` / ``ship`` : the command-line entry points (train a run, evaluate a
+  policy next to the random policy and the expert, copy a run's policy into ``policies/``).
 """
 
 ALGOS: tuple[str, ...] = ("sac", "ppo", "td3")
