@@ -23,8 +23,10 @@ Each returns a :class:`FitResult` with the fitted parameters, the residual and t
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
@@ -315,6 +317,31 @@ def _simplex(z0: np.ndarray, step: float) -> np.ndarray:
     return np.array(pts)
 
 
+@contextlib.contextmanager
+def _quiet_pyswarms_reporter():
+    """Stop pyswarms' Reporter from reconfiguring logging on construction.
+
+    By default it installs root handlers at INFO, one of them a ``report.log`` file in the
+    current directory: every later log line of the process (ours, OpenGL's) ends up there.
+    Pointing its ``LOG_CFG`` at an empty logging config makes that set-up a no-op.
+    """
+    import os
+    import tempfile
+
+    old = os.environ.get("LOG_CFG")
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "pyswarms_logging.yaml"
+        cfg.write_text("version: 1\ndisable_existing_loggers: false\n")
+        os.environ["LOG_CFG"] = str(cfg)
+        try:
+            yield
+        finally:
+            if old is None:
+                os.environ.pop("LOG_CFG", None)
+            else:
+                os.environ["LOG_CFG"] = old
+
+
 def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 48, iters: int = 150,
             window: float = 0.15, n_windows: int = 8, seed: int = 0, v_eps="auto",
             log_space: bool = True, options: dict | None = None,
@@ -331,7 +358,8 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 48, i
     """
     import logging
 
-    import pyswarms as ps
+    with _quiet_pyswarms_reporter():  # its import already configures logging
+        import pyswarms as ps
 
     t0 = time.perf_counter()
     prob = ShootingProblem(trial, eom, model, window=window, n_windows=n_windows, v_eps=v_eps)
@@ -345,14 +373,16 @@ def fit_pso(trial: Trial, eom, model: FrictionModel, *, n_particles: int = 48, i
     else:
         to_params = lambda X: X.reshape((-1,) + lo.shape)  # noqa: E731
         box = (lo.ravel(), hi.ravel())
-    opt = ps.single.GlobalBestPSO(n_particles=n_particles, dimensions=lo.size, options=opts,
-                                  bounds=box, oh_strategy={"w": "lin_variation"},
-                                  bh_strategy="reflective")
+    with _quiet_pyswarms_reporter():
+        opt = ps.single.GlobalBestPSO(n_particles=n_particles, dimensions=lo.size, options=opts,
+                                      bounds=box, oh_strategy={"w": "lin_variation"},
+                                      bh_strategy="reflective")
     # pyswarms logs every run at INFO; keep the console to its progress bar.
     logging.getLogger("pyswarms").setLevel(logging.WARNING)
     opt.rep.logger.setLevel(logging.WARNING)
-    best, pos = opt.optimize(lambda X: prob.cost_batch(to_params(X)), iters=iters,
-                             verbose=progress)
+    with _quiet_pyswarms_reporter():
+        best, pos = opt.optimize(lambda X: prob.cost_batch(to_params(X)), iters=iters,
+                                 verbose=progress)
     params = to_params(np.asarray(pos)[None])[0]
     return FitResult(model, "pso", params, float(best), time.perf_counter() - t0,
                      {"n_particles": n_particles, "iters": iters, "evaluations": prob.evaluations,

@@ -112,8 +112,9 @@ def test_lsq_recovers_known_parameters_from_synthetic_data(eom, name):
     assert res.wall_time > 0
 
 
-def test_nelder_mead_and_pso_reduce_simulation_error_on_synthetic_trial(eom, model):
+def test_nelder_mead_and_pso_reduce_simulation_error_on_synthetic_trial(eom, model, tmp_path, monkeypatch):
     """Trial simulated by the EOM itself with known friction; the optimisers must get close."""
+    monkeypatch.chdir(tmp_path)  # pyswarms' Reporter would drop a report.log here
     mdl = get_model("coulomb-viscous")
     p_true = mdl.from_truth(model.dof_damping, model.dof_frictionloss)
     src, _ = excitation_trial(model, seed=2, duration=1.5)
@@ -135,6 +136,7 @@ def test_nelder_mead_and_pso_reduce_simulation_error_on_synthetic_trial(eom, mod
     assert np.all(pso.params >= lo - 1e-12) and np.all(pso.params <= hi + 1e-12)
     assert pso.residual < prob.cost(mdl.initial_guess(N))
     assert pso.info["evaluations"] == 10 * 6
+    assert not (tmp_path / "report.log").exists()
 
 
 # ---------------------------------------------------------------------- MuJoCo truth
