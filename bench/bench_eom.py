@@ -128,21 +128,11 @@ def bench_derivation(cap: float, ablations: bool, log) -> dict:
 
 def _pinocchio_model():
     """Pinocchio model of the same arm with the fingers welded at qpos0 (MJCF written by MjSpec)."""
-    import mujoco
     import pinocchio as pin
 
-    import assets
+    from dynamics.trials import trial_spec
 
-    spec = mujoco.MjSpec.from_file(str(assets.model_path("arm_torque")))
-    for e in list(spec.equalities):
-        spec.delete(e)
-    for a in list(spec.actuators):
-        spec.delete(a)
-    for k in list(spec.keys):
-        spec.delete(k)
-    for j in list(spec.joints):
-        if "finger" in j.name:
-            spec.delete(j)
+    spec, _ = trial_spec()  # the same fingers-welded edit the EOM comparisons use
     with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as fh:
         fh.write(spec.to_xml())
     try:

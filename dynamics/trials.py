@@ -33,6 +33,7 @@ __all__ = [
     "Trial",
     "Excitation",
     "trial_model",
+    "trial_spec",
     "truth_friction",
     "make_excitation",
     "excitation_trial",
@@ -180,32 +181,18 @@ def _resolve_path(model: str | Path | None) -> Path:
     return path
 
 
-def trial_model(
+def trial_spec(
     model: str | Path | None = None,
     *,
     dt: float = DEFAULT_DT,
     integrator: str = "RK4",
     slide_positions: dict[str, float] | None = None,
-    damping: Sequence[float] | None = None,
-    frictionloss: Sequence[float] | None = None,
-) -> mujoco.MjModel:
-    """Compile the torque-actuated MJCF as a fingers-welded, contact-free trial model.
+) -> tuple[mujoco.MjSpec, Path]:
+    """The edits behind :func:`trial_model`, before compiling: slide joints (the fingers)
+    welded, their equalities and actuators removed, keyframes dropped, contacts off.
 
-    Args:
-        model: path of a torque-actuated MJCF (default: the shipped ``arm_torque``).
-        dt: timestep, s (the RK4 stability limit for the vx300s wrist is ~1.5 ms).
-        integrator: MuJoCo integrator name (``"RK4"``, ``"Euler"``, ``"implicitfast"``...).
-        slide_positions: weld each named slide joint at this position (m) instead of
-            its reference position (``qpos0``, which is what the EOM assumes by default).
-        damping, frictionloss: optional overrides of the kept joints' values (length n).
-
-    Returns:
-        An ``MjModel`` whose joints are exactly the hinge joints, each driven by one
-        direct-torque motor, contacts disabled (the EOM has none).
-
-    Raises:
-        TrialError: the file is missing or not a serial hinge chain with one torque motor
-            per hinge (the message names the joint/actuator).
+    Returns the edited ``MjSpec`` (e.g. to write the same model as MJCF for another
+    library) and the resolved MJCF path. Raises :class:`TrialError` as ``trial_model``.
     """
     path = _resolve_path(model)
     try:
@@ -245,6 +232,37 @@ def trial_model(
         spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
     except AttributeError:
         raise TrialError(f"unknown MuJoCo integrator {integrator!r}") from None
+    return spec, path
+
+
+def trial_model(
+    model: str | Path | None = None,
+    *,
+    dt: float = DEFAULT_DT,
+    integrator: str = "RK4",
+    slide_positions: dict[str, float] | None = None,
+    damping: Sequence[float] | None = None,
+    frictionloss: Sequence[float] | None = None,
+) -> mujoco.MjModel:
+    """Compile the torque-actuated MJCF as a fingers-welded, contact-free trial model.
+
+    Args:
+        model: path of a torque-actuated MJCF (default: the shipped ``arm_torque``).
+        dt: timestep, s (the RK4 stability limit for the vx300s wrist is ~1.5 ms).
+        integrator: MuJoCo integrator name (``"RK4"``, ``"Euler"``, ``"implicitfast"``...).
+        slide_positions: weld each named slide joint at this position (m) instead of
+            its reference position (``qpos0``, which is what the EOM assumes by default).
+        damping, frictionloss: optional overrides of the kept joints' values (length n).
+
+    Returns:
+        An ``MjModel`` whose joints are exactly the hinge joints, each driven by one
+        direct-torque motor, contacts disabled (the EOM has none).
+
+    Raises:
+        TrialError: the file is missing or not a serial hinge chain with one torque motor
+            per hinge (the message names the joint/actuator).
+    """
+    spec, path = trial_spec(model, dt=dt, integrator=integrator, slide_positions=slide_positions)
     try:
         m = spec.compile()
     except Exception as exc:

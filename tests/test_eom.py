@@ -271,19 +271,11 @@ def test_inputs_other_than_float_arrays(arm):
 def test_forward_dynamics_matches_mujoco_welded_model(arm):
     # MuJoCo model with the finger joints removed (bodies welded at the same opening), no
     # passive forces or constraints: qacc = M⁻¹ (τ − qfrc_bias).
-    spec = mujoco.MjSpec.from_file(str(assets.model_path("arm_torque")))
-    for e in list(spec.equalities):
-        spec.delete(e)
-    for a in list(spec.actuators):
-        spec.delete(a)
-    for k in list(spec.keys):
-        spec.delete(k)
-    for j in list(spec.joints):
-        if "finger" in j.name:
-            spec.delete(j)
-    spec.option.disableflags |= (mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_DAMPER
-                                 | mujoco.mjtDisableBit.mjDSBL_SPRING)
-    m = spec.compile()
+    from dynamics.trials import trial_model
+
+    m = trial_model()  # fingers welded at qpos0, like the EOM's default
+    m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_DAMPER
+                           | mujoco.mjtDisableBit.mjDSBL_SPRING)
     assert m.nv == 6
     d = mujoco.MjData(m)
     q, qd = _states(arm, 100, seed=9)
