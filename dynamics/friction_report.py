@@ -97,6 +97,15 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: str | Path, dpi: int) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_heldout(heldout: Trial, sim: SimResult, path: str | Path, *, title: str = "",
                  dpi: int = 80) -> Path:
     """One row per joint, q (left) and q̇ (right): MuJoCo vs EOM + friction on the held-out trial."""
@@ -121,12 +130,7 @@ def plot_heldout(heldout: Trial, sim: SimResult, path: str | Path, *, title: str
     axes[0, 1].legend(fontsize=7, loc="upper right")
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi)
 
 
 def plot_friction_curves(trial: Trial, residual: np.ndarray, fits: list[FitResult],
@@ -166,9 +170,4 @@ def plot_friction_curves(trial: Trial, residual: np.ndarray, fits: list[FitResul
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=6, loc="upper left")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi)

@@ -20,6 +20,21 @@ def read_evaluations(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def _finish(fig, ax, png_path: Path, title: str) -> Path:
+    """Shared axes (env steps vs a 0..1 rate), title, and saving the PNG."""
+    ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
+    ax.set_ylim(-0.03, 1.05)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png_path)
+    plt.close(fig)
+    return png_path
+
+
 def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[str, float] | None = None) -> Path:
     """Plot success rate and poured fraction vs total env steps (expert demos and DAgger rollouts
     included on the x axis); ``reference`` maps labels (e.g. "expert") to success rates drawn as lines."""
@@ -38,19 +53,9 @@ def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[
             ax.annotate(ph, (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7, ha="center")
     for i, (label, value) in enumerate((reference or {}).items()):
         ax.axhline(value, color=f"C{i + 2}", lw=0.8, ls=":", label=f"{label} ({value:.2f})")
-    ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
     ax.set_ylabel("rate / fraction")
-    ax.set_ylim(-0.03, 1.05)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path)
-    plt.close(fig)
-    return png_path
+    return _finish(fig, ax, png_path, title)
 
 
 def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
@@ -67,19 +72,9 @@ def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
                         ha="center", color=f"C{i}")
     for j, (label, value) in enumerate((reference or {}).items()):
         ax.axhline(value, color="0.4" if j == 0 else "0.7", lw=0.9, ls=":", label=f"{label} ({value:.2f})")
-    ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
     ax.set_ylabel("success rate (eval seeds 100000..)")
-    ax.set_ylim(-0.03, 1.05)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: keep the lines visible
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path)
-    plt.close(fig)
-    return png_path
+    return _finish(fig, ax, png_path, title)
 
 
 def main(argv: list[str] | None = None) -> int:
