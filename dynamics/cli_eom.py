@@ -76,9 +76,6 @@ def run_derive(args) -> int:
 
 
 def run_check(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
     import assets
     from dynamics import derive_eom
     from dynamics.check import compare
@@ -91,7 +88,15 @@ def run_check(args) -> int:
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
                      cache_root=args.cache_dir)
     res = compare(model, eom, args.states, args.vmax, args.seed)
-    table = Table(title=f"EOM ({eom.backend}) vs MuJoCo over {args.states} random states, |q̇| ≤ {args.vmax} rad/s "
+    return 0 if print_check(res, eom.backend, args.vmax, args.tol) else 1
+
+
+def print_check(res: dict[str, float], backend: str, vmax: float, tol: float = 1e-9) -> bool:
+    """Print a :func:`dynamics.check.compare` result as a table and a PASS/FAIL line."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"EOM ({backend}) vs MuJoCo over {res['states']} random states, |q̇| ≤ {vmax} rad/s "
                         "(max-abs norm over all states and entries)")
     table.add_column("quantity")
     table.add_column("value", justify="right")
@@ -99,6 +104,6 @@ def run_check(args) -> int:
         if key != "states":
             table.add_row(key, f"{value:.3e}")
     Console().print(table)
-    ok = res["D vs mj_fullM"] <= args.tol and res["C qd + G vs qfrc_bias"] <= args.tol
-    print(("PASS" if ok else "FAIL") + f": MuJoCo errors {'≤' if ok else '>'} {args.tol:g}")
-    return 0 if ok else 1
+    ok = res["D vs mj_fullM"] <= tol and res["C qd + G vs qfrc_bias"] <= tol
+    print(("PASS" if ok else "FAIL") + f": MuJoCo errors {'≤' if ok else '>'} {tol:g}")
+    return ok

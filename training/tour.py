@@ -92,14 +92,16 @@ def stage_eom(out: Path) -> dict:
     """Derive (or load) the EOM and print its errors against MuJoCo."""
     from dynamics.cli import main as dynamics_main
 
-    _run(dynamics_main, ["derive"], "dynamics")
-    _run(dynamics_main, ["check", "--states", "1000"], "dynamics")
     from dynamics import derive_eom
     from dynamics.check import compare
+    from dynamics.cli_eom import print_check
 
-    eom = derive_eom()
-    return {"backend": eom.backend, "joints": list(eom.joint_names),
-            **{k: float(v) for k, v in compare(model_path("arm_torque"), eom, 1000).items()}}
+    _run(dynamics_main, ["derive"], "dynamics")  # prints each stage's time
+    eom = derive_eom()  # a cache hit now
+    res = compare(model_path("arm_torque"), eom, 1000)
+    if not print_check(res, eom.backend, vmax=3.0):
+        raise SystemExit("tour: the EOM does not match MuJoCo")
+    return {"backend": eom.backend, "joints": list(eom.joint_names), **{k: float(v) for k, v in res.items()}}
 
 
 def stage_friction(out: Path) -> dict:
