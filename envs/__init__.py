@@ -1,29 +1,45 @@
-"""The ``ViperXPour-v0`` Gymnasium task (grasp a cup of liquid, pour it into a glass).
+"""The pouring tasks (grasp a cup of liquid, pour it into a glass) as Gymnasium envs.
 
-Importing this package registers the environment::
+Importing this package registers them::
 
     import gymnasium as gym
-    import envs  # noqa: F401  (registers ViperXPour-v0)
+    import envs  # noqa: F401  (registers ViperXPour-v0 and ViperXPourAmount-v0)
     env = gym.make("ViperXPour-v0", obs_mode="state", controller="servo")
+    env = gym.make("ViperXPourAmount-v0")  # pour a drawn number of millilitres
 
 In a fresh process (e.g. SB3's ``SubprocVecEnv``) ``gym.make("envs:ViperXPour-v0")``
-imports it. See :class:`envs.pour_env.ViperXPourEnv` for spaces, reward and arguments.
+imports it. See :class:`envs.pour_env.ViperXPourEnv` and
+:class:`envs.pour_amount_env.ViperXPourAmountEnv` for spaces, reward and arguments.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 
+from .pour_amount_env import ViperXPourAmountEnv
 from .pour_env import OBS_LAYOUT, PROPRIO_LAYOUT, ViperXPourEnv
+from .tasks import (
+    AMOUNT_ENV_ID, AMOUNT_MAX_EPISODE_STEPS, ENV_ID, ENV_IDS, EPISODE_STEPS, MAX_EPISODE_STEPS, TASK_ENV_IDS,
+    TASKS, task_of,
+)
 
-__all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "ENV_ID", "MAX_EPISODE_STEPS"]
+__all__ = [
+    "ViperXPourEnv",
+    "ViperXPourAmountEnv",
+    "OBS_LAYOUT",
+    "PROPRIO_LAYOUT",
+    "ENV_ID",
+    "AMOUNT_ENV_ID",
+    "ENV_IDS",
+    "MAX_EPISODE_STEPS",
+    "AMOUNT_MAX_EPISODE_STEPS",
+    "TASK_ENV_IDS",
+    "TASKS",
+    "task_of",
+]
 
-ENV_ID = "ViperXPour-v0"
-MAX_EPISODE_STEPS = 300  # 12 s at 25 Hz
 
-if ENV_ID not in gym.registry:
-    gym.register(
-        id=ENV_ID,
-        entry_point="envs.pour_env:ViperXPourEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+for _id, _entry in ((ENV_ID, "envs.pour_env:ViperXPourEnv"),
+                    (AMOUNT_ENV_ID, "envs.pour_amount_env:ViperXPourAmountEnv")):
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point=_entry, max_episode_steps=EPISODE_STEPS[_id])

@@ -30,7 +30,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-__all__ = ["ServoController", "ComputedTorqueController", "CONTROLLERS", "GRIPPER_KP"]
+__all__ = ["ServoController", "ComputedTorqueController", "CONTROLLERS", "CONTROLLER_NAMES", "GRIPPER_KP"]
 
 GRIPPER_KP = 300.0  # N/m, the servo model's gripper gain (the finger joint damping is kv)
 # Natural frequency of the computed-torque error dynamics per arm joint, rad/s. The wrist
@@ -164,3 +164,5 @@ class ComputedTorqueController:
 
 
 CONTROLLERS = {"servo": ServoController, "ctc": ComputedTorqueController}
+#: The controller names, in order (CLI choices and argument checks use these).
+CONTROLLER_NAMES = tuple(CONTROLLERS)

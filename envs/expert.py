@@ -27,7 +27,8 @@ does).
 
 CLI::
 
-    python -m envs.expert --episodes 50 --seed 0 --controller servo --json out/expert.json
+    python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
+    python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
 """
 
@@ -38,22 +39,30 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
-from .pour_env import GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
+from .pour_env import CONTROL_DT as DT, GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
+from .controllers import CONTROLLER_NAMES
+from .tasks import ENV_ID, TASK_ENV_IDS, TASKS, task_of
 
-__all__ = ["PourExpert", "run_episodes", "record_episode", "main"]
+__all__ = ["PourExpert", "expert_for", "run_episodes", "record_episode", "main"]
 
 SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over the joints)
-DT = 0.04  # env control period, s
 TILT_MAX = 2.1  # final cup tilt, rad
 LIP_CLEARANCE = 0.045  # lowest lip height above the glass rim, m (the lower finger hangs below the tilted cup)
 LIP_BACK = 0.035  # lip aimed this far back from the glass axis (toward the cup body), m
 POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
+LEAD_ML = 6.0  # amount task: liquid that still leaves the cup once it is turned back, ml
+METER_FROM = 1.2  # amount task: tilt from which the flow is metered, rad
+METER_UP = 0.12  # amount task: tilt rate while nothing flows, rad/s
+METER_BACK = 0.4  # amount task: tilt back-off rate while the flow is too strong, rad/s
+METER_FLOW = 2.5  # amount task: most liquid to leave the cup in one step, ml
+METER_STOP = 1.0  # amount task: tilt rate when turning back at the target, rad/s
 KI = 0.1  # integral gain on the joint error, per step
 SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
@@ -79,6 +88,11 @@ class _Plan:
     integral: np.ndarray = field(default_factory=lambda: np.zeros(6))
     replanned: bool = False
     glass: np.ndarray | None = None
+    upright: np.ndarray | None = None  # (6,) the carry pose over the glass, cup upright
+    stopped: bool = False  # amount task: the pour was cut short at the target
+    prev_left: float = 0.0  # amount task: liquid out of the cup at the last step, ml
+    tilt_table: np.ndarray | None = None  # (len(tilts), 6) joint waypoints of the tilt
+    theta: float = 0.0  # amount task: the tilt reference while metering, rad
 
     @property
     def phase(self) -> str:
@@ -95,14 +109,39 @@ class PourExpert:
     """Scripted grasp-and-pour policy with an SB3-style ``predict``.
 
     Args:
+        controller: the env's controller ("servo" or "ctc").
+        task: "pour" (``ViperXPour-v0``: pour everything) or "amount"
+            (``ViperXPourAmount-v0``: the target, ml, is the last state element; the
+            tilt is cut short once ``target - lead_ml`` has left the cup).
+        liquid_ml: the cup's liquid at the start, ml (the env's ``liquid_ml``), which
+            turns the observed fractions into millilitres.
+        lead_ml: amount task: what still leaves the cup after the expert starts turning
+            it back, ml (tuned on seeds below 10 000).
         speed: reference joint speed, rad/s.
         tilt_max: final cup tilt, rad.
     """
 
-    def __init__(self, controller: str = "servo", speed: float = SPEED, tilt_max: float = TILT_MAX) -> None:
-        if controller not in ("servo", "ctc"):
-            raise ValueError(f"unknown controller {controller!r}; valid values: 'servo', 'ctc'")
+    def __init__(
+        self,
+        controller: str = "servo",
+        speed: float = SPEED,
+        tilt_max: float = TILT_MAX,
+        *,
+        task: str = "pour",
+        liquid_ml: float = 100.0,
+        lead_ml: float | None = None,
+    ) -> None:
+        if controller not in CONTROLLER_NAMES:
+            raise ValueError(
+                f"unknown controller {controller!r}; valid values: {', '.join(map(repr, CONTROLLER_NAMES))}"
+            )
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; valid values: {', '.join(map(repr, TASKS))}")
         self.controller = controller
+        self.task = task
+        self.liquid_ml = float(liquid_ml)
+        self.lead_ml = float(LEAD_ML if lead_ml is None else lead_ml)
+        self.obs_dim = STATE_DIM + (1 if task == "amount" else 0)
         self.ik = ArmIK()
         self.speed = speed
         self.tilt_max = tilt_max
@@ -215,18 +254,25 @@ class PourExpert:
             if best is None or cost < best[0]:
                 best = (cost, qs)
         qs = best[1]
+        plan.upright = qs[0].copy()
+        plan.tilt_table = np.array(qs)
         segs = [self._seg("carry", q, qs[0], -1.0, min_steps=10)]
         segs.append(_Segment(qs[0], -1.0, 1, "carry", settle=True))
         for a, b, th in zip(qs[:-1], qs[1:], self._tilts[1:]):
+            if self.task == "amount" and th > METER_FROM + 1e-9:
+                # From here the tilt follows the flow (see _meter), not a timed plan.
+                segs.append(_Segment(a, -1.0, 10**6, "meter"))
+                plan.theta = float(self._tilts[list(self._tilts).index(th) - 1])
+                break
             # Quick until the liquid reaches the lip, then slow for a thin stream; arrive
             # precisely at the lip pose before the liquid starts to run.
             per = 3 if th <= POUR_START else 6
             steps = max(per, self._seg("", a, b, -1.0, 1).steps)
             segs.append(_Segment(b, -1.0, steps, "tilt", settle=bool(np.isclose(th, POUR_START))))
-        segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
-        segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
-        up = qs[0].copy()
-        segs.append(_Segment(up, -1.0, 1000, "done"))
+        if self.task != "amount":
+            segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
+            segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
+            segs.append(_Segment(qs[0].copy(), -1.0, 1000, "done"))
         plan.segments.extend(segs)
         plan.replanned = True
 
@@ -258,12 +304,16 @@ class PourExpert:
         target = q + _obs(obs, "target_offset")
         idx = min(plan.index, len(plan.segments) - 1)
         seg = plan.segments[idx]
-        q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
-        # Smoothstep timing: zero velocity at both ends keeps accelerations (and the
-        # grip's inertial load) small.
-        s = min(1.0, (plan.k + 1) / seg.steps)
-        q_des = q_from + (3 * s**2 - 2 * s**3) * (seg.q - q_from)
-        qd_des = (6 * s - 6 * s**2) / (seg.steps * DT) * (seg.q - q_from)
+        if seg.name == "meter":
+            q_des, qd_des = self._meter(obs, plan)
+            seg = plan.segments[min(plan.index, len(plan.segments) - 1)]
+        else:
+            q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
+            # Smoothstep timing: zero velocity at both ends keeps accelerations (and the
+            # grip's inertial load) small.
+            s = min(1.0, (plan.k + 1) / seg.steps)
+            q_des = q_from + (3 * s**2 - 2 * s**3) * (seg.q - q_from)
+            qd_des = (6 * s - 6 * s**2) / (seg.steps * DT) * (seg.q - q_from)
         # Integral action on the joint error removes the steady sag of the servos (and the
         # payload error of computed torque) without knowing which controller runs.
         # Conditional integration (anti-windup): only near the reference, so large moves
@@ -285,8 +335,56 @@ class PourExpert:
             plan.k = 0
         return action.astype(np.float32), plan
 
+    def _q_at(self, plan: _Plan, theta: float) -> np.ndarray:
+        """Joint waypoint (6,) of the planned tilt at cup tilt ``theta``, rad (interpolated)."""
+        tab = plan.tilt_table
+        return np.array([np.interp(theta, self._tilts, tab[:, j]) for j in range(tab.shape[1])])
+
+    def _meter(self, obs: np.ndarray, plan: _Plan) -> tuple[np.ndarray, np.ndarray]:
+        """Amount task: the tilt follows the flow; ``(q_des, qd_des)`` for this step.
+
+        Liquid that has left the cup (in the glass, in flight or spilled) is
+        ``(1 - fraction in cup) * liquid_ml``. The tilt reference rises while nothing
+        flows, holds while a thin stream runs and backs off when more than
+        :data:`METER_FLOW` ml left in the last step, so the liquid leaves in small
+        portions. Once ``target - lead_ml`` has left, the cup turns back upright (what
+        leaves while it turns is the lead) and the plan continues with "return".
+        """
+        left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
+        flow = left - plan.prev_left
+        plan.prev_left = left
+        target = float(obs[self.obs_dim - 1])
+        if left >= target - self.lead_ml:
+            plan.stopped = True
+        if plan.stopped:
+            # Turn back at full speed (a smoothstep start would pour on), then return.
+            rate = -METER_STOP
+            if plan.theta + rate * DT <= METER_FROM - 0.3:
+                here = self._q_at(plan, plan.theta)
+                back = self._seg("return", here, plan.upright, -1.0, min_steps=8)
+                plan.segments = plan.segments[: plan.index] + [
+                    _Segment(here, -1.0, 1, "return"), back, _Segment(plan.upright, -1.0, 1000, "done"),
+                ]
+                plan.k = 0
+                return here, np.zeros(6)
+        elif flow <= 1e-6:
+            rate = METER_UP
+        elif flow > min(METER_FLOW, 0.2 * (target - left)):
+            # A thinner stream as the target comes near.
+            rate = -METER_BACK
+        else:
+            rate = 0.0
+        theta = float(np.clip(plan.theta + rate * DT, 0.0, self.tilt_max))
+        q_des = self._q_at(plan, theta)
+        qd_des = (q_des - self._q_at(plan, plan.theta)) / DT
+        plan.theta = theta
+        return q_des, qd_des
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """SB3-style: ``(action, state)`` for one observation (42,) or a batch (n, 42)."""
+        """SB3-style: ``(action, state)`` for one observation (D,) or a batch (n, D).
+
+        D is 42 for the pour task and 43 (the target last) for the amount task.
+        """
         if isinstance(observation, dict):
             raise ValueError(
                 "PourExpert needs the 'state' observation (a (42,) array); got a dict "
@@ -295,8 +393,11 @@ class PourExpert:
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         batch = obs[None] if single else obs
-        if batch.ndim != 2 or batch.shape[1] != STATE_DIM:
-            raise ValueError(f"observation must have shape ({STATE_DIM},) or (n, {STATE_DIM}), got {obs.shape}")
+        dim = self.obs_dim
+        if batch.ndim != 2 or batch.shape[1] != dim:
+            raise ValueError(
+                f"observation must have shape ({dim},) or (n, {dim}) for task {self.task!r}, got {obs.shape}"
+            )
         n = len(batch)
         plans = list(state) if state is not None else [None] * n
         if len(plans) != n:
@@ -313,6 +414,49 @@ class PourExpert:
 
 
 # ---------------------------------------------------------------- running
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def expert_for(env: Any) -> PourExpert:
+    """The expert for a made pour env (its task, controller and liquid volume)."""
+    u = env.unwrapped
+    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml)
+
+
+def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:
+    row = {
+        "seed": seed,
+        "success": bool(info["is_success"]),
+        "fraction_in_glass": info["fraction_in_glass"],
+        "fraction_outside": info["fraction_outside"],
+        "fraction_spilled": info["fraction_spilled"],
+        "fraction_in_container": info["fraction_in_container"],
+        "poured_ml": info["poured_ml"],
+        "spilled_ml": info["spilled_ml"],
+        "termination": info.get("termination"),
+        "return": ret,
+        "steps": steps,
+        "unstable": bool(info.get("unstable", False)),
+    }
+    if "target_ml" in info:
+        row["target_ml"] = info["target_ml"]
+        row["abs_error_ml"] = info["abs_error_ml"]
+    ctrl = env.unwrapped.controller
+    if hasattr(ctrl, "track_rms"):
+        row["tracking_rms_rad"] = ctrl.track_rms
+        row["tracking_max_rad"] = ctrl.track_max
+    return row
+
+
+#: Summary statistic -> per-episode field, written by every runner that has the field.
+SUMMARY_STATS = {
+    "poured_ml": "poured_ml",
+    "spilled_ml": "spilled_ml",
+    "abs_error_ml": "abs_error_ml",
+    "tracking_rms_rad": "tracking_rms_rad",
+}
+
+
 def run_episodes(
     episodes: int,
     seed: int = 0,
@@ -321,35 +465,41 @@ def run_episodes(
     progress: bool = True,
     rerun: str | Path | None = None,
     env_kwargs: dict | None = None,
+    env_id: str = ENV_ID,
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
 
+    ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
     ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
     ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
 
-    Returns a dict with per-episode results and the overall success rate, mean poured
-    fraction and spill (and, for ``"ctc"``, the joint-tracking RMS and max error, rad).
+    Returns the runner summary (:func:`outputs.episode_summary`): ``success_rate`` in
+    [0, 1], ``n_episodes``, ``seeds``, the statistics ``poured_ml``, ``spilled_ml``,
+    ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
+    ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
     """
     import gymnasium as gym
 
+    from outputs import episode_summary
     from recording import open_recording, trial_logger
 
-    from . import ENV_ID  # noqa: F401  (registers the env)
+    from . import ENV_ID as _registered  # noqa: F401  (registers the envs)
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    task_of(env_id)
     kwargs = {"controller": controller, **(env_kwargs or {})}
     if n_particles is not None:
         kwargs["n_particles"] = n_particles
-    env = gym.make("ViperXPour-v0", **kwargs)
-    expert = PourExpert(controller)
+    env = gym.make(env_id, **kwargs)
+    expert = expert_for(env)
     rows = []
     it = range(episodes)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc=f"expert ({controller})", unit="ep")
-    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller}) as rec:
+    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
         log = trial_logger(rec, env)
         for e in it:
             obs, info = env.reset(seed=seed + e)
@@ -364,34 +514,16 @@ def run_episodes(
                 ret += r
                 steps += 1
                 done = term or trunc
-            row = {
-                "seed": seed + e,
-                "success": bool(info["is_success"]),
-                "fraction_in_glass": info["fraction_in_glass"],
-                "fraction_spilled": info["fraction_spilled"],
-                "fraction_in_container": info["fraction_in_container"],
-                "return": ret,
-                "steps": steps,
-                "unstable": bool(info.get("unstable", False)),
-            }
-            ctrl = env.unwrapped.controller
-            if hasattr(ctrl, "track_rms"):
-                row["tracking_rms_rad"] = ctrl.track_rms
-                row["tracking_max_rad"] = ctrl.track_max
-            rows.append(row)
+            rows.append(_episode_row(seed + e, info, ret, steps, env))
         log.close()
     env.close()
-    summary = {
-        "controller": controller,
-        "episodes": episodes,
-        "seed": seed,
-        "success_rate": float(np.mean([r["success"] for r in rows])),
-        "mean_fraction_in_glass": float(np.mean([r["fraction_in_glass"] for r in rows])),
-        "mean_fraction_spilled": float(np.mean([r["fraction_spilled"] for r in rows])),
-        "per_episode": rows,
-    }
-    if rows and "tracking_rms_rad" in rows[0]:
-        summary["tracking_rms_rad"] = float(np.sqrt(np.mean([r["tracking_rms_rad"] ** 2 for r in rows])))
+    summary = episode_summary(
+        rows=rows,
+        stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
+        meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
+              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
+    )
+    if rows and "tracking_max_rad" in rows[0]:
         summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
     return summary
 
@@ -405,11 +537,12 @@ def record_episode(
     height: int = 480,
     fps: int = 25,
     camera: str = "closeup",
+    env_id: str = ENV_ID,
 ) -> dict:
     """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
 
     Args:
-        path: output file; its suffix chooses the format.
+        path: output file; its suffix chooses the format; its folder must exist.
         still: optional PNG path for one frame at the height of the pour.
         camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
     Returns: the final ``info`` plus ``frames`` and the written paths.
@@ -417,17 +550,18 @@ def record_episode(
     import gymnasium as gym
     import imageio.v2 as imageio
 
-    from . import ENV_ID  # noqa: F401
+    from outputs import check_output_path
 
-    path = Path(path)
-    if path.suffix.lower() not in (".mp4", ".gif"):
-        raise ValueError(f"video path must end in .mp4 or .gif, got {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from . import ENV_ID as _registered  # noqa: F401
+
+    path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
+    if still is not None:
+        still = check_output_path(still, what="still", suffixes=(".png",))
     env = gym.make(
-        "ViperXPour-v0", controller=controller, render_mode="rgb_array",
+        env_id, controller=controller, render_mode="rgb_array",
         render_width=width, render_height=height, render_camera=camera,
     )
-    expert = PourExpert(controller)
+    expert = expert_for(env)
     obs, info = env.reset(seed=seed)
     frames = [env.render()]
     state, start, done = None, True, False
@@ -440,7 +574,7 @@ def record_episode(
         frame = env.render()
         frames.append(frame)
         # The still: the frame with most liquid in the air (mid-pour).
-        flight = 1.0 - info["fraction_in_glass"] - info["fraction_in_container"] - info["fraction_spilled"]
+        flight = info["fraction_outside"] - info["fraction_spilled"]
         if flight > best_flight or still_frame is None:
             best_flight, still_frame = flight, frame
     env.close()
@@ -451,52 +585,74 @@ def record_episode(
     out = {k: v for k, v in info.items() if k != "reward_terms"}
     out.update(frames=len(frames), video=str(path))
     if still is not None:
-        still = Path(still)
-        still.parent.mkdir(parents=True, exist_ok=True)
         imageio.imwrite(still, still_frame)
         out["still"] = str(still)
     return out
 
 
+def _summary_line(summary: dict) -> str:
+    line = (
+        f"{summary['env_id']} controller={summary['controller']} episodes={summary['n_episodes']} "
+        f"success={summary['success_rate']:.0%} "
+        f"poured={summary['poured_ml']['mean']:.1f} ml spilled={summary['spilled_ml']['mean']:.1f} ml"
+    )
+    if "abs_error_ml" in summary:
+        e = summary["abs_error_ml"]
+        line += f" |error| median={e['median']:.1f} p90={e['p90']:.1f} max={e['max']:.1f} ml"
+    if "tracking_rms_rad" in summary:
+        line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
+                 f" max={summary['tracking_max_rad']:.4f} rad")
+    return line
+
+
 def main(argv: list[str] | None = None) -> int:
+    from outputs import OutputPathError, check_output_path, write_json
     from recording import add_rerun_argument
 
     p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
+    p.add_argument("--env", default=ENV_ID, choices=list(TASK_ENV_IDS.values()), help="the task")
     p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    p.add_argument("--controller", default="servo", choices=["servo", "ctc"])
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the first episode (tune below 10000, report from 10000 on)")
+    p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
     )
-    p.add_argument("--json", type=Path, default=None, help="write the results here")
-    p.add_argument("--video", type=Path, default=None, help="also record episode --seed to .mp4/.gif")
+    p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
+    p.add_argument("--video", type=Path, default=None,
+                   help="also record episode --seed to .mp4/.gif (its folder must exist)")
     p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
     add_rerun_argument(p)
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
-    summary = run_episodes(
-        args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
-        env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None,
-    )
-    print(
-        f"controller={args.controller} episodes={args.episodes} "
-        f"success={summary['success_rate']:.0%} "
-        f"poured={summary['mean_fraction_in_glass']:.3f} spilled={summary['mean_fraction_spilled']:.3f}"
-        + (
-            f" tracking_rms={summary['tracking_rms_rad']:.4f} rad max={summary['tracking_max_rad']:.4f} rad"
-            if "tracking_rms_rad" in summary
-            else ""
+    if args.still is not None and args.video is None:
+        p.error("--still needs --video")
+    # Every output path is checked before any episode runs.
+    try:
+        if args.json is not None:
+            check_output_path(args.json, what="--json", suffixes=(".json",))
+        if args.video is not None:
+            check_output_path(args.video, what="--video", suffixes=VIDEO_SUFFIXES)
+        if args.still is not None:
+            check_output_path(args.still, what="--still", suffixes=(".png",))
+    except OutputPathError as exc:
+        p.error(str(exc))
+    try:
+        summary = run_episodes(
+            args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
+            env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
         )
-    )
+    except ValueError as exc:  # e.g. a particle count the cup cannot hold
+        p.error(str(exc))
+    print(_summary_line(summary))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2))
+        write_json(args.json, summary)
         print(f"wrote {args.json}")
     if args.video is not None:
-        res = record_episode(args.video, args.seed, args.controller, still=args.still)
+        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env)
         print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
     if args.rerun is not None:
         print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")

@@ -1,11 +1,17 @@
-"""Where the liquid is: particle positions -> fractions in the glass, in the cup, spilled.
+"""Where the liquid is: particle positions -> fractions in the glass, in the cup, outside.
 
-A particle counts as *in* a container when, expressed in the container body's frame
-(origin at the centre of its bottom face, +z along its axis), it lies within the inner
-radius and between the floor and the rim. It is *spilled* when it is in neither and
-below the glass rim's height in the world (on the table, on the floor, or falling past
-the glass); particles above that height outside both containers are *in flight* (poured
-but not landed yet) and count in none of the three fractions.
+A particle is *in* a container when, expressed in the container body's frame (origin at
+the centre of its bottom face, +z along its axis), it lies within the inner radius and
+between the floor and the rim. The cup comes first: a particle inside the cup's volume is
+in the cup wherever the cup is, even when the cup stands in the glass; a particle is in
+the glass only when it is inside the glass and not inside the cup. So a full cup set in
+(or dropped into) the glass has poured nothing.
+
+Every particle in neither container is *outside*: in flight, resting on a rim or on the
+cup's outside, on the table or the floor. Of those, the ones below the glass rim's height
+in the world are *spilled* (landed, or falling past the glass: they cannot reach the
+glass any more); the rest are above the rim (poured and still falling, or stuck on the
+held cup).
 """
 
 from __future__ import annotations
@@ -19,15 +25,30 @@ __all__ = ["Fractions", "inside_container", "liquid_fractions"]
 
 @dataclass(frozen=True)
 class Fractions:
-    """Fractions of the particles (each in [0, 1]; they sum to at most 1)."""
+    """Fractions of the particles, each in [0, 1].
+
+    ``in_glass + in_container + outside == 1``; ``spilled`` is the part of ``outside``
+    below the glass rim's height.
+    """
 
     in_glass: float
     in_container: float
     spilled: float
 
     @property
+    def outside(self) -> float:
+        """In neither container (in flight, on a rim, on the cup's outside, on the table)."""
+        return max(0.0, 1.0 - self.in_glass - self.in_container)
+
+    @property
     def in_flight(self) -> float:
-        return 1.0 - self.in_glass - self.in_container - self.spilled
+        """Outside both containers and above the glass rim's height."""
+        return max(0.0, self.outside - self.spilled)
+
+    @property
+    def left_cup(self) -> float:
+        """No longer in the cup (in the glass or outside)."""
+        return 1.0 - self.in_container
 
 
 def inside_container(
@@ -65,10 +86,11 @@ def liquid_fractions(
     n = len(points)
     if n == 0:
         raise ValueError("liquid_fractions needs at least one particle")
-    in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height)
-    in_cup = inside_container(points, cup_pos, cup_mat, cup_inner_radius, cup_height) & ~in_glass
+    in_cup = inside_container(points, cup_pos, cup_mat, cup_inner_radius, cup_height)
+    in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height) & ~in_cup
+    outside = ~in_glass & ~in_cup
     rim_z = glass_pos[2] + np.asarray(glass_mat)[2, 2] * glass_height
-    spilled = ~in_glass & ~in_cup & (points[:, 2] < rim_z)
+    spilled = outside & (points[:, 2] < rim_z)
     return Fractions(
         in_glass=float(in_glass.sum()) / n,
         in_container=float(in_cup.sum()) / n,

@@ -12,41 +12,61 @@ from gymnasium import spaces
 from . import scene as sc
 from .controllers import CONTROLLERS
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
-from .liquid import Fractions, liquid_fractions
+from .liquid import Fractions, inside_container, liquid_fractions
 
-__all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT"]
+__all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
-#: Index ranges of the "state" observation (a flat float32 vector of length 42).
-OBS_LAYOUT: dict[str, slice] = {
-    "qpos": slice(0, 6),  # arm joint angles, rad (ARM_JOINTS order)
-    "qvel": slice(6, 12),  # arm joint velocities, rad/s
-    "gripper_gap": slice(12, 13),  # distance between the finger pads, m
-    "pinch_pos": slice(13, 16),  # pinch site (between the pads), world, m
-    "cup_pos": slice(16, 19),  # cup bottom centre, world, m
-    "cup_quat": slice(19, 23),  # cup orientation, w x y z
-    "glass_pos": slice(23, 26),  # glass bottom centre, world, m
-    "fractions": slice(26, 29),  # liquid in glass, in cup, spilled (each 0..1)
-    "target_offset": slice(29, 35),  # joint targets minus joint angles, rad
-    "gripper_cmd": slice(35, 36),  # last gripper command, -1 closed .. +1 open
-    "pinch_to_grasp": slice(36, 39),  # cup grasp point minus pinch position, m
-    "cup_mouth_to_glass": slice(39, 42),  # glass mouth minus cup mouth, m
-}
-STATE_DIM = 42
-#: Index ranges of the "proprio" vector of the "rgb" observation (length 20).
-PROPRIO_LAYOUT: dict[str, slice] = {
-    "qpos": slice(0, 6),
-    "qvel": slice(6, 12),
-    "gripper_gap": slice(12, 13),
-    "target_offset": slice(13, 19),
-    "gripper_cmd": slice(19, 20),
-}
-PROPRIO_DIM = 20
+#: The "state" observation, in order: (name, size, meaning). Slices and sizes follow.
+STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("qpos", 6, "arm joint angles, rad (ARM_JOINTS order)"),
+    ("qvel", 6, "arm joint velocities, rad/s"),
+    ("gripper_gap", 1, "distance between the finger pads, m"),
+    ("pinch_pos", 3, "pinch site (between the pads), world, m"),
+    ("cup_pos", 3, "cup bottom centre, world, m"),
+    ("cup_quat", 4, "cup orientation, w x y z"),
+    ("glass_pos", 3, "glass bottom centre, world, m"),
+    ("fractions", 3, "liquid in glass, in cup, spilled (each 0..1)"),
+    ("target_offset", 6, "joint targets minus joint angles, rad"),
+    ("gripper_cmd", 1, "last gripper command, -1 closed .. +1 open"),
+    ("pinch_to_grasp", 3, "cup grasp point minus pinch position, m"),
+    ("cup_mouth_to_glass", 3, "glass mouth minus cup mouth, m"),
+)
+#: The "proprio" vector of the "rgb" observation: the fields a real arm measures.
+PROPRIO_FIELDS: tuple[str, ...] = ("qpos", "qvel", "gripper_gap", "target_offset", "gripper_cmd")
+
+
+def layout(fields: tuple[tuple[str, int, str], ...]) -> dict[str, slice]:
+    """Index ranges of a flat vector made of ``fields`` (name, size, meaning), in order."""
+    out, i = {}, 0
+    for name, size, _ in fields:
+        out[name] = slice(i, i + size)
+        i += size
+    return out
+
+
+def _sizes(fields) -> dict[str, int]:
+    return {name: size for name, size, _ in fields}
+
+
+def _sub_layout(fields, names: tuple[str, ...]) -> tuple[tuple[str, int, str], ...]:
+    by_name = {f[0]: f for f in fields}
+    return tuple(by_name[n] for n in names)
+
+
+#: Index ranges of the "state" observation (a flat float32 vector of length STATE_DIM).
+OBS_LAYOUT: dict[str, slice] = layout(STATE_FIELDS)
+STATE_DIM = sum(_sizes(STATE_FIELDS).values())
+#: Index ranges of the "proprio" vector of the "rgb" observation (length PROPRIO_DIM).
+PROPRIO_LAYOUT: dict[str, slice] = layout(_sub_layout(STATE_FIELDS, PROPRIO_FIELDS))
+PROPRIO_DIM = sum(_sizes(_sub_layout(STATE_FIELDS, PROPRIO_FIELDS)).values())
 
 OBS_MODES = ("state", "rgb", "state+rgb")
 CAMERAS = ("overview", "wrist_cam")
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
 
+FRAME_SKIP = 10  # physics steps per env step
+CONTROL_DT = sc.SceneParams.timestep * FRAME_SKIP  # env control period, s (0.04: 25 Hz)
 HOME = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0])
 FINGER_OPEN, FINGER_CLOSED = 0.057, 0.021  # left finger joint, m
 PAD_INSET = 0.008  # pad inner face is this far inside the finger joint position, m
@@ -55,19 +75,27 @@ LIFT_HEIGHT = 0.12  # cup lift that earns the full lift term, m
 TILT_TARGET = 2.0  # cup tilt (rad from upright) that earns the full tilt term
 MAX_DELTA = 0.04  # joint target change per env step at |action| = 1, rad
 MAX_LEAD = 0.25  # targets stay within this of the measured joint angles, rad
-SUCCESS_GLASS, SUCCESS_SPILL = 0.8, 0.1
+SUCCESS_GLASS = 0.8  # success: at least this fraction of the liquid in the glass ...
+SUCCESS_OUTSIDE = 0.1  # ... and at most this fraction in neither container
+SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside (spilled)
+GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
+CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
+IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
 
 
 class ViperXPourEnv(gym.Env):
     """Pour a cup of "liquid" (rigid spheres) into a glass with the ViperX 300 S.
 
     **Scene.** The vx300s on its table (``assets`` scene, physics step 4 ms), an open cup
-    (outer diameter 54 mm, height 85 mm) holding ``n_particles`` frictionless spheres of
-    radius 5.5 mm, and a wider glass (diameter 100 mm, height 70 mm). At each reset the cup
-    and glass are placed upright at random: cup at 0.39..0.52 m from the arm's base axis
-    (where a level side grasp is reachable), glass at 0.30..0.50 m, both within +-0.75 rad of the arm's forward direction, at least
-    0.17 m apart and with the glass off the gripper's approach path to the cup. The arm
-    starts near the ``home`` keyframe (uniform joint noise of +-``reset_noise`` rad).
+    (outer diameter 54 mm, height 85 mm, inner volume 131 ml) holding ``liquid_ml`` ml of
+    water as ``n_particles`` frictionless spheres (default 100 ml as 50 spheres of radius
+    6.6 mm and 2 g each; see :mod:`envs.scene`), and a wider glass (diameter 100 mm,
+    height 70 mm). At each reset the cup and glass are placed upright at random: cup at
+    0.39..0.52 m from the arm's base axis (where a level side grasp is reachable), glass at
+    0.30..0.50 m, both within +-0.75 rad of the arm's forward direction, at least 0.17 m
+    apart and with the glass off the gripper's approach path to the cup. The liquid starts
+    at rest in the cup. The arm starts near the ``home`` keyframe (uniform joint noise of
+    +-``reset_noise`` rad).
 
     **Actions.** ``Box(-1, 1, (7,), float32)`` at 25 Hz (10 physics steps per env step):
     ``a[0:6]`` are increments of the six arm joint targets (waist, shoulder, elbow,
@@ -82,66 +110,100 @@ class ViperXPourEnv(gym.Env):
 
     **Observations** (``obs_mode=``):
 
-    * ``"state"``: ``Box(42,)`` float32 laid out as :data:`OBS_LAYOUT`: arm joint angles (6)
-      and velocities (6), pad gap (1), pinch position (3), cup position (3) and quaternion
-      (4), glass position (3), liquid fractions [glass, cup, spilled] (3), joint targets
-      minus angles (6), gripper command (1), pinch-to-grasp-point vector (3), cup mouth to
-      glass mouth vector (3).
+    * ``"state"``: ``Box(STATE_DIM,)`` float32 laid out as :data:`STATE_FIELDS` /
+      :data:`OBS_LAYOUT` (42 floats): arm joint angles (6) and velocities (6), pad gap (1),
+      pinch position (3), cup position (3) and quaternion (4), glass position (3), liquid
+      fractions [glass, cup, spilled] (3), joint targets minus angles (6), gripper command
+      (1), pinch-to-grasp-point vector (3), cup mouth to glass mouth vector (3).
     * ``"rgb"``: ``Dict(image=Box(0, 255, (H, W, 3), uint8), proprio=Box(20,))``: a camera
       image (``camera=`` "overview" or "wrist_cam", ``image_size=`` H or (H, W)) and
-      proprioception only (:data:`PROPRIO_LAYOUT`).
+      proprioception only (:data:`PROPRIO_FIELDS` / :data:`PROPRIO_LAYOUT`).
     * ``"state+rgb"``: ``Dict(image=..., state=Box(42,))``.
 
-    **Reward** (per step, all terms documented in ``info["reward_terms"]``)::
+    **How the liquid is counted** (:mod:`envs.liquid`). A particle inside the cup's volume
+    is in the cup, wherever the cup is (also when the cup stands in the glass); it is in the
+    glass only when it is inside the glass and not inside the cup; every other particle is
+    *outside* (in flight, on a rim or on the cup's outside, on the table). ``spilled`` is
+    the part of outside that is below the glass rim's height. The cup is *in the glass*
+    when it touches the glass or any point of its bottom or mouth lies inside the glass's
+    outer cylinder.
+
+    **Reward** (per step, every term in ``info["reward_terms"]``)::
 
         r = 0.1 reach + 0.2 grasped + 0.3 lift + 0.3 over + 0.3 tilt
             + 1.0 f_glass + 10 (f_glass - f_glass_prev) - 10 (f_spill - f_spill_prev)
+            - 0.5 cup_in_glass
 
     ``reach = 1 - tanh(10 |grasp point - pinch|)``; ``grasped`` = both pads touch the cup;
     ``lift = grasped * clip(cup rise / 0.12 m, 0, 1)``; ``over = lift * (1 - tanh(10 d))``
-    with ``d`` the horizontal distance from the cup mouth to the glass axis; ``tilt =
+    with ``d`` the horizontal distance from the cup mouth to the glass mouth; ``tilt =
     grasped * [d < glass inner radius] * clip(cup tilt / 2 rad, 0, 1)``; ``f_glass`` and
-    ``f_spill`` are the fractions of liquid in the glass and spilled (:mod:`envs.liquid`).
+    ``f_spill`` are the fractions of liquid in the glass and spilled, so the pour terms
+    follow only liquid that has left the cup (moving the full cup into or over the glass
+    raises none of them); ``cup_in_glass`` is 1 while the cup is in or touching the glass.
+
+    **Success.** ``info["is_success"]``, judged at every step (a wrapper may truncate at
+    any step): at least 80 % of the liquid in the glass, at most 10 % outside both
+    containers, and the cup neither in nor touching the glass.
 
     **Episode end.** ``terminated`` when success has become impossible: more than 10 % of
-    the liquid spilled, the glass tipped over (> 0.7 rad), or the cup fell off the table.
-    ``truncated`` at 300 steps (12 s, from the registration's ``max_episode_steps``) or
-    when the simulation goes unstable (MuJoCo warnings or non-finite state; then
-    ``info["unstable"] = True`` and the observation is the last finite one).
-    ``info["is_success"]``: at least 80 % of the liquid in the glass and at most 10 %
-    spilled (evaluate it at the end of the episode). ``info`` also carries
-    ``fraction_in_glass``, ``fraction_in_container``, ``fraction_spilled``, ``grasped``.
+    the liquid spilled, the glass tipped over (> 0.7 rad), or the cup fell off the table
+    (its origin below -0.05 m); ``info["termination"]`` names the rule. ``truncated`` at
+    300 steps (12 s, from the registration's ``max_episode_steps``) or when the simulation
+    goes unstable (MuJoCo warnings or non-finite state; then ``info["unstable"] = True``
+    and the observation is the last finite one).
+
+    **Info.** ``fraction_in_glass``, ``fraction_in_container`` (the cup),
+    ``fraction_outside``, ``fraction_spilled``; the same in millilitres: ``liquid_ml``
+    (the cup's fill at reset), ``poured_ml`` (in the glass), ``cup_ml``, ``spilled_ml``
+    (outside both containers: what success counts against); ``cup_in_glass``,
+    ``grasped``, ``is_success``, ``unstable``, ``termination``, ``reward_terms``.
 
     **Arguments.**
 
     * ``obs_mode`` ("state"), ``controller`` ("servo"), ``render_mode`` (None,
-      "rgb_array", "depth_array"), ``n_particles`` (16), ``image_size`` (84),
-      ``camera`` ("overview"), ``render_width``/``render_height`` (640/480, for render()),
-      ``render_camera`` ("overview", "wrist_cam", or "closeup": a view of the glass),
-      ``reset_noise`` (0.02 rad).
+      "rgb_array", "depth_array"), ``n_particles`` (50), ``liquid_ml`` (100.0, at most
+      80 % of the cup), ``image_size`` (84), ``camera`` ("overview"),
+      ``render_width``/``render_height`` (640/480, for render()), ``render_camera``
+      ("overview", "wrist_cam", or "closeup": a view of the glass), ``reset_noise``
+      (0.02 rad).
     * ``start_grasped_prob`` (0.0): probability that an episode starts with the cup
       already lifted in the closed gripper above its drawn position (a curriculum start
       for learning); ``info["start_grasped"]`` says which start was used.
     * ``ctc_friction_ff`` (True): with ``controller="ctc"``, add the model's joint friction
       as a feed-forward on the reference velocity (see :mod:`envs.controllers`).
 
-    **Version history.** v0: first version.
+    **Version history.**
+
+    * v0, first version: 16 spheres of 5.5 mm; a particle in the cup counted as in the
+      glass while the cup was in the glass (so a full cup set in the glass "succeeded").
+    * v0, 2026-12 revision (same id, the id its users ask for): the cup's volume comes
+      first in the count (no success, reward or pour terms from moving the full cup into
+      or over the glass); success judged at every step, counting everything outside both
+      containers against the pour and refused while the cup is in or touching the glass;
+      the ``cup_in_glass`` reward term; liquid in millilitres (``liquid_ml``, 50 spheres
+      of 2 % each by default, settled at rest at reset); MuJoCo sleeping on (a resting
+      cup of liquid costs almost nothing to simulate); ``info["termination"]``.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
 
     _KWARGS = (
-        "obs_mode", "controller", "render_mode", "n_particles", "image_size", "camera",
+        "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
         "ctc_friction_ff",
     )
+    #: Extra fields appended to the state (and proprio) vector by a task variant.
+    _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
+    _ENV_NAME = "ViperXPour-v0"
 
     def __init__(
         self,
         obs_mode: str = "state",
         controller: str = "servo",
         render_mode: str | None = None,
-        n_particles: int = 16,
+        n_particles: int = 50,
+        liquid_ml: float = 100.0,
         image_size: int | tuple[int, int] = 84,
         camera: str = "overview",
         render_width: int = 640,
@@ -154,7 +216,7 @@ class ViperXPourEnv(gym.Env):
     ) -> None:
         if unknown:
             raise ValueError(
-                f"unknown argument(s) {sorted(unknown)} for ViperXPour-v0; valid ones: "
+                f"unknown argument(s) {sorted(unknown)} for {self._ENV_NAME}; valid ones: "
                 f"{', '.join(self._KWARGS)}"
             )
         _choice("obs_mode", obs_mode, OBS_MODES)
@@ -171,13 +233,7 @@ class ViperXPourEnv(gym.Env):
             or not all(isinstance(v, (int, np.integer)) and 8 <= v <= 1024 for v in image_size)
         ):
             raise ValueError(f"image_size must be an int or (H, W) in 8..1024, got {image_size!r}")
-        capacity = _particle_capacity()
-        if (
-            not isinstance(n_particles, (int, np.integer))
-            or isinstance(n_particles, bool)
-            or not 1 <= n_particles <= capacity
-        ):
-            raise ValueError(f"n_particles must be an integer in 1..{capacity}, got {n_particles!r}")
+        sc.check_liquid(n_particles, liquid_ml)
         if not 0.0 <= float(start_grasped_prob) <= 1.0:
             raise ValueError(f"start_grasped_prob must be in [0, 1], got {start_grasped_prob!r}")
         if not 0.0 <= float(reset_noise) <= 0.2:
@@ -190,15 +246,21 @@ class ViperXPourEnv(gym.Env):
         self.controller_name = controller
         self.render_mode = render_mode
         self.n_particles = int(n_particles)
+        self.liquid_ml = float(liquid_ml)
         self.image_size = tuple(int(v) for v in image_size)
         self.camera = camera
         self.render_camera = render_camera
         self.render_width, self.render_height = int(render_width), int(render_height)
         self.reset_noise = float(reset_noise)
         self.start_grasped_prob = float(start_grasped_prob)
-        self.frame_skip = 10
+        self.frame_skip = FRAME_SKIP
 
-        self.params = sc.SceneParams(n_particles=self.n_particles, torque=controller == "ctc")
+        self.params = sc.SceneParams(
+            n_particles=self.n_particles, liquid_ml=self.liquid_ml, torque=controller == "ctc"
+        )
+        self.liquid = sc.liquid(self.params)
+        self.particle_radius = self.liquid.radius
+        self._settled = self.liquid.points
         self.model = sc.build_model(self.params)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -219,8 +281,19 @@ class ViperXPourEnv(gym.Env):
         self.pinch_id = m.site("pinch").id
         self.particle_ids = np.array([m.body(f"liquid_{i}").id for i in range(self.n_particles)])
         self.particle_qpos = np.array([m.joint(f"liquid_{i}_x").qposadr[0] for i in range(self.n_particles)])
+        self.particle_dofs = np.array([m.joint(f"liquid_{i}_x").dofadr[0] for i in range(self.n_particles)])
         self.cup_geoms = np.flatnonzero(m.geom_bodyid == self.cup_id)
+        self._is_cup_geom = m.geom_bodyid == self.cup_id
+        self._is_glass_geom = m.geom_bodyid == self.glass_id
         self.pad_geoms = (m.geom("left_finger_pad").id, m.geom("right_finger_pad").id)
+        # Points of the cup (its frame) that must stay out of the glass: bottom and mouth
+        # centres and eight points on each of their outer rims.
+        ang = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+        ring = np.stack([sc.CUP_RADIUS * np.cos(ang), sc.CUP_RADIUS * np.sin(ang)], axis=1)
+        self._cup_probe = np.vstack(
+            [[0, 0, 0], [0, 0, sc.CUP_HEIGHT]]
+            + [np.column_stack([ring, np.full(8, z)]) for z in (0.0, sc.CUP_HEIGHT)]
+        )
         self._bad_warnings = (
             mujoco.mjtWarning.mjWARN_BADQACC,
             mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -233,14 +306,24 @@ class ViperXPourEnv(gym.Env):
         self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
 
+        self.state_fields = STATE_FIELDS + self._EXTRA_FIELDS
+        self.obs_layout = layout(self.state_fields)
+        self.state_dim = sum(_sizes(self.state_fields).values())
+        proprio_fields = _sub_layout(self.state_fields, PROPRIO_FIELDS + tuple(f[0] for f in self._EXTRA_FIELDS))
+        self.proprio_layout = layout(proprio_fields)
+        self.proprio_dim = sum(_sizes(proprio_fields).values())
+        self._proprio_index = np.concatenate(
+            [np.arange(self.obs_layout[f[0]].start, self.obs_layout[f[0]].stop) for f in proprio_fields]
+        )
+
         self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
-        state_space = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
+        state_space = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
         image_space = spaces.Box(0, 255, (*self.image_size, 3), np.uint8)
         if obs_mode == "state":
             self.observation_space = state_space
         elif obs_mode == "rgb":
             self.observation_space = spaces.Dict(
-                {"image": image_space, "proprio": spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)}
+                {"image": image_space, "proprio": spaces.Box(-np.inf, np.inf, (self.proprio_dim,), np.float32)}
             )
         else:
             self.observation_space = spaces.Dict({"image": image_space, "state": state_space})
@@ -251,6 +334,7 @@ class ViperXPourEnv(gym.Env):
         self._last_obs: Any = None
         self._cup_rest_z = 0.0
         self._steps = 0
+        self._warn0: list[int] | None = None  # set by reset(); step() before reset() is refused
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -268,18 +352,23 @@ class ViperXPourEnv(gym.Env):
         if grasped:
             q, cup_pos, finger = self._grasped_start(cup_pos, q)
             self.finger_cmd = -1.0
+        self._task_reset(rng)
         d.qpos[self.arm_qpos] = q
         d.qpos[self.finger_qpos] = [finger, -finger]
         cup_quat = np.array([np.cos(cup_yaw / 2), 0, 0, np.sin(cup_yaw / 2)])
         d.qpos[self.cup_qpos : self.cup_qpos + 7] = [*cup_pos, *cup_quat]
         d.qpos[self.glass_qpos : self.glass_qpos + 7] = [glass_xy[0], glass_xy[1], 0.0, 1, 0, 0, 0]
-        pts = _particle_grid(self.n_particles, rng) + cup_pos
+        # The settled liquid, turned with the cup.
+        c, s_ = np.cos(cup_yaw), np.sin(cup_yaw)
+        rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        pts = self._settled @ rz.T + cup_pos
         for adr, p in zip(self.particle_qpos, pts):
             d.qpos[adr : adr + 3] = p
         self.target = q.copy()
         self.controller.reset(d, self.target, self._finger_target())
         mujoco.mj_forward(m, d)
-        # Let the liquid settle (and a grasped cup seat in the pads) before the first obs.
+        # Let the arm settle on its servos (and a grasped cup seat in the pads) before the
+        # first observation.
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         if hasattr(self.controller, "reset_stats"):
@@ -289,12 +378,16 @@ class ViperXPourEnv(gym.Env):
         if grasped:
             self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
         self._fr = self._fractions()
+        self.liquid_start = self._fr.in_container * self.liquid_ml
         self._steps = 0
         obs = self._get_obs()
         self._last_obs = obs
         info = self._info(self._fr, self._is_grasped(), {})
         info["start_grasped"] = grasped
         return obs, info
+
+    def _task_reset(self, rng: np.random.Generator) -> None:
+        """Hook for task variants: draw the episode's goal (called by ``reset``)."""
 
     def _sample_layout(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         for _ in range(1000):
@@ -328,13 +421,15 @@ class ViperXPourEnv(gym.Env):
 
     # ------------------------------------------------------------------- step
     def step(self, action):
+        if self._warn0 is None:
+            raise RuntimeError(f"{self._ENV_NAME}: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains non-finite values: {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
-        m, d = self.model, self.data
+        d = self.data
         prev = self.target.copy()
         q = d.qpos[self.arm_qpos]
         target = np.clip(prev + MAX_DELTA * a[:6], self.lo, self.hi)
@@ -350,16 +445,29 @@ class ViperXPourEnv(gym.Env):
 
         fr = self._fractions()
         grasped = self._is_grasped()
+        self._update_task(fr)
         reward, terms = self._reward(fr, grasped)
         self._fr = fr
         obs = self._get_obs()
         self._last_obs = obs
-        glass_tilt = np.arccos(np.clip(d.xmat[self.glass_id][8], -1.0, 1.0))
-        terminated = bool(
-            fr.spilled > SUCCESS_SPILL or glass_tilt > 0.7 or d.xpos[self.cup_id][2] < -0.05
-        )
+        reason = self._termination(fr)
         info = self._info(fr, grasped, terms)
-        return obs, reward, terminated, False, info
+        info["termination"] = reason
+        return obs, reward, reason is not None, False, info
+
+    def _update_task(self, fr: Fractions) -> None:
+        """Hook for task variants: update the episode's task state after a physics step."""
+
+    def _termination(self, fr: Fractions) -> str | None:
+        """The rule that ends the episode now ("spill", "glass_tipped", "cup_fell"), or None."""
+        d = self.data
+        if fr.spilled > SPILL_LIMIT:
+            return "spill"
+        if self._glass_tilt() > GLASS_TIP:
+            return "glass_tipped"
+        if d.xpos[self.cup_id][2] < CUP_FLOOR_Z:
+            return "cup_fell"
+        return None
 
     def _finger_target(self) -> float:
         return FINGER_CLOSED + 0.5 * (self.finger_cmd + 1.0) * (FINGER_OPEN - FINGER_CLOSED)
@@ -377,18 +485,43 @@ class ViperXPourEnv(gym.Env):
             d.xpos[self.particle_ids],
             d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
             d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
-            sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + sc.PARTICLE_RADIUS,
+            sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + self.particle_radius,
             sc.GLASS_INNER_RADIUS, sc.GLASS_HEIGHT,
         )
 
-    def _is_grasped(self) -> bool:
+    def _contacts(self) -> np.ndarray:
         d = self.data
-        if d.ncon == 0:
+        return d.contact.geom[: d.ncon]
+
+    def _is_grasped(self) -> bool:
+        g = self._contacts()
+        if len(g) == 0:
             return False
-        g = d.contact.geom[: d.ncon]
-        touching = np.isin(g[:, 0], self.cup_geoms) | np.isin(g[:, 1], self.cup_geoms)
-        other = np.where(np.isin(g[:, 0], self.cup_geoms), g[:, 1], g[:, 0])[touching]
+        a, b = self._is_cup_geom[g[:, 0]], self._is_cup_geom[g[:, 1]]
+        other = np.where(a, g[:, 1], g[:, 0])[a | b]
         return bool(self.pad_geoms[0] in other and self.pad_geoms[1] in other)
+
+    def cup_in_glass(self) -> bool:
+        """The cup touches the glass, or part of its bottom or mouth is inside the glass."""
+        g = self._contacts()
+        if len(g) and np.any(
+            (self._is_cup_geom[g[:, 0]] & self._is_glass_geom[g[:, 1]])
+            | (self._is_glass_geom[g[:, 0]] & self._is_cup_geom[g[:, 1]])
+        ):
+            return True
+        d = self.data
+        probe = d.xpos[self.cup_id] + self._cup_probe @ d.xmat[self.cup_id].reshape(3, 3).T
+        inside = inside_container(
+            probe, d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
+            sc.GLASS_RADIUS, sc.GLASS_HEIGHT,
+        )
+        return bool(inside.any())
+
+    def _glass_tilt(self) -> float:
+        return float(np.arccos(np.clip(self.data.xmat[self.glass_id][8], -1.0, 1.0)))
+
+    def _cup_tilt(self) -> float:
+        return float(np.arccos(np.clip(self.data.xmat[self.cup_id][8], -1.0, 1.0)))
 
     def _points(self):
         d = self.data
@@ -400,7 +533,8 @@ class ViperXPourEnv(gym.Env):
         glass_mouth = d.xpos[self.glass_id] + glass_mat[:, 2] * sc.GLASS_HEIGHT
         return grasp, cup_mouth, glass_mouth, cup_mat
 
-    def _reward(self, fr: Fractions, grasped: bool) -> tuple[float, dict[str, float]]:
+    def _shaping(self, grasped: bool) -> dict[str, float]:
+        """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1])."""
         d = self.data
         grasp, cup_mouth, glass_mouth, cup_mat = self._points()
         reach = 1.0 - np.tanh(10.0 * np.linalg.norm(grasp - d.site_xpos[self.pinch_id]))
@@ -410,30 +544,49 @@ class ViperXPourEnv(gym.Env):
         over = lift * (1.0 - np.tanh(10.0 * dxy))
         tilt_angle = float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0)))
         tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(tilt_angle / TILT_TARGET, 1.0)
-        d_glass = fr.in_glass - self._fr.in_glass
-        d_spill = fr.spilled - self._fr.spilled
+        return {"reach": float(reach), "grasped": g, "lift": lift, "over": float(over), "tilt": tilt}
+
+    def _reward(self, fr: Fractions, grasped: bool) -> tuple[float, dict[str, float]]:
+        sh = self._shaping(grasped)
         terms = {
-            "reach": 0.1 * reach,
-            "grasped": 0.2 * g,
-            "lift": 0.3 * lift,
-            "over": 0.3 * over,
-            "tilt": 0.3 * tilt,
+            "reach": 0.1 * sh["reach"],
+            "grasped": 0.2 * sh["grasped"],
+            "lift": 0.3 * sh["lift"],
+            "over": 0.3 * sh["over"],
+            "tilt": 0.3 * sh["tilt"],
             "in_glass": 1.0 * fr.in_glass,
-            "pour": 10.0 * d_glass,
-            "spill": -10.0 * d_spill,
+            "pour": 10.0 * (fr.in_glass - self._fr.in_glass),
+            "spill": -10.0 * (fr.spilled - self._fr.spilled),
+            "cup_in_glass": -IN_GLASS_PENALTY * float(self.cup_in_glass()),
         }
         return float(sum(terms.values())), terms
 
+    def _is_success(self, fr: Fractions, cup_in_glass: bool) -> bool:
+        return bool(fr.in_glass >= SUCCESS_GLASS and fr.outside <= SUCCESS_OUTSIDE and not cup_in_glass)
+
     def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float]) -> dict[str, Any]:
+        cup_in_glass = self.cup_in_glass()
+        v = self.liquid_ml
         return {
             "fraction_in_glass": fr.in_glass,
             "fraction_in_container": fr.in_container,
+            "fraction_outside": fr.outside,
             "fraction_spilled": fr.spilled,
-            "is_success": bool(fr.in_glass >= SUCCESS_GLASS and fr.spilled <= SUCCESS_SPILL),
+            "liquid_ml": v,
+            "poured_ml": fr.in_glass * v,
+            "cup_ml": fr.in_container * v,
+            "spilled_ml": fr.outside * v,
+            "cup_in_glass": cup_in_glass,
+            "is_success": self._is_success(fr, cup_in_glass),
             "grasped": grasped,
             "unstable": False,
+            "termination": None,
             "reward_terms": terms,
         }
+
+    def _extra_state(self) -> list[float]:
+        """Hook for task variants: the values of ``_EXTRA_FIELDS``."""
+        return []
 
     def _state_vector(self) -> np.ndarray:
         d = self.data
@@ -441,26 +594,26 @@ class ViperXPourEnv(gym.Env):
         grasp, cup_mouth, glass_mouth, _ = self._points()
         pinch = d.site_xpos[self.pinch_id]
         gap = 2.0 * (d.qpos[self.finger_qpos[0]] - PAD_INSET)
-        out = np.concatenate(
-            [
-                q,
-                d.qvel[self.arm_dofs],
-                [gap],
-                pinch,
-                d.xpos[self.cup_id],
-                d.xquat[self.cup_id],
-                d.xpos[self.glass_id],
-                [self._fr.in_glass, self._fr.in_container, self._fr.spilled],
-                self.target - q,
-                [self.finger_cmd],
-                grasp - pinch,
-                glass_mouth - cup_mouth,
-            ]
-        )
+        values = {
+            "qpos": q,
+            "qvel": d.qvel[self.arm_dofs],
+            "gripper_gap": [gap],
+            "pinch_pos": pinch,
+            "cup_pos": d.xpos[self.cup_id],
+            "cup_quat": d.xquat[self.cup_id],
+            "glass_pos": d.xpos[self.glass_id],
+            "fractions": [self._fr.in_glass, self._fr.in_container, self._fr.spilled],
+            "target_offset": self.target - q,
+            "gripper_cmd": [self.finger_cmd],
+            "pinch_to_grasp": grasp - pinch,
+            "cup_mouth_to_glass": glass_mouth - cup_mouth,
+        }
+        extra = self._extra_state()
+        out = np.concatenate([values[name] for name, _, _ in STATE_FIELDS] + [extra])
         return out.astype(np.float32)
 
     def _proprio(self, state: np.ndarray) -> np.ndarray:
-        return np.concatenate([state[0:13], state[29:36]]).astype(np.float32)
+        return state[self._proprio_index].astype(np.float32)
 
     def _get_obs(self):
         state = self._state_vector()
@@ -482,20 +635,24 @@ class ViperXPourEnv(gym.Env):
             # The GL context takes its offscreen buffer size and its primitive meshes
             # from the model when it is made. For small observation images: a buffer of
             # the image's size without multisampling, and coarse spheres/cylinders
-            # (invisible at 84 px) render several times faster on a software GL
+            # (invisible at 84 px: a 6.6 mm sphere is 1-2 px wide; 6 slices x 3 stacks
+            # cost a quarter of 10 x 6 per sphere) render several times faster on a software GL
             # (llvmpipe) than the anti-aliased, finely tessellated render() context.
             vis.global_.offwidth, vis.global_.offheight, q.offsamples = w, h, 0
-            q.numslices, q.numstacks, q.numquads = 10, 6, 1
+            q.numslices, q.numstacks, q.numquads = 6, 3, 1
             try:
                 self._obs_renderer = mujoco.Renderer(self.model, h, w)
             finally:
                 (vis.global_.offwidth, vis.global_.offheight, q.offsamples,
                  q.numslices, q.numstacks, q.numquads) = saved
             # Shadows and the floor's reflection cost more than the rest of a small
-            # render; observations go without them.
+            # render, and the skybox and haze a tenth each (measured on llvmpipe);
+            # observations go without them (the background is then the clear colour).
             flags = self._obs_renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+            flags[mujoco.mjtRndFlag.mjRND_HAZE] = 0
         self._obs_renderer.update_scene(self.data, camera=self.camera)
         return self._obs_renderer.render().copy()
 
@@ -533,33 +690,3 @@ def _copy_obs(obs: Any) -> Any:
 def _choice(name: str, value: Any, valid: tuple[str, ...]) -> None:
     if value not in valid:
         raise ValueError(f"unknown {name} {value!r}; valid values: {', '.join(map(repr, valid))}")
-
-
-_SPACING = 2 * sc.PARTICLE_RADIUS + 0.0008  # centre spacing of the initial particle grid, m
-_RING = (
-    [(0.0, 0.0)] + [(_SPACING * np.cos(k * np.pi / 3), _SPACING * np.sin(k * np.pi / 3)) for k in range(6)]
-)
-
-
-def _layers() -> list[float]:
-    z, out = sc.CUP_BOTTOM + sc.PARTICLE_RADIUS + 0.0008, []
-    while z + sc.PARTICLE_RADIUS <= sc.CUP_HEIGHT:
-        out.append(z)
-        z += _SPACING
-    return out
-
-
-def _particle_capacity() -> int:
-    return len(_RING) * len(_layers())
-
-
-def _particle_grid(n: int, rng: np.random.Generator) -> np.ndarray:
-    """Initial particle positions (n, 3) in the upright cup's frame (hexagonal layers)."""
-    pts = []
-    for li, z in enumerate(_layers()):
-        rot = li * np.pi / 6  # alternate layers turned so spheres nest
-        for x, y in _RING:
-            pts.append((x * np.cos(rot) - y * np.sin(rot), x * np.sin(rot) + y * np.cos(rot), z))
-    pts = np.array(pts[:n])
-    pts[:, :2] += rng.uniform(-0.0008, 0.0008, (n, 2))
-    return pts

@@ -7,17 +7,20 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 * :func:`write_json` / :func:`to_jsonable`: JSON without NaN or Infinity (they become null).
 * :func:`provenance`: CPU model, library versions and git commit of the machine that ran.
 * :func:`error_stats`: the one error-statistic schema ``{mean, median, p90, p95, max, n}``.
+* :func:`episode_summary`: the one runner summary (success_rate, n_episodes, seeds, statistics).
 """
 
 from .jsonio import to_jsonable, write_json
 from .paths import OutputPathError, check_output_path
 from .provenance import provenance
 from .stats import ERROR_STAT_KEYS, error_stats
+from .summary import episode_summary
 
 __all__ = [
     "ERROR_STAT_KEYS",
     "OutputPathError",
     "check_output_path",
+    "episode_summary",
     "error_stats",
     "provenance",
     "to_jsonable",

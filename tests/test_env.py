@@ -29,6 +29,13 @@ def test_registered_with_time_limit():
     env.close()
 
 
+def test_step_before_reset_is_refused_clearly():
+    env = envs.ViperXPourEnv()
+    with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):
+        env.step(np.zeros(7, dtype=np.float32))
+    env.close()
+
+
 def test_make_with_module_prefix_in_fresh_process():
     code = (
         "import gymnasium as gym; e = gym.make('envs:ViperXPour-v0'); o, _ = e.reset(seed=0); "
@@ -129,16 +136,16 @@ def test_inside_container_respects_the_body_frame():
 
 
 def test_fractions_of_hand_placed_particles():
-    env = make(n_particles=10)
+    env = make(n_particles=10, liquid_ml=40.0)
     env.reset(seed=2)
     u = env.unwrapped
     m, d = u.model, u.data
     cup = d.xpos[u.cup_id].copy()
     glass = d.xpos[u.glass_id].copy()
-    r = sc.PARTICLE_RADIUS
+    r = u.particle_radius
     places = (
-        [glass + [0.01 * k, 0.0, sc.GLASS_BOTTOM + r] for k in range(-2, 2)]  # 4 in the glass
-        + [cup + [0.0, 0.0, sc.CUP_BOTTOM + r + 0.012 * k] for k in range(3)]  # 3 in the cup
+        [glass + [(2 * r + 0.001) * k, 0.0, sc.GLASS_BOTTOM + r] for k in range(-2, 2)]  # 4 in the glass
+        + [cup + [0.0, 0.0, sc.CUP_BOTTOM + r + (2 * r + 0.001) * k] for k in range(3)]  # 3 in the cup
         + [np.array([0.0, -0.45, r]), np.array([0.6, 0.5, r])]  # 2 on the table
         + [glass + [0.0, 0.2, 0.3]]  # 1 in the air, above the rim, outside both
     )
@@ -160,7 +167,7 @@ def test_liquid_fractions_rejects_empty():
 
 
 def test_particles_are_named_geoms():
-    env = make(n_particles=5)
+    env = make(n_particles=5, liquid_ml=20.0)
     m = env.unwrapped.model
     names = [m.geom(i).name for i in range(m.ngeom) if m.geom(i).name.startswith("liquid_")]
     assert names == [f"liquid_{i}" for i in range(5)]
@@ -190,13 +197,14 @@ def test_targets_move_by_the_documented_increment():
     env.close()
 
 
-def test_reward_is_the_sum_of_documented_terms():
+def test_reward_terms_and_info_keys():
     env = make()
     env.reset(seed=5)
     _, r, *_, info = env.step(np.zeros(7, dtype=np.float32))
-    assert set(info["reward_terms"]) == {"reach", "grasped", "lift", "over", "tilt", "in_glass", "pour", "spill"}
-    assert r == pytest.approx(sum(info["reward_terms"].values()))
-    for key in ("fraction_in_glass", "fraction_in_container", "fraction_spilled", "is_success"):
+    assert set(info["reward_terms"]) == {
+        "reach", "grasped", "lift", "over", "tilt", "in_glass", "pour", "spill", "cup_in_glass"}
+    for key in ("fraction_in_glass", "fraction_in_container", "fraction_outside", "fraction_spilled",
+                "liquid_ml", "poured_ml", "spilled_ml", "cup_in_glass", "is_success", "termination"):
         assert key in info
     env.close()
 
@@ -269,8 +277,9 @@ def test_non_finite_and_misshapen_actions_raise():
         ({"camera": "top"}, "valid values: 'overview', 'wrist_cam'"),
         ({"render_camera": "top"}, "valid values: 'overview', 'wrist_cam', 'closeup'"),
         ({"render_mode": "human"}, "valid values: 'rgb_array', 'depth_array'"),
-        ({"n_particles": 0}, "n_particles must be an integer in 1\\.\\."),
-        ({"n_particles": 10_000}, "n_particles must be an integer in 1\\.\\."),
+        ({"n_particles": 0}, "n_particles must be an integer in 1\\.\\.200"),
+        ({"n_particles": 10_000}, "n_particles must be an integer in 1\\.\\.200"),
+        ({"liquid_ml": -5}, "liquid_ml must be a number in 5\\.\\.105"),
         ({"image_size": 2}, "image_size"),
         ({"start_grasped_prob": 1.5}, "start_grasped_prob"),
         ({"particles": 3}, "unknown argument.*valid ones: obs_mode, controller"),

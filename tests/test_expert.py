@@ -29,9 +29,9 @@ def test_expert_pours_successfully(controller, seed):
     res = run_episodes(1, seed=seed, controller=controller, progress=False)
     ep = res["per_episode"][0]
     assert ep["success"], ep
-    assert ep["fraction_in_glass"] >= 0.8 and ep["fraction_spilled"] <= 0.1
+    assert ep["fraction_in_glass"] >= 0.8 and ep["fraction_outside"] <= 0.1
     if controller == "ctc":
-        assert res["tracking_rms_rad"] < 0.02
+        assert res["tracking_rms_rad"]["max"] < 0.02
 
 
 def test_predict_is_sb3_shaped_and_batched():
@@ -68,8 +68,10 @@ def test_cli_writes_json(tmp_path, capsys):
     path = tmp_path / "expert.json"
     assert main(["--episodes", "1", "--seed", "3", "--controller", "servo", "--json", str(path)]) == 0
     data = json.loads(path.read_text())
-    assert data["episodes"] == 1 and data["controller"] == "servo"
-    assert {"success_rate", "mean_fraction_in_glass", "mean_fraction_spilled", "per_episode"} <= set(data)
+    assert data["n_episodes"] == 1 and data["controller"] == "servo" and data["seeds"] == [3]
+    assert {"success_rate", "poured_ml", "spilled_ml", "per_episode", "provenance"} <= set(data)
+    assert isinstance(data["success_rate"], float) and 0.0 <= data["success_rate"] <= 1.0
+    assert set(data["poured_ml"]) == {"mean", "median", "p90", "p95", "max", "n"}
     assert data["per_episode"][0]["seed"] == 3
     assert "success=" in capsys.readouterr().out
 
@@ -79,6 +81,25 @@ def test_cli_rejects_bad_arguments():
         main(["--episodes", "0"])
     with pytest.raises(SystemExit):
         main(["--controller", "pid"])
+
+
+@pytest.mark.parametrize("flag, value, match", [
+    ("--json", "missing_folder/x.json", "folder does not exist"),
+    ("--json", ".", "must end in .json"),
+    ("--video", "x.avi", "must end in .mp4 or .gif"),
+    ("--video", "missing_folder/x.mp4", "folder does not exist"),
+])
+def test_cli_refuses_bad_output_paths_before_any_episode(tmp_path, monkeypatch, capsys, flag, value, match):
+    import envs.expert as ex
+
+    monkeypatch.chdir(tmp_path)
+    ran = []
+    monkeypatch.setattr(ex, "run_episodes", lambda *a, **k: ran.append(1))
+    with pytest.raises(SystemExit) as e:
+        main(["--episodes", "1", flag, value])
+    assert e.value.code == 2 and not ran
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "missing_folder").exists()  # no folder made behind the user's back
 
 
 def test_record_episode_writes_gif_and_still(tmp_path):
@@ -91,6 +112,8 @@ def test_record_episode_writes_gif_and_still(tmp_path):
     assert res["frames"] > 100 and res["is_success"]
     with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
         record_episode(tmp_path / "pour.avi")
+    with pytest.raises(ValueError, match="folder does not exist"):
+        record_episode(tmp_path / "nope" / "pour.gif")
 
 
 def test_expert_pours_from_a_grasped_start():

@@ -21,7 +21,7 @@
   <worldbody>
     <light name="key" pos="0.6 -0.6 1.8" dir="-0.3 0.3 -1" diffuse="0.7 0.7 0.7" castshadow="true"/>
     <light name="fill" pos="-0.8 0.8 1.5" dir="0.5 -0.5 -1" diffuse="0.3 0.3 0.3" castshadow="false"/>
-    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.05" material="floor"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.5" material="floor"/>
     <body name="table">
       <geom name="table_top" type="box" pos="0.3 0 -0.02" size="0.55 0.6 0.02" material="table"
             friction="0.8 0.005 0.0001"/>

@@ -1,0 +1,170 @@
+"""``ViperXPourAmount-v0``: pour a given amount of the cup's liquid into the glass."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .liquid import Fractions
+from .pour_env import TILT_TARGET, ViperXPourEnv
+
+__all__ = ["ViperXPourAmountEnv", "TARGET_RANGE", "POUR_OVER_TILT", "FLIGHT_SPEED"]
+
+TARGET_RANGE = (0.25, 0.75)  # target drawn uniformly in this range of the cup's liquid
+POUR_OVER_TILT = 0.6  # the pour is over once the cup is back within this of upright, rad ...
+FLIGHT_SPEED = 0.05  # ... and no particle outside both containers moves faster vertically, m/s
+AMOUNT_SPILL = 0.05  # success allows at most this fraction of the liquid outside the containers
+
+
+class ViperXPourAmountEnv(ViperXPourEnv):
+    """Pour a target amount (ml) of the cup's liquid into the glass with the ViperX 300 S.
+
+    The scene, actions, controllers, liquid counting and arguments are those of
+    :class:`envs.pour_env.ViperXPourEnv` (``ViperXPour-v0``), plus ``tolerance_ml``.
+
+    **Goal.** Each reset draws a target uniformly between 25 % and 75 % of the cup's
+    liquid (25..75 ml of the default 100 ml), in millilitres.
+
+    **Observations.** As ``ViperXPour-v0`` with one more element at the end of the
+    ``"state"`` vector (``Box(43,)``) and of the ``"rgb"`` ``proprio`` vector
+    (``Box(21,)``): ``target_ml``, the target in ml. ``info["target_ml"]`` carries it too.
+
+    **Pour over.** The pour is over (``info["pour_over"]``, and it stays over for the rest
+    of the episode) at the first step at which some liquid has left the cup, the cup is
+    back within 0.6 rad of upright, and no particle outside both containers moves
+    vertically faster than 0.05 m/s (nothing in flight).
+
+    **Success.** ``info["is_success"]`` at every step once the pour is over, while
+    ``|poured_ml - target_ml| <= tolerance_ml`` (default 10 ml), ``spilled_ml`` (liquid
+    outside both containers) is at most 5 % of the liquid, and the cup is neither in nor
+    touching the glass.
+
+    **Reward** (per step, every term in ``info["reward_terms"]``), with ``p`` the poured
+    ml, ``T`` the target, ``V`` the cup's liquid and ``fill = 1 - min(|p - T|, T) / T``
+    (1 at the target, 0 with nothing poured or with twice the target poured)::
+
+        r = 0.1 reach + 0.2 grasped + 0.3 lift + 0.3 over + 0.3 tilt [p < T]
+            + 0.3 upright [p >= T - tolerance] + 1.0 fill + 10 (fill - fill_prev)
+            - 10 (spilled_ml - spilled_ml_prev) / V - 0.5 cup_in_glass + 1.0 success
+
+    ``reach``, ``grasped``, ``lift``, ``over``, ``tilt`` and ``cup_in_glass`` are those of
+    ``ViperXPour-v0``; ``upright = grasped * (1 - clip(cup tilt / 2 rad, 0, 1))`` pays for
+    turning the cup back once enough is poured. Moving the full cup into or over the glass
+    raises none of the liquid terms (liquid in the cup is never counted as poured).
+
+    **Episode end.** ``terminated`` when success has become impossible: more than 5 % of
+    the liquid spilled (landed outside the glass), more than ``target + tolerance`` poured,
+    the glass tipped over, or the cup fell off the table (``info["termination"]``:
+    "spill", "overpoured", "glass_tipped", "cup_fell"). ``truncated`` at 400 steps (16 s:
+    a metered pour takes longer than emptying the cup) or when the simulation goes unstable.
+
+    **Info.** As ``ViperXPour-v0`` plus ``target_ml``, ``tolerance_ml``,
+    ``abs_error_ml`` (``|poured_ml - target_ml|``) and ``pour_over``.
+
+    **Arguments.** Those of ``ViperXPour-v0`` plus ``tolerance_ml`` (10.0, ml, > 0).
+
+    **Version history.** v0: first version (2026-12).
+    """
+
+    _KWARGS = ViperXPourEnv._KWARGS + ("tolerance_ml",)
+    _EXTRA_FIELDS = (("target_ml", 1, "the target amount to pour, ml"),)
+    _ENV_NAME = "ViperXPourAmount-v0"
+
+    def __init__(self, *, tolerance_ml: float = 10.0, **kwargs: Any) -> None:
+        if (
+            isinstance(tolerance_ml, bool)
+            or not isinstance(tolerance_ml, (int, float, np.integer, np.floating))
+            or not np.isfinite(tolerance_ml)
+            or tolerance_ml <= 0
+        ):
+            raise ValueError(f"tolerance_ml must be a positive number of ml, got {tolerance_ml!r}")
+        super().__init__(**kwargs)
+        self.tolerance_ml = float(tolerance_ml)
+        self.target_ml = 0.5 * self.liquid_ml
+        self._pour_over = False
+        self._fill_prev = 0.0
+
+    # ------------------------------------------------------------- task hooks
+    def _task_reset(self, rng: np.random.Generator) -> None:
+        self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)
+        self._pour_over = False
+        self._fill_prev = 0.0
+
+    def _extra_state(self) -> list[float]:
+        return [self.target_ml]
+
+    def _in_flight(self) -> bool:
+        """Some particle outside both containers moves vertically faster than FLIGHT_SPEED."""
+        from . import scene as sc
+        from .liquid import inside_container
+
+        d = self.data
+        pts = d.xpos[self.particle_ids]
+        in_cup = inside_container(pts, d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
+                                  sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + self.particle_radius)
+        in_glass = inside_container(pts, d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
+                                    sc.GLASS_INNER_RADIUS, sc.GLASS_HEIGHT)
+        vz = d.qvel[self.particle_dofs + 2]
+        return bool(np.any(~in_cup & ~in_glass & (np.abs(vz) > FLIGHT_SPEED)))
+
+    def _update_task(self, fr: Fractions) -> None:
+        if (
+            not self._pour_over
+            and fr.left_cup > 0.0
+            and self._cup_tilt() < POUR_OVER_TILT
+            and not self._in_flight()
+        ):
+            self._pour_over = True
+
+    def _fill(self, fr: Fractions) -> float:
+        p, t = fr.in_glass * self.liquid_ml, self.target_ml
+        return 1.0 - min(abs(p - t), t) / t
+
+    def _reward(self, fr: Fractions, grasped: bool) -> tuple[float, dict[str, float]]:
+        sh = self._shaping(grasped)
+        v = self.liquid_ml
+        poured = fr.in_glass * v
+        fill = self._fill(fr)
+        upright = sh["grasped"] * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
+        cup_in_glass = self.cup_in_glass()
+        terms = {
+            "reach": 0.1 * sh["reach"],
+            "grasped": 0.2 * sh["grasped"],
+            "lift": 0.3 * sh["lift"],
+            "over": 0.3 * sh["over"],
+            "tilt": 0.3 * sh["tilt"] * float(poured < self.target_ml),
+            "upright": 0.3 * upright * float(poured >= self.target_ml - self.tolerance_ml),
+            "fill": 1.0 * fill,
+            "pour": 10.0 * (fill - self._fill_prev),
+            "spill": -10.0 * (fr.outside - self._fr.outside),
+            "cup_in_glass": -0.5 * float(cup_in_glass),
+            "success": 1.0 * float(self._is_success(fr, cup_in_glass)),
+        }
+        self._fill_prev = fill
+        return float(sum(terms.values())), terms
+
+    def _is_success(self, fr: Fractions, cup_in_glass: bool) -> bool:
+        err = abs(fr.in_glass * self.liquid_ml - self.target_ml)
+        return bool(
+            self._pour_over
+            and err <= self.tolerance_ml
+            and fr.outside <= AMOUNT_SPILL
+            and not cup_in_glass
+        )
+
+    def _termination(self, fr: Fractions) -> str | None:
+        if fr.spilled > AMOUNT_SPILL:
+            return "spill"
+        if fr.in_glass * self.liquid_ml > self.target_ml + self.tolerance_ml:
+            return "overpoured"
+        base = super()._termination(fr)
+        return None if base == "spill" else base
+
+    def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float]) -> dict[str, Any]:
+        info = super()._info(fr, grasped, terms)
+        info["target_ml"] = self.target_ml
+        info["tolerance_ml"] = self.tolerance_ml
+        info["abs_error_ml"] = abs(info["poured_ml"] - self.target_ml)
+        info["pour_over"] = self._pour_over
+        return info
