@@ -9,8 +9,15 @@ allows), in the same run:
 * expert-driven episodes (grasp, carry, pour: the contact-heavy case), timing only
   ``env.step``, with the ``servo`` and ``ctc`` controllers at the default particle count.
 
-Targets (reported, not asserted): >= 400 steps/s in ``"state"`` and >= 150 steps/s in
-``"rgb"`` at the default particle count. Each number is the median of ``--repeats`` runs.
+Targets (reported, not asserted), as ratios measured in the same run because absolute
+speeds differ by 2x between machines: at the default particle count, ``"state"`` at least
+0.04 x Pusher-v5's steps/s, and ``"rgb"`` 84x84 at least 0.3 x the state mode's steps/s.
+Each number is the median of ``--repeats`` runs. The JSON records the CPU, the library
+versions and the git commit (``outputs.provenance``).
+
+With random actions the arm rarely touches the cup, so the cup of liquid mostly sleeps
+(MuJoCo's sleeping islands, on in this env): that is what early exploration costs. The
+expert rows (grasp, carry, pour: everything awake and in contact) show the other end.
 Both wall-clock rates and rates per CPU-second of this process are printed: on a shared,
 busy machine the wall-clock rate mostly measures the other jobs, while CPU time still
 measures this code (Mesa's llvmpipe is kept to one thread so CPU time is one core's).
@@ -22,7 +29,6 @@ Run: ``python -m bench.bench_env [--particles 8,16,24,40] [--steps 1500] [--repe
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,8 +38,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # One core: keep Mesa's software rasteriser (llvmpipe) to a single thread as well.
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
-STATE_TARGET = 400.0
-RGB_TARGET = 150.0
+STATE_VS_PUSHER = 0.04  # state steps/s at least this times Pusher-v5's, same run
+RGB_VS_STATE = 0.3  # rgb 84x84 steps/s at least this times the state mode's, same run
 
 
 def _pin_one_core() -> str:
@@ -138,15 +144,23 @@ def run(particles: list[int], steps: int, repeats: int, default: int, progress: 
                      "actions": f"expert, {ctrl}", "steps_per_s": wall, "steps_per_cpu_s": cpu})
     ref = sum(p[0] for p in pusher) / len(pusher)
     ref_cpu = sum(p[1] for p in pusher) / len(pusher)
+    state = next(r for r in rows if r["obs_mode"] == "state" and r["particles"] == default
+                 and r["actions"] == "random")
     for r in rows:
         r["vs_pusher"] = r["steps_per_s"] / ref
         r["vs_pusher_cpu"] = r["steps_per_cpu_s"] / ref_cpu
+        r["vs_state"] = r["steps_per_s"] / state["steps_per_s"]
         if r["particles"] == default and r["actions"] == "random":
-            r["target"] = STATE_TARGET if r["obs_mode"] == "state" else RGB_TARGET
-            r["meets_target"] = r["steps_per_s"] >= r["target"]
-            r["meets_target_cpu"] = r["steps_per_cpu_s"] >= r["target"]
+            if r["obs_mode"] == "state":
+                r["target"] = f">= {STATE_VS_PUSHER} x Pusher-v5"
+                r["meets_target"] = r["vs_pusher"] >= STATE_VS_PUSHER
+            else:
+                r["target"] = f">= {RGB_VS_STATE} x state"
+                r["meets_target"] = r["vs_state"] >= RGB_VS_STATE
+    from outputs import provenance
+
     return {"pusher_v5": pusher, "pusher_mean": ref, "pusher_mean_cpu": ref_cpu,
-            "default_particles": default, "rows": rows}
+            "default_particles": default, "rows": rows, "provenance": provenance()}
 
 
 def markdown(res: dict) -> str:
@@ -154,19 +168,16 @@ def markdown(res: dict) -> str:
         f"Pusher-v5 (same run, random actions): {res['pusher_mean']:.0f} steps/s wall, "
         f"{res['pusher_mean_cpu']:.0f} steps per CPU-second",
         "",
-        "| obs_mode | particles | actions | steps/s (wall) | steps/CPU-s | vs Pusher-v5 (wall / CPU) | target |",
-        "|---|---:|---|---:|---:|---:|---|",
+        "| obs_mode | particles | actions | steps/s (wall) | steps/CPU-s | vs Pusher-v5 | vs state | target |",
+        "|---|---:|---|---:|---:|---:|---:|---|",
     ]
     for r in res["rows"]:
         tgt = ""
         if "target" in r:
-            tgt = (
-                f"≥ {r['target']:.0f}: wall {'met' if r['meets_target'] else 'missed'}, "
-                f"CPU {'met' if r['meets_target_cpu'] else 'missed'}"
-            )
+            tgt = f"{r['target']}: {'met' if r['meets_target'] else 'missed'}"
         lines.append(
             f"| {r['obs_mode']} | {r['particles']} | {r['actions']} | {r['steps_per_s']:.0f} | "
-            f"{r['steps_per_cpu_s']:.0f} | {r['vs_pusher']:.2f} / {r['vs_pusher_cpu']:.2f} | {tgt} |"
+            f"{r['steps_per_cpu_s']:.0f} | {r['vs_pusher']:.3f} | {r['vs_state']:.2f} | {tgt} |"
         )
     return "\n".join(lines)
 
@@ -177,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
 
     default = inspect.signature(ViperXPourEnv.__init__).parameters["n_particles"].default
     p = argparse.ArgumentParser(prog="python -m bench.bench_env", description=__doc__.split("\n")[0])
-    p.add_argument("--particles", default="8,16,24,40", help="comma-separated particle counts (the default count is always added)")
+    p.add_argument("--particles", default="16,50,100", help="comma-separated particle counts (the default count is always added)")
     p.add_argument("--steps", type=int, default=1500, help="random-action steps per measurement")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--json", type=Path, default=None)
@@ -191,15 +202,21 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--steps must be >= 10 and --repeats >= 1")
     if default not in particles:
         particles = sorted(set(particles) | {default})
+    from outputs import OutputPathError, check_output_path, write_json
+
+    try:
+        for flag, path, suffix in (("--json", args.json, ".json"), ("--markdown", args.markdown, ".md")):
+            if path is not None:
+                check_output_path(path, what=flag, suffixes=(suffix,))
+    except OutputPathError as exc:
+        p.error(str(exc))
     print(_pin_one_core(), file=sys.stderr)
     res = run(particles, args.steps, args.repeats, default)
     text = markdown(res)
     print(text)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(res, indent=2))
+        write_json(args.json, res)
     if args.markdown:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(text + "\n")
     return 0
 

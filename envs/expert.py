@@ -480,9 +480,10 @@ def run_episodes(
     """
     import gymnasium as gym
 
-    from outputs import episode_summary
+    from outputs import episode_summary, provenance
     from recording import open_recording, trial_logger
 
+    started = provenance()
     from . import ENV_ID as _registered  # noqa: F401  (registers the envs)
 
     if episodes < 1:
@@ -522,6 +523,7 @@ def run_episodes(
         stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
         meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
               "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
+        provenance_at_start=started,
     )
     if rows and "tracking_max_rad" in rows[0]:
         summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))

@@ -72,7 +72,7 @@ def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
                         ha="center", color=f"C{i}")
     for j, (label, value) in enumerate((reference or {}).items()):
         ax.axhline(value, color="0.4" if j == 0 else "0.7", lw=0.9, ls=":", label=f"{label} ({value:.2f})")
-    ax.set_ylabel("success rate (eval seeds 100000..)")
+    ax.set_ylabel("success rate (eval seeds 5000..)")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: keep the lines visible
     return _finish(fig, ax, png_path, title)
 
