@@ -166,6 +166,11 @@ def _add_container(
     # grasp resists the cup swinging about the finger axis (MuJoCo takes the larger
     # coefficient of the two geoms in contact).
     torsion = 0.05 if grippy else 0.005
+    # The gripped cup's contacts are stiffer than MuJoCo's default (timeconst 8 ms = 2 physics
+    # steps, impedance 0.95..0.99): soft friction lets a held body creep in proportion to
+    # its weight, and 100 ml of water doubled the old cup's load. With these the full cup
+    # creeps 0.8 mm in 10 s in the pads (tests/test_task_truth.py), the old 24 g load 0.9 mm.
+    stiff = {"solref": [0.008, 1.0], "solimp": [0.95, 0.99, 0.001, 0.5, 2.0]} if grippy else {}
     mid_r = radius - wall / 2
     # Tangential half-width a bit larger than the polygon's side so neighbours overlap
     # (no gaps for particles to leak through).
@@ -188,6 +193,7 @@ def _add_container(
             # box-box tests without losing the arm, pads, particles or the other wall.
             contype=2,
             conaffinity=3,
+            **stiff,
         )
     body.add_geom(
         name=f"{name}_bottom",
@@ -197,6 +203,7 @@ def _add_container(
         rgba=list(rgba),
         density=density,
         friction=[friction, 0.005, 0.0001],
+        **stiff,
     )
     return body
 

@@ -388,3 +388,20 @@ def test_a_sleeping_cup_of_liquid_is_lifted_with_all_of_it():
     assert info["grasped"] and d.xpos[u.cup_id][2] > 0.1
     assert info["fraction_in_container"] == 1.0
     env.close()
+
+
+def test_held_full_cup_does_not_creep_out_of_the_grasp():
+    env, u = make(start_grasped_prob=1.0)
+    env.reset(seed=3)
+    d = u.data
+    hold = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
+
+    def in_hand():  # cup origin in the pinch frame, m
+        return d.site_xmat[u.pinch_id].reshape(3, 3).T @ (d.xpos[u.cup_id] - d.site_xpos[u.pinch_id])
+
+    step_n(env, 25, hold)
+    start = in_hand()
+    step_n(env, 250, hold)  # 10 s holding 100 ml of water still
+    assert np.linalg.norm(in_hand() - start) < 1.2e-3
+    assert u._fractions().in_container == 1.0
+    env.close()
