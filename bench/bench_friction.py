@@ -16,7 +16,6 @@ Run: ``python -m bench.bench_friction [--methods lsq,nelder-mead,pso]
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -114,16 +113,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--markdown", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    from outputs import OutputPathError, check_output_path
+
+    try:
+        for flag, path, suffix in (("--json", args.json, ".json"), ("--markdown", args.markdown, ".md")):
+            if path is not None:
+                check_output_path(path, what=flag, suffixes=(suffix,))
+    except OutputPathError as exc:
+        ap.error(str(exc))
     res = run(args.methods.split(","), args.models.split(","), args.model)
     md = markdown(res)
     print()
     print(md)
     if args.markdown:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(md + "\n")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(res, indent=2))
+        from outputs import provenance, write_json
+
+        write_json(args.json, {**res, "provenance": provenance()} if isinstance(res, dict)
+                   else {"results": res, "provenance": provenance()})
     return 0
 
 

@@ -24,7 +24,6 @@ Run: ``python -m bench.bench_recording [--steps 300] [--repeats 2] [--json PATH]
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -121,6 +120,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         p.error("--steps and --repeats must be >= 1")
+    if args.json is not None:
+        from outputs import OutputPathError, check_output_path
+
+        try:
+            check_output_path(args.json, what="--json", suffixes=(".json",))
+        except OutputPathError as exc:
+            p.error(str(exc))
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_recording_") as tmp:
         kinds = [("images from obs", "state+rgb", None)]
@@ -145,8 +151,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['ratio_direct']:.3f} | {r['rrd_bytes_per_step'] / 1e3:.1f} | {ok} |"
         )
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"target_ratio": TARGET, "results": rows}, indent=2))
+        from outputs import provenance, write_json
+
+        write_json(args.json, {"target_ratio": TARGET, "results": rows, "provenance": provenance()})
         print(f"wrote {args.json}")
     return 0
 
