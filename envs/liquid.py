@@ -34,11 +34,8 @@ class Fractions:
     in_glass: float
     in_container: float
     spilled: float
-
-    @property
-    def outside(self) -> float:
-        """In neither container (in flight, on a rim, on the cup's outside, on the table)."""
-        return max(0.0, 1.0 - self.in_glass - self.in_container)
+    #: In neither container (in flight, on a rim, on the cup's outside, on the table).
+    outside: float = 0.0
 
     @property
     def in_flight(self) -> float:
@@ -95,4 +92,5 @@ def liquid_fractions(
         in_glass=float(in_glass.sum()) / n,
         in_container=float(in_cup.sum()) / n,
         spilled=float(spilled.sum()) / n,
+        outside=float(outside.sum()) / n,
     )

@@ -22,29 +22,32 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
-def _git_commit() -> str | None:
-    """The commit of the checkout this code runs from (``-dirty`` if it has local changes)."""
+def _git_commit() -> tuple[str | None, list[str]]:
+    """The commit of the checkout this code runs from (``-dirty`` if tracked files have local
+    changes) and the paths of those changed files."""
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
         )
         if sha.returncode != 0:
-            return None
+            return None, []
         dirty = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
             capture_output=True, text=True, timeout=10,
         )
-        return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+        changed = [line[3:] for line in dirty.stdout.splitlines() if line.strip()]
+        return sha.stdout.strip() + ("-dirty" if changed else ""), changed
     except (OSError, subprocess.SubprocessError):
-        return None
+        return None, []
 
 
 def provenance() -> dict:
-    """``{"cpu", "cores", "python", "platform", "versions": {...}, "git_commit"}``.
+    """``{"cpu", "cores", "python", "platform", "versions": {...}, "git_commit", "git_changed"}``.
 
-    ``git_commit`` is None outside a git checkout (e.g. an installed wheel); a library
-    that is not installed is left out of ``versions``.
+    ``git_commit`` is None outside a git checkout (e.g. an installed wheel); with local
+    changes it ends in ``-dirty`` and ``git_changed`` lists the changed tracked files. A
+    library that is not installed is left out of ``versions``.
     """
     import os
 
@@ -54,11 +57,13 @@ def provenance() -> dict:
             versions[lib] = metadata.version(lib)
         except metadata.PackageNotFoundError:
             pass
+    commit, changed = _git_commit()
     return {
         "cpu": _cpu_model(),
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "platform": platform.platform(),
         "versions": versions,
-        "git_commit": _git_commit(),
+        "git_commit": commit,
+        "git_changed": changed,
     }
