@@ -32,18 +32,22 @@ def test_shipped_policy_evaluates_a_few_episodes(tmp_path):
                           "--compare", "random", "--json", str(out)]) == 0
     res = json.loads(out.read_text())["results"]
     trained, rand = res["trained"], res["random"]
-    assert trained["episodes"] == 2 and len(trained["per_episode"]) == 2
+    assert trained["n_episodes"] == 2 and len(trained["per_episode"]) == 2
+    assert trained["seeds"] == [1000, 1001]
     for r in (trained, rand):
         for key in ("fraction_in_glass", "fraction_spilled"):
             assert 0.0 <= r[key]["mean"] <= 1.0
-    assert rand["success_rate"]["mean"] == 0.0  # random flailing never pours
+        assert set(r["poured_ml"]) == {"mean", "median", "p90", "p95", "max", "n"}
+        assert isinstance(r["success_rate"], float)
+    assert rand["success_rate"] == 0.0  # random flailing never pours
     # The trained policy pours: it gets liquid into the glass, unlike the random policy.
     assert trained["fraction_in_glass"]["mean"] > 0.2 > rand["fraction_in_glass"]["mean"]
+    assert "mujoco" in json.loads(out.read_text())["provenance"]["versions"]
 
 
 def test_evaluate_policy_file_api_for_the_tour():
     res = evaluate.evaluate_policy_file(SHIPPED, episodes=1, seed=1000)
-    assert res["episodes"] == 1 and set(res) >= {"success_rate", "fraction_in_glass", "fraction_spilled"}
+    assert res["n_episodes"] == 1 and set(res) >= {"success_rate", "fraction_in_glass", "fraction_spilled"}
     with pytest.raises(ValueError, match="observation mode mismatch"):
         evaluate.evaluate_policy_file(SHIPPED, episodes=1, seed=0, obs="rgb")
     assert np.isfinite(res["episode_return"]["mean"])

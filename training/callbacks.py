@@ -57,9 +57,10 @@ class Evaluator:
         stats = evaluate_episodes(self.env, policy, self.seeds, deterministic=True)
         row = {"phase": phase, "env_steps_total": int(env_steps_total),
                "rl_timesteps": int(model.num_timesteps), "wall_time_s": round(float(wall_time_s), 1),
-               "episodes": stats["episodes"]}
-        for k in ("success_rate", "fraction_in_glass", "fraction_spilled", "episode_return", "episode_length"):
-            row[k] = round(stats[k]["mean"], 4)
+               "episodes": stats["n_episodes"], "success_rate": round(stats["success_rate"], 4)}
+        for k in ("fraction_in_glass", "fraction_spilled", "episode_return", "episode_length"):
+            mean = stats.get(k, {}).get("mean")
+            row[k] = round(mean, 4) if mean is not None else math.nan
         new = not self.csv_path.is_file()
         self.csv_path.parent.mkdir(parents=True, exist_ok=True)
         with self.csv_path.open("a", newline="") as f:

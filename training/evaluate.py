@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -111,15 +110,18 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
     return path
 
 
-def _fmt(stat: dict[str, float]) -> str:
-    return "n/a" if math.isnan(stat["mean"]) else f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+def _fmt(stat: dict[str, Any] | None, digits: int = 1) -> str:
+    if not stat or stat.get("mean") is None:
+        return "n/a"
+    return f"{stat['mean']:.{digits}f} (p90 {stat['p90']:.{digits}f})"
 
 
 def format_table(results: dict[str, dict]) -> str:
-    lines = [f"{'policy':<10} {'success':>16} {'poured fraction':>18} {'spilled fraction':>18} {'return':>18}"]
+    """The printed table: success rate, poured and spilled ml (mean, p90), return."""
+    lines = [f"{'policy':<10} {'success':>8} {'poured ml':>20} {'spilled ml':>20} {'return':>20}"]
     for who, r in results.items():
-        lines.append(f"{who:<10} {_fmt(r['success_rate']):>16} {_fmt(r['fraction_in_glass']):>18} "
-                     f"{_fmt(r['fraction_spilled']):>18} {_fmt(r['episode_return']):>18}")
+        lines.append(f"{who:<10} {r['success_rate']:>8.2f} {_fmt(r.get('poured_ml')):>20} "
+                     f"{_fmt(r.get('spilled_ml')):>20} {_fmt(r.get('episode_return')):>20}")
     return "\n".join(lines)
 
 
@@ -158,8 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(results))
     if a.json is not None:
-        atomic_write_json(a.json, {"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
-                                   "results": results})
+        from outputs import provenance
+
+        atomic_write_json(a.json, {"policy": str(a.policy), "n_episodes": a.episodes, "seeds":
+                                   list(range(a.seed, a.seed + a.episodes)), "results": results,
+                                   "provenance": provenance()})
         print(f"wrote {a.json}")
     return 0
 

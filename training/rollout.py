@@ -35,6 +35,8 @@ class RandomPolicy:
 
 @dataclass
 class EpisodeResult:
+    """One episode's outcome (the last step's info; NaN where the env does not report it)."""
+
     seed: int
     steps: int
     episode_return: float
@@ -44,6 +46,11 @@ class EpisodeResult:
     terminated: bool
     truncated: bool
     unstable: bool
+    fraction_outside: float = math.nan
+    poured_ml: float = math.nan
+    spilled_ml: float = math.nan
+    abs_error_ml: float = math.nan
+    termination: str | None = None
 
 
 # on_step(env, obs, action, reward, info, t): called after reset (action None, t=0) and after each step.
@@ -81,28 +88,44 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = T
                          fraction_in_glass=_info_float(info, "fraction_in_glass"),
                          fraction_spilled=_info_float(info, "fraction_spilled"),
                          terminated=bool(terminated), truncated=bool(truncated),
-                         unstable=bool(info.get("unstable", False)))
+                         unstable=bool(info.get("unstable", False)),
+                         fraction_outside=_info_float(info, "fraction_outside"),
+                         poured_ml=_info_float(info, "poured_ml"),
+                         spilled_ml=_info_float(info, "spilled_ml"),
+                         abs_error_ml=_info_float(info, "abs_error_ml"),
+                         termination=info.get("termination"))
 
 
-def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
-    """Mean ± std of success, poured fraction, spill, return and length over episodes."""
+#: Summary statistic -> EpisodeResult field ({mean, median, p90, p95, max, n} each).
+SUMMARY_STATS = {
+    "fraction_in_glass": "fraction_in_glass",
+    "fraction_outside": "fraction_outside",
+    "fraction_spilled": "fraction_spilled",
+    "poured_ml": "poured_ml",
+    "spilled_ml": "spilled_ml",
+    "abs_error_ml": "abs_error_ml",
+    "episode_return": "episode_return",
+    "episode_length": "steps",
+}
+
+
+def summarize(results: list[EpisodeResult], meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The runner summary (:func:`outputs.episode_summary`): ``success_rate`` in [0, 1],
+    ``n_episodes``, ``seeds``, a ``{mean, median, p90, p95, max, n}`` statistic per entry of
+    :data:`SUMMARY_STATS` that the env reports, ``unstable_episodes``, provenance and the rows."""
+    from outputs import episode_summary
+
     if not results:
         raise ValueError("no episodes to summarize")
-
-    def stat(values: Iterable[float]) -> dict[str, float]:
-        a = np.asarray(list(values), dtype=float)
-        return {"mean": float(np.mean(a)), "std": float(np.std(a))}
-
-    return {
-        "episodes": len(results),
-        "success_rate": stat(r.is_success for r in results),
-        "fraction_in_glass": stat(r.fraction_in_glass for r in results),
-        "fraction_spilled": stat(r.fraction_spilled for r in results),
-        "episode_return": stat(r.episode_return for r in results),
-        "episode_length": stat(r.steps for r in results),
-        "unstable_episodes": int(sum(r.unstable for r in results)),
-        "per_episode": [asdict(r) for r in results],
-    }
+    rows = []
+    for r in results:
+        row = asdict(r)
+        row["success"] = r.is_success
+        rows.append({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
+    stats = {k: f for k, f in SUMMARY_STATS.items() if any(row.get(f) is not None for row in rows)}
+    out = episode_summary(rows=rows, stats=stats, meta=meta)
+    out["unstable_episodes"] = int(sum(r.unstable for r in results))
+    return out
 
 
 def evaluate_episodes(env: gym.Env, policy: Policy, seeds: Iterable[int], deterministic: bool = True,
