@@ -3,7 +3,7 @@
 Public API::
 
     from dynamics import derive_eom
-    eom = derive_eom()                      # the vx300s arm, fingers fixed at qpos0
+    eom = derive_eom()                      # the vx300s arm, fingers frozen at ±0.039 m (mid-range)
     eom = derive_eom("model.xml", joints=["j1", "j2"], backend="auto")
     eom.n, eom.joint_names
     eom.D(q); eom.C(q, qd); eom.G(q); eom.bias(q, qd)

@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "BuildFailed",
     "CompilerUnavailable",
+    "GeneratedCodeRejected",
     "NumpyBackend",
     "CtypesBackend",
     "find_compiler",
@@ -58,8 +60,17 @@ def _cpu_id() -> str:
         return platform.processor() + platform.machine()
 
 
-class CompilerUnavailable(RuntimeError):
+class BuildFailed(RuntimeError):
+    """The compiled backend could not be built (see the two subclasses)."""
+
+
+class CompilerUnavailable(BuildFailed):
     """No working C compiler (the message says what was tried)."""
+
+
+class GeneratedCodeRejected(BuildFailed):
+    """The compiler works (it builds a trivial file with the same flags) but rejected the
+    generated kernels: a code-generation bug, not a missing compiler."""
 
 
 def find_compiler() -> str:
@@ -117,9 +128,32 @@ def compile_c(source_path: Path, out_path: Path, module: str, pyext: bool, compi
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
     if res.returncode != 0:
-        raise CompilerUnavailable(
-            f"{compiler} failed (exit {res.returncode}) on {source_path}:\n{res.stderr[-2000:]}"
-        )
+        detail = f"{compiler} failed (exit {res.returncode}) on {source_path}:\n{res.stderr[-2000:]}"
+        if _compiler_works(cmd, source_path, out_path):
+            raise GeneratedCodeRejected(
+                f"the C compiler works but rejected the generated EOM code (a bug in "
+                f"dynamics.codegen; please report it with this message): {detail}"
+            )
+        raise CompilerUnavailable(detail)
+
+
+def _compiler_works(cmd: list[str], source_path: Path, out_path: Path) -> bool:
+    """Whether ``cmd`` (a failed build command) succeeds on a trivial C file instead."""
+    probe = out_path.with_name(out_path.name + ".probe.c")
+    try:
+        probe.write_text("int vxp_probe(int x) { return x + 1; }\n")
+        probe_cmd = [str(probe) if a == str(source_path) else a for a in cmd]
+        probe_cmd[probe_cmd.index("-o") + 1] = str(out_path) + ".probe.so"
+        res = subprocess.run(probe_cmd, capture_output=True, text=True, timeout=120)
+        return res.returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+    finally:
+        for p in (probe, Path(str(out_path) + ".probe.so")):
+            try:
+                p.unlink()
+            except OSError:
+                pass
 
 
 def load_extension(path: Path, module: str):
@@ -165,9 +199,18 @@ def _same(name0: str, a0: np.ndarray, others: list[tuple[str, np.ndarray]]) -> N
 
 
 class NumpyBackend:
-    """Kernels executed as generated Python/NumPy code (no compiler needed)."""
+    """Kernels executed as generated Python/NumPy code (no compiler needed).
+
+    The generated functions keep every tape variable alive until they return (one ``(N,)``
+    array each, ~1000 for the vx300s ``dcg``), so a batch is evaluated in chunks sized to keep
+    that working memory under :attr:`WORK_BYTES` whatever ``N`` is; results go straight into
+    the returned arrays.
+    """
 
     name = "numpy"
+    #: Working memory (beyond the inputs and the returned arrays) one call may use, bytes.
+    WORK_BYTES = 16 * 2**20
+    _MIN_CHUNK = 64  # below this, Python overhead per chunk dominates
 
     def __init__(self, source: str, filename: str = "<eom numpy kernels>"):
         ns: dict = {}
@@ -175,6 +218,12 @@ class NumpyBackend:
         self.n: int = ns["N_JOINTS"]
         self._q0 = np.array(ns["Q0"], dtype=np.float64)
         self._k = ns
+        # States per chunk, per kernel: its local variables (tape entries) plus the sin, cos
+        # and velocity columns, plus the solve's D and right-hand side (dynamics), in float64.
+        self._chunk = {}
+        for name in ("D", "G", "dcg", "dbias"):
+            per_state = 8 * (ns[f"k_{name}"].__code__.co_nlocals + 8 * self.n + 2 * self.n * self.n)
+            self._chunk[name] = max(self._MIN_CHUNK, self.WORK_BYTES // per_state)
 
     def _sc(self, q: np.ndarray, batched: bool):
         ang = q - self._q0
@@ -192,18 +241,30 @@ class NumpyBackend:
         n = self.n
         return ((N,) if batched else ()) + ((n, n) if mat else (n,))
 
+    def _spans(self, kernel: str, batched: bool, N: int):
+        """Slices of the batch to evaluate one after another (one for a single state)."""
+        if not batched:
+            return [slice(None)]
+        step = self._chunk[kernel]
+        return [slice(lo, min(N, lo + step)) for lo in range(0, N, step)]
+
+    def _run(self, kernel: str, q: np.ndarray, qd: np.ndarray | None, b: bool, outs: list[np.ndarray]):
+        """Evaluate ``k_<kernel>`` chunk by chunk into the pre-zeroed arrays ``outs``."""
+        fn = self._k[f"k_{kernel}"]
+        for sl in self._spans(kernel, b, len(q)):
+            s, c = self._sc(q[sl], b)
+            fn(s, c, None if qd is None else self._qd(qd[sl], b), *(o[sl] for o in outs))
+
     def D(self, q):
         q, b = as_states(q, "q", self.n)
-        s, c = self._sc(q, b)
         out = np.zeros(self._shape(b, len(q), True))
-        self._k["k_D"](s, c, None, out)
+        self._run("D", q, None, b, [out])
         return out
 
     def G(self, q):
         q, b = as_states(q, "q", self.n)
-        s, c = self._sc(q, b)
         out = np.zeros(self._shape(b, len(q), False))
-        self._k["k_G"](s, c, None, out)
+        self._run("G", q, None, b, [out])
         return out
 
     def _two(self, q, qd):
@@ -214,38 +275,30 @@ class NumpyBackend:
 
     def _dcg(self, q, qd):
         q, qd, b = self._two(q, qd)
-        s, c = self._sc(q, b)
         D = np.zeros(self._shape(b, len(q), True))
         C = np.zeros(self._shape(b, len(q), True))
         G = np.zeros(self._shape(b, len(q), False))
-        self._k["k_dcg"](s, c, self._qd(qd, b), D, C, G)
-        return D, C, G, qd
+        self._run("dcg", q, qd, b, [D, C, G])
+        return D, C, G
 
     def C(self, q, qd):
         return self._dcg(q, qd)[1]
 
     def dcg(self, q, qd):
-        return self._dcg(q, qd)[:3]
+        return self._dcg(q, qd)
 
     def _dbias(self, q, qd):
         q, qd, b = self._two(q, qd)
-        s, c = self._sc(q, b)
         D = np.zeros(self._shape(b, len(q), True))
         h = np.zeros(self._shape(b, len(q), False))
-        self._k["k_dbias"](s, c, self._qd(qd, b), D, h)
-        return D, h, qd
+        self._run("dbias", q, qd, b, [D, h])
+        return D, h
 
     def bias(self, q, qd):
         return self._dbias(q, qd)[1]
 
     def dbias(self, q, qd):
-        return self._dbias(q, qd)[:2]
-
-    def _third(self, q, qd, x, name):
-        D, h, qd = self._dbias(q, qd)
-        x, _ = as_states(x, name, self.n)
-        _same("qd", qd, [(name, x)])
-        return D, h, x
+        return self._dbias(q, qd)
 
     threads = 1
 
@@ -253,13 +306,27 @@ class NumpyBackend:
         """Accepted for symmetry with the compiled backend; NumPy code runs on one thread."""
         _check_threads(n)
 
+    def _dynamics(self, q, qd, x, name: str, finish):
+        """``finish(D, h, x)`` per chunk, D and h never held for the whole batch."""
+        q, qd, b = self._two(q, qd)
+        x, _ = as_states(x, name, self.n)
+        _same("qd", qd, [(name, x)])
+        out = np.empty(self._shape(b, len(q), False))
+        fn = self._k["k_dbias"]
+        for sl in self._spans("dbias", b, len(q)):
+            m = len(q[sl]) if b else 0
+            D = np.zeros(self._shape(b, m, True))
+            h = np.zeros(self._shape(b, m, False))
+            s, c = self._sc(q[sl], b)
+            fn(s, c, self._qd(qd[sl], b), D, h)
+            out[sl] = finish(D, h, x[sl])
+        return out
+
     def inverse_dynamics(self, q, qd, qdd):
-        D, h, qdd = self._third(q, qd, qdd, "qdd")
-        return np.einsum("...ij,...j->...i", D, qdd) + h
+        return self._dynamics(q, qd, qdd, "qdd", lambda D, h, a: np.einsum("...ij,...j->...i", D, a) + h)
 
     def forward_dynamics(self, q, qd, tau):
-        D, h, tau = self._third(q, qd, tau, "tau")
-        return np.linalg.solve(D, (tau - h)[..., None])[..., 0]
+        return self._dynamics(q, qd, tau, "tau", lambda D, h, t: np.linalg.solve(D, (t - h)[..., None])[..., 0])
 
 
 class CtypesBackend:

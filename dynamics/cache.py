@@ -19,6 +19,7 @@ import shutil
 import tempfile
 import warnings
 from pathlib import Path
+from typing import Callable
 
 __all__ = ["CacheWarning", "cache_dir", "digest", "read_entry", "write_entry", "remove_entry"]
 
@@ -60,22 +61,45 @@ def remove_entry(root: Path, name: str) -> None:
     shutil.rmtree(_entry_dir(root, name), ignore_errors=True)
 
 
-def read_entry(root: Path, name: str) -> tuple[Path, dict] | None:
+def _check_meta(meta: object) -> dict:
+    """``meta`` if it has the shape every entry's ``meta.json`` has, else ValueError."""
+    if not isinstance(meta, dict):
+        raise ValueError(f"meta.json holds a {type(meta).__name__}, not an object")
+    files = meta.get("files")
+    if not isinstance(files, dict) or not files:
+        raise ValueError(f"meta.json field 'files' must be a non-empty object, got {files!r:.60}")
+    for fname, sha in files.items():
+        if not isinstance(sha, str) or Path(fname).name != fname or fname in ("", ".", "..", "meta.json"):
+            raise ValueError(f"meta.json field 'files' has a bad entry {fname!r}: {sha!r:.60}")
+    return meta
+
+
+def read_entry(
+    root: Path, name: str, validate: Callable[[dict], None] | None = None
+) -> tuple[Path, dict] | None:
     """``(directory, meta)`` of a verified entry, or None (absent, or corrupt: then warned
-    about and deleted)."""
+    about and deleted).
+
+    Any malformed entry counts as corrupt: unreadable or non-JSON ``meta.json``, a ``files``
+    field that is not a ``{name: sha256}`` object, a missing or altered file, or whatever
+    ``validate(meta)`` rejects by raising ``ValueError``/``KeyError``/``TypeError`` (the
+    caller's own fields, e.g. the EOM's self-test values).
+    """
     path = _entry_dir(root, name)
     if not path.is_dir():
         return None
     try:
-        meta = json.loads((path / "meta.json").read_text())
-        files = meta["files"]
-        for fname, sha in files.items():
+        meta = _check_meta(json.loads((path / "meta.json").read_text()))
+        if validate is not None:
+            validate(meta)
+        for fname, sha in meta["files"].items():
             fpath = path / fname
             if not fpath.is_file():
                 raise ValueError(f"file {fname} is missing")
             if _sha(fpath) != sha:
                 raise ValueError(f"file {fname} does not match its recorded SHA-256 (truncated or altered)")
-    except (OSError, ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as exc:
+        # JSONDecodeError is a ValueError
         warnings.warn(f"EOM cache entry {path} is corrupt ({exc}); deleting it and re-deriving",
                       CacheWarning, stacklevel=3)
         remove_entry(root, name)

@@ -133,6 +133,10 @@ def _ancestors(m: mujoco.MjModel, body: int) -> list[int]:
     return out
 
 
+# fixed= values may exceed a joint's range by this much (rounding of a value read from a model).
+_RANGE_SLACK = 1e-9
+
+
 def extract_chain(
     model: "mujoco.MjModel | str | os.PathLike",
     joints: Sequence[str] | None = None,
@@ -146,14 +150,17 @@ def extract_chain(
         model: an ``MjModel`` or an MJCF path.
         joints: hinge joint names, in any order; default every hinge joint of the model.
         qpos_ref: full ``(nq,)`` configuration at which unselected joints are frozen
-            (default the model's ``qpos0``).
+            (default the model's ``qpos0``, except that a limited hinge/slide joint whose
+            ``qpos0`` lies outside its range is frozen at the middle of its range).
         fixed: ``{joint: qpos}`` overrides for single frozen hinge/slide joints, applied on
-            top of ``qpos_ref`` (e.g. a gripper finger's opening in m).
+            top of ``qpos_ref`` (e.g. a gripper finger's opening in m); a value outside a
+            limited joint's range is refused.
 
     Raises:
         ChainError: unknown joint, a selected joint that is not a hinge, a free/ball joint
             (or, with ``joints=None``, a slide joint) between the base and the last hinge,
-            selected joints on different branches, or a bad ``qpos_ref``/``fixed``.
+            selected joints on different branches, or a bad ``qpos_ref``/``fixed`` (wrong
+            shape, not finite, outside the joint's range).
     """
     m, source = load_mjmodel(model)
     names = [m.joint(j).name for j in range(m.njnt)]
@@ -201,7 +208,26 @@ def extract_chain(
             raise ChainError(f"fixed: joint {name!r} is in the chain; it cannot also be fixed")
         if not np.isfinite(value):
             raise ChainError(f"fixed: value for {name!r} is not finite: {value}")
+        if m.jnt_limited[j]:
+            lo, hi = (float(v) for v in m.jnt_range[j])
+            if not lo - _RANGE_SLACK <= value <= hi + _RANGE_SLACK:
+                unit = "m" if _JNT_NAMES[int(m.jnt_type[j])] == "slide" else "rad"
+                raise ChainError(
+                    f"fixed: value {value!r} for {name!r} lies outside the joint's range "
+                    f"[{lo:g}, {hi:g}] {unit}"
+                )
         qref[m.jnt_qposadr[j]] = float(value)
+    if qpos_ref is None:
+        # qpos0 may lie outside a joint's range (the vx300s fingers: 0 vs [0.021, 0.057] m):
+        # a frozen joint is then frozen at its range's midpoint, a pose the model can take.
+        for j in range(m.njnt):
+            if (j in index or names[j] in (fixed or {}) or not m.jnt_limited[j]
+                    or _JNT_NAMES[int(m.jnt_type[j])] not in ("hinge", "slide")):
+                continue
+            lo, hi = (float(v) for v in m.jnt_range[j])
+            adr = m.jnt_qposadr[j]
+            if not lo <= qref[adr] <= hi:
+                qref[adr] = 0.5 * (lo + hi)
 
     # Joints strictly inside the chain: on the path from the base to the last selected joint.
     last = sel[-1]

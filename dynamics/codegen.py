@@ -153,6 +153,14 @@ class _Printer:
         raise TypeError(f"codegen cannot print {sp.srepr(e)[:200]}")
 
 
+def _vec(e: sp.Expr, pr: "_Printer") -> str:
+    """``e`` printed as a C vector (``vd``) expression. A constant (no symbols) is a plain
+    double in C, which cannot initialise a vector: broadcast it by adding it to a zero vector."""
+    if e.free_symbols:
+        return pr(e)
+    return f"((vd){{0.0}} + {pr(e)})"
+
+
 def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: str = "") -> str:
     """C source: lane-vectorised kernels, exported batch loops and (under ``VXP_PYEXT``) a
     CPython extension module named ``module`` wrapping them with NumPy arrays.
@@ -206,13 +214,13 @@ def c_source(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header: 
         for k in range(n):
             out.append(f"  vsincos(a{k}, &s{k}, &c{k});")
         for sy, e in kern.body:
-            out.append(f"  const vd {sy} = {pr(e)};")
+            out.append(f"  const vd {sy} = {_vec(e, pr)};")
         stride = {o: ("NN" if kind == "mat" else "VXP_N") for o, kind in outputs}
         for arr, i, e in kern.outs:
             if e == 0:
                 out.append(f"  for (int l = 0; l < lanes; ++l) {arr}[l * {stride[arr]} + {i}] = 0.0;")
             else:
-                out.append(f"  {{ const vd o = {pr(e)}; for (int l = 0; l < lanes; ++l) {arr}[l * {stride[arr]} + {i}] = o[l]; }}")
+                out.append(f"  {{ const vd o = {_vec(e, pr)}; for (int l = 0; l < lanes; ++l) {arr}[l * {stride[arr]} + {i}] = o[l]; }}")
         out.append("}")
         out.append("")
     out.append(_C_RUNTIME)

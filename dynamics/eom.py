@@ -168,6 +168,31 @@ def _scratch_dir(prefix: str) -> Path:
     return path
 
 
+def _source_meta_validator(n: int):
+    """A ``read_entry`` check of a source entry's own fields (see :func:`dynamics.cache.read_entry`)."""
+
+    def check(meta: dict) -> None:
+        for fname in ("kernels.c", "kernels_numpy.py"):
+            if fname not in meta["files"]:
+                raise ValueError(f"meta.json does not list {fname}")
+        if not isinstance(meta.get("module"), str) or not meta["module"].isidentifier():
+            raise ValueError(f"meta.json field 'module' is not a module name: {meta.get('module')!r:.60}")
+        ref = meta.get("selftest")
+        if not isinstance(ref, dict):
+            raise ValueError("meta.json has no 'selftest' object")
+        shapes = {"q": (_N_SELFTEST, n), "qd": (_N_SELFTEST, n), "D": (_N_SELFTEST, n, n),
+                  "C": (_N_SELFTEST, n, n), "G": (_N_SELFTEST, n)}
+        for field, shape in shapes.items():
+            try:
+                a = np.array(ref[field], dtype=np.float64)
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"meta.json field 'selftest.{field}' is missing or not numeric") from None
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise ValueError(f"meta.json field 'selftest.{field}' has shape {a.shape}, expected {shape}")
+
+    return check
+
+
 def _selftest(impl, ref: dict) -> str | None:
     """None if ``impl`` reproduces the stored reference values, else what differs."""
     q, qd = np.array(ref["q"]), np.array(ref["qd"])
@@ -199,9 +224,12 @@ def derive_eom(
         backend: ``"compiled"`` (generated C; error if it cannot be built), ``"numpy"`` (no
             compiler), or ``"auto"`` (compiled, else NumPy with a warning saying why).
         qpos_ref: full ``(nq,)`` configuration at which joints outside the chain are frozen
-            (default the model's ``qpos0``; for the vx300s that puts the fingers at 0).
+            (default the model's ``qpos0``, with a limited joint whose ``qpos0`` lies outside
+            its range at the middle of its range instead: for the vx300s that puts the
+            fingers at ±0.039 m, inside [0.021, 0.057]).
         fixed: ``{joint: qpos}`` overrides of single frozen joints, e.g.
-            ``{"left_finger": 0.04, "right_finger": -0.04}`` (gripper opening, m).
+            ``{"left_finger": 0.04, "right_finger": -0.04}`` (gripper opening, m); values
+            outside a limited joint's range are refused.
         cache: use the on-disk cache (see :mod:`dynamics.cache`).
         cache_root: cache directory (default ``$VIPERX_POUR_CACHE`` or ``~/.cache/viperx-pour``).
         progress: show a progress bar while deriving.
@@ -227,7 +255,7 @@ def derive_eom(
     module = f"_eom_{key[:16]}"
     root = cache_dir(cache_root)
     t = time.perf_counter()
-    entry = read_entry(root, key) if cache else None
+    entry = read_entry(root, key, _source_meta_validator(chain.n)) if cache else None
     timings["cache_lookup"] = time.perf_counter() - t
     from_cache = entry is not None
     if entry is None:
@@ -270,10 +298,12 @@ def derive_eom(
         try:
             impl = _compiled(path, meta, root if cache else None, key)
             used = "compiled"
-        except bk.CompilerUnavailable as exc:
+        except bk.BuildFailed as exc:
             if backend == "compiled":
                 raise EOMError(f"compiled backend unavailable: {exc}") from None
-            warnings.warn(f"dynamics: compiled EOM backend unavailable ({exc}); using the NumPy "
+            why = ("the generated C code did not compile" if isinstance(exc, bk.GeneratedCodeRejected)
+                   else "compiled EOM backend unavailable")
+            warnings.warn(f"dynamics: {why} ({exc}); using the NumPy "
                           "backend instead (same results, slower)", RuntimeWarning, stacklevel=2)
     if impl is None:
         impl = numpy_impl or bk.NumpyBackend((path / "kernels_numpy.py").read_text(),
@@ -284,6 +314,18 @@ def derive_eom(
     timings["load"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     return EOM(chain, impl, used, key, timings, from_cache, path if cache else None)
+
+
+_UNWRITABLE_WARNED: set[str] = set()
+
+
+def _warn_unwritable(root: Path, exc: OSError) -> None:
+    """Warn (once per cache root and process) that a build cannot be stored in the cache."""
+    if str(root) in _UNWRITABLE_WARNED:
+        return
+    _UNWRITABLE_WARNED.add(str(root))
+    warnings.warn(f"cannot write the EOM cache under {root} ({exc}); the compiled kernels are built "
+                  "in a temporary folder for this process only", CacheWarning, stacklevel=4)
 
 
 def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
@@ -301,17 +343,26 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
         impl.set_threads(os.cpu_count() or 1)
         return impl
 
+    def has_library(build_meta: dict) -> None:
+        if libname not in build_meta["files"]:
+            raise ValueError(f"meta.json does not list {libname}")
+
     for attempt in range(2):
-        entry = read_entry(root, name) if root is not None else None
+        entry = read_entry(root, name, has_library) if root is not None else None
         if entry is None:
             with tempfile.TemporaryDirectory(prefix="viperx-eom-build-") as tmp:
                 out = Path(tmp) / libname
                 bk.compile_c(src_dir / "kernels.c", out, module, pyext, compiler)
+                lib_dir = None
                 if root is not None:
-                    lib_dir = write_entry(root, name, {libname: out}, {"compiler": compiler, "pyext": pyext})
-                else:
+                    try:
+                        lib_dir = write_entry(root, name, {libname: out}, {"compiler": compiler, "pyext": pyext})
+                    except OSError as exc:  # a read-only or shared cache without this machine's build
+                        _warn_unwritable(root, exc)
+                        root = None
+                if lib_dir is None:
                     lib_dir = _scratch_dir("viperx-eom-lib-")
-                    (lib_dir / libname).write_bytes(out.read_bytes())
+                    shutil.copyfile(out, lib_dir / libname)
         else:
             lib_dir = entry[0]
         impl = load(lib_dir / libname)

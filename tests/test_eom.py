@@ -32,10 +32,11 @@ def _states(eom, count, seed, vmax=3.0):
 
 
 def _mujoco(m, eom, q, qd, fixed=None):
-    """MuJoCo's chain block of M and chain rows of qfrc_bias (written here, independently)."""
+    """MuJoCo's chain block of M and chain rows of qfrc_bias (written here, independently);
+    frozen joints at ``fixed`` (default: the values the EOM reports it used)."""
     d = mujoco.MjData(m)
     qpos = m.qpos0.copy()
-    for name, value in (fixed or {}).items():
+    for name, value in (eom.chain.fixed if fixed is None else fixed).items():
         qpos[m.jnt_qposadr[m.joint(name).id]] = value
     qa = [m.jnt_qposadr[m.joint(j).id] for j in eom.joint_names]
     va = [m.jnt_dofadr[m.joint(j).id] for j in eom.joint_names]
@@ -84,8 +85,8 @@ def test_default_is_the_vx300s_arm(arm):
     assert arm.n == 6
     assert arm.joint_names == VX300S_ARM_JOINTS
     assert arm.backend == "compiled"
-    # fingers frozen at qpos0 and lumped into the gripper link
-    assert arm.chain.fixed == {"left_finger": 0.0, "right_finger": 0.0}
+    # fingers frozen mid-range (their qpos0 of 0 lies outside [0.021, 0.057]), lumped into the gripper link
+    assert arm.chain.fixed == pytest.approx({"left_finger": 0.039, "right_finger": -0.039}, abs=1e-12)
     assert set(arm.chain.links[-1].bodies) >= {"gripper_link", "left_finger_link", "right_finger_link"}
     np.testing.assert_allclose(arm.chain.gravity, [0, 0, -9.81])
 
@@ -124,7 +125,7 @@ def test_other_finger_opening(cache_root):
     M, b = _mujoco(assets.load_model("arm_torque"), eom, q, qd, fixed)
     assert np.abs(eom.D(q) - M).max() <= TOL
     assert np.abs(eom.bias(q, qd) - b).max() <= TOL
-    # ... and it is a different EOM from the closed-finger default
+    # ... and it is a different EOM from the mid-range default
     assert np.abs(derive_eom(cache_root=cache_root).D(q) - M).max() > 1e-6
 
 
@@ -273,7 +274,7 @@ def test_forward_dynamics_matches_mujoco_welded_model(arm):
     # passive forces or constraints: qacc = M⁻¹ (τ − qfrc_bias).
     from dynamics.trials import trial_model
 
-    m = trial_model()  # fingers welded at qpos0, like the EOM's default
+    m = trial_model(slide_positions=arm.chain.fixed)  # fingers welded where the EOM freezes them
     m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_DAMPER
                            | mujoco.mjtDisableBit.mjDSBL_SPRING)
     assert m.nv == 6

@@ -1,0 +1,194 @@
+"""The EOM under hostile conditions: read-only caches, damaged metadata, constant kernels,
+huge NumPy batches and frozen joints outside their range (issue 11, defects 1, 2, 7, 8, 9)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tracemalloc
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+import assets
+from dynamics import EOMError, derive_eom
+from dynamics import backends as bk
+
+MODELS = Path(__file__).parent / "models"
+SLIDE = MODELS / "bad_slide.xml"  # two hinges: the quickest chain to derive
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _as_unprivileged(cmd: list[str]) -> list[str]:
+    """``cmd`` run so that permission bits apply even to root (CI and this machine run as root)."""
+    if os.geteuid() != 0:
+        return cmd
+    if shutil.which("setpriv") is None:
+        pytest.skip("running as root without setpriv: permission bits cannot be made to apply")
+    return ["setpriv", "--bounding-set", "-dac_override,-dac_read_search", *cmd]
+
+
+def _source_entry(root: Path) -> Path:
+    return next(e for e in (root / "eom").iterdir() if "-build-" not in e.name and not e.name.startswith("."))
+
+
+# ---------------------------------------------------------------- defect 1: read-only cache
+def test_read_only_cache_without_this_machines_build(tmp_path):
+    """A shared cache holding the derivation but not this machine's build: build elsewhere, warn once."""
+    root = tmp_path / "cache"
+    derive_eom(SLIDE, joints=["h0", "h1"], cache_root=root, backend="compiled")
+    for e in (root / "eom").iterdir():
+        if "-build-" in e.name:
+            shutil.rmtree(e)  # another machine's cache: no build of ours in it
+    for p in [root, *root.rglob("*")]:
+        p.chmod(p.stat().st_mode & ~0o222)
+    code = (
+        "import warnings; warnings.simplefilter('always')\n"
+        "from dynamics import derive_eom\n"
+        f"for _ in range(2):\n"
+        f"    e = derive_eom({str(SLIDE)!r}, joints=['h0', 'h1'], cache_root={str(root)!r})\n"
+        "print('backend', e.backend, e.D([0.3, -0.2])[0, 0])\n"
+    )
+    try:
+        res = subprocess.run(_as_unprivileged([sys.executable, "-c", code]), cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)
+    finally:
+        for p in [root, *root.rglob("*")]:
+            p.chmod(p.stat().st_mode | 0o200)
+    assert res.returncode == 0, res.stderr
+    assert "backend compiled" in res.stdout
+    assert res.stderr.count("cannot write the EOM cache") == 1, res.stderr
+    assert "temporary folder" in res.stderr
+    assert not any("-build-" in e.name for e in (root / "eom").iterdir())  # nothing was written
+
+
+# ---------------------------------------------------------------- defect 2: constant outputs
+def test_constant_kernel_outputs_compile(tmp_path):
+    """One joint: D[0, 0] is a constant, which the C printer must broadcast to a vector."""
+    eom = derive_eom(joints=["waist"], backend="compiled", cache_root=tmp_path)
+    assert eom.backend == "compiled"
+    m = assets.load_model("arm_torque")
+    d = mujoco.MjData(m)
+    for name, value in eom.chain.fixed.items():
+        d.qpos[m.jnt_qposadr[m.joint(name).id]] = value
+    d.qpos[m.jnt_qposadr[m.joint("waist").id]] = 0.7
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    v = m.jnt_dofadr[m.joint("waist").id]
+    q = np.full((5, 1), 0.7)  # a batch (several lanes) and one state
+    np.testing.assert_allclose(eom.D(q)[:, 0, 0], M[v, v], atol=1e-12)
+    np.testing.assert_allclose(eom.dcg(q[0], q[0])[0], [[M[v, v]]], atol=1e-12)
+    np.testing.assert_allclose(eom.G(q)[:, 0], 0.0, atol=1e-12)  # vertical axis: no gravity torque
+
+
+def test_rejected_generated_code_is_not_called_a_missing_compiler(tmp_path):
+    src = tmp_path / "bad.c"
+    src.write_text("typedef double vd __attribute__((vector_size(32)));\nvoid f(void) { const vd o = 0.5; (void)o; }\n")
+    compiler = bk.find_compiler()
+    with pytest.raises(bk.GeneratedCodeRejected, match=r"compiler works but rejected the generated EOM code"):
+        bk.compile_c(src, tmp_path / "bad.so", "bad", False, compiler)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.c"]  # the probe cleaned up
+
+
+# ---------------------------------------------------------------- defect 7: damaged metadata
+def _set(field, value):
+    def edit(meta):
+        meta[field] = value
+    return edit
+
+
+def _drop(field):
+    def edit(meta):
+        del meta[field]
+    return edit
+
+
+@pytest.mark.parametrize("edit", [
+    _set("files", None),
+    _drop("selftest"),
+    _set("files", ["kernels.c"]),
+    _set("selftest", {"q": [[0.0]], "qd": [], "D": [], "C": [], "G": []}),
+    _set("module", None),
+    lambda meta: meta["selftest"].pop("D"),
+    lambda meta: meta.clear(),
+], ids=["files-null", "no-selftest", "files-list", "selftest-shapes", "module-null", "selftest-no-D", "empty"])
+def test_malformed_metadata_is_rebuilt(tmp_path, edit):
+    good = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, backend="numpy")
+    meta_path = _source_entry(tmp_path) / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    edit(meta)
+    meta_path.write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match=r"corrupt"):
+        again = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, backend="numpy")
+    assert not again.from_cache
+    q = np.array([0.3, -0.2])
+    np.testing.assert_allclose(again.D(q), good.D(q), atol=1e-14)
+    assert derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, backend="numpy").from_cache
+
+
+def test_malformed_build_metadata_is_rebuilt(tmp_path):
+    derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, backend="compiled")
+    build = next(e for e in (tmp_path / "eom").iterdir() if "-build-" in e.name)
+    meta = json.loads((build / "meta.json").read_text())
+    meta["files"] = None  # hand-damaged: AttributeError before issue 11
+    (build / "meta.json").write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match=r"corrupt"):
+        again = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, backend="compiled")
+    assert again.backend == "compiled"
+
+
+# ---------------------------------------------------------------- defect 8: NumPy batch memory
+def test_numpy_backend_working_memory_is_bounded(tmp_path):
+    """Working memory beyond inputs and results stays under 64 MB (unchunked: ~8 KB a state)."""
+    eom = derive_eom(backend="numpy", cache_root=tmp_path)
+    N = 12_000  # unchunked this needs ~100 MB of temporaries
+    rng = np.random.default_rng(0)
+    q, qd = rng.uniform(-2, 2, (N, 6)), rng.uniform(-2, 2, (N, 6))
+    ref = [a[:7] for a in eom.dcg(q[:7], qd[:7])]
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        D, C, G = eom.dcg(q, qd)
+        peak = tracemalloc.get_traced_memory()[1] - base
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        qdd = eom.forward_dynamics(q, qd, qd)
+        peak_fd = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    returned = D.nbytes + C.nbytes + G.nbytes
+    assert returned == 624 * N
+    assert peak - returned < 64 * 2**20, f"dcg used {(peak - returned) / 2**20:.0f} MB beyond its results"
+    assert peak_fd - qdd.nbytes < 64 * 2**20, f"forward_dynamics used {(peak_fd - qdd.nbytes) / 2**20:.0f} MB"
+    for x, y in zip((D[:7], C[:7], G[:7]), ref):  # chunk boundaries change nothing
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(eom.inverse_dynamics(q, qd, qdd), qd, atol=1e-8)
+
+
+# ---------------------------------------------------------------- defect 9: frozen joints' range
+@pytest.mark.parametrize("fixed, match", [
+    ({"left_finger": 40, "right_finger": -40}, r"value 40 for 'left_finger' lies outside the joint's range \[0.021, 0.057\] m"),
+    ({"right_finger": 0.03}, r"value 0.03 for 'right_finger' lies outside the joint's range \[-0.057, -0.021\] m"),
+])
+def test_fixed_outside_the_range_is_refused(tmp_path, fixed, match):
+    with pytest.raises(EOMError, match=match):
+        derive_eom(fixed=fixed, cache_root=tmp_path)
+
+
+def test_default_freezes_the_fingers_inside_their_range():
+    from dynamics.chain import extract_chain
+
+    m = assets.load_model("arm_torque")
+    chain = extract_chain(m, ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"])
+    for name in ("left_finger", "right_finger"):
+        lo, hi = m.jnt_range[m.joint(name).id]
+        assert lo <= chain.fixed[name] <= hi, (name, chain.fixed[name])
+    # the range's ends are accepted as given
+    edge = extract_chain(m, ["waist"], fixed={"left_finger": 0.057, "right_finger": -0.021})
+    assert edge.fixed["left_finger"] == 0.057 and edge.fixed["right_finger"] == -0.021
