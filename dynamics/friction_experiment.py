@@ -91,6 +91,7 @@ def setup(
 
     if seed == heldout_seed and data is None:
         raise TrialError(f"the held-out seed ({heldout_seed}) must differ from the fitting seed")
+    fit_trial = Trial.load(data) if data is not None else None  # a bad log is refused before any work
     path = _resolve_path(model)
     m = trial_model(path, dt=dt)
     if eom is None:
@@ -98,8 +99,7 @@ def setup(
     names = joint_names(m)
     if list(getattr(eom, "joint_names", names)) != names:
         raise TrialError(f"EOM joints {list(eom.joint_names)} differ from the model's {names}")
-    if data is not None:
-        fit_trial = Trial.load(data)
+    if fit_trial is not None:
         if fit_trial.joint_names == [f"joint{i}" for i in range(fit_trial.n)] and fit_trial.n == len(names):
             fit_trial.joint_names = list(names)  # a log without names: columns in model order
         if fit_trial.joint_names != names:

@@ -53,11 +53,11 @@ class Trial:
     """One recorded trial (MuJoCo or a real robot log).
 
     Attributes:
-        t: (N,) sample times, s, uniformly spaced by ``dt``.
+        t: (N,) sample times, s, spaced by ``dt`` (a recorded log may jitter around it).
         q, qd, qdd: (N, n) joint positions (rad), velocities (rad/s), accelerations (rad/s²).
         tau: (N, n) joint torques (N·m) applied over ``[t[k], t[k+1])``.
         joint_names: the n joint names, in column order.
-        dt: sample period, s.
+        dt: sample period, s (a loaded log's: the median step of its ``t``).
         meta: free-form provenance (model path, seed, ...), JSON-serialisable.
     """
 
@@ -94,37 +94,120 @@ class Trial:
 
     @classmethod
     def load(cls, path: str | Path) -> "Trial":
-        """Read a trial written by :meth:`save` (or any npz with the same keys).
+        """Read a trial written by :meth:`save`, or a recorded log with the same keys.
 
-        ``qdd`` may be missing (a real log): it is then estimated from ``qd`` by central
-        differences. ``t`` may be missing if ``dt`` is given.
+        The one loader for logs (``fit-friction --data`` and the identification code use it).
+        Arrays: ``q``, ``qd``, ``tau`` (samples, joints); optional ``qdd`` (else estimated
+        from ``qd`` by central differences over ``t``), ``joint_names``, and ``t`` and/or
+        ``dt`` (s). ``t`` is authoritative: a ``dt`` beside it must match the median of
+        ``diff(t)`` within 1 %; ``t`` must increase strictly; its median step (or ``dt``
+        alone) must lie in [1e-4, 0.1] s (a larger one usually means ``t`` in ms). Jittered
+        sampling is accepted; the trial's ``dt`` is then the median step.
+
+        Raises:
+            TrialError: a missing, unreadable or malformed file or array, named in the message.
         """
         path = Path(path)
         if not path.is_file():
             raise TrialError(f"trial file not found: {path}")
-        with np.load(path, allow_pickle=False) as z:
-            keys = set(z.files)
-            missing = {"q", "qd", "tau"} - keys
-            if missing:
-                raise TrialError(f"{path}: missing arrays {sorted(missing)} (have {sorted(keys)})")
-            q, qd, tau = (np.asarray(z[k], dtype=float) for k in ("q", "qd", "tau"))
-            if "dt" in keys:
-                dt = float(z["dt"])
-            elif "t" in keys and len(z["t"]) > 1:
-                dt = float(np.mean(np.diff(z["t"])))
-            else:
-                raise TrialError(f"{path}: needs 't' or 'dt'")
-            t = np.asarray(z["t"], dtype=float) if "t" in keys else dt * np.arange(len(q))
-            qdd = (np.asarray(z["qdd"], dtype=float) if "qdd" in keys
-                   else np.gradient(qd, dt, axis=0) if len(qd) > 1 else np.zeros_like(qd))
-            names = ([str(s) for s in z["joint_names"]] if "joint_names" in keys
-                     else [f"joint{i}" for i in range(q.shape[-1] if q.ndim == 2 else 0)])
-        return cls(t, q, qd, qdd, tau, names, dt, {"source": str(path)})
+        try:
+            z = np.load(path, allow_pickle=False)
+        except Exception as exc:  # text, pickles, truncated archives: numpy raises many types
+            raise TrialError(f"{path}: not a readable .npz archive ({type(exc).__name__}: {exc})") from None
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise TrialError(f"{path}: holds a single array (.npy format), not an .npz archive of "
+                             "named arrays q, qd, tau, t/dt (save it with numpy.savez)")
+        try:
+            with z:
+                arrays = {k: _read_member(z, k, path) for k in z.files}
+        except TrialError:
+            raise
+        except Exception as exc:  # a damaged member (truncated, bad CRC)
+            raise TrialError(f"{path}: damaged .npz archive ({type(exc).__name__}: {exc})") from None
+        return cls._from_arrays(arrays, path)
+
+    @classmethod
+    def _from_arrays(cls, z: dict[str, np.ndarray], path: Path) -> "Trial":
+        missing = {"q", "qd", "tau"} - set(z)
+        if missing:
+            raise TrialError(f"{path}: missing arrays {sorted(missing)} (have {sorted(z)})")
+        q, qd, tau = (_numeric(z[k], k, path) for k in ("q", "qd", "tau"))
+        dt = None
+        if "dt" in z:
+            dt_arr = _numeric(z["dt"], "dt", path)
+            if dt_arr.size != 1:
+                raise TrialError(f"{path}: 'dt' must be a single number (s), got an array of shape "
+                                 f"{dt_arr.shape} (store sample times as 't')")
+            dt = float(dt_arr.reshape(()))
+            if not np.isfinite(dt) or dt <= 0:
+                raise TrialError(f"{path}: 'dt' must be a positive number of seconds, got {dt!r}")
+        if "t" in z:
+            t = _numeric(z["t"], "t", path)
+            if t.ndim != 1 or t.size < 2:
+                raise TrialError(f"{path}: 't' must be a 1-D array of at least 2 sample times, got shape {t.shape}")
+            if not np.all(np.isfinite(t)):
+                raise TrialError(f"{path}: 't' holds NaN/inf values")
+            steps = np.diff(t)
+            if np.any(steps <= 0):
+                k = int(np.argmax(steps <= 0))
+                raise TrialError(f"{path}: 't' must increase strictly; t[{k + 1}] = {float(t[k + 1])!r} <= t[{k}] = {float(t[k])!r}")
+            step = float(np.median(steps))
+            _check_step(step, f"the median step of 't' is {step:g} s", path)
+            if dt is not None and abs(dt - step) > 0.01 * step:
+                raise TrialError(f"{path}: 'dt' = {dt:g} s disagrees with the median step of 't', "
+                                 f"{step:g} s (more than 1 %); 't' is used when present: drop 'dt' or fix it")
+            dt = step
+        elif dt is not None:
+            _check_step(dt, f"'dt' is {dt:g} s", path)
+            t = dt * np.arange(len(q))
+        else:
+            raise TrialError(f"{path}: needs 't' (sample times, s) or 'dt' (sample period, s)")
+        if "qdd" in z:
+            qdd = _numeric(z["qdd"], "qdd", path)
+        elif qd.ndim == 2 and len(qd) == len(t) and len(qd) > 1:
+            qdd = np.gradient(qd, t, axis=0)  # central differences, also for jittered t
+        else:
+            qdd = np.zeros_like(qd)  # shapes are refused below with a message
+        names = ([str(s) for s in np.atleast_1d(z["joint_names"])] if "joint_names" in z
+                 else [f"joint{i}" for i in range(q.shape[-1] if q.ndim == 2 else 0)])
+        try:
+            return cls(t, q, qd, qdd, tau, names, dt, {"source": str(path)})
+        except TrialError as exc:
+            raise TrialError(f"{path}: {exc}") from None
 
     def slice(self, start: int, stop: int) -> "Trial":
         s = np.s_[start:stop]
         return Trial(self.t[s], self.q[s], self.qd[s], self.qdd[s], self.tau[s],
                      list(self.joint_names), self.dt, dict(self.meta))
+
+
+#: Sample periods a log may have, s: outside this it is almost surely in other units.
+LOG_STEP_RANGE = (1e-4, 0.1)
+
+
+def _read_member(z, key: str, path: Path) -> np.ndarray:
+    try:
+        return z[key]
+    except ValueError as exc:
+        if "pickle" in str(exc):  # object arrays need pickle, refused on purpose
+            raise TrialError(f"{path}: array {key!r} holds Python objects, which are not read "
+                             "(pickle is disabled); store numbers and strings only") from None
+        raise TrialError(f"{path}: damaged .npz archive: array {key!r}: {exc}") from None
+
+
+def _numeric(a: np.ndarray, key: str, path: Path) -> np.ndarray:
+    try:
+        return np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TrialError(f"{path}: array {key!r} is not numeric (dtype {a.dtype})") from None
+
+
+def _check_step(step: float, what: str, path: Path) -> None:
+    lo, hi = LOG_STEP_RANGE
+    if step > hi:
+        raise TrialError(f"{path}: {what}, above {hi:g} s: is it in milliseconds? Times must be in seconds")
+    if step < lo:
+        raise TrialError(f"{path}: {what}, below {lo:g} s: are the times in seconds?")
 
 
 def check_trial_arrays(t, q, qd, qdd, tau, joint_names: Sequence[str] | None = None) -> None:
