@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import envs  # noqa: F401  (registers ViperXPour-v0)
 from training import demos, evaluate, train
-from training.checkpoint import latest_checkpoint, save_checkpoint
+from training.checkpoint import CheckpointError, checkpoint_candidates, latest_checkpoint, save_checkpoint
 from training.config import load_config
 from training.policy_io import load_policy, save_policy
 
@@ -76,10 +76,12 @@ def test_checkpoints_are_complete_pruned_and_pointed_to(tmp_path):
     assert ck.num_timesteps == 300 and ck.state["demo_env_steps"] == 7
     assert ck.replay_buffer.is_file() and ck.vecnormalize.is_file()
     assert not list(tmp_path.rglob("*.tmp"))  # temp files were all renamed into place
-    # A pointer to a folder that is gone is reported, not silently ignored.
+    # A pointer to a folder that is gone is reported (resuming says why it is skipped) and the
+    # newest kept folder is used instead.
     (tmp_path / "checkpoints" / "latest.json").write_text(json.dumps({"folder": "step_x", "num_timesteps": 1}))
-    with pytest.raises(FileNotFoundError, match="step_x"):
-        latest_checkpoint(tmp_path)
+    first = checkpoint_candidates(tmp_path)[0]
+    assert isinstance(first, CheckpointError) and "step_x, which does not exist" in str(first)
+    assert latest_checkpoint(tmp_path).num_timesteps == 300
     venv.close()
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,14 +75,67 @@ def _prune(root: Path, keep: int, current: str) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
+class CheckpointError(ValueError):
+    """A checkpoint folder that cannot be resumed from (the message names the file)."""
+
+
+def _read_checkpoint(folder: Path) -> Checkpoint:
+    """The checkpoint in ``folder`` after the cheap checks (files present, JSON and zip intact);
+    the pickles are checked when they are loaded (see :func:`training.train.run_training`)."""
+    model = folder / "model.zip"
+    if not model.is_file():
+        raise CheckpointError(f"{folder} has no model.zip")
+    try:
+        with zipfile.ZipFile(model) as z:
+            bad = z.testzip()
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        raise CheckpointError(f"{model} is damaged ({type(exc).__name__}: {exc})") from None
+    if bad is not None:
+        raise CheckpointError(f"{model} is damaged (member {bad} fails its CRC check)")
+    state_path = folder / "state.json"
+    if not state_path.is_file():
+        raise CheckpointError(f"{folder} has no state.json (an incomplete checkpoint)")
+    try:
+        state = json.loads(state_path.read_text())
+        steps = int(state["num_timesteps"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{state_path} is damaged ({type(exc).__name__}: {exc})") from None
+    return Checkpoint(folder, steps, state)
+
+
+def checkpoint_candidates(run_dir: Path) -> list[Checkpoint | CheckpointError]:
+    """The run's checkpoints to resume from, best first: the one ``latest.json`` points at, then
+    the other kept ``step_*`` folders, newest first. A folder that fails the cheap checks is
+    listed as its :class:`CheckpointError` (so the caller can say why it was skipped)."""
+    root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return []
+    names = sorted((p.name for p in root.glob("step_*") if p.is_dir()), reverse=True)
+    pointer = root / "latest.json"
+    if pointer.is_file():
+        try:
+            first = json.loads(pointer.read_text())["folder"]
+        except (OSError, ValueError, KeyError, TypeError):
+            first = None  # a damaged pointer: the folders themselves say which is newest
+        out: list[Checkpoint | CheckpointError] = []
+        if isinstance(first, str) and first in names:
+            names.remove(first)
+            names.insert(0, first)
+        elif isinstance(first, str):
+            out.append(CheckpointError(f"{pointer} names {root / first}, which does not exist"))
+    else:
+        out = []
+    for name in names:
+        try:
+            out.append(_read_checkpoint(root / name))
+        except CheckpointError as exc:
+            out.append(exc)
+    return out
+
+
 def latest_checkpoint(run_dir: Path) -> Checkpoint | None:
-    """The checkpoint ``latest.json`` points at, or None when the run has none."""
-    pointer = Path(run_dir) / "checkpoints" / "latest.json"
-    if not pointer.is_file():
-        return None
-    info = json.loads(pointer.read_text())
-    folder = pointer.parent / info["folder"]
-    if not (folder / "model.zip").is_file():
-        raise FileNotFoundError(f"checkpoint pointer {pointer} names {folder}, which has no model.zip")
-    state = json.loads((folder / "state.json").read_text()) if (folder / "state.json").is_file() else {}
-    return Checkpoint(folder, int(info["num_timesteps"]), state)
+    """The newest checkpoint that passes the cheap checks, or None when the run has none."""
+    for c in checkpoint_candidates(run_dir):
+        if isinstance(c, Checkpoint):
+            return c
+    return None

@@ -83,4 +83,47 @@ def apply_override(cfg: dict[str, Any], item: str) -> None:
     if parts[-1] not in node and not free_form:
         raise ValueError(f"override {item!r}: no key {parts[-1]!r} in that section; "
                          f"valid: {sorted(node)}")
+    if parts[-1] in node:
+        _check_override_type(item, key.strip(), node[parts[-1]], value, free_form)
     node[parts[-1]] = copy.deepcopy(value)
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true/false"
+    if isinstance(v, int):
+        return "an integer"
+    if isinstance(v, float):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, dict):
+        return "an object"
+    return type(v).__name__
+
+
+def _check_override_type(item: str, key: str, old: Any, new: Any, free_form: bool) -> None:
+    """Refuse an override whose JSON type differs from the config's value (``demos.bc_epochs=abc``
+    would otherwise fail deep inside training with a traceback). A number may replace a number
+    (an integer key takes integers only, outside the free-form sections); a null config value
+    takes anything. The free-form sections (SB3's own keyword arguments, which may take several
+    types: ``net_arch`` a list or a dict, ``ent_coef`` a number or ``"auto_0.01"``) refuse only
+    a string where the config has a number, true/false, a list or an object."""
+    if old is None or (free_form and (isinstance(old, str) or not isinstance(new, str))):
+        return
+    number = (int, float)
+    if isinstance(old, bool) or isinstance(new, bool):
+        ok = isinstance(old, bool) and isinstance(new, bool)
+    elif isinstance(old, int) and not free_form:
+        ok = isinstance(new, int)
+    elif isinstance(old, number):
+        ok = isinstance(new, number)
+    else:
+        ok = isinstance(new, type(old))
+    if not ok:
+        raise ValueError(f"override {item!r}: {key} must be {_kind(old)} like the config's "
+                         f"{json.dumps(old)}, got {_kind(new)} {json.dumps(new)}")

@@ -84,7 +84,7 @@ def save_policy(model: BaseAlgorithm, path: Path, vecnorm: VecNormalize | None, 
         save_vecnormalize_atomic(vecnorm, vn)
     elif vn.exists():
         vn.unlink()
-    atomic_write_json(sibling(path, ".json"), meta)
+    atomic_write_json(sibling(path, ".json"), dict(meta, vecnormalize=vecnorm is not None))
 
 
 class LoadedPolicy:
@@ -125,9 +125,12 @@ def read_meta(path: Path) -> dict:
     if not mp.is_file():
         return {}
     try:
-        return json.loads(mp.read_text())
+        meta = json.loads(mp.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"policy metadata {mp} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"policy metadata {mp} must hold a JSON object, not a {type(meta).__name__}")
+    return meta
 
 
 def load_policy(path: str | Path, algo: str | None = None, device: str = "cpu") -> LoadedPolicy:
@@ -149,12 +152,39 @@ def load_policy(path: str | Path, algo: str | None = None, device: str = "cpu") 
     vecnorm = None
     vn = sibling(p, ".vecnormalize.pkl")
     if vn.is_file():
-        with vn.open("rb") as f:
-            vecnorm = pickle.load(f)
-        if not isinstance(vecnorm, VecNormalize):
-            raise ValueError(f"{vn} does not hold VecNormalize statistics")
+        vecnorm = read_vecnormalize(vn)
         vecnorm.training = False
+    elif uses_normalization(meta):
+        raise FileNotFoundError(
+            f"policy {p} was trained with observation/reward normalisation (its metadata "
+            f"{sibling(p, '.json').name} says so) but {vn} is missing; without it the policy sees "
+            f"unscaled observations and its numbers are wrong. Copy {vn.name} next to {p.name}"
+        )
     return LoadedPolicy(model, vecnorm, meta)
+
+
+def uses_normalization(meta: dict) -> bool:
+    """Whether a policy's metadata says it was saved with ``VecNormalize`` statistics."""
+    if "vecnormalize" in meta:  # written by save_policy since issue 11
+        return bool(meta["vecnormalize"])
+    norm = meta.get("config", {}).get("normalize", {}) if isinstance(meta.get("config"), dict) else {}
+    return isinstance(norm, dict) and bool(norm.get("obs") or norm.get("reward"))
+
+
+def read_vecnormalize(path: Path) -> VecNormalize:
+    """Unpickle ``VecNormalize`` statistics (no venv attached); a clear ``ValueError`` if the
+    file is damaged or holds something else."""
+    try:
+        with Path(path).open("rb") as f:
+            obj = pickle.load(f)
+    except OSError as exc:
+        raise ValueError(f"cannot read normalisation statistics {path}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - unpickling raises many types on a damaged file
+        raise ValueError(f"normalisation statistics {path} are damaged or not a VecNormalize pickle "
+                         f"({type(exc).__name__}: {exc})") from None
+    if not isinstance(obj, VecNormalize):
+        raise ValueError(f"{path} does not hold VecNormalize statistics (found {type(obj).__name__})")
+    return obj
 
 
 def check_policy_matches_env(policy: LoadedPolicy, env_kwargs: dict, observation_space) -> None:

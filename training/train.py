@@ -38,10 +38,10 @@ from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 
 from training import ALGOS, POUR_ENV_ID
 from training.callbacks import Evaluator, TrainerCallback
-from training.checkpoint import latest_checkpoint, save_checkpoint
+from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.config import check_algo, load_config
 from training.plot import plot_curve
-from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, save_policy
+from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
 from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature
 
 OBS_MODES = ("state", "rgb", "state+rgb")
@@ -153,14 +153,59 @@ def _make_vecnorm(cfg: dict, venv, resume_path: Path | None) -> VecNormalize | N
     norm = cfg["normalize"]
     if not (norm["obs"] or norm["reward"]):
         return None
-    if resume_path is not None and resume_path.is_file():
-        return VecNormalize.load(str(resume_path), venv)
+    if resume_path is not None:
+        if not resume_path.is_file():
+            raise CheckpointError(f"{resume_path} is missing (the run normalises observations/rewards)")
+        try:
+            stats = read_vecnormalize(resume_path)
+        except ValueError as exc:
+            raise CheckpointError(str(exc)) from None
+        stats.set_venv(venv)
+        return stats
     keys = None
     space = venv.observation_space
     if hasattr(space, "spaces"):  # images are left to the CNN's own /255 scaling
         keys = [k for k, s in space.spaces.items() if np.dtype(s.dtype) != np.uint8]
     return VecNormalize(venv, norm_obs=norm["obs"], norm_reward=norm["reward"], clip_obs=norm["clip_obs"],
                         gamma=cfg["hyperparameters"].get("gamma", 0.99), norm_obs_keys=keys)
+
+
+def _load_one(ckpt: Checkpoint, cfg: dict, venv, algo: str, device: str):
+    """``(vecnorm, model)`` restored from ``ckpt``; :class:`CheckpointError` if a file is damaged."""
+    vecnorm = _make_vecnorm(cfg, venv, ckpt.vecnormalize)
+    env = vecnorm if vecnorm is not None else venv
+    try:
+        model = ALGO_CLASSES[algo].load(ckpt.model, env=env, device=device)
+    except Exception as exc:  # noqa: BLE001 - SB3 raises many types on a damaged or foreign zip
+        raise CheckpointError(f"{ckpt.model} cannot be loaded as {algo} ({type(exc).__name__}: {exc})") from None
+    if isinstance(model, OffPolicyAlgorithm):
+        if not ckpt.replay_buffer.is_file():
+            raise CheckpointError(f"{ckpt.replay_buffer} is missing")
+        try:
+            model.load_replay_buffer(ckpt.replay_buffer)
+        except Exception as exc:  # noqa: BLE001 - unpickling raises many types
+            raise CheckpointError(f"{ckpt.replay_buffer} is damaged ({type(exc).__name__}: {exc})") from None
+    return vecnorm, model
+
+
+def _load_newest_usable(candidates: list, cfg: dict, venv, algo: str, device: str, run_dir: Path):
+    """The newest checkpoint that loads completely: ``(checkpoint, vecnorm, model)``. Damaged
+    ones are skipped with a message; none usable is a ``ValueError`` listing why."""
+    problems = []
+    for c in candidates:
+        if isinstance(c, CheckpointError):
+            problems.append(str(c))
+        else:
+            try:
+                vecnorm, model = _load_one(c, cfg, venv, algo, device)
+            except CheckpointError as exc:
+                problems.append(str(exc))
+            else:
+                for p in problems:
+                    print(f"warning: skipping a damaged checkpoint: {p}; resuming from the older "
+                          f"{c.folder.name}", file=sys.stderr, flush=True)
+                return c, vecnorm, model
+    raise ValueError(f"--resume: no usable checkpoint in {run_dir / 'checkpoints'}: " + "; ".join(problems))
 
 
 class _Interrupt(KeyboardInterrupt):
@@ -185,8 +230,8 @@ def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | N
         # Checked before any env starts: the scripted expert reads the state vector only.
         raise ValueError(f"demos need obs_mode='state' (the expert reads the state vector), got "
                          f"--obs {args['obs']}; pass --set demos.expert_episodes=0 for image policies")
-    ckpt = latest_checkpoint(run_dir) if ns.resume else None
-    if ns.resume and ckpt is None:
+    candidates = checkpoint_candidates(run_dir) if ns.resume else []
+    if ns.resume and not candidates:
         raise FileNotFoundError(f"--resume: {run_dir} has no checkpoint yet (interrupted before the first "
                                 f"one); start it again without --resume")
     command = "python -m training.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
@@ -195,24 +240,28 @@ def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | N
         atomic_write_json(run_dir / "run.json", {"args": args, "config": cfg, "command": command,
                                                   "env_kwargs": env_kwargs})
     session = len(list((run_dir / "sb3_logs").glob("session_*"))) if (run_dir / "sb3_logs").is_dir() else 0
+    # A resumed session gets fresh env seeds (it must not replay the episodes already seen); a
+    # fresh start, e.g. "the same command again" after an interrupt before the first checkpoint,
+    # is the same run and gets the same seeds.
+    env_seed = args["seed"] + (1000 * session if ns.resume else 0)
 
-    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], args["seed"] + 1000 * session, cfg["reward_scale"])
+    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], env_seed, cfg["reward_scale"])
     if is_image_space(venv.observation_space) or any(
             is_image_space(sp) for sp in getattr(venv.observation_space, "spaces", {}).values()):
         # Channel-first images *below* VecNormalize, so the replay buffer (which stores
         # VecNormalize's original observations) holds what the CNN expects.
         venv = VecTransposeImage(venv)
     vecnorm = None
+    ckpt = None
     try:
-        vecnorm = _make_vecnorm(cfg, venv, ckpt.vecnormalize if ckpt else None)
-        env = vecnorm if vecnorm is not None else venv
-        if ckpt is not None:
-            model = ALGO_CLASSES[algo].load(ckpt.model, env=env, device=ns.device)
-            if isinstance(model, OffPolicyAlgorithm) and ckpt.replay_buffer.is_file():
-                model.load_replay_buffer(ckpt.replay_buffer)
+        if ns.resume:
+            ckpt, vecnorm, model = _load_newest_usable(candidates, cfg, venv, algo, ns.device, run_dir)
+            env = vecnorm if vecnorm is not None else venv
             state = dict(ckpt.state)
             print(f"resuming {run_dir} from {ckpt.folder.name} (RL step {model.num_timesteps})", flush=True)
         else:
+            vecnorm = _make_vecnorm(cfg, venv, None)
+            env = vecnorm if vecnorm is not None else venv
             model = _make_model(algo, cfg, env, args["seed"], ns.device)
             state = {"demo_env_steps": 0, "wall_time_s": 0.0, "demo_summary": {}}
         formats = ["stdout", "csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
