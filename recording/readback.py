@@ -41,6 +41,14 @@ class Recording:
         if not path.is_file():
             raise FileNotFoundError(f"no rerun recording at {str(path)!r}")
         self.path = path
+        if path.stat().st_size == 0:
+            raise ValueError(f"{str(path)!r} is empty, not a rerun recording")
+        try:
+            self._read(path)
+        except (RuntimeError, OSError) as exc:  # rerun's reader raises RuntimeError on bad bytes
+            raise ValueError(f"{str(path)!r} is not a readable rerun recording (.rrd): {exc}") from None
+
+    def _read(self, path: Path) -> None:
         reader = RrdReader(path)
         stores = reader.recordings()
         if not stores:
