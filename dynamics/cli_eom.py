@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -38,7 +37,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("derive", help="derive the EOM (timing each stage) and cache it")
     _common(p)
     p.add_argument("--no-cache", action="store_true", help="derive from scratch, do not read or write the cache")
-    p.add_argument("--json", default=None, help="also write the timings to this JSON file")
+    p.add_argument("--json", default=None, help="also write the timings to this JSON file (.json; its folder must exist)")
     p.set_defaults(func=run_derive)
 
     p = sub.add_parser("check", help="largest errors against MuJoCo over random states")
@@ -55,7 +54,14 @@ def run_derive(args) -> int:
     from rich.table import Table
 
     from dynamics import derive_eom
+    from outputs import OutputPathError, check_output_path, write_json
 
+    if args.json:
+        try:  # before the derivation, which can take seconds
+            args.json = check_output_path(args.json, what="--json", suffixes=(".json",))
+        except OutputPathError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     t = time.perf_counter()
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
                      cache=not args.no_cache, cache_root=args.cache_dir, progress=True)
@@ -69,9 +75,8 @@ def run_derive(args) -> int:
     print(f"backend: {eom.backend}; from cache: {eom.from_cache}; cache entry: {eom.cache_path}; "
           f"wall time {wall:.3f} s")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"joints": list(eom.joint_names), "backend": eom.backend, "from_cache": eom.from_cache,
-                       "timings": eom.timings, "wall": wall}, fh, indent=1)
+        write_json(args.json, {"joints": list(eom.joint_names), "backend": eom.backend,
+                               "from_cache": eom.from_cache, "timings": eom.timings, "wall": wall})
     return 0
 
 

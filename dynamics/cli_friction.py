@@ -34,9 +34,41 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--v-eps", type=_width, default="auto",
                    help="smooth-sign width of the friction models in simulation: 'auto' "
                         "(per joint, F·dt/min D_ii: as sharp as RK4 at dt resolves) or rad/s")
-    p.add_argument("--out", type=Path, default=Path("out/friction"), help="plot directory")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"plot folder (default: {DEFAULT_OUT}/ under the current working directory, "
+                        "created with its parents; a folder given here is created if missing, but "
+                        "its parent must exist)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots (nothing is written to --out)")
+    p.add_argument("--json", type=Path, default=None,
+                   help="write the results as JSON here (.json; its folder must exist)")
+
+
+DEFAULT_OUT = Path("out/friction")
+
+
+def check_outputs(args, save: bool = False) -> None:
+    """Check every output path of simulate/fit-friction before any work starts (one way for
+    all: :mod:`outputs`); resolves ``args.out``. Raises :class:`outputs.OutputPathError`."""
+    from outputs import check_output_dir, check_output_path
+
+    default = args.out is None
+    out = (DEFAULT_OUT if default else Path(args.out)).expanduser().absolute()
+    files = [("--json", args.json, (".json",))]
+    if save:
+        files.append(("--save", args.save, (".npz",)))
+    files = [(what, Path(p).expanduser().absolute(), sfx) for what, p, sfx in files if p is not None]
+    # A file inside the plot folder can be checked only once that folder exists; the others
+    # first, so that a bad one is refused before the folder is created.
+    inside = [f for f in files if not args.no_plots and out in f[1].parents]
+    checked = {what: check_output_path(p, what=what, suffixes=sfx) for what, p, sfx in files if (what, p, sfx) not in inside}
+    if not args.no_plots:
+        out = check_output_dir(out, what="--out (default)" if default else "--out", create_parents=default)
+    checked.update({what: check_output_path(p, what=what, suffixes=sfx) for what, p, sfx in inside})
+    args.out = out
+    if "--json" in checked:
+        args.json = checked["--json"]
+    if "--save" in checked:
+        args.save = checked["--save"]
 
 
 def _width(text: str):
@@ -104,11 +136,13 @@ def add_parser(sub) -> None:
 # --------------------------------------------------------------------------------------
 
 def _errors():
+    from outputs import OutputPathError
+
     from .eom import EOMError
     from .simulate import SimulationError
     from .trials import TrialError
 
-    return (TrialError, SimulationError, EOMError, ValueError, FileNotFoundError)
+    return (OutputPathError, TrialError, SimulationError, EOMError, ValueError, FileNotFoundError)
 
 
 def _guard(fn, args) -> int:
@@ -122,6 +156,8 @@ def _guard(fn, args) -> int:
 def _simulate_cmd(args) -> int:
     from recording import log_simulation, open_recording
 
+    if _guard(lambda a: check_outputs(a, save=True), args):
+        return 2
     with open_recording(args.rerun, "viperx-pour-dynamics") as rec:
         return _guard(lambda a: _print_simulate(log_simulation(rec, run_simulate(a)), a), args)
 
@@ -129,6 +165,8 @@ def _simulate_cmd(args) -> int:
 def _fit_cmd(args) -> int:
     from recording import open_recording
 
+    if _guard(check_outputs, args):
+        return 2
     with open_recording(args.rerun, "viperx-pour-friction") as args.recorder:
         return _guard(run_fit, args)
 
@@ -154,6 +192,8 @@ def _load_params(spec: str, model, method: str, truth: dict, n: int) -> np.ndarr
 def run_simulate(args) -> dict:
     """The simulate command's work; returns plain arrays (for printing, saving, logging).
 
+    Output paths are checked first (see :func:`check_outputs`).
+
     Returns a dict with ``t`` (N,), ``mujoco`` and ``eom`` (each a dict of ``q, qd, qdd``
     (N, n), plus ``tau`` for MuJoCo), ``joint_names``, ``errors`` and ``info``.
     """
@@ -162,6 +202,7 @@ def run_simulate(args) -> dict:
     from .simulate import simulate_fixed, simulate_ivp
     from .trials import excitation_trial, joint_names, torque_trial, trial_model, truth_friction
 
+    check_outputs(args, save=True)  # again if the CLI did (cheap, idempotent)
     m = trial_model(args.model, dt=args.dt)
     eom = eom_for(m, backend=args.backend)
     names = joint_names(m)
@@ -187,7 +228,6 @@ def run_simulate(args) -> dict:
                     "friction": model.name, "params": params, "integrator": sim.info,
                     "eom_wall_s": wall}}
     if args.save:
-        args.save.parent.mkdir(parents=True, exist_ok=True)
         np.savez(args.save, **mj.arrays(), **{f"eom_{k}": v for k, v in sim.arrays().items()},
                  joint_names=np.array(names), dt=np.array(mj.dt))
     if not args.no_plots:
@@ -197,11 +237,9 @@ def run_simulate(args) -> dict:
                                    title=f"open-loop torque trial (seed {args.seed}): MuJoCo vs "
                                          f"EOM + {model.name} ({args.params})")
     if args.json:
-        from .friction_report import _jsonable
+        from outputs import write_json
 
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_jsonable({k: out[k] for k in ("joint_names", "errors", "info")}),
-                                        indent=2))
+        write_json(args.json, {k: out[k] for k in ("joint_names", "errors", "info")})
     return out
 
 
@@ -228,6 +266,8 @@ def _print_simulate(out: dict, args) -> int:
 def run_fit(args) -> int:
     """The fit-friction command: fits, tables, plots, JSON. Returns the exit code."""
     from rich.console import Console
+
+    check_outputs(args)  # again if the CLI did (cheap, idempotent): run_fit may be called directly
 
     from .friction import MODELS, get_model
     from .friction_experiment import compare_to_truth, heldout_errors, setup

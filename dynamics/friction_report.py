@@ -52,7 +52,7 @@ def _jsonable(x):
         return [_jsonable(v) for v in x.tolist()] if x.ndim else _jsonable(x.item())
     if isinstance(x, (np.floating, float)):
         x = float(x)
-        return x if math.isfinite(x) else str(x)
+        return x if math.isfinite(x) else None  # JSON has no NaN/Infinity
     if isinstance(x, (np.integer,)):
         return int(x)
     if isinstance(x, dict):
@@ -65,12 +65,11 @@ def _jsonable(x):
 def results_json(path: str | Path, *, model_path: str, settings: dict, names: Sequence[str],
                  truth: dict, results: list[dict]) -> Path:
     """Write the machine-readable results: one entry per (friction model, method)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from outputs import write_json
+
     doc = {"model": str(model_path), "joints": list(names), "settings": settings,
            "truth": truth, "results": results}
-    path.write_text(json.dumps(_jsonable(doc), indent=2))
-    return path
+    return write_json(path, _jsonable(doc))  # NaN and Infinity become null
 
 
 def result_entry(fit: FitResult, rows: list[dict], heldout: dict[str, np.ndarray]) -> dict:

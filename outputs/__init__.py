@@ -4,19 +4,21 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 ``envs``, ``training`` or ``recording``, and all of them may import it.
 
 * :func:`check_output_path`: refuse an output path before any work starts.
+* :func:`check_output_dir`: the same for an output folder (created if missing).
 * :func:`write_json` / :func:`to_jsonable`: JSON without NaN or Infinity (they become null).
 * :func:`provenance`: CPU model, library versions and git commit of the machine that ran.
 * :func:`error_stats`: the one error-statistic schema ``{mean, median, p90, p95, max, n}``.
 """
 
 from .jsonio import to_jsonable, write_json
-from .paths import OutputPathError, check_output_path
+from .paths import OutputPathError, check_output_dir, check_output_path
 from .provenance import provenance
 from .stats import ERROR_STAT_KEYS, error_stats
 
 __all__ = [
     "ERROR_STAT_KEYS",
     "OutputPathError",
+    "check_output_dir",
     "check_output_path",
     "error_stats",
     "provenance",

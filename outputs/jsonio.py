@@ -50,6 +50,9 @@ def write_json(path: str | os.PathLike[str], obj: Any, indent: int = 2) -> Path:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text + "\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes files private; this is an ordinary output
         os.replace(tmp, p)
     except BaseException:
         try:

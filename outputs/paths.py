@@ -7,7 +7,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["OutputPathError", "check_output_path"]
+__all__ = ["OutputPathError", "check_output_dir", "check_output_path"]
 
 
 class OutputPathError(ValueError):
@@ -62,4 +62,43 @@ def check_output_path(
             p.unlink()
         except OSError:
             pass
+    return p
+
+
+def check_output_dir(
+    path: str | os.PathLike[str],
+    *,
+    what: str = "output folder",
+    create_parents: bool = False,
+) -> Path:
+    """Return the output folder ``path`` (absolute) after making sure files can be written in it.
+
+    The folder is created if missing; its parent must already exist unless ``create_parents``
+    (for a command's documented default such as ``./out/friction``). Writability is tried with
+    a uniquely named probe file, removed again, so no file of the user's is ever touched.
+
+    Raises:
+        OutputPathError: the path is a file, its parent is missing, or it is not writable.
+    """
+    p = Path(os.fspath(path)).expanduser().absolute()
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"{what} is a file, not a folder: {str(p)!r}")
+    if not p.exists():
+        if not create_parents and not p.parent.is_dir():
+            raise OutputPathError(
+                f"{what}: parent folder does not exist: {str(p.parent)!r} (create it first, or choose another path)"
+            )
+        try:
+            p.mkdir(parents=create_parents, exist_ok=True)
+        except OSError as exc:
+            raise OutputPathError(f"{what}: cannot create {str(p)!r}: {os.strerror(exc.errno) if exc.errno else exc}") from None
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-probe-", dir=p)
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)
+        raise OutputPathError(f"{what}: cannot write in {str(p)!r}: not writable ({reason})") from None
+    os.close(fd)
+    os.unlink(probe)
     return p

@@ -11,7 +11,6 @@ trained policy's first episode from the overview camera.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -20,13 +19,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from outputs import OutputPathError, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
-from training.policy_io import atomic_write_json, check_policy_matches_env, load_policy
+from training.policy_io import check_policy_matches_env, load_policy
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
 from training.vec import env_kwargs_for, is_pour_env, make_env
 
 WHO = ("trained", "random", "expert")
+VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
 def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False):
@@ -88,9 +89,12 @@ def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str |
 
 def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str | None = None,
                 controller: str | None = None, fps: int = 25) -> Path:
-    """Render the trained policy's episode with ``seed`` to an MP4 (or GIF by extension)."""
+    """Render the trained policy's episode with ``seed`` to an MP4 (or GIF by extension).
+
+    The path is checked before the episode runs: suffix ``.mp4``/``.gif``, existing folder."""
     import imageio.v2 as imageio
 
+    path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     policy = load_policy(policy_path)
     _check_obs_mode(policy.meta, obs)
     env, _, kwargs = _env_for(policy.meta, obs, controller, render=True)
@@ -104,8 +108,6 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
         run_episode(env, policy, seed, on_step=grab)
     finally:
         env.close()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(path, frames, fps=fps) if path.suffix != ".mp4" else imageio.mimsave(path, frames, fps=fps,
                                                                                         macro_block_size=1)
     return path
@@ -133,13 +135,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default=None, help="servo or ctc (default: the policy's)")
     ap.add_argument("--compare", default="random,expert",
                     help="comma list of baselines to run on the same seeds (random, expert; '' for none)")
-    ap.add_argument("--json", type=Path, default=None, help="write the results here")
-    ap.add_argument("--video", type=Path, default=None, help="write the first episode as MP4/GIF")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here (.json; its folder must exist)")
+    ap.add_argument("--video", type=Path, default=None,
+                    help="write the first episode as MP4/GIF (.mp4 or .gif; its folder must exist)")
     add_rerun_argument(ap)  # records the trained policy's episodes
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     if a.episodes < 1:
         print(f"error: --episodes must be >= 1, got {a.episodes}", file=sys.stderr)
+        return 2
+    try:  # every output path before any episode runs
+        if a.json is not None:
+            a.json = check_output_path(a.json, what="--json", suffixes=(".json",))
+        if a.video is not None:
+            a.video = check_output_path(a.video, what="--video", suffixes=VIDEO_SUFFIXES)
+    except OutputPathError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
         with open_recording(a.rerun, "viperx-pour-evaluate", meta={"policy": a.policy}) as rec:
@@ -158,8 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(results))
     if a.json is not None:
-        atomic_write_json(a.json, {"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
-                                   "results": results})
+        write_json(a.json, {"policy": str(a.policy), "episodes": a.episodes, "seed": a.seed,
+                            "results": results})  # NaN (e.g. no successful episode's stats) -> null
         print(f"wrote {a.json}")
     return 0
 

@@ -14,6 +14,10 @@ Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
 ``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``;
 ``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``summary.json``. Open a recording
 with ``rerun out/expert.rrd``.
+
+The folder is marked as the tour's (``.viperx-pour-tour.json``), so running the tour again
+into it replaces its artefacts; a non-empty folder without that mark is refused unless
+``--force`` is given, and no other file in it is ever replaced or deleted.
 """
 
 from __future__ import annotations
@@ -148,6 +152,24 @@ def stage_policy(out: Path) -> dict:
             "video": str(out / "policy_pour.mp4"), "rerun": str(out / "policy.rrd")}
 
 
+#: The file that marks a folder as the tour's output (a later tour may write there again).
+MARKER = ".viperx-pour-tour.json"
+
+
+def foreign_contents(out: Path) -> str | None:
+    """Why ``out`` must not be written without ``--force``, or None: it is missing, empty, or
+    holds a previous tour's output (its :data:`MARKER`)."""
+    if not out.is_dir():
+        return None
+    if (out / MARKER).is_file():
+        return None
+    entries = sorted(p.name for p in out.iterdir())
+    if not entries:
+        return None
+    shown = ", ".join(entries[:5]) + (f", ... ({len(entries)} entries)" if len(entries) > 5 else "")
+    return f"is not empty ({shown})"
+
+
 STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
           "expert": stage_expert, "policy": stage_policy}
 
@@ -155,18 +177,29 @@ STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m training.tour", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("out"), help="output folder (created)")
+    parser.add_argument("--out", type=Path, default=Path("out"),
+                        help="output folder (created if missing; its parent must exist). A non-empty "
+                             "folder is refused unless it holds a previous tour's output or --force is given")
+    parser.add_argument("--force", action="store_true",
+                        help="write into a non-empty folder that is not a previous tour's output "
+                             "(files with the artefacts' names are replaced; nothing else is touched)")
     parser.add_argument("--only", nargs="+", choices=list(STAGES), help="run only these stages")
     args = parser.parse_args(argv)
 
+    from outputs import OutputPathError, check_output_dir, write_json
+
     out = args.out.resolve()
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        parser.error(f"cannot write to output folder {out}: {exc.strerror}")
+        problem = foreign_contents(out)
+        if problem and not args.force:
+            parser.error(f"output folder {out} {problem}; it is not a previous tour's output (no "
+                         f"{MARKER} file), so the tour would overwrite files there. Choose an empty "
+                         "or new folder, or pass --force")
+        out = check_output_dir(out, what="output folder")
+    except OutputPathError as exc:
+        parser.error(f"cannot write to output folder: {exc}")
+    write_json(out / MARKER, {"written_by": "python -m training.tour",
+                              "note": "this folder holds the tour's artefacts; a later tour may replace them"})
 
     summary: dict = {}
     for name, stage in STAGES.items():
@@ -176,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         summary[name] = stage(out)
         summary[name]["wall_s"] = round(time.perf_counter() - start, 2)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)  # NaN (a joint without actuator: kp, limit) -> null
     console.rule()
     console.print(f"all artefacts are in [bold]{out}[/bold]")
     print(out)
