@@ -4,6 +4,7 @@ Everything is measured in the same run on the same machine and printed with rati
 
     python -m bench.bench_eom                      # full run (~5 min on 2 busy cores)
     python -m bench.bench_eom --cap 30 --markdown docs/eom_bench.md --json out/eom_bench.json
+    python -m bench.bench_eom --cold-only --cold-runs 5     # the cold-start table only (issue 11)
 
 * cold derivation (fresh process, empty cache) of D, C (full matrix) and G for the 6-DOF vx300s
   arm, against the old code's 17 minutes and against a naive SymPy pipeline (sin/cos functions,
@@ -24,6 +25,7 @@ import json
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -86,6 +88,65 @@ cc = (r2.ru_utime - r1.ru_utime) + (r2.ru_stime - r1.ru_stime)
 print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "call_cpu": c2 - c1 + cc, "compiler_cpu": cc,
                   "from_cache": eom.from_cache, "backend": eom.backend, "timings": eom.timings}}))
 """
+
+
+_COLD_STAGES = """
+import json, time
+t0 = time.perf_counter()
+import dynamics
+t1 = time.perf_counter()
+eom = dynamics.derive_eom({model!r}, cache_root={root!r}, backend="compiled")
+t2 = time.perf_counter()
+print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "timings": eom.timings, "n": eom.n,
+                  "backend": eom.backend, "from_cache": eom.from_cache}}))
+"""
+
+#: (label, MJCF or None for the vx300s default, target s) of the cold-start table (issue 11).
+COLD_MODELS = (("vx300s arm (6 joints)", None, 2.0),
+               ("bench/models/arm7_oblique.xml (7 joints)", str(ROOT / "bench" / "models" / "arm7_oblique.xml"), 4.0))
+
+
+def bench_cold_start(runs: int, log) -> list[dict]:
+    """First ``derive_eom()`` in a fresh process with an empty cache, by stage, ``runs`` times per model."""
+    rows = []
+    for label, model, target in COLD_MODELS:
+        for r in range(runs):
+            log(f"cold start {label}: run {r + 1}/{runs}")
+            with tempfile.TemporaryDirectory(prefix="bench-eom-cold-") as tmp:
+                res, wall, note = _py(_COLD_STAGES.format(model=model, root=tmp), 300)
+            if res is None:
+                raise SystemExit(f"cold start of {label} failed: {note}")
+            t = res["timings"]
+            symbolic = sum(t.get(k, 0.0) for k in ("extract", "cache_lookup", "start_main_build", "import_sympy",
+                                                    "derive", "codegen", "numpy_load", "cache_write"))
+            rows.append({"model": label, "n": res["n"], "target": target, "import": res["import"],
+                         "symbolic": symbolic, "sympy_import": t.get("import_sympy", 0.0),
+                         "derivation": t.get("derive", 0.0) + t.get("codegen", 0.0),
+                         "build": t.get("build", 0.0), "load": t["load"] - t.get("build", 0.0),
+                         "total": res["import"] + res["call"], "process_wall": res["process_wall"],
+                         "process_cpu": res["process_cpu"], "backend": res["backend"],
+                         "load_avg": os.getloadavg()[0]})
+    return rows
+
+
+def render_cold(rows: list[dict]) -> str:
+    """The cold-start table: per model, the median (and best) of each stage over the runs."""
+    L = ["| First `derive_eom()`, fresh process, empty cache | runs | import | symbolic (SymPy import; "
+         "derivation + code generation) | C build (parallel) | load + self-test | total (median / best) "
+         "| target | CPU s (all processes) | load avg |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for label, _, target in COLD_MODELS:
+        rs = [r for r in rows if r["model"] == label]
+        if not rs:
+            continue
+        med = {k: statistics.median(r[k] for r in rs) for k in ("import", "symbolic", "sympy_import", "derivation",
+                                                                  "build", "load", "total", "process_cpu", "load_avg")}
+        best = min(r["total"] for r in rs)
+        verdict = "met" if med["total"] <= target else ("met by the best run only" if best <= target else "missed")
+        L.append(f"| {label} | {len(rs)} | {med['import']:.2f} s | {med['symbolic']:.2f} s ({med['sympy_import']:.2f}; "
+                 f"{med['derivation']:.2f}) | {med['build']:.2f} s | {med['load']:.3f} s | {med['total']:.2f} / {best:.2f} s "
+                 f"| ≤ {target:g} s: {verdict} | {med['process_cpu']:.2f} | {med['load_avg']:.1f} |")
+    return "\n".join(L)
 
 
 def bench_derivation(cap: float, ablations: bool, log) -> dict:
@@ -401,12 +462,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--markdown", default=None, help="write the tables to this Markdown file")
     p.add_argument("--json", default=None, help="write the raw numbers to this JSON file")
     p.add_argument("--plot", default=None, help="write a PNG bar chart to this path")
+    p.add_argument("--cold-runs", type=int, default=3, help="fresh-process cold starts per model (median shown)")
+    p.add_argument("--cold-only", action="store_true", help="only the cold-start table (about a minute)")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
 
     def log(msg: str) -> None:
         print(f"[bench_eom] {msg}", file=sys.stderr, flush=True)
 
+    cold = bench_cold_start(args.cold_runs, log)
+    if args.cold_only:
+        text = render_cold(cold)
+        print(text)
+        if args.markdown:
+            Path(args.markdown).write_text(text + "\n")
+        if args.json:
+            Path(args.json).write_text(json.dumps({"cold_start": cold}, indent=1))
+        return 0
     der = bench_derivation(args.cap, not args.no_ablations, log)
     ev = bench_eval(args.repeat, args.N, log)
     meta = {
@@ -417,7 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         "repeat": args.repeat,
         "N": args.N,
     }
-    text = render(der, ev, meta)
+    text = render_cold(cold) + "\n\n" + render(der, ev, meta)
     print(text)
     if args.markdown:
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
@@ -426,7 +498,8 @@ def main(argv: list[str] | None = None) -> int:
         plot(der, ev, args.plot)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"derivation": der, "evaluation": ev, "meta": meta}, indent=1))
+        Path(args.json).write_text(json.dumps({"cold_start": cold, "derivation": der, "evaluation": ev, "meta": meta},
+                                              indent=1))
     return 0
 
 

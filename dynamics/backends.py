@@ -22,6 +22,8 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,16 +38,22 @@ __all__ = [
     "python_headers",
     "build_key",
     "compile_c",
+    "EarlyObject",
     "load_extension",
 ]
 
 # -march=native: the lane kernels then use the widest vectors of this CPU (AVX2 here) and its
 # fused multiply-add; the build key below includes the CPU's identity, so a cache shared between
-# machines stays safe. -O3 (vs -O2) is ~10 % faster on the large kernels. Contracting a*b + c to
-# an FMA changes results only at the rounding level (backends agree to ~1e-15, tested to 1e-12).
-# -pthread: large batches are split over threads (see run_batch in the generated C).
-CFLAGS = ["-O3", "-march=native", "-fPIC", "-shared", "-std=gnu99", "-fno-math-errno",
-          "-ffp-contract=fast", "-fvisibility=hidden", "-pthread"]
+# machines stays safe. Contracting a*b + c to an FMA changes results only at the rounding level
+# (backends agree to ~1e-15, tested to 1e-12). -pthread: large batches are split over threads
+# (see run_batch in the generated C).
+CFLAGS = ["-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
+          "-fvisibility=hidden", "-pthread"]
+# Optimisation level per kind of file (see docs/eom.md, "Cold start", for the measurements): the
+# straight-line kernel segments, and kernels.c (batch loops, Cholesky, CPython wrappers).
+OPT_SEGMENTS = "-O2"
+OPT_MAIN = "-O2"
+LDFLAGS = ["-shared", "-pthread"]
 
 
 def _cpu_id() -> str:
@@ -106,30 +114,140 @@ def build_key(compiler: str, pyext: bool) -> str:
                                  timeout=30).stdout.splitlines()[:1]
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
-    parts = [compiler, *version, *CFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+    parts = [compiler, *version, *CFLAGS, OPT_SEGMENTS, OPT_MAIN, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
              np.__version__, sys.platform, _cpu_id()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
-def compile_c(source_path: Path, out_path: Path, module: str, pyext: bool, compiler: str) -> None:
-    """Build ``source_path`` into the shared library ``out_path``.
+def _build_jobs() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run_parallel(cmds: list[list[str]], jobs: int) -> list[subprocess.CompletedProcess]:
+    """Run the commands, at most ``jobs`` at a time, in the given order; results in that order."""
+    results: list = [None] * len(cmds)
+    running: list[tuple[int, subprocess.Popen]] = []
+    todo = list(range(len(cmds)))
+    deadline = time.monotonic() + 600
+    try:
+        while todo or running:
+            while todo and len(running) < jobs:
+                i = todo.pop(0)
+                running.append((i, subprocess.Popen(cmds[i], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                                    text=True)))
+            for entry in list(running):
+                i, proc = entry
+                if proc.poll() is not None:
+                    out, err = proc.communicate()
+                    results[i] = subprocess.CompletedProcess(cmds[i], proc.returncode, out, err)
+                    running.remove(entry)
+            if time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(cmds[running[0][0]], 600)
+            if running:
+                time.sleep(0.002)
+    finally:
+        for _, proc in running:
+            proc.kill()
+            proc.wait()
+    return results
+
+
+def _compile_cmd(compiler: str, src: Path, obj: Path, pyext: bool, main: bool, native: bool) -> list[str]:
+    flags = [f for f in CFLAGS if native or f != "-march=native"]
+    cmd = [compiler, OPT_MAIN if main else OPT_SEGMENTS, *flags, "-c", str(src), "-o", str(obj)]
+    if pyext and main:
+        cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
+    return cmd
+
+
+class EarlyObject:
+    """One file compiled to an object in the background (a subprocess), started before the rest
+    of the sources exist; :func:`compile_c` takes it through ``ready`` and waits for it."""
+
+    def __init__(self, compiler: str, src: Path, pyext: bool):
+        self.src = Path(src)
+        self.obj = self.src.with_suffix(".o")
+        self.cmd = _compile_cmd(compiler, self.src, self.obj, pyext, True, True)
+        try:
+            self.proc: subprocess.Popen | None = subprocess.Popen(
+                self.cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except OSError:
+            self.proc = None
+
+    def result(self) -> Path | None:
+        """The object file, or None if the early build failed (compile_c then builds it itself)."""
+        if self.proc is None:
+            return None
+        try:
+            rc = self.proc.wait(timeout=600)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            return None
+        return self.obj if rc == 0 and self.obj.is_file() else None
+
+    def cancel(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, pyext: bool, compiler: str,
+              *, jobs: int | None = None, ready: dict[str, EarlyObject] | None = None) -> None:
+    """Build the C file(s) into the shared library ``out_path``: each file is compiled on its
+    own (up to ``jobs`` at once, default the CPUs this process may use; the largest first),
+    then all are linked. With ``pyext``, ``kernels.c`` is built as the CPython extension.
 
     Raises:
-        CompilerUnavailable: the compiler failed (its stderr is in the message).
+        CompilerUnavailable: the compiler failed on a trivial file too (its stderr is in the message).
+        GeneratedCodeRejected: the compiler works but rejected a generated file.
     """
-    cmd = [compiler, *CFLAGS, str(source_path), "-o", str(out_path), "-lm"]
-    if pyext:
-        cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
+    sources = [Path(source_path)] if isinstance(source_path, (str, os.PathLike)) else [Path(p) for p in source_path]
+    prebuilt: list[Path] = []
+    for name, early in (ready or {}).items():  # built while the other sources were generated
+        obj = early.result()
+        if obj is not None:
+            sources = [p for p in sources if p.name != name]
+            prebuilt.append(obj)
+    sources.sort(key=lambda p: -p.stat().st_size)  # the longest first: it bounds the wall time
+    objdir = Path(out_path).parent
+    objs = [objdir / f"{src.stem}.o" for src in sources]
+
+    def commands(native: bool) -> list[list[str]]:
+        single = len(sources) == 1 and not prebuilt
+        return [_compile_cmd(compiler, src, obj, pyext, src.name == "kernels.c" or single, native)
+                for src, obj in zip(sources, objs)]
+
+    failed = None
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-        if res.returncode != 0 and "-march=native" in cmd:  # a compiler/CPU without it
-            cmd.remove("-march=native")
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        cmds = commands(native=True)
+        results = _run_parallel(cmds, jobs or _build_jobs())
+        if any(r.returncode for r in results):  # a compiler/CPU without -march=native?
+            retry = commands(native=False)
+            if any(r.returncode == 0 for r in _run_parallel(retry[:1], 1)):
+                cmds, results = retry, _run_parallel(retry, jobs or _build_jobs())
+        failed = next((k for k, r in enumerate(results) if r.returncode), None)
+        if failed is None:
+            link = [compiler, *LDFLAGS, *map(str, objs + prebuilt), "-o", str(out_path), "-lm"]
+            res = subprocess.run(link, capture_output=True, text=True, timeout=600)
+            if res.returncode != 0:
+                raise CompilerUnavailable(f"{compiler} could not link {out_path.name} (exit {res.returncode}):\n"
+                                          f"{res.stderr[-2000:]}")
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
-    if res.returncode != 0:
-        detail = f"{compiler} failed (exit {res.returncode}) on {source_path}:\n{res.stderr[-2000:]}"
-        if _compiler_works(cmd, source_path, out_path):
+    finally:
+        for obj in objs:
+            try:
+                obj.unlink()
+            except OSError:
+                pass
+    if failed is not None:
+        res, src = results[failed], sources[failed]
+        detail = f"{compiler} failed (exit {res.returncode}) on {src}:\n{res.stderr[-2000:]}"
+        if _compiler_works(cmds[failed], src, objs[failed]):
             raise GeneratedCodeRejected(
                 f"the C compiler works but rejected the generated EOM code (a bug in "
                 f"dynamics.codegen; please report it with this message): {detail}"
@@ -138,18 +256,19 @@ def compile_c(source_path: Path, out_path: Path, module: str, pyext: bool, compi
 
 
 def _compiler_works(cmd: list[str], source_path: Path, out_path: Path) -> bool:
-    """Whether ``cmd`` (a failed build command) succeeds on a trivial C file instead."""
+    """Whether ``cmd`` (a failed compile command) succeeds on a trivial C file instead."""
     probe = out_path.with_name(out_path.name + ".probe.c")
+    target = Path(str(out_path) + ".probe.o")
     try:
         probe.write_text("int vxp_probe(int x) { return x + 1; }\n")
         probe_cmd = [str(probe) if a == str(source_path) else a for a in cmd]
-        probe_cmd[probe_cmd.index("-o") + 1] = str(out_path) + ".probe.so"
+        probe_cmd[probe_cmd.index("-o") + 1] = str(target)
         res = subprocess.run(probe_cmd, capture_output=True, text=True, timeout=120)
         return res.returncode == 0
     except (OSError, subprocess.SubprocessError):
         return False
     finally:
-        for p in (probe, Path(str(out_path) + ".probe.so")):
+        for p in (probe, target):
             try:
                 p.unlink()
             except OSError:

@@ -6,6 +6,7 @@ import atexit
 import os
 import shutil
 import tempfile
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -45,7 +46,8 @@ class EOM:
     Attributes:
         n: number of joints.
         joint_names: the chain's joints, base to tip (the order of every vector).
-        backend: ``"compiled"`` or ``"numpy"``.
+        backend: ``"compiled"`` or ``"numpy"`` (the one that runs now: after
+            ``derive_eom(background=True)`` it turns ``"compiled"`` once the build is loaded).
         chain: the extracted :class:`~dynamics.chain.Chain` (masses, frames, armature).
         timings: seconds per stage of this call (``extract``, ``cache``, ``derive``, ...).
         from_cache: whether the kernels came from the on-disk cache.
@@ -61,11 +63,44 @@ class EOM:
         self.timings = timings
         self.from_cache = from_cache
         self.cache_path = cache_path
-        self._impl = impl
         # Bind the backend's functions as instance attributes: for the compiled extension the
         # call goes straight to C, with no Python frame in between (matters per control step).
+        self._bind(impl, backend)
+
+    def _bind(self, impl, backend: str) -> None:
+        self._impl = impl
         for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
             setattr(self, fn, getattr(impl, fn))
+        self.backend = backend
+
+    def _start_background_build(self, args, early, t0: float) -> None:
+        """Build the C kernels in a thread (``derive_eom(background=True)``), then switch to them."""
+
+        def work():
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("default")
+                    impl = _compiled(*args[:4], self.timings, args[4])
+                self._bind(impl, "compiled")  # attribute stores: atomic for the callers' threads
+                self.timings["compiled_ready"] = time.perf_counter() - t0
+            except (bk.BuildFailed, EOMError) as exc:
+                warnings.warn(f"dynamics: the background build of the compiled EOM backend failed ({exc}); "
+                              "staying on the NumPy backend (same results, slower)", RuntimeWarning, stacklevel=2)
+            finally:
+                if early is not None:
+                    _discard_early(early)
+
+        self._builder = threading.Thread(target=work, name=f"eom-build-{self.key[:8]}", daemon=True)
+        _BACKGROUND.append(self._builder)
+        self._builder.start()
+
+    def wait_compiled(self, timeout: float | None = None) -> bool:
+        """Wait for a background build (``derive_eom(background=True)``); True if the compiled
+        kernels now run. Returns at once when there was no background build."""
+        builder = getattr(self, "_builder", None)
+        if builder is not None:
+            builder.join(timeout)
+        return self.backend == "compiled"
 
     @property
     def threads(self) -> int:
@@ -121,11 +156,11 @@ class EOM:
         return f"EOM(n={self.n}, joints={list(self.joint_names)}, backend={self.backend!r})"
 
 
-def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) -> tuple[str, str, dict]:
-    """Derive symbolically and generate the C and NumPy sources; returns (c, py, info)."""
+def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) -> tuple[dict, str, dict]:
+    """Derive symbolically and generate the C and NumPy sources; returns ({C file: text}, py, info)."""
     t = time.perf_counter()
     # SymPy is imported only here: a cache hit never pays for it.
-    from dynamics.codegen import build_kernels, c_source, numpy_source
+    from dynamics.codegen import build_kernels, c_sources, numpy_source
     from dynamics.symbolic import derive_symbolic
 
     timings["import_sympy"] = time.perf_counter() - t
@@ -147,7 +182,7 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     timings.update({f"derive.{k}": v for k, v in sym.timings.items()})
     t = time.perf_counter()
     kernels = build_kernels(sym)
-    c_src = c_source(sym, kernels, module)
+    c_src = c_sources(sym, kernels, module)
     py_src = numpy_source(sym, kernels)
     timings["codegen"] = time.perf_counter() - t
     if bar is not None:
@@ -214,6 +249,7 @@ def derive_eom(
     cache: bool = True,
     cache_root: str | os.PathLike | None = None,
     progress: bool = False,
+    background: bool = False,
 ) -> EOM:
     """Derive (or load from the cache) the EOM of a serial hinge chain.
 
@@ -233,6 +269,12 @@ def derive_eom(
         cache: use the on-disk cache (see :mod:`dynamics.cache`).
         cache_root: cache directory (default ``$VIPERX_POUR_CACHE`` or ``~/.cache/viperx-pour``).
         progress: show a progress bar while deriving.
+        background: with ``backend="auto"``, when the C kernels still have to be built, return
+            as soon as the NumPy kernels work and build the C kernels in a background thread;
+            the EOM switches to them when they are loaded (``eom.backend`` says which runs now;
+            :meth:`EOM.wait_compiled` waits). Results agree to ~1e-15 either way, but not
+            bit for bit: leave it off where runs must be bitwise reproducible. The process
+            waits for a running build at exit, so the build lands in the cache.
 
     Raises:
         EOMError: bad model/joints/options (the message names the problem), or
@@ -240,6 +282,9 @@ def derive_eom(
     """
     if backend not in BACKENDS:
         raise EOMError(f"backend must be one of {', '.join(BACKENDS)}; got {backend!r}")
+    if background and backend != "auto":
+        raise EOMError(f"background=True needs backend='auto' (got {backend!r}): only 'auto' may "
+                       "serve the NumPy kernels while the C kernels build")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if model is None:
@@ -258,6 +303,44 @@ def derive_eom(
     entry = read_entry(root, key, _source_meta_validator(chain.n)) if cache else None
     timings["cache_lookup"] = time.perf_counter() - t
     from_cache = entry is not None
+    early = None
+    if entry is None and backend in ("auto", "compiled"):
+        early = _start_main_build(chain, module, timings)
+    handed_over = []
+    try:
+        return _derive_rest(chain, entry, early, key, module, root, backend, cache, progress, timings, t0,
+                            background, handed_over)
+    finally:
+        if early is not None and not handed_over:  # else the background build cleans up
+            _discard_early(early)
+
+
+def _discard_early(early) -> None:
+    early[1].cancel()
+    shutil.rmtree(early[0], ignore_errors=True)
+
+
+def _start_main_build(chain: Chain, module: str, timings: dict):
+    """Start compiling ``kernels.c`` (which needs no derivation) in a subprocess, so that it
+    overlaps the symbolic derivation; ``(folder, EarlyObject, text)`` or None without a compiler."""
+    from dynamics.c_main import c_main_source
+
+    t = time.perf_counter()
+    try:
+        compiler = bk.find_compiler()
+    except bk.BuildFailed:
+        return None
+    folder = Path(tempfile.mkdtemp(prefix="viperx-eom-main-"))
+    text = c_main_source(chain.n, module, chain.joint_names)
+    (folder / "kernels.c").write_text(text)
+    started = (folder, bk.EarlyObject(compiler, folder / "kernels.c", bk.python_headers() is not None), text)
+    timings["start_main_build"] = time.perf_counter() - t
+    return started
+
+
+def _derive_rest(chain, entry, early, key, module, root, backend, cache, progress, timings, t0,
+                 background=False, handed_over=None) -> "EOM":
+    from_cache = entry is not None
     if entry is None:
         c_src, py_src, info = _derive_sources(chain, module, progress, timings)
         t = time.perf_counter()
@@ -274,14 +357,14 @@ def derive_eom(
             "timings": {k: v for k, v in timings.items()},
             "selftest": {"q": q.tolist(), "qd": qd.tolist(), "D": D.tolist(), "C": C.tolist(), "G": G.tolist()},
         }
-        files = {"kernels.c": c_src, "kernels_numpy.py": py_src}
+        files = {**c_src, "kernels_numpy.py": py_src}
         t = time.perf_counter()
         if cache:
             try:
                 path = write_entry(root, key, files, meta)
             except OSError as exc:
                 warnings.warn(f"cannot write the EOM cache under {root} ({exc}); continuing without it",
-                              CacheWarning, stacklevel=2)
+                              CacheWarning, stacklevel=3)
                 cache = False
         if not cache:
             path = _scratch_dir("viperx-eom-")
@@ -294,17 +377,22 @@ def derive_eom(
 
     t = time.perf_counter()
     impl, used = None, "numpy"
+    later = None  # the background build's arguments
     if backend in ("auto", "compiled"):
         try:
-            impl = _compiled(path, meta, root if cache else None, key)
-            used = "compiled"
+            ready = {"kernels.c": early[1]} if early is not None and (path / "kernels.c").read_text() == early[2] else None
+            try:
+                impl = _compiled(path, meta, root if cache else None, key, timings, ready, build=not background)
+                used = "compiled"
+            except _BuildNeeded:
+                later = (path, meta, root if cache else None, key, ready)
         except bk.BuildFailed as exc:
             if backend == "compiled":
                 raise EOMError(f"compiled backend unavailable: {exc}") from None
             why = ("the generated C code did not compile" if isinstance(exc, bk.GeneratedCodeRejected)
                    else "compiled EOM backend unavailable")
             warnings.warn(f"dynamics: {why} ({exc}); using the NumPy "
-                          "backend instead (same results, slower)", RuntimeWarning, stacklevel=2)
+                          "backend instead (same results, slower)", RuntimeWarning, stacklevel=3)
     if impl is None:
         impl = numpy_impl or bk.NumpyBackend((path / "kernels_numpy.py").read_text(),
                                              str(path / "kernels_numpy.py"))
@@ -313,10 +401,23 @@ def derive_eom(
             raise EOMError(f"NumPy kernels in {path} fail their self-test: {problem}")
     timings["load"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
-    return EOM(chain, impl, used, key, timings, from_cache, path if cache else None)
+    eom = EOM(chain, impl, used, key, timings, from_cache, path if cache else None)
+    if later is not None:
+        if handed_over is not None and early is not None:
+            handed_over.append(True)
+        eom._start_background_build(later, early, t0)
+    return eom
 
 
 _UNWRITABLE_WARNED: set[str] = set()
+_BACKGROUND: list[threading.Thread] = []
+
+
+@atexit.register
+def _join_background_builds() -> None:
+    """Let running background builds finish (they then land in the cache for the next process)."""
+    for th in _BACKGROUND:
+        th.join(120)
 
 
 def _warn_unwritable(root: Path, exc: OSError) -> None:
@@ -325,11 +426,17 @@ def _warn_unwritable(root: Path, exc: OSError) -> None:
         return
     _UNWRITABLE_WARNED.add(str(root))
     warnings.warn(f"cannot write the EOM cache under {root} ({exc}); the compiled kernels are built "
-                  "in a temporary folder for this process only", CacheWarning, stacklevel=4)
+                  "in a temporary folder for this process only", CacheWarning, stacklevel=5)
 
 
-def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
-    """Load (building if needed) the compiled kernels for the entry in ``src_dir``."""
+class _BuildNeeded(Exception):
+    """``_compiled(..., build=False)``: the kernels are not built for this machine yet."""
+
+
+def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str, timings: dict | None = None,
+              ready: dict | None = None, build: bool = True):
+    """Load (building if needed) the compiled kernels for the entry in ``src_dir``; with
+    ``build=False`` raise :class:`_BuildNeeded` instead of building."""
     compiler = bk.find_compiler()
     headers = bk.python_headers()
     pyext = headers is not None
@@ -349,10 +456,16 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
 
     for attempt in range(2):
         entry = read_entry(root, name, has_library) if root is not None else None
+        if entry is None and not build:
+            raise _BuildNeeded()
         if entry is None:
             with tempfile.TemporaryDirectory(prefix="viperx-eom-build-") as tmp:
                 out = Path(tmp) / libname
-                bk.compile_c(src_dir / "kernels.c", out, module, pyext, compiler)
+                t0 = time.perf_counter()
+                bk.compile_c(sorted(src_dir.glob("*.c")), out, module, pyext, compiler,
+                             ready=ready if attempt == 0 else None)
+                if timings is not None:
+                    timings["build"] = time.perf_counter() - t0
                 lib_dir = None
                 if root is not None:
                     try:
@@ -371,7 +484,7 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str):
             return impl
         if root is None or attempt == 1:
             raise EOMError(f"compiled kernels in {lib_dir} fail their self-test: {problem}")
-        warnings.warn(f"EOM cache entry {lib_dir} is corrupt ({problem}); rebuilding", CacheWarning, stacklevel=3)
+        warnings.warn(f"EOM cache entry {lib_dir} is corrupt ({problem}); rebuilding", CacheWarning, stacklevel=4)
         bk.sys.modules.pop(module, None)
         remove_entry(root, name)
     raise AssertionError("unreachable")

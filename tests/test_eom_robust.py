@@ -192,3 +192,57 @@ def test_default_freezes_the_fingers_inside_their_range():
     # the range's ends are accepted as given
     edge = extract_chain(m, ["waist"], fixed={"left_finger": 0.057, "right_finger": -0.021})
     assert edge.fixed["left_finger"] == 0.057 and edge.fixed["right_finger"] == -0.021
+
+
+# ---------------------------------------------------------------- cold start: segments, background build
+SKEW = MODELS / "skew_chain.xml"
+ARM7 = ROOT / "bench" / "models" / "arm7_oblique.xml"
+
+
+def test_kernels_split_into_many_segments_give_the_same_numbers(tmp_path, monkeypatch):
+    from dynamics import codegen
+
+    monkeypatch.setattr(codegen, "SEGMENT_CHARS", 1500)  # every kernel in several files
+    eom = derive_eom(SKEW, backend="compiled", cache_root=tmp_path)
+    segs = sorted(p.name for p in eom.cache_path.glob("seg_*.c"))
+    assert sum(name.startswith("seg_dcg_") for name in segs) >= 3, segs
+    ref = derive_eom(SKEW, backend="numpy", cache_root=tmp_path)
+    rng = np.random.default_rng(5)
+    q, qd = rng.uniform(-2, 2, (37, 4)), rng.uniform(-3, 3, (37, 4))  # not a multiple of the lanes
+    for x, y in zip(eom.dcg(q, qd), ref.dcg(q, qd)):
+        np.testing.assert_allclose(x, y, atol=1e-12)
+    for x, y in zip(eom.dbias(q[0], qd[0]), ref.dbias(q[0], qd[0])):
+        np.testing.assert_allclose(x, y, atol=1e-12)
+    np.testing.assert_allclose(eom.forward_dynamics(q, qd, qd), ref.forward_dynamics(q, qd, qd), atol=1e-9)
+
+
+def test_background_build_serves_numpy_then_switches(tmp_path):
+    eom = derive_eom(SKEW, cache_root=tmp_path, background=True)
+    q, qd = np.full(4, 0.3), np.full(4, -0.5)
+    first = eom.dcg(q, qd)  # usable at once, whichever backend runs
+    assert eom.wait_compiled(timeout=300) and eom.backend == "compiled"
+    for x, y in zip(first, eom.dcg(q, qd)):
+        np.testing.assert_allclose(x, y, atol=1e-12)
+    assert "compiled_ready" in eom.timings and eom.timings["compiled_ready"] >= eom.timings["total"]
+    again = derive_eom(SKEW, cache_root=tmp_path, background=True)  # built now: no background work
+    assert again.backend == "compiled" and again.wait_compiled(timeout=0)
+    with pytest.raises(EOMError, match=r"background=True needs backend='auto'"):
+        derive_eom(SKEW, cache_root=tmp_path, background=True, backend="compiled")
+
+
+def test_background_build_without_a_compiler_stays_on_numpy(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.warns(RuntimeWarning, match=r"using the NumPy backend"):
+        eom = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, background=True)
+    assert not eom.wait_compiled(timeout=60) and eom.backend == "numpy"
+
+
+def test_seven_joint_bench_model_matches_mujoco(tmp_path):
+    """The cold-start benchmark's 7-joint arm (oblique axes, full inertia tensors) is a valid EOM case."""
+    from dynamics.check import compare
+
+    m = mujoco.MjModel.from_xml_path(str(ARM7))
+    assert m.njnt == 7 and np.abs(m.body_iquat[1:] - [1, 0, 0, 0]).max() > 0.1  # principal axes rotated
+    eom = derive_eom(ARM7, backend="numpy", cache_root=tmp_path)
+    res = compare(ARM7, eom, count=200)
+    assert res["D vs mj_fullM"] <= 1e-9 and res["C qd + G vs qfrc_bias"] <= 1e-9, res
