@@ -95,10 +95,14 @@ import json, time
 t0 = time.perf_counter()
 import dynamics
 t1 = time.perf_counter()
-eom = dynamics.derive_eom({model!r}, cache_root={root!r}, backend="compiled")
+background = {background!r}
+eom = dynamics.derive_eom({model!r}, cache_root={root!r}, **({{"background": True}} if background else {{"backend": "compiled"}}))
 t2 = time.perf_counter()
-print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "timings": eom.timings, "n": eom.n,
-                  "backend": eom.backend, "from_cache": eom.from_cache}}))
+serving = eom.backend
+compiled = eom.wait_compiled()
+t3 = time.perf_counter()
+print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "compiled_after": t3 - t0, "timings": eom.timings, "n": eom.n,
+                  "backend": serving, "compiled": compiled, "from_cache": eom.from_cache}}))
 """
 
 #: (label, MJCF or None for the vx300s default, target s) of the cold-start table (issue 11).
@@ -107,19 +111,22 @@ COLD_MODELS = (("vx300s arm (6 joints)", None, 2.0),
 
 
 def bench_cold_start(runs: int, log) -> list[dict]:
-    """First ``derive_eom()`` in a fresh process with an empty cache, by stage, ``runs`` times per model."""
+    """First ``derive_eom()`` in a fresh process with an empty cache, by stage, ``runs`` times per
+    model and mode (blocking, and ``background=True``), the modes interleaved."""
     rows = []
     for label, model, target in COLD_MODELS:
-        for r in range(runs):
-            log(f"cold start {label}: run {r + 1}/{runs}")
+        for r in range(2 * runs):
+            background = bool(r % 2)
+            log(f"cold start {label}{' (background=True)' if background else ''}: run {r // 2 + 1}/{runs}")
             with tempfile.TemporaryDirectory(prefix="bench-eom-cold-") as tmp:
-                res, wall, note = _py(_COLD_STAGES.format(model=model, root=tmp), 300)
+                res, wall, note = _py(_COLD_STAGES.format(model=model, root=tmp, background=background), 300)
             if res is None:
                 raise SystemExit(f"cold start of {label} failed: {note}")
             t = res["timings"]
             symbolic = sum(t.get(k, 0.0) for k in ("extract", "cache_lookup", "start_main_build", "import_sympy",
                                                     "derive", "codegen", "numpy_load", "cache_write"))
-            rows.append({"model": label, "n": res["n"], "target": target, "import": res["import"],
+            rows.append({"model": label, "background": background, "compiled_after": res["compiled_after"],
+                         "n": res["n"], "target": target, "import": res["import"],
                          "symbolic": symbolic, "sympy_import": t.get("import_sympy", 0.0),
                          "derivation": t.get("derive", 0.0) + t.get("codegen", 0.0),
                          "build": t.get("build", 0.0), "load": t["load"] - t.get("build", 0.0),
@@ -130,22 +137,30 @@ def bench_cold_start(runs: int, log) -> list[dict]:
 
 
 def render_cold(rows: list[dict]) -> str:
-    """The cold-start table: per model, the median (and best) of each stage over the runs."""
+    """The cold-start table: per model and mode, the median (and best) of each stage over the runs.
+
+    "until evaluable" is import + ``derive_eom()`` returning (blocking: with the compiled kernels
+    loaded; ``background=True``: with the NumPy kernels, the C build still running); "until
+    compiled" is until the compiled kernels are loaded."""
     L = ["| First `derive_eom()`, fresh process, empty cache | runs | import | symbolic (SymPy import; "
-         "derivation + code generation) | C build (parallel) | load + self-test | total (median / best) "
-         "| target | CPU s (all processes) | load avg |",
+         "derivation + code generation) | C build (parallel) | until evaluable (median / best) | until compiled "
+         "(median) | target | CPU s (all processes) | load avg |",
          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for label, _, target in COLD_MODELS:
-        rs = [r for r in rows if r["model"] == label]
-        if not rs:
-            continue
-        med = {k: statistics.median(r[k] for r in rs) for k in ("import", "symbolic", "sympy_import", "derivation",
-                                                                  "build", "load", "total", "process_cpu", "load_avg")}
-        best = min(r["total"] for r in rs)
-        verdict = "met" if med["total"] <= target else ("met by the best run only" if best <= target else "missed")
-        L.append(f"| {label} | {len(rs)} | {med['import']:.2f} s | {med['symbolic']:.2f} s ({med['sympy_import']:.2f}; "
-                 f"{med['derivation']:.2f}) | {med['build']:.2f} s | {med['load']:.3f} s | {med['total']:.2f} / {best:.2f} s "
-                 f"| ≤ {target:g} s: {verdict} | {med['process_cpu']:.2f} | {med['load_avg']:.1f} |")
+        for background in (False, True):
+            rs = [r for r in rows if r["model"] == label and r["background"] == background]
+            if not rs:
+                continue
+            med = {k: statistics.median(r[k] for r in rs) for k in (
+                "import", "symbolic", "sympy_import", "derivation", "build", "total", "compiled_after",
+                "process_cpu", "load_avg")}
+            best = min(r["total"] for r in rs)
+            verdict = "met" if med["total"] <= target else ("met by the best run only" if best <= target else "missed")
+            mode = "background=True" if background else "default (blocking)"
+            L.append(f"| {label}, {mode} | {len(rs)} | {med['import']:.2f} s | {med['symbolic']:.2f} s "
+                     f"({med['sympy_import']:.2f}; {med['derivation']:.2f}) | {med['build']:.2f} s | "
+                     f"{med['total']:.2f} / {best:.2f} s | {med['compiled_after']:.2f} s | ≤ {target:g} s: {verdict} "
+                     f"| {med['process_cpu']:.2f} | {med['load_avg']:.1f} |")
     return "\n".join(L)
 
 

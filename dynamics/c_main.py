@@ -4,7 +4,7 @@ wrappers). It needs no SymPy and no derivation, only the joint count and the mod
 
 from __future__ import annotations
 
-__all__ = ["KERNELS", "c_main_source"]
+__all__ = ["KERNELS", "c_main_source", "kernel_loops"]
 
 #: kernel name -> (inputs, outputs); an output is (name, kind) with kind "mat" or "vec".
 KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
@@ -44,43 +44,12 @@ def c_main_source(n: int, module: str, joint_names, header: str = "") -> str:
         f"#define VXP_MODNAME {module}",
         f'#define VXP_MODULE "{module}"',
     ]
-    for name in KERNELS:
-        out.append(f"void kv_{name}({', '.join(_kernel_args(name))});")
     out.append(_C_RUNTIME)
     return "\n".join(out)
 
 
 # The hand-written part of the C file: batch loops, Cholesky solve, CPython wrappers.
 _C_RUNTIME = r"""
-/* Solve D x = b for symmetric positive definite D (n×n, row-major) by Cholesky; D is
-   overwritten. Returns 0, or -1 if D is not positive definite (x is then NaN). */
-static int chol_solve(double *D, const double *b, double *x) {
-  for (int j = 0; j < VXP_N; ++j) {
-    double d = D[j * VXP_N + j];
-    for (int k = 0; k < j; ++k) d -= D[j * VXP_N + k] * D[j * VXP_N + k];
-    if (!(d > 0.0)) { for (int i = 0; i < VXP_N; ++i) x[i] = NAN; return -1; }
-    d = sqrt(d);
-    D[j * VXP_N + j] = d;
-    for (int i = j + 1; i < VXP_N; ++i) {
-      double s = D[i * VXP_N + j];
-      for (int k = 0; k < j; ++k) s -= D[i * VXP_N + k] * D[j * VXP_N + k];
-      D[i * VXP_N + j] = s / d;
-    }
-  }
-  double y[VXP_N];
-  for (int i = 0; i < VXP_N; ++i) {
-    double s = b[i];
-    for (int k = 0; k < i; ++k) s -= D[i * VXP_N + k] * y[k];
-    y[i] = s / D[i * VXP_N + i];
-  }
-  for (int i = VXP_N - 1; i >= 0; --i) {
-    double s = y[i];
-    for (int k = i + 1; k < VXP_N; ++k) s -= D[k * VXP_N + i] * x[k];
-    x[i] = s / D[i * VXP_N + i];
-  }
-  return 0;
-}
-
 /* Exported batch entry points (also used through ctypes when no Python headers exist).
    States are processed VXP_W at a time by the lane kernels; a batch of at least
    2 * VXP_MIN_PER_THREAD states is split over up to vxp_threads POSIX threads (created per call
@@ -118,80 +87,40 @@ static void run_batch(range_fn fn, const double *const *in, double *const *out, 
   }
 }
 
-static void r_D(const double *const *in, double *const *out, long lo, long hi) {
-  for (long i = lo; i < hi; i += VXP_W) kv_D(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * NN);
-}
-static void r_G(const double *const *in, double *const *out, long lo, long hi) {
-  for (long i = lo; i < hi; i += VXP_W) kv_G(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * VXP_N);
-}
-static void r_dcg(const double *const *in, double *const *out, long lo, long hi) {
-  for (long i = lo; i < hi; i += VXP_W)
-    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * NN,
-           out[2] + i * VXP_N);
-}
-static void r_C(const double *const *in, double *const *out, long lo, long hi) {
-  double D[VXP_W * NN], G[VXP_W * VXP_N];
-  for (long i = lo; i < hi; i += VXP_W)
-    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * NN, G);
-}
-static void r_bias(const double *const *in, double *const *out, long lo, long hi) {
-  double D[VXP_W * NN];
-  for (long i = lo; i < hi; i += VXP_W)
-    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * VXP_N);
-}
-static void r_dbias(const double *const *in, double *const *out, long lo, long hi) {
-  for (long i = lo; i < hi; i += VXP_W)
-    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * VXP_N);
-}
-static void r_inverse(const double *const *in, double *const *out, long lo, long hi) {
-  double D[VXP_W * NN];
-  for (long i = lo; i < hi; i += VXP_W) {
-    const int lanes = LANES(hi, i);
-    double *tau = out[0] + i * VXP_N;
-    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, tau);
-    for (int l = 0; l < lanes; ++l) {
-      const double *a = in[2] + (i + l) * VXP_N;
-      for (int r = 0; r < VXP_N; ++r)
-        for (int c = 0; c < VXP_N; ++c) tau[l * VXP_N + r] += D[l * NN + r * VXP_N + c] * a[c];
-    }
-  }
-}
-static void r_forward(const double *const *in, double *const *out, long lo, long hi) {
-  double D[VXP_W * NN], h[VXP_W * VXP_N];
-  for (long i = lo; i < hi; i += VXP_W) {
-    const int lanes = LANES(hi, i);
-    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, h);
-    for (int l = 0; l < lanes; ++l) {
-      const double *tau = in[2] + (i + l) * VXP_N;
-      for (int r = 0; r < VXP_N; ++r) h[l * VXP_N + r] = tau[r] - h[l * VXP_N + r];
-      chol_solve(D + l * NN, h + l * VXP_N, out[0] + (i + l) * VXP_N);
-    }
-  }
-}
+/* The batch loops over the lane kernels, vxp_r_<function>, are defined beside their kernel in
+   the segment files (so that a kernel used by one loop can be inlined into it). */
+void vxp_r_D(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_G(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_dcg(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_C(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_bias(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_dbias(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_inverse(const double *const *in, double *const *out, long lo, long hi);
+void vxp_r_forward(const double *const *in, double *const *out, long lo, long hi);
 
 EXPORT void vxp_D(const double *q, double *D, long N) {
-  const double *in[] = {q}; double *out[] = {D}; run_batch(r_D, in, out, N);
+  const double *in[] = {q}; double *out[] = {D}; run_batch(vxp_r_D, in, out, N);
 }
 EXPORT void vxp_G(const double *q, double *G, long N) {
-  const double *in[] = {q}; double *out[] = {G}; run_batch(r_G, in, out, N);
+  const double *in[] = {q}; double *out[] = {G}; run_batch(vxp_r_G, in, out, N);
 }
 EXPORT void vxp_dcg(const double *q, const double *qd, double *D, double *C, double *G, long N) {
-  const double *in[] = {q, qd}; double *out[] = {D, C, G}; run_batch(r_dcg, in, out, N);
+  const double *in[] = {q, qd}; double *out[] = {D, C, G}; run_batch(vxp_r_dcg, in, out, N);
 }
 EXPORT void vxp_C(const double *q, const double *qd, double *C, long N) {
-  const double *in[] = {q, qd}; double *out[] = {C}; run_batch(r_C, in, out, N);
+  const double *in[] = {q, qd}; double *out[] = {C}; run_batch(vxp_r_C, in, out, N);
 }
 EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
-  const double *in[] = {q, qd}; double *out[] = {b}; run_batch(r_bias, in, out, N);
+  const double *in[] = {q, qd}; double *out[] = {b}; run_batch(vxp_r_bias, in, out, N);
 }
 EXPORT void vxp_dbias(const double *q, const double *qd, double *D, double *b, long N) {
-  const double *in[] = {q, qd}; double *out[] = {D, b}; run_batch(r_dbias, in, out, N);
+  const double *in[] = {q, qd}; double *out[] = {D, b}; run_batch(vxp_r_dbias, in, out, N);
 }
 EXPORT void vxp_inverse(const double *q, const double *qd, const double *qdd, double *tau, long N) {
-  const double *in[] = {q, qd, qdd}; double *out[] = {tau}; run_batch(r_inverse, in, out, N);
+  const double *in[] = {q, qd, qdd}; double *out[] = {tau}; run_batch(vxp_r_inverse, in, out, N);
 }
 EXPORT void vxp_forward(const double *q, const double *qd, const double *tau, double *qdd, long N) {
-  const double *in[] = {q, qd, tau}; double *out[] = {qdd}; run_batch(r_forward, in, out, N);
+  const double *in[] = {q, qd, tau}; double *out[] = {qdd}; run_batch(vxp_r_forward, in, out, N);
 }
 
 #ifdef VXP_PYEXT
@@ -383,3 +312,99 @@ PyMODINIT_FUNC VXP_CAT(PyInit_, VXP_MODNAME)(void) {
 }
 #endif
 """
+
+
+#: Per kernel: the batch loops (and their helpers) placed in the file that defines the kernel.
+_C_LOOPS = {
+    "D": r"""
+void vxp_r_D(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W) kv_D(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * NN);
+}
+""",
+    "G": r"""
+void vxp_r_G(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W) kv_G(LANES(hi, i), in[0] + i * VXP_N, out[0] + i * VXP_N);
+}
+""",
+    "dcg": r"""
+void vxp_r_dcg(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * NN,
+           out[2] + i * VXP_N);
+}
+void vxp_r_C(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN], G[VXP_W * VXP_N];
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dcg(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * NN, G);
+}
+""",
+    "dbias": r"""
+/* Solve D x = b for symmetric positive definite D (n×n, row-major) by Cholesky; D is
+   overwritten. Returns 0, or -1 if D is not positive definite (x is then NaN). */
+static int chol_solve(double *D, const double *b, double *x) {
+  for (int j = 0; j < VXP_N; ++j) {
+    double d = D[j * VXP_N + j];
+    for (int k = 0; k < j; ++k) d -= D[j * VXP_N + k] * D[j * VXP_N + k];
+    if (!(d > 0.0)) { for (int i = 0; i < VXP_N; ++i) x[i] = NAN; return -1; }
+    d = sqrt(d);
+    D[j * VXP_N + j] = d;
+    for (int i = j + 1; i < VXP_N; ++i) {
+      double s = D[i * VXP_N + j];
+      for (int k = 0; k < j; ++k) s -= D[i * VXP_N + k] * D[j * VXP_N + k];
+      D[i * VXP_N + j] = s / d;
+    }
+  }
+  double y[VXP_N];
+  for (int i = 0; i < VXP_N; ++i) {
+    double s = b[i];
+    for (int k = 0; k < i; ++k) s -= D[i * VXP_N + k] * y[k];
+    y[i] = s / D[i * VXP_N + i];
+  }
+  for (int i = VXP_N - 1; i >= 0; --i) {
+    double s = y[i];
+    for (int k = i + 1; k < VXP_N; ++k) s -= D[k * VXP_N + i] * x[k];
+    x[i] = s / D[i * VXP_N + i];
+  }
+  return 0;
+}
+
+void vxp_r_bias(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN];
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, D, out[0] + i * VXP_N);
+}
+void vxp_r_dbias(const double *const *in, double *const *out, long lo, long hi) {
+  for (long i = lo; i < hi; i += VXP_W)
+    kv_dbias(LANES(hi, i), in[0] + i * VXP_N, in[1] + i * VXP_N, out[0] + i * NN, out[1] + i * VXP_N);
+}
+void vxp_r_inverse(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN];
+  for (long i = lo; i < hi; i += VXP_W) {
+    const int lanes = LANES(hi, i);
+    double *tau = out[0] + i * VXP_N;
+    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, tau);
+    for (int l = 0; l < lanes; ++l) {
+      const double *a = in[2] + (i + l) * VXP_N;
+      for (int r = 0; r < VXP_N; ++r)
+        for (int c = 0; c < VXP_N; ++c) tau[l * VXP_N + r] += D[l * NN + r * VXP_N + c] * a[c];
+    }
+  }
+}
+void vxp_r_forward(const double *const *in, double *const *out, long lo, long hi) {
+  double D[VXP_W * NN], h[VXP_W * VXP_N];
+  for (long i = lo; i < hi; i += VXP_W) {
+    const int lanes = LANES(hi, i);
+    kv_dbias(lanes, in[0] + i * VXP_N, in[1] + i * VXP_N, D, h);
+    for (int l = 0; l < lanes; ++l) {
+      const double *tau = in[2] + (i + l) * VXP_N;
+      for (int r = 0; r < VXP_N; ++r) h[l * VXP_N + r] = tau[r] - h[l * VXP_N + r];
+      chol_solve(D + l * NN, h + l * VXP_N, out[0] + (i + l) * VXP_N);
+    }
+  }
+}
+""",
+}
+
+def kernel_loops(name: str) -> str:
+    """C text of the batch loops ``vxp_r_*`` over kernel ``kv_<name>``."""
+    return _C_LOOPS[name]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from dynamics.c_main import _C_RUNTIME, KERNELS, _kernel_args, c_main_source  # noqa: F401
+from dynamics.c_main import KERNELS, _kernel_args, c_main_source, kernel_loops  # noqa: F401
 from dynamics.symbolic import SymbolicEOM
 
 __all__ = ["KERNELS", "Kernel", "build_kernels", "c_main_source", "c_sources", "numpy_source", "count_ops", "SEGMENT_CHARS"]
@@ -175,6 +175,7 @@ def _preamble(sym: SymbolicEOM, module: str, header: str) -> list[str]:
         "#define NN (VXP_N * VXP_N)",
         f"#define VXP_MODNAME {module}",
         f'#define VXP_MODULE "{module}"',
+        "#define LANES(N, i) ((N) - (i) < VXP_W ? (int)((N) - (i)) : VXP_W)",
         "typedef double vd __attribute__((vector_size(VXP_W * sizeof(double))));",
     ]
 
@@ -243,10 +244,11 @@ def c_sources(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header:
         stride = {o: ("NN" if kind == "mat" else "VXP_N") for o, kind in outputs}
         for m, sg in enumerate(segs):
             fn = f"vxp_seg_{name}_{m}"
+            last = m == len(segs) - 1
             out = [*pre]
             if m == 0:
                 out.append(_C_SINCOS)
-            out.append(f"void {fn}({seg_args}) {{")
+            out.append(f"{'static ' if last else ''}void {fn}({seg_args}) {{")
             if m == 0:
                 out.append("  vd " + ", ".join(f"s{k}, c{k}" for k in range(n)) + ";")
                 if "qd" in inputs:
@@ -279,14 +281,15 @@ def c_sources(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header:
                 out.append(f"  w[{slot[f]}] = {f};")
             out.append("  (void)w;")
             out.append("}")
-            if m == len(segs) - 1:  # the kernel itself: its segments in order
+            if last:  # the kernel itself (its segments in order), then the batch loops over it
                 for k in range(len(segs) - 1):
                     out.append(f"void vxp_seg_{name}_{k}({seg_args});")
-                out.append(f"void kv_{name}({', '.join(args)}) {{")
+                out.append(f"static void kv_{name}({', '.join(args)}) {{")
                 out.append(f"  vd w[{max(len(slot), 1)}];")
                 for k in range(len(segs)):
                     out.append(f"  vxp_seg_{name}_{k}({call_args});")
                 out.append("}")
+                out.append(kernel_loops(name))
             files[f"seg_{name}_{m}.c"] = "\n".join(out) + "\n"
     return files
 
