@@ -11,7 +11,8 @@ Stages (``--only`` picks some):
   policy    the shipped SB3 policy pours once: video, rerun recording
 
 Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
-``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``;
+``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``,
+``expert_amount.json``;
 ``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``summary.json``. Open a recording
 with ``rerun out/expert.rrd``.
 
@@ -120,16 +121,23 @@ def stage_friction(out: Path) -> dict:
 
 
 def stage_expert(out: Path) -> dict:
-    """One expert pour, recorded three ways: video + still, JSON, rerun."""
+    """One expert pour, recorded three ways (video + still, JSON, rerun), and one pour of a
+    drawn amount (ViperXPourAmount-v0, JSON)."""
     from envs.expert import main as expert_main
 
     _run(expert_main, ["--episodes", "1", "--seed", "0", "--json", str(out / "expert.json"),
                        "--video", str(out / "expert_pour.mp4"), "--still", str(out / "expert_pour.png"),
                        "--rerun", str(out / "expert.rrd")], "envs.expert")
+    _run(expert_main, ["--env", "ViperXPourAmount-v0", "--episodes", "1", "--seed", "0",
+                       "--json", str(out / "expert_amount.json")], "envs.expert")
     res = json.loads((out / "expert.json").read_text())
-    return {"success_rate": res["success_rate"], "fraction_in_glass": res["mean_fraction_in_glass"],
-            "fraction_spilled": res["mean_fraction_spilled"], "video": str(out / "expert_pour.mp4"),
-            "rerun": str(out / "expert.rrd")}
+    amount = json.loads((out / "expert_amount.json").read_text())
+    row = amount["per_episode"][0]
+    return {"success_rate": res["success_rate"], "poured_ml": res["poured_ml"]["mean"],
+            "spilled_ml": res["spilled_ml"]["mean"], "video": str(out / "expert_pour.mp4"),
+            "rerun": str(out / "expert.rrd"),
+            "amount": {"success": row["success"], "target_ml": row["target_ml"], "poured_ml": row["poured_ml"],
+                       "json": str(out / "expert_amount.json")}}
 
 
 def shipped_policy() -> Path:
