@@ -49,10 +49,7 @@ __all__ = [
 # (see run_batch in the generated C).
 CFLAGS = ["-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
           "-fvisibility=hidden", "-pthread"]
-# Optimisation level per kind of file (see docs/eom.md, "Cold start", for the measurements): the
-# straight-line kernel segments, and kernels.c (batch loops, Cholesky, CPython wrappers).
-OPT_SEGMENTS = "-O2"
-OPT_MAIN = "-O2"
+# Optimisation level per file: dynamics.c_main.BUILD_PLAN (per kernel) and MAIN_OPT (kernels.c).
 LDFLAGS = ["-shared", "-pthread"]
 
 
@@ -114,7 +111,9 @@ def build_key(compiler: str, pyext: bool) -> str:
                                  timeout=30).stdout.splitlines()[:1]
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
-    parts = [compiler, *version, *CFLAGS, OPT_SEGMENTS, OPT_MAIN, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+
+    parts = [compiler, *version, *CFLAGS, repr(sorted(BUILD_PLAN.items())), MAIN_OPT, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
              np.__version__, sys.platform, _cpu_id()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
@@ -155,9 +154,19 @@ def _run_parallel(cmds: list[list[str]], jobs: int) -> list[subprocess.Completed
     return results
 
 
-def _compile_cmd(compiler: str, src: Path, obj: Path, pyext: bool, main: bool, native: bool) -> list[str]:
+def _opt_level(src: Path, main: bool) -> str:
+    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+
+    if main:
+        return MAIN_OPT
+    kernel = src.stem[4:].rsplit("_", 1)[0] if src.name.startswith("seg_") else None
+    return BUILD_PLAN[kernel][1] if kernel in BUILD_PLAN else "-O2"
+
+
+def _compile_cmd(compiler: str, src: Path, obj: Path, pyext: bool, main: bool, native: bool,
+                 opt: str | None = None) -> list[str]:
     flags = [f for f in CFLAGS if native or f != "-march=native"]
-    cmd = [compiler, OPT_MAIN if main else OPT_SEGMENTS, *flags, "-c", str(src), "-o", str(obj)]
+    cmd = [compiler, opt or _opt_level(src, main), *flags, "-c", str(src), "-o", str(obj)]
     if pyext and main:
         cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
     return cmd
@@ -218,8 +227,11 @@ def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, p
 
     def commands(native: bool) -> list[list[str]]:
         single = len(sources) == 1 and not prebuilt
-        return [_compile_cmd(compiler, src, obj, pyext, src.name == "kernels.c" or single, native)
-                for src, obj in zip(sources, objs)]
+        out = []
+        for src, obj in zip(sources, objs):
+            main = src.name == "kernels.c" or single
+            out.append(_compile_cmd(compiler, src, obj, pyext, main, native))
+        return out
 
     failed = None
     try:

@@ -4,7 +4,7 @@ wrappers). It needs no SymPy and no derivation, only the joint count and the mod
 
 from __future__ import annotations
 
-__all__ = ["KERNELS", "c_main_source", "kernel_loops"]
+__all__ = ["BUILD_PLAN", "KERNELS", "MAIN_OPT", "c_main_source", "kernel_loops"]
 
 #: kernel name -> (inputs, outputs); an output is (name, kind) with kind "mat" or "vec".
 KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
@@ -15,6 +15,21 @@ KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
     # D and C q̇ + G without the matrix C (see SymbolicEOM.Cqd): bias, the dynamics, control.
     "dbias": (("q", "qd"), (("D", "mat"), ("bias", "vec"))),
 }
+
+
+#: How each kernel is built: (printed characters per segment file, optimisation level). Measured
+#: (docs/eom.md, "Cold start"): -O3 makes D, G and dbias 10-20 % faster than -O2 and they stay
+#: moderate in size, so they are split only when very long; dcg (D, C and G together, by far the
+#: longest) gains nothing measurable from -O3, whose compile time grows faster than linearly with
+#: the code, so it is cut into short segments built at -O2, in parallel.
+BUILD_PLAN: dict[str, tuple[int, str]] = {
+    "D": (80_000, "-O3"),
+    "G": (80_000, "-O3"),
+    "dbias": (80_000, "-O3"),
+    "dcg": (40_000, "-O2"),
+}
+#: kernels.c (generic runtime, CPython wrappers).
+MAIN_OPT = "-O2"
 
 
 def _kernel_args(name: str) -> list[str]:

@@ -21,7 +21,7 @@ import sympy as sp
 from dynamics.c_main import KERNELS, _kernel_args, c_main_source, kernel_loops  # noqa: F401
 from dynamics.symbolic import SymbolicEOM
 
-__all__ = ["KERNELS", "Kernel", "build_kernels", "c_main_source", "c_sources", "numpy_source", "count_ops", "SEGMENT_CHARS"]
+__all__ = ["KERNELS", "Kernel", "build_kernels", "c_main_source", "c_sources", "numpy_source", "count_ops"]
 
 class Kernel:
     """One straight-line function: ``body`` assignments then ``outs`` (target, expression)."""
@@ -152,10 +152,9 @@ def _vec(e: sp.Expr, pr: "_Printer") -> str:
     return f"((vd){{0.0}} + {pr(e)})"
 
 
-#: Printed characters of straight-line code per C function (a kernel longer than this is split
-#: into segments). The compiler's time grows faster than linearly with a function's size, and
-#: segments in their own files compile in parallel; see docs/eom.md ("Cold start").
-SEGMENT_CHARS = 40_000
+#: If set, overrides the segment size of every kernel (printed characters per C function; see
+#: :data:`dynamics.c_main.BUILD_PLAN` for the defaults and docs/eom.md, "Cold start").
+SEGMENT_CHARS: int | None = None
 
 
 def _preamble(sym: SymbolicEOM, module: str, header: str) -> list[str]:
@@ -226,17 +225,20 @@ def c_sources(sym: SymbolicEOM, kernels: dict[str, Kernel], module: str, header:
     states at once: every tape variable is a GCC/Clang vector of VXP_W doubles, so the same
     straight-line code runs VXP_W states per instruction (AVX2: 4). One state uses lane 0. A
     value one segment computes and a later one needs passes through a small on-stack array of
-    vectors. ``segment_chars`` defaults to :data:`SEGMENT_CHARS` (read at call time).
+    vectors. ``segment_chars`` (default :data:`SEGMENT_CHARS`, read at call time, else the
+    kernel's entry in :data:`dynamics.c_main.BUILD_PLAN`) sets the segment size.
     """
+    from dynamics.c_main import BUILD_PLAN
+
     n = sym.n
-    limit = SEGMENT_CHARS if segment_chars is None else segment_chars
+    override = SEGMENT_CHARS if segment_chars is None else segment_chars
     pr = _Printer()
     pre = _preamble(sym, module, header)
     files: dict[str, str] = {"kernels.c": c_main_source(n, module, sym.joint_names, header)}
     for name, kern in kernels.items():
         inputs, outputs = KERNELS[name]
         leaves = list(_leaf_symbols(kern, n, "qd" in inputs))
-        segs = _segments(kern, pr, leaves, limit)
+        segs = _segments(kern, pr, leaves, override or BUILD_PLAN[name][0])
         slot = {f: i for i, f in enumerate(sorted({f for sg in segs for f in sg["exports"]}, key=str))}
         args = _kernel_args(name)
         seg_args = ", ".join(args + ["vd *restrict w"])
