@@ -1,6 +1,7 @@
-"""The fixed part of the generated C: ``kernels.c`` (batch loops, Cholesky solve, CPython
-wrappers). It needs no SymPy and no derivation, only the joint count and the module name, so
-:func:`dynamics.eom.derive_eom` compiles it while the symbolic derivation runs."""
+"""The fixed part of the generated C: ``kernels.c`` (thread split of a batch, the exported
+``vxp_*`` entry points, CPython wrappers) and the batch loops that the segment files define beside
+their kernel. ``kernels.c`` needs no SymPy and no derivation, only the joint count and the module
+name, so :func:`dynamics.eom.derive_eom` compiles it while the symbolic derivation runs."""
 
 from __future__ import annotations
 
