@@ -81,6 +81,8 @@ class EOM:
                 with warnings.catch_warnings():
                     warnings.simplefilter("default")
                     impl = _compiled(*args[:4], self.timings, args[4])
+                if getattr(self, "_threads_wanted", None) is not None:
+                    impl.set_threads(self._threads_wanted)  # set_threads() called meanwhile
                 self._bind(impl, "compiled")  # attribute stores: atomic for the callers' threads
                 self.timings["compiled_ready"] = time.perf_counter() - t0
             except (bk.BuildFailed, EOMError) as exc:
@@ -112,6 +114,7 @@ class EOM:
         """Use ``n`` threads (``None``: ``os.cpu_count()``) for large batches. The setting
         belongs to the loaded kernel library, so it is shared by every EOM of the same model."""
         self._impl.set_threads((os.cpu_count() or 1) if n is None else n)
+        self._threads_wanted = n  # for kernels a background build loads later
 
     # Documented signatures; __init__ replaces them per instance with the backend's functions.
     def D(self, q):  # noqa: D401

@@ -220,7 +220,9 @@ def test_background_build_serves_numpy_then_switches(tmp_path):
     eom = derive_eom(SKEW, cache_root=tmp_path, background=True)
     q, qd = np.full(4, 0.3), np.full(4, -0.5)
     first = eom.dcg(q, qd)  # usable at once, whichever backend runs
+    eom.set_threads(1)  # kept for the compiled kernels when they arrive
     assert eom.wait_compiled(timeout=300) and eom.backend == "compiled"
+    assert eom.threads == 1
     for x, y in zip(first, eom.dcg(q, qd)):
         np.testing.assert_allclose(x, y, atol=1e-12)
     assert "compiled_ready" in eom.timings and eom.timings["compiled_ready"] >= eom.timings["total"]
