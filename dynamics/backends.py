@@ -46,8 +46,8 @@ __all__ = [
 # fused multiply-add; the build key below includes the CPU's identity, so a cache shared between
 # machines stays safe. Contracting a*b + c to an FMA changes results only at the rounding level
 # (backends agree to ~1e-15, tested to 1e-12). -pthread: large batches are split over threads
-# (see run_batch in the generated C).
-CFLAGS = ["-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
+# (see run_batch in the generated C). -pipe: no temporary files (none left if a build is killed).
+CFLAGS = ["-pipe", "-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
           "-fvisibility=hidden", "-pthread"]
 # Optimisation level per file: dynamics.c_main.BUILD_PLAN (per kernel) and MAIN_OPT (kernels.c).
 LDFLAGS = ["-shared", "-pthread"]
@@ -199,9 +199,18 @@ class EarlyObject:
         return self.obj if rc == 0 and self.obj.is_file() else None
 
     def cancel(self) -> None:
+        """Let an unneeded build end (it takes well under a second): a compiler killed midway
+        would leave its temporary files behind."""
         if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+            try:
+                self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.terminate()
+                self.proc.wait()
+        try:
+            self.obj.unlink()
+        except OSError:
+            pass
 
 
 def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, pyext: bool, compiler: str,

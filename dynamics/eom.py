@@ -308,7 +308,7 @@ def derive_eom(
     from_cache = entry is not None
     early = None
     if entry is None and backend in ("auto", "compiled"):
-        early = _start_main_build(chain, module, timings)
+        early = _start_main_build(chain, module, timings, root if cache else None, key)
     handed_over = []
     try:
         return _derive_rest(chain, entry, early, key, module, root, backend, cache, progress, timings, t0,
@@ -323,14 +323,19 @@ def _discard_early(early) -> None:
     shutil.rmtree(early[0], ignore_errors=True)
 
 
-def _start_main_build(chain: Chain, module: str, timings: dict):
+def _start_main_build(chain: Chain, module: str, timings: dict, root: Path | None, key: str):
     """Start compiling ``kernels.c`` (which needs no derivation) in a subprocess, so that it
-    overlaps the symbolic derivation; ``(folder, EarlyObject, text)`` or None without a compiler."""
+    overlaps the symbolic derivation; ``(folder, EarlyObject, text)``, or None without a
+    compiler or when this machine's build is already cached (only the sources were missing)."""
     from dynamics.c_main import c_main_source
 
     t = time.perf_counter()
     try:
         compiler = bk.find_compiler()
+        if root is not None:
+            pyext = bk.python_headers() is not None
+            if (root / "eom" / f"{key}-build-{bk.build_key(compiler, pyext)}").is_dir():
+                return None
     except bk.BuildFailed:
         return None
     folder = Path(tempfile.mkdtemp(prefix="viperx-eom-main-"))
