@@ -46,13 +46,10 @@ __all__ = [
 # fused multiply-add; the build key below includes the CPU's identity, so a cache shared between
 # machines stays safe. Contracting a*b + c to an FMA changes results only at the rounding level
 # (backends agree to ~1e-15, tested to 1e-12). -pthread: large batches are split over threads
-# (see run_batch in the generated C).
-CFLAGS = ["-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
+# (see run_batch in the generated C). -pipe: no temporary files (none left if a build is killed).
+CFLAGS = ["-pipe", "-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
           "-fvisibility=hidden", "-pthread"]
-# Optimisation level per kind of file (see docs/eom.md, "Cold start", for the measurements): the
-# straight-line kernel segments, and kernels.c (batch loops, Cholesky, CPython wrappers).
-OPT_SEGMENTS = "-O2"
-OPT_MAIN = "-O2"
+# Optimisation level per file: dynamics.c_main.BUILD_PLAN (per kernel) and MAIN_OPT (kernels.c).
 LDFLAGS = ["-shared", "-pthread"]
 
 
@@ -114,7 +111,9 @@ def build_key(compiler: str, pyext: bool) -> str:
                                  timeout=30).stdout.splitlines()[:1]
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
-    parts = [compiler, *version, *CFLAGS, OPT_SEGMENTS, OPT_MAIN, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+
+    parts = [compiler, *version, *CFLAGS, repr(sorted(BUILD_PLAN.items())), MAIN_OPT, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
              np.__version__, sys.platform, _cpu_id()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
@@ -155,9 +154,19 @@ def _run_parallel(cmds: list[list[str]], jobs: int) -> list[subprocess.Completed
     return results
 
 
-def _compile_cmd(compiler: str, src: Path, obj: Path, pyext: bool, main: bool, native: bool) -> list[str]:
+def _opt_level(src: Path, main: bool) -> str:
+    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+
+    if main:
+        return MAIN_OPT
+    kernel = src.stem[4:].rsplit("_", 1)[0] if src.name.startswith("seg_") else None
+    return BUILD_PLAN[kernel][1] if kernel in BUILD_PLAN else "-O2"
+
+
+def _compile_cmd(compiler: str, src: Path, obj: Path, pyext: bool, main: bool, native: bool,
+                 opt: str | None = None) -> list[str]:
     flags = [f for f in CFLAGS if native or f != "-march=native"]
-    cmd = [compiler, OPT_MAIN if main else OPT_SEGMENTS, *flags, "-c", str(src), "-o", str(obj)]
+    cmd = [compiler, opt or _opt_level(src, main), *flags, "-c", str(src), "-o", str(obj)]
     if pyext and main:
         cmd[1:1] = ["-DVXP_PYEXT", *python_headers()]
     return cmd
@@ -190,9 +199,18 @@ class EarlyObject:
         return self.obj if rc == 0 and self.obj.is_file() else None
 
     def cancel(self) -> None:
+        """Let an unneeded build end (it takes well under a second): a compiler killed midway
+        would leave its temporary files behind."""
         if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+            try:
+                self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.terminate()
+                self.proc.wait()
+        try:
+            self.obj.unlink()
+        except OSError:
+            pass
 
 
 def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, pyext: bool, compiler: str,
@@ -218,8 +236,11 @@ def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, p
 
     def commands(native: bool) -> list[list[str]]:
         single = len(sources) == 1 and not prebuilt
-        return [_compile_cmd(compiler, src, obj, pyext, src.name == "kernels.c" or single, native)
-                for src, obj in zip(sources, objs)]
+        out = []
+        for src, obj in zip(sources, objs):
+            main = src.name == "kernels.c" or single
+            out.append(_compile_cmd(compiler, src, obj, pyext, main, native))
+        return out
 
     failed = None
     try:

@@ -81,6 +81,8 @@ class EOM:
                 with warnings.catch_warnings():
                     warnings.simplefilter("default")
                     impl = _compiled(*args[:4], self.timings, args[4])
+                if getattr(self, "_threads_wanted", None) is not None:
+                    impl.set_threads(self._threads_wanted)  # set_threads() called meanwhile
                 self._bind(impl, "compiled")  # attribute stores: atomic for the callers' threads
                 self.timings["compiled_ready"] = time.perf_counter() - t0
             except (bk.BuildFailed, EOMError) as exc:
@@ -112,6 +114,7 @@ class EOM:
         """Use ``n`` threads (``None``: ``os.cpu_count()``) for large batches. The setting
         belongs to the loaded kernel library, so it is shared by every EOM of the same model."""
         self._impl.set_threads((os.cpu_count() or 1) if n is None else n)
+        self._threads_wanted = n  # for kernels a background build loads later
 
     # Documented signatures; __init__ replaces them per instance with the backend's functions.
     def D(self, q):  # noqa: D401
@@ -305,7 +308,7 @@ def derive_eom(
     from_cache = entry is not None
     early = None
     if entry is None and backend in ("auto", "compiled"):
-        early = _start_main_build(chain, module, timings)
+        early = _start_main_build(chain, module, timings, root if cache else None, key)
     handed_over = []
     try:
         return _derive_rest(chain, entry, early, key, module, root, backend, cache, progress, timings, t0,
@@ -320,14 +323,19 @@ def _discard_early(early) -> None:
     shutil.rmtree(early[0], ignore_errors=True)
 
 
-def _start_main_build(chain: Chain, module: str, timings: dict):
+def _start_main_build(chain: Chain, module: str, timings: dict, root: Path | None, key: str):
     """Start compiling ``kernels.c`` (which needs no derivation) in a subprocess, so that it
-    overlaps the symbolic derivation; ``(folder, EarlyObject, text)`` or None without a compiler."""
+    overlaps the symbolic derivation; ``(folder, EarlyObject, text)``, or None without a
+    compiler or when this machine's build is already cached (only the sources were missing)."""
     from dynamics.c_main import c_main_source
 
     t = time.perf_counter()
     try:
         compiler = bk.find_compiler()
+        if root is not None:
+            pyext = bk.python_headers() is not None
+            if (root / "eom" / f"{key}-build-{bk.build_key(compiler, pyext)}").is_dir():
+                return None
     except bk.BuildFailed:
         return None
     folder = Path(tempfile.mkdtemp(prefix="viperx-eom-main-"))
