@@ -60,6 +60,16 @@ MUTANTS = (
            "and err <= self.tolerance_ml\n", "\n"),
     Mutant("pour_over", "amount success before the pour is over", "envs/pour_amount_env.py",
            "            self._pour_over\n            and err", "            True\n            and err"),
+    Mutant("pour_over_latch", "the pour stays over once it was over (a second tilt still succeeds)",
+           "envs/pour_amount_env.py", "        self._pour_over = bool(\n",
+           "        self._pour_over = self._pour_over or bool(\n"),
+    Mutant("episode_leak", "the amount reward's previous fill is not reset between episodes",
+           "envs/pour_amount_env.py",
+           "self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)\n        self._pour_over = False\n"
+           "        self._fill_prev = 0.0\n",
+           "self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)\n        self._pour_over = False\n"),
+    Mutant("unstable_success", "a blown-up step keeps the last success", "envs/pour_env.py",
+           "            info[\"is_success\"] = False  # a blown-up simulation never counts as a pour\n", ""),
 )
 
 

@@ -38,8 +38,9 @@ class Fractions:
     outside: float = 0.0
 
     @property
-    def in_flight(self) -> float:
-        """Outside both containers and above the glass rim's height."""
+    def above_rim(self) -> float:
+        """Outside both containers and above the glass rim's height: in flight, or resting on
+        a rim or on the held cup."""
         return max(0.0, self.outside - self.spilled)
 
     @property

@@ -30,15 +30,16 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     ``"state"`` vector (``Box(43,)``) and of the ``"rgb"`` ``proprio`` vector
     (``Box(21,)``): ``target_ml``, the target in ml. ``info["target_ml"]`` carries it too.
 
-    **Pour over.** The pour is over (``info["pour_over"]``, and it stays over for the rest
-    of the episode) at the first step at which some liquid has left the cup, the cup is
-    back within 0.6 rad of upright, and no particle outside both containers moves
-    vertically faster than 0.05 m/s (nothing in flight).
+    **Pour over.** The pour is over (``info["pour_over"]``) at every step at which some
+    liquid has left the cup, the cup is within 0.6 rad of upright, and no particle outside
+    both containers moves vertically faster than 0.05 m/s (nothing in flight). Tilting the
+    cup again resumes the pour: it is not over until the cup is back and nothing flies.
 
-    **Success.** ``info["is_success"]`` at every step once the pour is over, while
+    **Success.** ``info["is_success"]`` at every step at which the pour is over,
     ``|poured_ml - target_ml| <= tolerance_ml`` (default 10 ml), ``spilled_ml`` (liquid
     outside both containers) is at most 5 % of the liquid, and the cup is neither in nor
-    touching the glass.
+    touching the glass. So once the pour is over, success holds at every later step while
+    the amounts stay right and the cup is not tilted again.
 
     **Reward** (per step, every term in ``info["reward_terms"]``), with ``p`` the poured
     ml, ``T`` the target, ``V`` the cup's liquid and ``fill = 1 - min(|p - T|, T) / T``
@@ -62,7 +63,8 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     **Info.** As ``ViperXPour-v0`` plus ``target_ml``, ``tolerance_ml``,
     ``abs_error_ml`` (``|poured_ml - target_ml|``) and ``pour_over``.
 
-    **Arguments.** Those of ``ViperXPour-v0`` plus ``tolerance_ml`` (10.0, ml, > 0).
+    **Arguments.** Those of ``ViperXPour-v0`` plus ``tolerance_ml`` (10.0, ml; at least half
+    a particle's share of the liquid, else most targets could not be hit).
 
     **Version history.** v0: first version (2026-12).
     """
@@ -80,6 +82,13 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         ):
             raise ValueError(f"tolerance_ml must be a positive number of ml, got {tolerance_ml!r}")
         super().__init__(**kwargs)
+        per_particle = self.liquid_ml / self.n_particles
+        if tolerance_ml < 0.5 * per_particle:
+            raise ValueError(
+                f"tolerance_ml={tolerance_ml} is below half a particle's {per_particle:.2f} ml "
+                f"({self.liquid_ml} ml in {self.n_particles} particles): most targets could not be "
+                "hit; use a larger tolerance or more particles"
+            )
         self.tolerance_ml = float(tolerance_ml)
         self.target_ml = 0.5 * self.liquid_ml
         self._pour_over = False
@@ -109,13 +118,10 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         return bool(np.any(~in_cup & ~in_glass & (np.abs(vz) > FLIGHT_SPEED)))
 
     def _update_task(self, fr: Fractions) -> None:
-        if (
-            not self._pour_over
-            and fr.left_cup > 0.0
-            and self._cup_tilt() < POUR_OVER_TILT
-            and not self._in_flight()
-        ):
-            self._pour_over = True
+        # Judged afresh at every step: tilting the cup again resumes the pour.
+        self._pour_over = bool(
+            fr.left_cup > 0.0 and self._cup_tilt() < POUR_OVER_TILT and not self._in_flight()
+        )
 
     def _fill(self, fr: Fractions) -> float:
         p, t = fr.in_glass * self.liquid_ml, self.target_ml

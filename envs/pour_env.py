@@ -154,10 +154,14 @@ class ViperXPourEnv(gym.Env):
     and the observation is the last finite one).
 
     **Info.** ``fraction_in_glass``, ``fraction_in_container`` (the cup),
-    ``fraction_outside``, ``fraction_spilled``; the same in millilitres: ``liquid_ml``
-    (the cup's fill at reset), ``poured_ml`` (in the glass), ``cup_ml``, ``spilled_ml``
-    (outside both containers: what success counts against); ``cup_in_glass``,
-    ``grasped``, ``is_success``, ``unstable``, ``termination``, ``reward_terms``.
+    ``fraction_outside``, ``fraction_spilled``; in millilitres: ``liquid_ml`` (the cup's
+    fill at reset), ``poured_ml`` (in the glass), ``cup_ml``, ``spilled_ml``. Note that
+    ``spilled_ml`` is all the liquid *outside* both containers (``fraction_outside`` times
+    the liquid: what success counts against), while ``fraction_spilled`` is only the part
+    of it below the glass rim (what the spill termination counts); ``cup_in_glass``,
+    ``grasped``, ``is_success`` (False on an unstable step), ``unstable``,
+    ``termination``, ``reward_terms``. As in Gymnasium, calling ``step()`` after the
+    episode has ended is not defined: call ``reset()``.
 
     **Arguments.**
 
@@ -441,6 +445,7 @@ class ViperXPourEnv(gym.Env):
         if self._unstable():
             info = self._info(self._fr, False, {})
             info["unstable"] = True
+            info["is_success"] = False  # a blown-up simulation never counts as a pour
             return _copy_obs(self._last_obs), 0.0, False, True, info
 
         fr = self._fractions()

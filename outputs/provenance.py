@@ -23,8 +23,8 @@ def _cpu_model() -> str:
 
 
 def _git_commit() -> tuple[str | None, list[str]]:
-    """The commit of the checkout this code runs from (``-dirty`` if tracked files have local
-    changes) and the paths of those changed files."""
+    """The commit of the checkout this code runs from (``-dirty`` if files have local changes
+    or untracked, not ignored files exist) and the paths of those files."""
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.run(
@@ -33,7 +33,7 @@ def _git_commit() -> tuple[str | None, list[str]]:
         if sha.returncode != 0:
             return None, []
         dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=normal"],
             capture_output=True, text=True, timeout=10,
         )
         changed = [line[3:] for line in dirty.stdout.splitlines() if line.strip()]
@@ -46,7 +46,7 @@ def provenance() -> dict:
     """``{"cpu", "cores", "python", "platform", "versions": {...}, "git_commit", "git_changed"}``.
 
     ``git_commit`` is None outside a git checkout (e.g. an installed wheel); with local
-    changes it ends in ``-dirty`` and ``git_changed`` lists the changed tracked files. A
+    changes it ends in ``-dirty`` and ``git_changed`` lists the changed and untracked files. A
     library that is not installed is left out of ``versions``.
     """
     import os

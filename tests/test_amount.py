@@ -162,10 +162,38 @@ def test_reward_terms_follow_the_documented_formula():
     env.close()
 
 
+def test_tilting_again_resumes_the_pour():
+    env, u = make()
+    env.reset(seed=1)
+    _, _, _, _, info = _situation(u, env, 25, target=50.0)
+    assert info["pour_over"] and info["is_success"]
+    # The cup is tilted again, with the amounts unchanged: the pour is not over, no success.
+    u.data.qpos[u.cup_qpos + 3 : u.cup_qpos + 7] = quat_tilt(1.0)
+    mujoco.mj_forward(u.model, u.data)
+    _, _, _, _, info = env.step(ZERO)
+    assert not info["pour_over"] and not info["is_success"]
+    env.close()
+
+
+def test_reset_starts_the_goal_afresh():
+    env, u = make()
+    env.reset(seed=1)
+    _, _, _, _, info = _situation(u, env, 25, target=50.0)
+    assert info["reward_terms"]["fill"] > 0.9
+    obs, info = env.reset(seed=2)
+    assert not info["pour_over"] and info["poured_ml"] == 0.0
+    _, _, _, _, info = env.step(ZERO)
+    # Nothing poured in this episode: no fill, and no change of fill against the last one.
+    assert info["reward_terms"]["fill"] == 0.0 and info["reward_terms"]["pour"] == 0.0
+    env.close()
+
+
 def test_bad_tolerance_is_refused():
     for bad in (0.0, -1.0, float("nan"), "10"):
         with pytest.raises(ValueError, match="tolerance_ml"):
             envs.ViperXPourAmountEnv(tolerance_ml=bad)
+    with pytest.raises(ValueError, match="below half a particle"):
+        envs.ViperXPourAmountEnv(n_particles=10, liquid_ml=100.0, tolerance_ml=2.0)
 
 
 # ---------------------------------------------------------------- the expert

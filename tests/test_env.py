@@ -156,7 +156,7 @@ def test_fractions_of_hand_placed_particles():
     assert fr.in_glass == pytest.approx(0.4)
     assert fr.in_container == pytest.approx(0.3)
     assert fr.spilled == pytest.approx(0.2)
-    assert fr.in_flight == pytest.approx(0.1)
+    assert fr.above_rim == pytest.approx(0.1)
     env.close()
 
 

@@ -100,15 +100,30 @@ def step_n(env, n: int, action=ZERO):
     return out
 
 
+def deepest_penetration(u) -> float:
+    """The most negative distance of a cup-glass contact, m (0 when they do not overlap)."""
+    d, m = u.data, u.model
+    cup, glass = u.cup_id, u.glass_id
+    out = [0.0]
+    for i in range(d.ncon):
+        b = {int(m.geom_bodyid[d.contact.geom[i][0]]), int(m.geom_bodyid[d.contact.geom[i][1]])}
+        if b == {cup, glass}:
+            out.append(float(d.contact.dist[i]))
+    return min(out)
+
+
 # ------------------------------------------------------------- the loophole
-@pytest.mark.parametrize("tilt", [0.0, 0.5])
+@pytest.mark.parametrize("tilt", [0.0, 0.25])
 def test_full_cup_set_in_the_glass_has_poured_nothing(tilt):
     env, u = make()
     env.reset(seed=3)
     g = u.data.xpos[u.glass_id].copy()
-    # Upright on the glass floor, or leaning against its wall (tilted about x).
-    pos = g + np.array([0.0, -0.012 if tilt else 0.0, sc.GLASS_BOTTOM + 0.001])
+    # Upright on the glass floor, or leaning against its wall: the bottom against the +y side
+    # of the glass, the top tipped towards -y (a rotation about +x) onto the rim.
+    lift = sc.CUP_RADIUS * np.sin(tilt)  # the low edge of the tipped bottom stays above the floor
+    pos = g + np.array([0.0, 0.016 if tilt else 0.0, sc.GLASS_BOTTOM + lift + 0.0015])
     place_cup(u, pos, quat_tilt(tilt))
+    assert deepest_penetration(u) > -1e-3  # placed, not jammed into the glass
     info = None
     successes, in_glass_terms = [], []
     for obs, r, term, trunc, info in step_n(env, 30):
@@ -124,6 +139,37 @@ def test_full_cup_set_in_the_glass_has_poured_nothing(tilt):
         assert max(in_glass_terms) == 0.0
     assert info["fraction_in_glass"] == pytest.approx(c["glass"])
     assert info["fraction_in_container"] == pytest.approx(c["cup"])
+    env.close()
+
+
+def test_cup_emptied_with_its_mouth_in_the_glass_is_no_success():
+    """The 54 mm cup fits mouth-first into the 90 mm glass: liquid poured from inside it is in
+    the glass, but the cup is in the glass, so there is no success at any step."""
+    env, u = make()
+    env.reset(seed=3)
+    g = u.data.xpos[u.glass_id].copy()
+    q = quat_tilt(2.4)  # nearly upside down, mouth towards -y and down
+    axis = rot(q)[:, 2]
+    mouth = g + np.array([0.0, 0.0, sc.GLASS_BOTTOM + 0.035])
+    place_cup(u, mouth - axis * sc.CUP_HEIGHT, q)
+    assert u.cup_in_glass()
+    infos = [s[4] for s in step_n(env, 40)]
+    assert max(i["fraction_in_glass"] for i in infos) > 0.3  # the liquid really went into the glass
+    assert not any(i["is_success"] for i in infos)
+    assert all(i["cup_in_glass"] for i in infos)
+    env.close()
+
+
+def test_unstable_step_is_no_success():
+    env, u = make(n_particles=50)
+    env.reset(seed=5)
+    place_cup(u, np.array([0.15, -0.45, 0.0]))
+    place_particles(u, glass_fill(u, 50))
+    _, _, _, _, info = env.step(ZERO)
+    assert info["is_success"]  # everything in the glass, the cup away
+    u.data.qvel[:] = 1e12  # blows up the next step
+    _, _, term, trunc, info = env.step(ZERO)
+    assert trunc and info["unstable"] and not info["is_success"]
     env.close()
 
 
