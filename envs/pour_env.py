@@ -287,6 +287,11 @@ class ViperXPourEnv(gym.Env):
         self.particle_qpos = np.array([m.joint(f"liquid_{i}_x").qposadr[0] for i in range(self.n_particles)])
         self.particle_dofs = np.array([m.joint(f"liquid_{i}_x").dofadr[0] for i in range(self.n_particles)])
         self.cup_geoms = np.flatnonzero(m.geom_bodyid == self.cup_id)
+        self._particle_geoms = np.array([m.geom(f"liquid_{i}").id for i in range(self.n_particles)])
+        self._obs_cam_id = m.camera(camera).id
+        #: Leave the particles that the observation camera cannot see out of its render
+        #: (the image is the same; see _hidden_liquid_geoms).
+        self.cull_hidden_liquid = True
         self._is_cup_geom = m.geom_bodyid == self.cup_id
         self._is_glass_geom = m.geom_bodyid == self.glass_id
         self.pad_geoms = (m.geom("left_finger_pad").id, m.geom("right_finger_pad").id)
@@ -658,8 +663,38 @@ class ViperXPourEnv(gym.Env):
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
             flags[mujoco.mjtRndFlag.mjRND_HAZE] = 0
-        self._obs_renderer.update_scene(self.data, camera=self.camera)
+        m = self.model
+        hidden = self._hidden_liquid_geoms() if self.cull_hidden_liquid else np.zeros(0, dtype=int)
+        alpha = m.geom_rgba[hidden, 3].copy()
+        m.geom_rgba[hidden, 3] = 0.0  # update_scene leaves out geoms of alpha 0
+        try:
+            self._obs_renderer.update_scene(self.data, camera=self.camera)
+        finally:
+            m.geom_rgba[hidden, 3] = alpha
         return self._obs_renderer.render().copy()
+
+    def _hidden_liquid_geoms(self) -> np.ndarray:
+        """Geom ids of the particles that the observation camera cannot see: inside the
+        (opaque) cup, below its rim, and not in view through its mouth.
+
+        Every ray from the camera to a sphere of radius r inside the cup crosses the mouth's
+        plane within r of where the ray to its centre does; if that point is more than r
+        outside the mouth's opening, all of the sphere's rays meet the cup wall first. A
+        camera below the mouth's plane sees nothing inside. So leaving these spheres out
+        renders the same image, at the cost of the spheres that are seen.
+        """
+        d = self.data
+        cam = d.cam_xpos[self._obs_cam_id]
+        rot, c = d.xmat[self.cup_id].reshape(3, 3), d.xpos[self.cup_id]
+        r, h, rin = self.particle_radius, sc.CUP_HEIGHT, sc.CUP_INNER_RADIUS
+        eye = rot.T @ (cam - c)
+        pts = (d.xpos[self.particle_ids] - c) @ rot
+        inside = (np.hypot(pts[:, 0], pts[:, 1]) < rin - r) & (pts[:, 2] > 0.0) & (pts[:, 2] + r < h)
+        if eye[2] > h:
+            t = (eye[2] - h) / (eye[2] - pts[:, 2])  # where the ray to the centre meets the mouth plane
+            at_mouth = eye[:2] + t[:, None] * (pts[:, :2] - eye[:2])
+            inside &= np.hypot(at_mouth[:, 0], at_mouth[:, 1]) > rin + r
+        return self._particle_geoms[inside]
 
     def render(self):
         if self.render_mode is None:

@@ -147,8 +147,32 @@ def check_liquid(n_particles: object, liquid_ml: object) -> None:
         )
 
 
+def _wall_mesh(spec: mujoco.MjSpec, name: str, radius: float, wall: float, z0: float, z1: float) -> str:
+    """A closed ``N_WALL``-sided tube (the boxes' outer and inner faces), for drawing only."""
+    half = np.pi / N_WALL
+    ang = 2 * np.pi * np.arange(N_WALL) / N_WALL + half  # polygon corners between the boxes
+    verts = []
+    for apothem in (radius, radius - wall):  # outer, inner
+        r = apothem / np.cos(half)
+        for z in (z0, z1):  # bottom, top
+            verts += [[r * np.cos(a), r * np.sin(a), z] for a in ang]
+    n = N_WALL
+    ob, ot, ib, it = 0, n, 2 * n, 3 * n  # first index of each ring
+    faces = []
+    for k in range(n):
+        j = (k + 1) % n
+        faces += [[ob + k, ob + j, ot + j], [ob + k, ot + j, ot + k]]  # outside, facing out
+        faces += [[ib + k, it + k, it + j], [ib + k, it + j, ib + j]]  # inside, facing the axis
+        faces += [[ot + k, ot + j, it + j], [ot + k, it + j, it + k]]  # rim, facing up
+        faces += [[ob + k, ib + k, ib + j], [ob + k, ib + j, ob + j]]  # underside, facing down
+    mesh = spec.add_mesh(name=f"{name}_wall_visual")
+    mesh.uservert = np.asarray(verts, dtype=np.float64).ravel().tolist()
+    mesh.userface = np.asarray(faces, dtype=np.int32).ravel().tolist()
+    return mesh.name
+
+
 def _add_container(
-    world: mujoco.MjsBody,
+    spec: mujoco.MjSpec,
     name: str,
     radius: float,
     wall: float,
@@ -159,8 +183,13 @@ def _add_container(
     friction: float,
     grippy: bool = False,
 ) -> mujoco.MjsBody:
-    """An open cylinder as a free body: ``N_WALL`` boxes on a ring plus a disc bottom."""
-    body = world.add_body(name=name)
+    """An open cylinder as a free body: ``N_WALL`` boxes on a ring plus a disc bottom.
+
+    The wall boxes collide but are not drawn (geom group 3); one mesh of the same shape
+    draws them, which renders in one call instead of ``N_WALL`` (about 0.1 ms per frame per
+    container on a software GL).
+    """
+    body = spec.worldbody.add_body(name=name)
     body.add_freejoint(name=f"{name}_free")
     # The cup's outside is gripped: a rubber-like torsional friction (m) so that a side
     # grasp resists the cup swinging about the finger axis (MuJoCo takes the larger
@@ -193,8 +222,18 @@ def _add_container(
             # box-box tests without losing the arm, pads, particles or the other wall.
             contype=2,
             conaffinity=3,
+            group=3,
             **stiff,
         )
+    body.add_geom(
+        name=f"{name}_wall_visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=_wall_mesh(spec, name, radius, wall, bottom, height),
+        rgba=list(rgba),
+        contype=0,
+        conaffinity=0,
+        density=0.0,
+    )
     body.add_geom(
         name=f"{name}_bottom",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -228,12 +267,12 @@ def build_spec(params: SceneParams = SceneParams()) -> mujoco.MjSpec:
     spec.geom("table_top").conaffinity = 5
 
     cup = _add_container(
-        world, "cup", CUP_RADIUS, CUP_WALL, CUP_HEIGHT, CUP_BOTTOM, CUP_MASS,
+        spec, "cup", CUP_RADIUS, CUP_WALL, CUP_HEIGHT, CUP_BOTTOM, CUP_MASS,
         (0.85, 0.85, 0.9, 1.0), friction=1.5, grippy=True,
     )
     cup.pos = [0.35, -0.15, 0.0]
     glass = _add_container(
-        world, "glass", GLASS_RADIUS, GLASS_WALL, GLASS_HEIGHT, GLASS_BOTTOM, GLASS_MASS,
+        spec, "glass", GLASS_RADIUS, GLASS_WALL, GLASS_HEIGHT, GLASS_BOTTOM, GLASS_MASS,
         (0.6, 0.8, 0.9, 0.45), friction=0.8,
     )
     glass.pos = [0.35, 0.15, 0.0]
@@ -293,7 +332,7 @@ def _settle(params: SceneParams, radius: float) -> np.ndarray:
     spec.option.iterations = params.iterations
     spec.option.ls_iterations = params.ls_iterations
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
-    _add_container(spec.worldbody, "cup", CUP_RADIUS, CUP_WALL, CUP_HEIGHT, CUP_BOTTOM, CUP_MASS,
+    _add_container(spec, "cup", CUP_RADIUS, CUP_WALL, CUP_HEIGHT, CUP_BOTTOM, CUP_MASS,
                    (1, 1, 1, 1), friction=1.5, grippy=True)
     _add_particles(spec.worldbody, params.n_particles, radius, params.particle_mass)
     m = spec.compile()

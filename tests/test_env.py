@@ -288,3 +288,27 @@ def test_non_finite_and_misshapen_actions_raise():
 def test_bad_kwargs_are_refused_with_valid_choices(kwargs, match):
     with pytest.raises(ValueError, match=match):
         envs.ViperXPourEnv(**kwargs)
+
+
+@pytest.mark.parametrize("camera", ["overview", "wrist_cam"])
+def test_leaving_hidden_liquid_out_of_the_render_changes_no_pixel(camera):
+    from envs.expert import PourExpert
+
+    env = make(obs_mode="state+rgb", image_size=84, camera=camera, start_grasped_prob=1.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=6)
+    expert = PourExpert()
+    state, start, compared, culled = None, True, 0, 0
+    for t in range(200):
+        action, state = expert.predict(obs["state"], state, episode_start=start)
+        start = False
+        obs, *_ = env.step(action)
+        if t % 20 == 0:  # at rest, lifted, carried, tilted, pouring
+            culled += len(u._hidden_liquid_geoms())
+            u.cull_hidden_liquid = False
+            full = u._camera_image()
+            u.cull_hidden_liquid = True
+            np.testing.assert_array_equal(obs["image"], full)
+            compared += 1
+    assert compared == 10 and culled > 0  # it did leave spheres out, and nothing showed
+    env.close()
