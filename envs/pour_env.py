@@ -689,7 +689,9 @@ class ViperXPourEnv(gym.Env):
         r, h, rin = self.particle_radius, sc.CUP_HEIGHT, sc.CUP_INNER_RADIUS
         eye = rot.T @ (cam - c)
         pts = (d.xpos[self.particle_ids] - c) @ rot
-        inside = (np.hypot(pts[:, 0], pts[:, 1]) < rin - r) & (pts[:, 2] > 0.0) & (pts[:, 2] + r < h)
+        # Centre within the inner radius: a sphere pressed into the 4 mm wall (soft contact,
+        # under 1 mm) hides the part that is in it.
+        inside = (np.hypot(pts[:, 0], pts[:, 1]) < rin) & (pts[:, 2] > 0.0) & (pts[:, 2] + r < h)
         if eye[2] > h:
             t = (eye[2] - h) / (eye[2] - pts[:, 2])  # where the ray to the centre meets the mouth plane
             at_mouth = eye[:2] + t[:, None] * (pts[:, :2] - eye[:2])

@@ -312,3 +312,15 @@ def test_leaving_hidden_liquid_out_of_the_render_changes_no_pixel(camera):
             compared += 1
     assert compared == 10 and culled > 0  # it did leave spheres out, and nothing showed
     env.close()
+    # The cup standing on the table, liquid at rest: most spheres hidden, the image the same.
+    env = make(obs_mode="rgb", image_size=84, camera=camera)
+    u = env.unwrapped
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        hidden = len(u._hidden_liquid_geoms())
+        u.cull_hidden_liquid = False
+        full = u._camera_image()
+        u.cull_hidden_liquid = True
+        np.testing.assert_array_equal(obs["image"], full)
+        assert camera == "wrist_cam" or hidden > 20
+    env.close()
