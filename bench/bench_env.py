@@ -3,7 +3,7 @@
 Measures env steps per second on one core (the process is pinned to one CPU where the OS
 allows), in the same run:
 
-* ``Pusher-v5`` with random actions (the reference; measured before and after, averaged);
+* ``Pusher-v5`` with random actions (the reference);
 * ``ViperXPour-v0`` ``obs_mode="state"`` with random actions, for each particle count;
 * ``obs_mode="rgb"`` (84x84 overview camera) with random actions, for each particle count;
 * expert-driven episodes (grasp, carry, pour: the contact-heavy case), timing only
@@ -12,7 +12,8 @@ allows), in the same run:
 Targets (reported, not asserted), as ratios measured in the same run because absolute
 speeds differ by 2x between machines: at the default particle count, ``"state"`` at least
 0.04 x Pusher-v5's steps/s, and ``"rgb"`` 84x84 at least 0.3 x the state mode's steps/s.
-Each number is the median of ``--repeats`` runs. The JSON records the CPU, the library
+Each number is the median of ``--repeats`` rounds; every round measures every case in turn
+(all envs are made first), so that a slow spell of a shared machine hits all cases alike. The JSON records the CPU, the library
 versions and the git commit (``outputs.provenance``).
 
 With random actions the arm rarely touches the cup, so the cup of liquid mostly sleeps
@@ -121,27 +122,34 @@ def run(particles: list[int], steps: int, repeats: int, default: int, progress: 
     for n in particles:
         jobs.append(("ViperXPour-v0", "rgb", n, "random", {"n_particles": n, "obs_mode": "rgb", "image_size": 84}))
     jobs.append(("ViperXPour-v0", "state", default, "random, ctc", {"controller": "ctc"}))
-    jobs.append(("Pusher-v5", "state", None, "random", {}))
-    it = jobs
+    # All envs exist at once and every repeat measures each case in turn (round robin), so a
+    # slow spell of a shared machine slows all cases alike instead of skewing one ratio.
+    made = []
+    for env_id, mode, n, how, kw in jobs:
+        env = gym.make(env_id, **kw)
+        _random_steps(env, 50, 0)  # warm-up (renderer, caches)
+        made.append(env)
+    runs: list[list[tuple[float, float]]] = [[] for _ in jobs]
+    it = range(repeats)
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(jobs, desc="bench_env", unit="case")
-    pusher = []
-    for env_id, mode, n, how, kw in it:
-        env = gym.make(env_id, **kw)
-        _random_steps(env, 50, 0)  # warm-up (renderer, caches)
-        wall, cpu = _median([_random_steps(env, steps, 1 + r) for r in range(repeats)])
+        it = tqdm(it, desc="bench_env rounds", unit="round")
+    for r in it:
+        for k, env in enumerate(made):
+            runs[k].append(_random_steps(env, steps, 1 + r))
+    for env in made:
         env.close()
-        if env_id == "Pusher-v5":
-            pusher.append((wall, cpu))
-            continue
+    pusher = runs[0]
+    for (env_id, mode, n, how, kw), res in zip(jobs[1:], runs[1:]):
+        wall, cpu = _median(res)
         rows.append({"env": env_id, "obs_mode": mode, "particles": n, "actions": how,
                      "steps_per_s": wall, "steps_per_cpu_s": cpu})
     for ctrl in ("servo", "ctc"):
         wall, cpu = _median([_expert_steps(ctrl, 1, 100 + r) for r in range(repeats)])
         rows.append({"env": "ViperXPour-v0", "obs_mode": "state", "particles": default,
                      "actions": f"expert, {ctrl}", "steps_per_s": wall, "steps_per_cpu_s": cpu})
+    pusher = [_median(pusher)]
     ref = sum(p[0] for p in pusher) / len(pusher)
     ref_cpu = sum(p[1] for p in pusher) / len(pusher)
     state = next(r for r in rows if r["obs_mode"] == "state" and r["particles"] == default
