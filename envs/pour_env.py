@@ -149,7 +149,7 @@ class ViperXPourEnv(gym.Env):
     **Episode end.** ``terminated`` when success has become impossible: more than 10 % of
     the liquid spilled, the glass tipped over (> 0.7 rad), or the cup fell off the table
     (its origin below -0.05 m); ``info["termination"]`` names the rule. ``truncated`` at
-    300 steps (12 s, from the registration's ``max_episode_steps``) or when the simulation
+    400 steps (16 s, from the registration's ``max_episode_steps``) or when the simulation
     goes unstable (MuJoCo warnings or non-finite state; then ``info["unstable"] = True``
     and the observation is the last finite one).
 
@@ -187,7 +187,8 @@ class ViperXPourEnv(gym.Env):
       containers against the pour and refused while the cup is in or touching the glass;
       the ``cup_in_glass`` reward term; liquid in millilitres (``liquid_ml``, 50 spheres
       of 2 % each by default, settled at rest at reset); MuJoCo sleeping on (a resting
-      cup of liquid costs almost nothing to simulate); ``info["termination"]``.
+      cup of liquid costs almost nothing to simulate); ``info["termination"]``; the time
+      limit raised from 300 to 400 steps (16 s: pouring 100 ml takes the expert 250-280).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}

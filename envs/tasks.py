@@ -10,7 +10,9 @@ AMOUNT_ENV_ID = "ViperXPourAmount-v0"
 TASK_ENV_IDS = {"pour": ENV_ID, "amount": AMOUNT_ENV_ID}
 TASKS = tuple(TASK_ENV_IDS)
 ENV_IDS = tuple(TASK_ENV_IDS.values())
-MAX_EPISODE_STEPS = 300  # ViperXPour-v0: 12 s at 25 Hz
+#: ViperXPour-v0: 16 s at 25 Hz (12 s before the 100 ml revision: the expert's pour of the
+#: fuller cup takes 250-280 steps, which left a learned copy of it no time to recover).
+MAX_EPISODE_STEPS = 400
 #: ViperXPourAmount-v0: 16 s. A metered pour is slower than emptying the cup: the flow is
 #: held thin, the cup is turned back at the target and the last drops must land.
 AMOUNT_MAX_EPISODE_STEPS = 400

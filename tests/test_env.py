@@ -23,7 +23,7 @@ def make(**kw) -> gym.Env:
 # --------------------------------------------------------------- registration
 def test_registered_with_time_limit():
     spec = gym.spec("ViperXPour-v0")
-    assert spec.max_episode_steps == envs.MAX_EPISODE_STEPS == 300
+    assert spec.max_episode_steps == envs.MAX_EPISODE_STEPS == 400
     env = make()
     assert env.unwrapped.dt == pytest.approx(0.04)
     env.close()

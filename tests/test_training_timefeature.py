@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import envs
 from training.train import expert_factory_for
 from training.vec import make_env
 
@@ -25,6 +26,6 @@ def test_time_feature_counts_down_and_expert_ignores_it():
         np.testing.assert_array_equal(a1, a2)  # same actions: the clock is invisible to the expert
         o1, *_ = plain.step(a1)
         o2, *_ = timed.step(a2)
-        assert o2[-1] == pytest.approx(1.0 - t / 300)
+        assert o2[-1] == pytest.approx(1.0 - t / envs.MAX_EPISODE_STEPS)
     plain.close()
     timed.close()
