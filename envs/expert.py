@@ -1,4 +1,4 @@
-"""A model-based scripted expert for ``ViperXPour-v0`` and its command line.
+"""A model-based scripted expert for ``ViperXPour-v0`` and ``ViperXPourAmount-v0``, and its CLI.
 
 :class:`PourExpert` reads only the ``"state"`` observation. At the first step of an
 episode it plans joint-space waypoints with :class:`envs.kinematics.ArmIK` (MuJoCo
@@ -16,12 +16,17 @@ Jacobians on a private ``MjData``):
    liquid reaches the lip, after waiting until the joints have arrived;
 6. *hold*: wait for the last drops; 7. *return*: roll back upright.
 
+For the amount task (``task="amount"``) the tilt from 1.2 rad follows the flow instead
+(*meter*: rise while nothing runs, hold while a thin stream runs, back off when too much
+leaves), and once the target less a lead has left the cup it turns back and returns.
+
 It drives the env through the normal action: joint-target increments toward the
 waypoints, interpolated with smoothstep timing, and the gripper command. With the
 servos the targets lead by a model feed-forward (gravity / kp and damping / kp x the
 reference velocity, from the expert's own arm model); with either controller a small
 conditional integral term removes what is left (payload, dry friction). ``predict`` has stable-baselines3's signature
-and accepts one observation (42,) or a batch (n, 42); the plan per environment is carried
+and accepts one observation (42,; 43 for the amount task) or a batch (n, 42); the plan per
+environment is carried
 in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
 does).
 
@@ -287,7 +292,7 @@ class PourExpert:
 
     # --------------------------------------------------------------- acting
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
-        """One action (7,) float32 for one observation (42,), and the updated plan."""
+        """One action (7,) float32 for one observation (42,) or (43,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
         if plan is None:
             if self._holding(obs):
