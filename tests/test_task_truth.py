@@ -160,7 +160,8 @@ def test_cup_emptied_with_its_mouth_in_the_glass_is_no_success():
     env.close()
 
 
-def test_unstable_step_is_no_success():
+def test_unstable_step_is_no_success(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     env, u = make(n_particles=50)
     env.reset(seed=5)
     place_cup(u, np.array([0.15, -0.45, 0.0]))
