@@ -210,14 +210,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--steps must be >= 10 and --repeats >= 1")
     if default not in particles:
         particles = sorted(set(particles) | {default})
-    from outputs import OutputPathError, check_output_path, write_json
+    from outputs import check_cli_outputs, write_json
 
-    try:
-        for flag, path, suffix in (("--json", args.json, ".json"), ("--markdown", args.markdown, ".md")):
-            if path is not None:
-                check_output_path(path, what=flag, suffixes=(suffix,))
-    except OutputPathError as exc:
-        p.error(str(exc))
+    check_cli_outputs(p, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     print(_pin_one_core(), file=sys.stderr)
     res = run(particles, args.steps, args.repeats, default)
     text = markdown(res)

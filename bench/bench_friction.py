@@ -113,14 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--markdown", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    from outputs import OutputPathError, check_output_path
+    from outputs import check_cli_outputs
 
-    try:
-        for flag, path, suffix in (("--json", args.json, ".json"), ("--markdown", args.markdown, ".md")):
-            if path is not None:
-                check_output_path(path, what=flag, suffixes=(suffix,))
-    except OutputPathError as exc:
-        ap.error(str(exc))
+    check_cli_outputs(ap, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     res = run(args.methods.split(","), args.models.split(","), args.model)
     md = markdown(res)
     print()

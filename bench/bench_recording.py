@@ -120,13 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         p.error("--steps and --repeats must be >= 1")
-    if args.json is not None:
-        from outputs import OutputPathError, check_output_path
+    from outputs import check_cli_outputs
 
-        try:
-            check_output_path(args.json, what="--json", suffixes=(".json",))
-        except OutputPathError as exc:
-            p.error(str(exc))
+    check_cli_outputs(p, [("--json", args.json, (".json",))])
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_recording_") as tmp:
         kinds = [("images from obs", "state+rgb", None)]

@@ -63,11 +63,9 @@ MUTANTS = (
     Mutant("pour_over_latch", "the pour stays over once it was over (a second tilt still succeeds)",
            "envs/pour_amount_env.py", "        self._pour_over = bool(\n",
            "        self._pour_over = self._pour_over or bool(\n"),
-    Mutant("episode_leak", "the amount reward's previous fill is not reset between episodes",
-           "envs/pour_amount_env.py",
-           "self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)\n        self._pour_over = False\n"
-           "        self._fill_prev = 0.0\n",
-           "self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)\n        self._pour_over = False\n"),
+    Mutant("episode_leak", "reset keeps the last episode's liquid count (the reward's previous step)",
+           "envs/pour_env.py", "        self._fr = self._fractions()\n        self._steps = 0",
+           "        self._steps = 0"),
     Mutant("unstable_success", "a blown-up step keeps the last success", "envs/pour_env.py",
            "            info[\"is_success\"] = False  # a blown-up simulation never counts as a pour\n", ""),
 )
@@ -132,14 +130,10 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"unknown mutant(s) {unknown}; choose from {', '.join(m.name for m in MUTANTS)}")
         chosen = [m for m in MUTANTS if m.name in names]
     tests = [t for t in args.tests.split(",") if t.strip()]
-    if args.json is not None:
-        sys.path.insert(0, str(ROOT))
-        from outputs import OutputPathError, check_output_path
+    sys.path.insert(0, str(ROOT))
+    from outputs import check_cli_outputs
 
-        try:
-            check_output_path(args.json, what="--json", suffixes=(".json",))
-        except OutputPathError as exc:
-            p.error(str(exc))
+    check_cli_outputs(p, [("--json", args.json, (".json",))])
     results = []
     with tempfile.TemporaryDirectory(prefix="viperx-mutants-") as tmp:
         base = Path(tmp) / "clean"

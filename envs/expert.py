@@ -613,7 +613,7 @@ def _summary_line(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from outputs import OutputPathError, check_output_path, write_json
+    from outputs import check_cli_outputs, write_json
     from recording import add_rerun_argument
 
     p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
@@ -638,15 +638,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.still is not None and args.video is None:
         p.error("--still needs --video")
     # Every output path is checked before any episode runs.
-    try:
-        if args.json is not None:
-            check_output_path(args.json, what="--json", suffixes=(".json",))
-        if args.video is not None:
-            check_output_path(args.video, what="--video", suffixes=VIDEO_SUFFIXES)
-        if args.still is not None:
-            check_output_path(args.still, what="--still", suffixes=(".png",))
-    except OutputPathError as exc:
-        p.error(str(exc))
+    check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
+                          ("--still", args.still, (".png",))])
     try:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,

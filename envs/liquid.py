@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Fractions", "inside_container", "liquid_fractions"]
+__all__ = ["Fractions", "fractions_of", "inside_container", "liquid_fractions", "liquid_masks"]
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ def inside_container(
     return (rho < inner_radius) & (local[:, 2] > 0.0) & (local[:, 2] < height)
 
 
-def liquid_fractions(
+def liquid_masks(
     points: np.ndarray,
     cup_pos: np.ndarray,
     cup_mat: np.ndarray,
@@ -78,20 +78,32 @@ def liquid_fractions(
     cup_height: float,
     glass_inner_radius: float,
     glass_height: float,
-) -> Fractions:
-    """Fractions of the particles (N, 3) in the glass, in the cup, and spilled."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Masks (N,) of the particles (N, 3): in the cup, in the glass, outside, spilled."""
     points = np.asarray(points, dtype=np.float64)
-    n = len(points)
-    if n == 0:
+    if len(points) == 0:
         raise ValueError("liquid_fractions needs at least one particle")
     in_cup = inside_container(points, cup_pos, cup_mat, cup_inner_radius, cup_height)
     in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height) & ~in_cup
     outside = ~in_glass & ~in_cup
     rim_z = glass_pos[2] + np.asarray(glass_mat)[2, 2] * glass_height
     spilled = outside & (points[:, 2] < rim_z)
+    return in_cup, in_glass, outside, spilled
+
+
+def fractions_of(masks: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> Fractions:
+    """The :class:`Fractions` of the masks of :func:`liquid_masks`."""
+    in_cup, in_glass, outside, spilled = masks
+    n = len(in_cup)
     return Fractions(
         in_glass=float(in_glass.sum()) / n,
         in_container=float(in_cup.sum()) / n,
         spilled=float(spilled.sum()) / n,
         outside=float(outside.sum()) / n,
     )
+
+
+def liquid_fractions(*args, **kwargs) -> Fractions:
+    """Fractions of the particles (N, 3) in the glass, in the cup, outside and spilled
+    (the arguments of :func:`liquid_masks`)."""
+    return fractions_of(liquid_masks(*args, **kwargs))

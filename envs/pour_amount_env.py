@@ -92,30 +92,20 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         self.tolerance_ml = float(tolerance_ml)
         self.target_ml = 0.5 * self.liquid_ml
         self._pour_over = False
-        self._fill_prev = 0.0
 
     # ------------------------------------------------------------- task hooks
     def _task_reset(self, rng: np.random.Generator) -> None:
         self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)
         self._pour_over = False
-        self._fill_prev = 0.0
 
     def _extra_state(self) -> list[float]:
         return [self.target_ml]
 
     def _in_flight(self) -> bool:
-        """Some particle outside both containers moves vertically faster than FLIGHT_SPEED."""
-        from . import scene as sc
-        from .liquid import inside_container
-
-        d = self.data
-        pts = d.xpos[self.particle_ids]
-        in_cup = inside_container(pts, d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
-                                  sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + self.particle_radius)
-        in_glass = inside_container(pts, d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
-                                    sc.GLASS_INNER_RADIUS, sc.GLASS_HEIGHT)
-        vz = d.qvel[self.particle_dofs + 2]
-        return bool(np.any(~in_cup & ~in_glass & (np.abs(vz) > FLIGHT_SPEED)))
+        """Some particle outside both containers moves vertically faster than FLIGHT_SPEED
+        (the "outside" mask is the one of this step's fractions)."""
+        vz = self.data.qvel[self.particle_dofs + 2]
+        return bool(np.any(self._outside_mask & (np.abs(vz) > FLIGHT_SPEED)))
 
     def _update_task(self, fr: Fractions) -> None:
         # Judged afresh at every step: tilting the cup again resumes the pour.
@@ -127,13 +117,12 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         p, t = fr.in_glass * self.liquid_ml, self.target_ml
         return 1.0 - min(abs(p - t), t) / t
 
-    def _reward(self, fr: Fractions, grasped: bool) -> tuple[float, dict[str, float]]:
+    def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
         sh = self._shaping(grasped)
         v = self.liquid_ml
         poured = fr.in_glass * v
         fill = self._fill(fr)
         upright = sh["grasped"] * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
-        cup_in_glass = self.cup_in_glass()
         terms = {
             "reach": 0.1 * sh["reach"],
             "grasped": 0.2 * sh["grasped"],
@@ -142,12 +131,11 @@ class ViperXPourAmountEnv(ViperXPourEnv):
             "tilt": 0.3 * sh["tilt"] * float(poured < self.target_ml),
             "upright": 0.3 * upright * float(poured >= self.target_ml - self.tolerance_ml),
             "fill": 1.0 * fill,
-            "pour": 10.0 * (fill - self._fill_prev),
+            "pour": 10.0 * (fill - self._fill(self._fr)),  # self._fr: the last step's fractions
             "spill": -10.0 * (fr.outside - self._fr.outside),
             "cup_in_glass": -0.5 * float(cup_in_glass),
             "success": 1.0 * float(self._is_success(fr, cup_in_glass)),
         }
-        self._fill_prev = fill
         return float(sum(terms.values())), terms
 
     def _is_success(self, fr: Fractions, cup_in_glass: bool) -> bool:
@@ -167,8 +155,8 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         base = super()._termination(fr)
         return None if base == "spill" else base
 
-    def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float]) -> dict[str, Any]:
-        info = super()._info(fr, grasped, terms)
+    def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float], cup_in_glass: bool) -> dict[str, Any]:
+        info = super()._info(fr, grasped, terms, cup_in_glass)
         info["target_ml"] = self.target_ml
         info["tolerance_ml"] = self.tolerance_ml
         info["abs_error_ml"] = abs(info["poured_ml"] - self.target_ml)

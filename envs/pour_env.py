@@ -12,7 +12,7 @@ from gymnasium import spaces
 from . import scene as sc
 from .controllers import CONTROLLERS
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
-from .liquid import Fractions, inside_container, liquid_fractions
+from .liquid import Fractions, fractions_of, inside_container, liquid_masks
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
@@ -341,6 +341,7 @@ class ViperXPourEnv(gym.Env):
         self.target = HOME.copy()
         self.finger_cmd = 1.0
         self._fr = Fractions(0.0, 1.0, 0.0)
+        self._outside_mask = np.zeros(self.n_particles, dtype=bool)  # of the last _fractions()
         self._last_obs: Any = None
         self._cup_rest_z = 0.0
         self._steps = 0
@@ -388,11 +389,10 @@ class ViperXPourEnv(gym.Env):
         if grasped:
             self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
         self._fr = self._fractions()
-        self.liquid_start = self._fr.in_container * self.liquid_ml
         self._steps = 0
         obs = self._get_obs()
         self._last_obs = obs
-        info = self._info(self._fr, self._is_grasped(), {})
+        info = self._info(self._fr, self._is_grasped(), {}, self.cup_in_glass())
         info["start_grasped"] = grasped
         return obs, info
 
@@ -449,20 +449,21 @@ class ViperXPourEnv(gym.Env):
         self._steps += 1
 
         if self._unstable():
-            info = self._info(self._fr, False, {})
+            info = self._info(self._fr, False, {}, self.cup_in_glass())
             info["unstable"] = True
             info["is_success"] = False  # a blown-up simulation never counts as a pour
             return _copy_obs(self._last_obs), 0.0, False, True, info
 
         fr = self._fractions()
         grasped = self._is_grasped()
+        cup_in_glass = self.cup_in_glass()
         self._update_task(fr)
-        reward, terms = self._reward(fr, grasped)
+        reward, terms = self._reward(fr, grasped, cup_in_glass)
         self._fr = fr
         obs = self._get_obs()
         self._last_obs = obs
         reason = self._termination(fr)
-        info = self._info(fr, grasped, terms)
+        info = self._info(fr, grasped, terms, cup_in_glass)
         info["termination"] = reason
         return obs, reward, reason is not None, False, info
 
@@ -491,14 +492,17 @@ class ViperXPourEnv(gym.Env):
 
     # ------------------------------------------------------------ quantities
     def _fractions(self) -> Fractions:
+        """The liquid's fractions now; keeps the particles' "outside" mask for this step."""
         d = self.data
-        return liquid_fractions(
+        masks = liquid_masks(
             d.xpos[self.particle_ids],
             d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
             d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
             sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + self.particle_radius,
             sc.GLASS_INNER_RADIUS, sc.GLASS_HEIGHT,
         )
+        self._outside_mask = masks[2]
+        return fractions_of(masks)
 
     def _contacts(self) -> np.ndarray:
         d = self.data
@@ -557,7 +561,7 @@ class ViperXPourEnv(gym.Env):
         tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(tilt_angle / TILT_TARGET, 1.0)
         return {"reach": float(reach), "grasped": g, "lift": lift, "over": float(over), "tilt": tilt}
 
-    def _reward(self, fr: Fractions, grasped: bool) -> tuple[float, dict[str, float]]:
+    def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
         sh = self._shaping(grasped)
         terms = {
             "reach": 0.1 * sh["reach"],
@@ -568,15 +572,14 @@ class ViperXPourEnv(gym.Env):
             "in_glass": 1.0 * fr.in_glass,
             "pour": 10.0 * (fr.in_glass - self._fr.in_glass),
             "spill": -10.0 * (fr.spilled - self._fr.spilled),
-            "cup_in_glass": -IN_GLASS_PENALTY * float(self.cup_in_glass()),
+            "cup_in_glass": -IN_GLASS_PENALTY * float(cup_in_glass),
         }
         return float(sum(terms.values())), terms
 
     def _is_success(self, fr: Fractions, cup_in_glass: bool) -> bool:
         return bool(fr.in_glass >= SUCCESS_GLASS and fr.outside <= SUCCESS_OUTSIDE and not cup_in_glass)
 
-    def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float]) -> dict[str, Any]:
-        cup_in_glass = self.cup_in_glass()
+    def _info(self, fr: Fractions, grasped: bool, terms: dict[str, float], cup_in_glass: bool) -> dict[str, Any]:
         v = self.liquid_ml
         return {
             "fraction_in_glass": fr.in_glass,

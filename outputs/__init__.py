@@ -12,12 +12,13 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 """
 
 from .jsonio import to_jsonable, write_json
-from .paths import OutputPathError, check_output_dir, check_output_path
+from .paths import check_cli_outputs, OutputPathError, check_output_dir, check_output_path
 from .provenance import provenance
 from .stats import ERROR_STAT_KEYS, error_stats
 from .summary import episode_summary
 
 __all__ = [
+    "check_cli_outputs",
     "ERROR_STAT_KEYS",
     "OutputPathError",
     "check_output_dir",

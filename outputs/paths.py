@@ -7,7 +7,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["OutputPathError", "check_output_dir", "check_output_path"]
+__all__ = ["check_cli_outputs", "OutputPathError", "check_output_dir", "check_output_path"]
 
 
 class OutputPathError(ValueError):
@@ -102,3 +102,16 @@ def check_output_dir(
     os.close(fd)
     os.unlink(probe)
     return p
+
+
+def check_cli_outputs(parser, outputs) -> None:
+    """For a command line: check each ``(flag, path, suffixes)`` of ``outputs`` whose path is
+    given (:func:`check_output_path`), and end with ``parser.error`` (exit 2, the message
+    naming the flag and the path) at the first that cannot be written."""
+    for flag, path, suffixes in outputs:
+        if path is None:
+            continue
+        try:
+            check_output_path(path, what=flag, suffixes=suffixes)
+        except OutputPathError as exc:
+            parser.error(str(exc))

@@ -65,8 +65,7 @@ def _situation(u, env, n_glass: int, target: float, cup_quat=(1, 0, 0, 0), extra
     place_particles(u, pts)
     for k in range(len(extra)):
         u.data.qvel[u.particle_dofs[n_glass + k] + 2] = -extra_vz
-    u._fr = u._fractions()
-    u._fill_prev = u._fill(u._fr)
+    u._fr = u._fractions()  # the reward's "previous step" is this placed state
     return env.step(ZERO)
 
 
@@ -146,7 +145,7 @@ def test_reward_terms_follow_the_documented_formula():
     p, T = 40.0, 50.0
     fill = 1 - min(abs(p - T), T) / T
     assert t["fill"] == pytest.approx(fill)
-    assert t["pour"] == pytest.approx(0.0, abs=1e-12)  # _fill_prev was set to this state
+    assert t["pour"] == pytest.approx(0.0, abs=1e-12)  # the previous step was set to this state
     assert t["tilt"] == 0.0 and t["upright"] == 0.0  # not grasped
     assert t["success"] == 1.0 and info["is_success"]  # 10 ml short: inside the tolerance
     assert t["spill"] == 0.0 and t["cup_in_glass"] == 0.0
