@@ -24,7 +24,7 @@ from typing import Callable
 __all__ = ["CacheWarning", "cache_dir", "digest", "read_entry", "write_entry", "remove_entry"]
 
 #: Bump when the derivation or generated code changes in a way the key does not capture.
-CODE_VERSION = "eom-9"
+CODE_VERSION = "eom-10"
 
 
 class CacheWarning(UserWarning):

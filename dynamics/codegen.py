@@ -21,7 +21,10 @@ import sympy as sp
 from dynamics.c_main import KERNELS, _kernel_args, c_main_source, c_prelude, kernel_loops  # noqa: F401
 from dynamics.symbolic import SymbolicEOM
 
-__all__ = ["KERNELS", "Kernel", "build_kernels", "c_main_source", "c_sources", "numpy_source", "count_ops"]
+__all__ = ["KERNELS", "Kernel", "build_kernels", "c_main_source", "c_sources", "numpy_source", "count_ops",
+           "velocity_jacobian"]
+
+S = sp.S
 
 class Kernel:
     """One straight-line function: ``body`` assignments then ``outs`` (target, expression)."""
@@ -40,11 +43,70 @@ def count_ops(exprs: list[sp.Expr]) -> int:
     return int(sum(sp.count_ops(e) for e in exprs))
 
 
+def velocity_jacobian(tape, exprs: list[sp.Expr]) -> list[list[sp.Expr]]:
+    """``J[k][j] = ∂exprs[k]/∂q̇_j`` by forward-mode differentiation over the tape (sum, product
+    and integer-power rules; ``q`` and everything that depends on it alone held fixed). Each new
+    derivative is hash-consed onto ``tape``, so a derivative that already exists there is reused.
+    Tape entries are visited in tape order, so no recursion runs through the tape."""
+    n = len(tape.qd)
+    index = {s: j for j, s in enumerate(tape.qd)}
+    value = tape.value
+    mask: dict[sp.Symbol, int] = {}  # bit j: depends on q̇_j
+
+    def m(e: sp.Expr) -> int:
+        if e.is_Number:
+            return 0
+        if e.is_Symbol:
+            if e in index:
+                return 1 << index[e]
+            hit = mask.get(e)
+            if hit is None:  # a leaf (s_k, c_k), or an entry put while differentiating
+                hit = mask[e] = m(value[e]) if e in value else 0
+            return hit
+        out = 0
+        for a in e.args:
+            out |= m(a)
+        return out
+
+    memo: dict[tuple[sp.Symbol, int], sp.Expr] = {}
+
+    def d(e: sp.Expr, j: int) -> sp.Expr:
+        if not (m(e) >> j) & 1:
+            return S.Zero
+        if e.is_Symbol:
+            return S.One if index.get(e) == j else memo[(e, j)]
+        if e.is_Add:
+            return sp.Add(*[d(a, j) for a in e.args])
+        if e.is_Mul:
+            args = e.args
+            terms = [sp.Mul(*args[:i], da, *args[i + 1:]) for i, a in enumerate(args)
+                     if (da := d(a, j)) is not S.Zero]
+            return sp.Add(*terms)
+        if e.is_Pow and e.exp.is_Integer:
+            return e.exp * e.base ** (e.exp - 1) * d(e.base, j)
+        raise TypeError(f"velocity_jacobian cannot differentiate {sp.srepr(e)[:200]}")
+
+    need = [s for s, _ in _closure_of(tape, exprs)]
+    for s in need:  # tape order: every entry's arguments are done before it
+        bits = m(s)
+        for j in range(n):
+            if (bits >> j) & 1:
+                memo[(s, j)] = tape.put(d(value[s], j))
+    return [[d(e, j) for j in range(n)] for e in exprs]
+
+
 def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
     n = sym.n
     if kind == "D":
         return [("D", i * n + j, sym.D[i][j]) for i in range(n) for j in range(n)]
     if kind == "C":
+        if sym.bias:
+            # C_kj = ½ ∂(C q̇ + G)_k/∂q̇_j: C q̇ = Σ_ij c_ijk q̇_i q̇_j with Christoffel symbols
+            # symmetric in i, j, so its velocity Jacobian is 2 Σ_i c_ijk q̇_i = 2 C_kj. The O(n)
+            # momentum-form bias differentiated n times is far less code than ∂D/∂q (n³ entries).
+            J = velocity_jacobian(sym.tape, sym.bias)
+            half = sp.Rational(1, 2)
+            return [("C", k * n + j, sym.tape.put(half * J[k][j])) for k in range(n) for j in range(n)]
         return [("C", i * n + j, sym.C[i][j]) for i in range(n) for j in range(n)]
     if kind == "G":
         return [("G", i, sym.G[i]) for i in range(n)]
@@ -57,7 +119,11 @@ def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
 
 def _closure(sym: SymbolicEOM, exprs: list[sp.Expr]) -> list[tuple[sp.Symbol, sp.Expr]]:
     """The tape entries that ``exprs`` need, in tape order."""
-    value = sym.tape.value
+    return _closure_of(sym.tape, exprs)
+
+
+def _closure_of(tape, exprs: list[sp.Expr]) -> list[tuple[sp.Symbol, sp.Expr]]:
+    value = tape.value
     need: set[sp.Symbol] = set()
     stack = [s for e in exprs for s in e.free_symbols if s in value]
     while stack:
@@ -66,7 +132,7 @@ def _closure(sym: SymbolicEOM, exprs: list[sp.Expr]) -> list[tuple[sp.Symbol, sp
             continue
         need.add(s)
         stack.extend(t for t in value[s].free_symbols if t in value and t not in need)
-    return [(s, e) for s, e in sym.tape.defs if s in need]
+    return [(s, e) for s, e in tape.defs if s in need]
 
 
 def _leaf_names(sym: SymbolicEOM) -> dict:

@@ -164,7 +164,7 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     t = time.perf_counter()
     # SymPy is imported only here: a cache hit never pays for it.
     from dynamics.codegen import build_kernels, c_sources, numpy_source
-    from dynamics.symbolic import derive_symbolic
+    from dynamics.symbolic import DeriveOptions, derive_symbolic
 
     timings["import_sympy"] = time.perf_counter() - t
 
@@ -180,7 +180,9 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
             bar.update(1)
 
     t = time.perf_counter()
-    sym = derive_symbolic(chain, progress=say)
+    # No ∂D/∂q: the kernels take C from the velocity Jacobian of the momentum-form bias
+    # (dynamics.codegen.velocity_jacobian), far less code to derive, print and compile.
+    sym = derive_symbolic(chain, DeriveOptions(christoffel=False), progress=say)
     timings["derive"] = time.perf_counter() - t
     timings.update({f"derive.{k}": v for k, v in sym.timings.items()})
     t = time.perf_counter()

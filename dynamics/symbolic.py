@@ -58,6 +58,9 @@ class DeriveOptions:
     simplify: bool = False
     lie_derivatives: bool = True
     momentum_bias: bool = True
+    #: ∂D/∂q and C from the Christoffel symbols; off (code generation, which takes C from the
+    #: velocity Jacobian of the momentum-form bias instead), ``dD``, ``C`` and ``Cqd`` stay empty
+    christoffel: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -498,7 +501,9 @@ def derive_symbolic(
     t = time.perf_counter()
     say("dD/dq")
     dD = [[[S.Zero] * n for _ in range(n)] for _ in range(n)]
-    if options.reuse_dD:
+    if not options.christoffel:
+        dD = []
+    elif options.reuse_dD:
         for i in range(n):
             for j in range(n):
                 for k in range(j, n):
@@ -515,7 +520,9 @@ def derive_symbolic(
     say("Coriolis C")
     qd = tp.qd
     C = [[S.Zero] * n for _ in range(n)]
-    if options.reuse_dD and options.tape:
+    if not options.christoffel:
+        C, Cqd = [], []
+    elif options.reuse_dD and options.tape:
         # C_kj = Σ_i c_ijk q̇_i regrouped (same sum): ½ (Ḋ_kj + (∂_j D q̇)_k − (∂_k D q̇)_j)
         Ddot = [[S.Zero] * n for _ in range(n)]
         for k in range(n):
@@ -533,7 +540,7 @@ def derive_symbolic(
                            *[-half * v[k][j] * qd[j] for j in range(n)])) for k in range(n)]
     else:
         Cqd = None
-    if not (options.reuse_dD and options.tape):
+    if options.christoffel and not (options.reuse_dD and options.tape):
         for k in range(n):
             for j in range(n):
                 terms = []
