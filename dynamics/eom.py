@@ -46,8 +46,8 @@ class EOM:
     Attributes:
         n: number of joints.
         joint_names: the chain's joints, base to tip (the order of every vector).
-        backend: ``"compiled"`` or ``"numpy"`` (the one that runs now: after
-            ``derive_eom(background=True)`` it turns ``"compiled"`` once the build is loaded).
+        backend: ``"compiled"`` or ``"numpy"`` (the one that runs now: while a background
+            build runs (see ``derive_eom``'s ``background``) ``"numpy"``, then ``"compiled"``).
         chain: the extracted :class:`~dynamics.chain.Chain` (masses, frames, armature).
         timings: seconds per stage of this call (``extract``, ``cache``, ``derive``, ...).
         from_cache: whether the kernels came from the on-disk cache.
@@ -63,6 +63,9 @@ class EOM:
         self.timings = timings
         self.from_cache = from_cache
         self.cache_path = cache_path
+        self._threads_wanted: int | None = None
+        self._build: _BackgroundBuild | None = None
+        self._t0 = time.perf_counter()
         # Bind the backend's functions as instance attributes: for the compiled extension the
         # call goes straight to C, with no Python frame in between (matters per control step).
         self._bind(impl, backend)
@@ -73,35 +76,20 @@ class EOM:
             setattr(self, fn, getattr(impl, fn))
         self.backend = backend
 
-    def _start_background_build(self, args, early, t0: float) -> None:
-        """Build the C kernels in a thread (``derive_eom(background=True)``), then switch to them."""
-
-        def work():
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("default")
-                    impl = _compiled(*args[:4], self.timings, args[4])
-                if getattr(self, "_threads_wanted", None) is not None:
-                    impl.set_threads(self._threads_wanted)  # set_threads() called meanwhile
-                self._bind(impl, "compiled")  # attribute stores: atomic for the callers' threads
-                self.timings["compiled_ready"] = time.perf_counter() - t0
-            except (bk.BuildFailed, EOMError) as exc:
-                warnings.warn(f"dynamics: the background build of the compiled EOM backend failed ({exc}); "
-                              "staying on the NumPy backend (same results, slower)", RuntimeWarning, stacklevel=2)
-            finally:
-                if early is not None:
-                    _discard_early(early)
-
-        self._builder = threading.Thread(target=work, name=f"eom-build-{self.key[:8]}", daemon=True)
-        _BACKGROUND.append(self._builder)
-        self._builder.start()
+    def _switch(self, impl, build_timings: dict) -> None:
+        """Start using the compiled kernels a background build loaded (called under ``_LOCK``)."""
+        self.timings.update(build_timings)
+        if self._threads_wanted is not None:
+            impl.set_threads(self._threads_wanted)  # set_threads() was called meanwhile
+        self._bind(impl, "compiled")  # attribute stores: each caller sees one backend or the other
+        self.timings["compiled_ready"] = time.perf_counter() - self._t0
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
-        """Wait for a background build (``derive_eom(background=True)``); True if the compiled
-        kernels now run. Returns at once when there was no background build."""
-        builder = getattr(self, "_builder", None)
-        if builder is not None:
-            builder.join(timeout)
+        """Wait (at most ``timeout`` s) for a background build; True if the compiled kernels run
+        now. Returns at once when no build runs for this EOM."""
+        build = self._build
+        if build is not None:
+            build.thread.join(timeout)
         return self.backend == "compiled"
 
     @property
@@ -113,8 +101,9 @@ class EOM:
     def set_threads(self, n: int | None = None) -> None:
         """Use ``n`` threads (``None``: ``os.cpu_count()``) for large batches. The setting
         belongs to the loaded kernel library, so it is shared by every EOM of the same model."""
-        self._impl.set_threads((os.cpu_count() or 1) if n is None else n)
-        self._threads_wanted = n  # for kernels a background build loads later
+        with _LOCK:  # not between a background build's check of _threads_wanted and its switch
+            self._impl.set_threads((os.cpu_count() or 1) if n is None else n)
+            self._threads_wanted = n  # for kernels a background build loads later
 
     # Documented signatures; __init__ replaces them per instance with the backend's functions.
     def D(self, q):  # noqa: D401
@@ -254,7 +243,7 @@ def derive_eom(
     cache: bool = True,
     cache_root: str | os.PathLike | None = None,
     progress: bool = False,
-    background: bool = False,
+    background: bool | None = None,
 ) -> EOM:
     """Derive (or load from the cache) the EOM of a serial hinge chain.
 
@@ -274,12 +263,16 @@ def derive_eom(
         cache: use the on-disk cache (see :mod:`dynamics.cache`).
         cache_root: cache directory (default ``$VIPERX_POUR_CACHE`` or ``~/.cache/viperx-pour``).
         progress: show a progress bar while deriving.
-        background: with ``backend="auto"``, when the C kernels still have to be built, return
-            as soon as the NumPy kernels work and build the C kernels in a background thread;
-            the EOM switches to them when they are loaded (``eom.backend`` says which runs now;
-            :meth:`EOM.wait_compiled` waits). Results agree to ~1e-15 either way, but not
-            bit for bit: leave it off where runs must be bitwise reproducible. The process
-            waits for a running build at exit, so the build lands in the cache.
+        background: when the C kernels still have to be built, return as soon as the NumPy
+            kernels work and build the C kernels in a background thread; the EOM switches to
+            them when they are loaded (``eom.backend`` says which runs now;
+            :meth:`EOM.wait_compiled` waits). ``None`` (default): on with ``backend="auto"``,
+            off otherwise. The two backends agree to ~1e-15, not bit for bit, so a run that
+            evaluates the EOM while the build runs is not bitwise reproducible: pass
+            ``background=False`` (wait for the build) where it must be. Several calls for the
+            same model share one build; a failed build leaves the NumPy kernels serving, with a
+            ``RuntimeWarning``. The process waits for a running build before it forks (a
+            child then has the compiled kernels) and at exit (so the build lands in the cache).
 
     Raises:
         EOMError: bad model/joints/options (the message names the problem), or
@@ -290,6 +283,8 @@ def derive_eom(
     if background and backend != "auto":
         raise EOMError(f"background=True needs backend='auto' (got {backend!r}): only 'auto' may "
                        "serve the NumPy kernels while the C kernels build")
+    if background is None:
+        background = backend == "auto"
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if model is None:
@@ -388,7 +383,15 @@ def _derive_rest(chain, entry, early, key, module, root, backend, cache, progres
     t = time.perf_counter()
     impl, used = None, "numpy"
     later = None  # the background build's arguments
-    if backend in ("auto", "compiled"):
+    flight = _INFLIGHT.get((key, str(root) if cache else None))
+    if flight is not None and backend in ("auto", "compiled"):
+        if background:  # this model is being built in the background already: share that build
+            later = flight
+        else:  # wait for it instead of compiling the same kernels a second time
+            flight.thread.join()
+            impl = flight.impl  # None if it failed: then try here, to raise or warn as usual
+            used = "compiled"
+    if backend in ("auto", "compiled") and impl is None and later is None:
         try:
             ready = {"kernels.c": early[1]} if early is not None and (path / "kernels.c").read_text() == early[2] else None
             try:
@@ -412,22 +415,85 @@ def _derive_rest(chain, entry, early, key, module, root, backend, cache, progres
     timings["load"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     eom = EOM(chain, impl, used, key, timings, from_cache, path if cache else None)
-    if later is not None:
+    eom._t0 = t0
+    if isinstance(later, _BackgroundBuild):
+        later.attach(eom)
+    elif later is not None:
         if handed_over is not None and early is not None:
             handed_over.append(True)
-        eom._start_background_build(later, early, t0)
+        _BackgroundBuild((key, str(root) if cache else None), later, early).attach(eom)
     return eom
 
 
+class _BackgroundBuild:
+    """One background build of a model's C kernels (``derive_eom(background=True)``, the default
+    with ``backend="auto"``), shared by every EOM of that model asking while it runs. When the
+    kernels are loaded, every attached EOM switches to them; if the build fails, they stay on
+    the NumPy kernels and one ``RuntimeWarning`` says why."""
+
+    def __init__(self, flight_key: tuple, args: tuple, early):
+        self.flight_key = flight_key
+        self.impl = None
+        self.failed: str | None = None
+        self.timings: dict[str, float] = {}  # the build's stages ("build": compiler wall time)
+        self._eoms: list[EOM] = []
+        self._args, self._early = args, early
+        # Not a daemon: the interpreter joins it before any atexit hook runs (an atexit join
+        # would come too late: weakref finalizers registered after it, such as the build's
+        # TemporaryDirectory, run first and delete the folder the compiler writes to).
+        self.thread = threading.Thread(target=self._run, name=f"eom-build-{flight_key[0][:8]}", daemon=False)
+        with _LOCK:
+            _INFLIGHT[flight_key] = self
+        self.thread.start()
+
+    def attach(self, eom: EOM) -> None:
+        with _LOCK:
+            eom._build = self
+            if self.impl is not None:
+                eom._switch(self.impl, self.timings)
+            elif self.failed is None:
+                self._eoms.append(eom)
+
+    def _run(self) -> None:
+        impl, failed = None, None
+        try:
+            impl = _compiled(*self._args[:4], self.timings, self._args[4])
+        except Exception as exc:  # noqa: BLE001 - whatever went wrong, the NumPy kernels keep serving
+            failed = f"{type(exc).__name__}: {exc}"
+        finally:
+            if self._early is not None:
+                _discard_early(self._early)
+        with _LOCK:
+            self.impl, self.failed = impl, failed
+            for eom in self._eoms:
+                if impl is not None:
+                    eom._switch(impl, self.timings)
+            self._eoms.clear()
+            _INFLIGHT.pop(self.flight_key, None)
+        if failed is not None:
+            warnings.warn(f"dynamics: the background build of the compiled EOM backend failed ({failed}); "
+                          "staying on the NumPy backend (same results, slower)", RuntimeWarning, stacklevel=2)
+
+
+#: Serialises switching an EOM to its compiled kernels with set_threads() and with attaching.
+_LOCK = threading.Lock()
+#: Background builds running now, by (model key, cache root or None for cache=False).
+_INFLIGHT: dict[tuple, _BackgroundBuild] = {}
+
+
 _UNWRITABLE_WARNED: set[str] = set()
-_BACKGROUND: list[threading.Thread] = []
 
 
-@atexit.register
-def _join_background_builds() -> None:
-    """Let running background builds finish (they then land in the cache for the next process)."""
-    for th in _BACKGROUND:
-        th.join(120)
+def _join_background_builds(timeout: float = 600) -> None:
+    """Let running background builds finish before a fork, so that a child process (e.g. a
+    vectorised environment) starts with the compiled kernels instead of a copy of an EOM whose
+    build thread did not come along. (At exit the interpreter joins them: they are not daemons.)"""
+    for build in list(_INFLIGHT.values()):
+        build.thread.join(timeout)
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_join_background_builds)
 
 
 def _warn_unwritable(root: Path, exc: OSError) -> None:

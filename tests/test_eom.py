@@ -357,7 +357,7 @@ def test_cache_hit_and_model_change(tmp_path):
 
 @pytest.mark.parametrize("victim", ["kernels.c", "kernels_numpy.py", "meta.json", "library"])
 def test_corrupt_cache_is_detected_and_rederived(tmp_path, victim):
-    good = derive_eom(MODELS / "bad_slide.xml", joints=["h0", "h1"], cache_root=tmp_path)
+    good = derive_eom(MODELS / "bad_slide.xml", joints=["h0", "h1"], cache_root=tmp_path, background=False)
     entries = sorted((tmp_path / "eom").iterdir())
     if victim == "library":
         path = next(p for e in entries for p in e.iterdir() if p.suffix == ".so")
@@ -385,7 +385,7 @@ def test_ctypes_path_without_python_headers(tmp_path, monkeypatch, skew):
     from dynamics import backends
 
     monkeypatch.setattr(backends, "python_headers", lambda: None)
-    eom = derive_eom(SKEW, cache_root=tmp_path)
+    eom = derive_eom(SKEW, cache_root=tmp_path, background=False)
     assert isinstance(eom._impl, backends.CtypesBackend)
     q, qd = _states(eom, 20, seed=12)
     for fn, args in (("D", (q,)), ("C", (q, qd)), ("bias", (q, qd)), ("forward_dynamics", (q, qd, qd))):
@@ -450,3 +450,23 @@ def test_C_is_the_christoffel_sum_and_options_agree():
         np.testing.assert_allclose(other.evaluate(other.D, q), D, atol=1e-12, err_msg=str(opts))
         np.testing.assert_allclose(other.evaluate(other.C, q, qd), C, atol=1e-12, err_msg=str(opts))
         np.testing.assert_allclose(other.evaluate(other.G, q), G, atol=1e-12, err_msg=str(opts))
+
+
+def test_kernel_C_is_the_christoffel_matrix(skew):
+    """The kernels take C as ½ ∂(C q̇ + G)/∂q̇ (velocity Jacobian of the momentum-form bias, no
+    ∂D/∂q): it must be the Christoffel matrix Σ_i c_ijk q̇_i itself, not just any C with the
+    right C q̇. Reference: the literal Christoffel sum from the symbolic ∂D/∂q array, evaluated
+    by plain substitution (independent of the generated code), on the 4-joint skew chain."""
+    from dynamics.symbolic import derive_symbolic
+
+    sym = derive_symbolic(skew.chain)  # with the Christoffel symbols (the default options)
+    c = sym.christoffel()
+    n = sym.n
+    C_lit = [[sum(c[i][j][k] * sym.tape.qd[i] for i in range(n)) for j in range(n)] for k in range(n)]
+    rng = np.random.default_rng(21)
+    for _ in range(3):
+        q, qd = rng.uniform(-2, 2, n), rng.uniform(-3, 3, n)
+        want = sym.evaluate(C_lit, q, qd)
+        assert np.abs(want - want.T).max() > 0.01  # C is not symmetric: a transposed C would fail
+        np.testing.assert_allclose(skew.C(q, qd), want, atol=1e-12)
+        np.testing.assert_allclose(skew.dcg(q, qd)[1], want, atol=1e-12)

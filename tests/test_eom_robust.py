@@ -52,7 +52,7 @@ def test_read_only_cache_without_this_machines_build(tmp_path):
         "from dynamics import derive_eom\n"
         f"for _ in range(2):\n"
         f"    e = derive_eom({str(SLIDE)!r}, joints=['h0', 'h1'], cache_root={str(root)!r})\n"
-        "print('backend', e.backend, e.D([0.3, -0.2])[0, 0])\n"
+        "print('backend', e.wait_compiled(300) and e.backend, e.D([0.3, -0.2])[0, 0])\n"
     )
     try:
         res = subprocess.run(_as_unprivileged([sys.executable, "-c", code]), cwd=ROOT,
@@ -248,3 +248,97 @@ def test_seven_joint_bench_model_matches_mujoco(tmp_path):
     eom = derive_eom(ARM7, backend="numpy", cache_root=tmp_path)
     res = compare(ARM7, eom, count=200)
     assert res["D vs mj_fullM"] <= 1e-9 and res["C qd + G vs qfrc_bias"] <= 1e-9, res
+
+
+# ---------------------------------------------------------------- background build (the default)
+def _gated_compiler(tmp_path: Path, fail_segments: bool = False) -> tuple[Path, Path, Path]:
+    """A ``$CC`` that logs every compile and holds it until the file ``gate`` exists (so a test
+    decides when a background build may finish, with no timing assumptions); with
+    ``fail_segments`` it rejects the generated kernel files. Returns (cc, gate, log)."""
+    gate, log, cc = tmp_path / "gate", tmp_path / "cc.log", tmp_path / "cc"
+    real = bk.find_compiler()
+    fail = 'case "$*" in *seg_*) exit 1;; esac\n' if fail_segments else ""
+    cc.write_text("#!/bin/sh\n"
+                  'case " $* " in *" -c "*)\n'
+                  f'  while [ ! -e "{gate}" ]; do sleep 0.02; done\n'
+                  f'  echo "$*" >> "{log}"\n'
+                  f"  {fail}"
+                  ";; esac\n"
+                  f'exec "{real}" "$@"\n')
+    cc.chmod(0o755)
+    return cc, gate, log
+
+
+def test_background_is_the_default_and_calls_share_one_build(tmp_path, monkeypatch):
+    cc, gate, log = _gated_compiler(tmp_path)
+    monkeypatch.setenv("CC", str(cc))
+    ref = derive_eom(SKEW, backend="numpy", cache_root=tmp_path / "ref")
+    eom = derive_eom(SKEW, cache_root=tmp_path / "c")  # backend="auto": background by default
+    assert eom.backend == "numpy"  # the compiler is held at the gate: nothing can be loaded yet
+    q, qd = np.full(4, 0.4), np.full(4, -0.6)
+    np.testing.assert_array_equal(eom.dbias(q, qd)[1], ref.dbias(q, qd)[1])  # the NumPy kernels serve
+    second = derive_eom(SKEW, cache_root=tmp_path / "c")  # same model while the build runs
+    assert second.backend == "numpy"
+    gate.touch()
+    assert eom.wait_compiled(timeout=300) and second.wait_compiled(timeout=300)
+    assert eom.backend == second.backend == "compiled"
+    for x, y in zip(eom.dcg(q, qd), ref.dcg(q, qd)):
+        np.testing.assert_allclose(x, y, atol=1e-12)
+    compiles = log.read_text().splitlines()
+    assert sum("seg_D_0.c" in line for line in compiles) == 1, compiles  # one build for both
+    assert derive_eom(SKEW, cache_root=tmp_path / "c", background=False).backend == "compiled"
+
+
+def test_blocking_call_waits_for_a_running_background_build(tmp_path, monkeypatch):
+    cc, gate, log = _gated_compiler(tmp_path)
+    monkeypatch.setenv("CC", str(cc))
+    first = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path)
+    assert first.backend == "numpy"
+    import threading
+
+    threading.Timer(0.3, gate.touch).start()
+    blocking = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path, background=False)
+    assert blocking.backend == "compiled" and first.wait_compiled(timeout=300)
+    compiles = log.read_text().splitlines()
+    assert sum("seg_D_0.c" in line for line in compiles) == 1, compiles  # not built twice
+
+
+def test_failed_background_build_warns_and_numpy_keeps_serving(tmp_path, monkeypatch):
+    cc, gate, _ = _gated_compiler(tmp_path, fail_segments=True)
+    gate.touch()
+    monkeypatch.setenv("CC", str(cc))
+    ref = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path / "ref", backend="numpy")
+    with pytest.warns(RuntimeWarning, match=r"(?s)background build of the compiled EOM backend failed .*staying on the NumPy"):
+        eom = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path / "c")
+        assert not eom.wait_compiled(timeout=300)
+    assert eom.backend == "numpy"
+    q = np.array([[0.3, -0.2], [1.0, 0.5]])
+    np.testing.assert_array_equal(eom.D(q), ref.D(q))
+    assert not any("-build-" in e.name for e in (tmp_path / "c" / "eom").iterdir())  # no build cached
+
+
+def test_fork_waits_for_the_background_build(tmp_path, monkeypatch):
+    """A child forked while the build runs (SubprocVecEnv's default on Linux) gets the compiled
+    kernels: a fork does not copy the build thread, so without waiting it would stay on NumPy."""
+    import multiprocessing as mp
+    import threading
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    cc, gate, _ = _gated_compiler(tmp_path)
+    monkeypatch.setenv("CC", str(cc))
+    eom = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path)
+    assert eom.backend == "numpy"
+    threading.Timer(0.3, gate.touch).start()  # the fork below must wait for this
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_report_backend, args=(eom, child))
+    proc.start()
+    got = parent.recv()
+    proc.join(60)
+    assert got == "compiled" and eom.backend == "compiled"
+
+
+def _report_backend(eom, conn) -> None:
+    conn.send(eom.backend)
+    conn.close()
