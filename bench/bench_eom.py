@@ -41,6 +41,9 @@ OLD_CODE_S = 17 * 60.0  # the old SymPy code after its best optimisation
 OLD_EVAL_S_PER_S = 1.6  # old evaluation cost per second of recorded data (later 9 % of that)
 TARGETS = {"cold": 5.0, "hit": 0.5, "batch_us": 0.3}
 ARM = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+#: Reference builds of the kernel speed comparison: before the cold-start work (one file, -O3)
+#: and the build plan of the previous cold-start session (segments, -O2 dcg, Christoffel C).
+KERNEL_REFS = ("3db58a2", "d10a1f1")
 
 
 def _py(code: str, cap: float, env: dict | None = None) -> tuple[dict | None, float, str]:
@@ -161,6 +164,146 @@ def render_cold(rows: list[dict]) -> str:
                      f"({med['sympy_import']:.2f}; {med['derivation']:.2f}) | {med['build']:.2f} s | "
                      f"{med['total']:.2f} / {best:.2f} s | {med['compiled_after']:.2f} s | ≤ {target:g} s: {verdict} "
                      f"| {med['process_cpu']:.2f} | {med['load_avg']:.1f} |")
+    return "\n".join(L)
+
+
+
+# ----------------------------------------------------------------------------- kernel speed vs references
+_BUILD_ONE = """
+import json, sys
+from pathlib import Path
+from dynamics import derive_eom
+eom = derive_eom({model!r}, cache_root={root!r}, backend="compiled")
+lib = next(p for p in Path({root!r}).glob("eom/*-build-*/*.so"))
+print(json.dumps({{"lib": str(lib), "n": eom.n, "build": eom.timings.get("build")}}))
+"""
+
+#: ctypes signatures of the exported batch entry points: (pointer arguments: inputs, outputs).
+_VXP = {"D": (("q",), ("mat",)), "G": (("q",), ("vec",)), "C": (("q", "qd"), ("mat",)),
+        "bias": (("q", "qd"), ("vec",)), "dcg": (("q", "qd"), ("mat", "mat", "vec")),
+        "dbias": (("q", "qd"), ("mat", "vec"))}
+
+
+def _tree(ref: str, dest: Path) -> Path:
+    """The source tree of git commit ``ref`` (``git archive``) under ``dest``, or ``.`` for this one."""
+    if ref == ".":
+        return ROOT
+    out = dest / ref
+    out.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref], capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(out)], input=archive, check=True)
+    return out
+
+
+def bench_kernel_speed(refs: list[str], N: int, rounds: int, log) -> dict:
+    """Batch kernel speed (CPU µs per state, one thread) of this tree's build against the builds of
+    the git commits ``refs``, all loaded in one process through ``ctypes`` and timed in
+    interleaved rounds: every round times every kernel of every build once, in a shuffled order,
+    so that the machine's load hits all builds alike. Per pair: the ratio this ÷ reference in
+    each round, summarised by its median and its spread over the rounds."""
+    import ctypes
+    import random
+
+    variants = [*refs, "."]
+    out: dict = {"N": N, "rounds": rounds, "refs": {}, "models": {}}
+    with tempfile.TemporaryDirectory(prefix="bench-eom-kspeed-") as tmp:
+        trees = {v: _tree(v, Path(tmp) / "trees") for v in variants}
+        for v in refs:
+            out["refs"][v] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", v], capture_output=True,
+                                            text=True).stdout.strip()
+        rng = np.random.default_rng(0)
+        shuffle = random.Random(0)
+        for label, model, _ in COLD_MODELS:
+            libs = {}
+            for v in variants:
+                log(f"kernel speed {label}: building {v if v != '.' else 'this tree'}")
+                root = Path(tmp) / f"cache-{len(libs)}-{label[:6]}"
+                code = _BUILD_ONE.format(model=model, root=str(root))
+                res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=trees[v],
+                                     env={**os.environ, "PYTHONPATH": str(trees[v])}, timeout=600)
+                if res.returncode != 0:
+                    raise SystemExit(f"building {v} failed: {res.stderr.strip()[-500:]}")
+                info = json.loads(res.stdout.strip().splitlines()[-1])
+                lib = ctypes.CDLL(info["lib"])
+                lib.vxp_set_threads.argtypes = [ctypes.c_int]
+                lib.vxp_set_threads(1)
+                libs[v] = (lib, info)
+            n = next(iter(libs.values()))[1]["n"]
+            Q, QD = rng.uniform(-2, 2, (N, n)), rng.uniform(-3, 3, (N, n))
+            bufs = {"mat": [np.empty((N, n, n)) for _ in range(3)], "vec": [np.empty((N, n)) for _ in range(3)]}
+
+            def call(lib, fn):
+                ins, outs = _VXP[fn]
+                used = {"mat": 0, "vec": 0}
+                ptrs = [Q.ctypes.data] + ([QD.ctypes.data] if "qd" in ins else [])
+                arrays = []
+                for kind in outs:
+                    arrays.append(bufs[kind][used[kind]])
+                    used[kind] += 1
+                f = getattr(lib, f"vxp_{fn}")
+                f.restype = None
+                args = [ctypes.c_void_p(p) for p in ptrs + [a.ctypes.data for a in arrays]] + [ctypes.c_long(N)]
+                return lambda: f(*args), arrays
+
+            # the builds must compute the same thing before their speed is compared
+            ref_vals = {}
+            for v, (lib, _) in libs.items():
+                for fn in _VXP:
+                    go, arrays = call(lib, fn)
+                    go()
+                    vals = [a.copy() for a in arrays]
+                    if fn in ref_vals:
+                        err = max(float(np.abs(x - y).max()) for x, y in zip(vals, ref_vals[fn]))
+                        if err > 1e-8:
+                            raise SystemExit(f"{label}: {fn} of {v} differs from {variants[0]} by {err:.2e}")
+                    else:
+                        ref_vals[fn] = vals
+            times = {v: {fn: [] for fn in _VXP} for v in variants}
+            jobs = [(v, fn, call(libs[v][0], fn)[0]) for v in variants for fn in _VXP]
+            log(f"kernel speed {label}: {rounds} interleaved rounds, N = {N}")
+            for _ in range(rounds):
+                shuffle.shuffle(jobs)
+                for v, fn, go in jobs:
+                    # CPU time of this thread (the kernels run on it alone): time the machine's
+                    # other users take is not counted, their effect on caches and clocks is;
+                    # the best of 3 calls in a row.
+                    best = float("inf")
+                    for _ in range(3):
+                        t0 = time.thread_time()
+                        go()
+                        best = min(best, time.thread_time() - t0)
+                    times[v][fn].append(best / N * 1e6)
+            model_out = {"n": n, "us_per_state": times,
+                         "build_s": {v: libs[v][1]["build"] for v in variants}, "ratios": {}}
+            for v in refs:
+                model_out["ratios"][v] = {}
+                for fn in _VXP:
+                    r = sorted(a / b for a, b in zip(times["."][fn], times[v][fn]))
+                    q = statistics.quantiles(r, n=4) if len(r) >= 4 else [r[0], statistics.median(r), r[-1]]
+                    model_out["ratios"][v][fn] = {"median": statistics.median(r), "q1": q[0], "q3": q[2],
+                                                  "min": r[0], "max": r[-1],
+                                                  "ratio_of_minima": min(times["."][fn]) / min(times[v][fn])}
+            out["models"][label] = model_out
+    return out
+
+
+def render_kernel_speed(res: dict) -> str:
+    """Per model and kernel: µs per state (median over the rounds) of each build, and the ratio
+    this build ÷ each reference: median of the per-round ratios [quartiles], and ratio of minima."""
+    refs = list(res["refs"])
+    L = [f"Kernel speed, CPU µs per state, one thread, N = {res['N']:,}, {res['rounds']} interleaved rounds, "
+         "best of 3 calls per round (median over rounds); ratio = this tree ÷ reference: median of the per-round ratios "
+         "[quartiles] (ratio of the minima).", "",
+         "| model | kernel | " + " | ".join(f"{r} ({res['refs'][r][:7]})" for r in refs) + " | this tree | "
+         + " | ".join(f"÷ {r}" for r in refs) + " |",
+         "|---|---|" + "---:|" * (2 * len(refs) + 1)]
+    for label, m in res["models"].items():
+        for fn in _VXP:
+            med = [statistics.median(m["us_per_state"][v][fn]) for v in [*refs, "."]]
+            rat = [m["ratios"][r][fn] for r in refs]
+            L.append(f"| {label} | {fn} | " + " | ".join(f"{x:.3f}" for x in med) + " | "
+                     + " | ".join(f"{x['median']:.3f} [{x['q1']:.3f}, {x['q3']:.3f}] ({x['ratio_of_minima']:.3f})"
+                                  for x in rat) + " |")
     return "\n".join(L)
 
 
@@ -479,12 +622,33 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", default=None, help="write a PNG bar chart to this path")
     p.add_argument("--cold-runs", type=int, default=3, help="fresh-process cold starts per model (median shown)")
     p.add_argument("--cold-only", action="store_true", help="only the cold-start table (about a minute)")
+    p.add_argument("--kernel-speed", action="store_true",
+                   help="only the kernel speed of this tree's build against the builds of --ref commits")
+    p.add_argument("--ref", action="append", default=None,
+                   help=f"git commit to compare the kernel speed with (repeatable; default {' '.join(KERNEL_REFS)})")
+    p.add_argument("--rounds", type=int, default=31, help="interleaved rounds of the kernel speed comparison")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from outputs import check_cli_outputs, provenance, write_json
+
+    check_cli_outputs(p, [("--markdown", args.markdown, (".md",)), ("--json", args.json, (".json",)),
+                          ("--plot", args.plot, (".png",))])
 
     def log(msg: str) -> None:
         print(f"[bench_eom] {msg}", file=sys.stderr, flush=True)
 
+    if args.kernel_speed:
+        ks = bench_kernel_speed(args.ref or list(KERNEL_REFS), args.N if args.N != 100_000 else 20_000,
+                                args.rounds, log)
+        text = render_kernel_speed(ks)
+        print(text)
+        if args.markdown:
+            Path(args.markdown).write_text(text + "\n")
+        if args.json:
+            write_json(args.json, {"kernel_speed": ks, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
+                                   "load_avg": os.getloadavg(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                                   "provenance": provenance()})
+        return 0
     cold = bench_cold_start(args.cold_runs, log)
     if args.cold_only:
         text = render_cold(cold)
@@ -492,7 +656,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.markdown:
             Path(args.markdown).write_text(text + "\n")
         if args.json:
-            Path(args.json).write_text(json.dumps({"cold_start": cold}, indent=1))
+            write_json(args.json, {"cold_start": cold, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
+                                   "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "provenance": provenance()})
         return 0
     der = bench_derivation(args.cap, not args.no_ablations, log)
     ev = bench_eval(args.repeat, args.N, log)

@@ -17,6 +17,8 @@ Kernels (``q``, ``qd``, ``qdd``, ``tau`` are ``(n,)``; outputs row-major):
 from __future__ import annotations
 
 import sympy as sp
+from sympy.core.add import _addsort
+from sympy.core.mul import _mulsort
 
 from dynamics.c_main import KERNELS, _kernel_args, c_main_source, c_prelude, kernel_loops  # noqa: F401
 from dynamics.symbolic import SymbolicEOM
@@ -75,15 +77,17 @@ def velocity_jacobian(tape, exprs: list[sp.Expr]) -> list[list[sp.Expr]]:
             return S.Zero
         if e.is_Symbol:
             return S.One if index.get(e) == j else memo[(e, j)]
+        # Sums and products are built unevaluated (SymPy's flattening and its assumption
+        # queries cost ~2/3 of the time here, and these short expressions need neither): zero
+        # terms and unit factors are dropped by hand.
         if e.is_Add:
-            return sp.Add(*[d(a, j) for a in e.args])
+            return _add_terms([d(a, j) for a in e.args])
         if e.is_Mul:
             args = e.args
-            terms = [sp.Mul(*args[:i], da, *args[i + 1:]) for i, a in enumerate(args)
-                     if (da := d(a, j)) is not S.Zero]
-            return sp.Add(*terms)
+            return _add_terms([_mul_factors([*args[:i], da, *args[i + 1:]]) for i, a in enumerate(args)
+                               if (da := d(a, j)) is not S.Zero])
         if e.is_Pow and e.exp.is_Integer:
-            return e.exp * e.base ** (e.exp - 1) * d(e.base, j)
+            return _mul_factors([e.exp, e.base ** (e.exp - 1), d(e.base, j)])
         raise TypeError(f"velocity_jacobian cannot differentiate {sp.srepr(e)[:200]}")
 
     need = [s for s, _ in _closure_of(tape, exprs)]
@@ -93,6 +97,39 @@ def velocity_jacobian(tape, exprs: list[sp.Expr]) -> list[list[sp.Expr]]:
             if (bits >> j) & 1:
                 memo[(s, j)] = tape.put(d(value[s], j))
     return [[d(e, j) for j in range(n)] for e in exprs]
+
+
+def _add_terms(terms: list[sp.Expr]) -> sp.Expr:
+    """The sum, nested sums flattened and zeros dropped (like terms are not collected)."""
+    terms = [u for t in terms for u in (t.args if t.is_Add else (t,)) if u is not S.Zero]
+    if not terms:
+        return S.Zero
+    if len(terms) == 1:
+        return terms[0]
+    _addsort(terms)
+    return sp.Add._from_args(terms)
+
+
+def _mul_factors(factors: list[sp.Expr]) -> sp.Expr:
+    """The product, nested products flattened and the numbers multiplied into one leading
+    coefficient (as SymPy's own flattening would, without its other work)."""
+    coef, rest = S.One, []
+    for f in factors:
+        for g in (f.args if f.is_Mul else (f,)):
+            if g.is_Number:
+                coef = coef * g
+            else:
+                rest.append(g)
+    if coef is S.Zero or coef == 0:
+        return S.Zero
+    if coef != 1:
+        rest.insert(0, coef)
+    if not rest:
+        return coef
+    if len(rest) == 1:
+        return rest[0]
+    _mulsort(rest)  # SymPy's canonical order, so that equal products hash alike on the tape
+    return sp.Mul._from_args(rest)
 
 
 def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
