@@ -44,6 +44,7 @@ ARM = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotat
 #: Reference builds of the kernel speed comparison: before the cold-start work (one file, -O3)
 #: and the build plan of the previous cold-start session (segments, -O2 dcg, Christoffel C).
 KERNEL_REFS = ("3db58a2", "d10a1f1")
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _py(code: str, cap: float, env: dict | None = None) -> tuple[dict | None, float, str]:
@@ -94,18 +95,21 @@ print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "call_cpu": c2 - c1 + cc,
 
 
 _COLD_STAGES = """
-import json, time
+import json, resource, time
 t0 = time.perf_counter()
 import dynamics
 t1 = time.perf_counter()
 background = {background!r}
-eom = dynamics.derive_eom({model!r}, cache_root={root!r}, **({{"background": True}} if background else {{"backend": "compiled"}}))
+eom = dynamics.derive_eom({model!r}, cache_root={root!r}, **({{}} if background else {{"background": False}}))
 t2 = time.perf_counter()
+cpu2 = time.process_time()  # this process, all threads, since it started (interpreter start-up included)
 serving = eom.backend
 compiled = eom.wait_compiled()
 t3 = time.perf_counter()
+r = resource.getrusage(resource.RUSAGE_CHILDREN)  # the compilers (kernels.c's early build included)
 print(json.dumps({{"import": t1 - t0, "call": t2 - t1, "compiled_after": t3 - t0, "timings": eom.timings, "n": eom.n,
-                  "backend": serving, "compiled": compiled, "from_cache": eom.from_cache}}))
+                  "backend": serving, "compiled": compiled, "from_cache": eom.from_cache, "cpu_evaluable": cpu2,
+                  "compiler_cpu": r.ru_utime + r.ru_stime}}))
 """
 
 #: (label, MJCF or None for the vx300s default, target s) of the cold-start table (issue 11).
@@ -115,12 +119,13 @@ COLD_MODELS = (("vx300s arm (6 joints)", None, 2.0),
 
 def bench_cold_start(runs: int, log) -> list[dict]:
     """First ``derive_eom()`` in a fresh process with an empty cache, by stage, ``runs`` times per
-    model and mode (blocking, and ``background=True``), the modes interleaved."""
+    model and mode (the default, which builds the C kernels in the background, and
+    ``background=False``, which waits for them), the modes interleaved."""
     rows = []
     for label, model, target in COLD_MODELS:
         for r in range(2 * runs):
             background = bool(r % 2)
-            log(f"cold start {label}{' (background=True)' if background else ''}: run {r // 2 + 1}/{runs}")
+            log(f"cold start {label}{'' if background else ' (background=False)'}: run {r // 2 + 1}/{runs}")
             with tempfile.TemporaryDirectory(prefix="bench-eom-cold-") as tmp:
                 res, wall, note = _py(_COLD_STAGES.format(model=model, root=tmp, background=background), 300)
             if res is None:
@@ -135,37 +140,45 @@ def bench_cold_start(runs: int, log) -> list[dict]:
                          "build": t.get("build", 0.0), "load": t["load"] - t.get("build", 0.0),
                          "total": res["import"] + res["call"], "process_wall": res["process_wall"],
                          "process_cpu": res["process_cpu"], "backend": res["backend"],
-                         "load_avg": os.getloadavg()[0]})
+                         "cpu_evaluable": res["cpu_evaluable"], "compiler_cpu": res["compiler_cpu"],
+                         "compiled": res["compiled"], "load_avg": os.getloadavg()[0]})
     return rows
 
 
 def render_cold(rows: list[dict]) -> str:
     """The cold-start table: per model and mode, the median (and best) of each stage over the runs.
 
-    "until evaluable" is import + ``derive_eom()`` returning (blocking: with the compiled kernels
-    loaded; ``background=True``: with the NumPy kernels, the C build still running); "until
-    compiled" is until the compiled kernels are loaded."""
+    "until evaluable" is import + ``derive_eom()`` returning (default: with the NumPy kernels
+    serving, the C build running in the background; ``background=False``: with the compiled
+    kernels loaded); "until compiled" is until the compiled kernels are loaded. Wall times count
+    the time other users of the machine hold the cores; the CPU columns do not: "process CPU" is
+    the benchmarked process's own CPU time until ``derive_eom()`` returned (all its threads, the
+    interpreter's start-up and imports included), "compiler CPU" the compilers' (all files)."""
     L = ["| First `derive_eom()`, fresh process, empty cache | runs | import | symbolic (SymPy import; "
-         "derivation + code generation) | C build (parallel) | until evaluable (median / best) | until compiled "
-         "(median) | target | CPU s (all processes) | load avg |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "derivation + code generation) | until evaluable, wall (median / best) | process CPU until evaluable "
+         "| C build, wall | until compiled, wall | compiler CPU | target (until evaluable) | load avg |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for label, _, target in COLD_MODELS:
-        for background in (False, True):
+        for background in (True, False):
             rs = [r for r in rows if r["model"] == label and r["background"] == background]
             if not rs:
                 continue
             med = {k: statistics.median(r[k] for r in rs) for k in (
                 "import", "symbolic", "sympy_import", "derivation", "build", "total", "compiled_after",
-                "process_cpu", "load_avg")}
+                "cpu_evaluable", "compiler_cpu", "load_avg")}
             best = min(r["total"] for r in rs)
-            verdict = "met" if med["total"] <= target else ("met by the best run only" if best <= target else "missed")
-            mode = "background=True" if background else "default (blocking)"
+            wall = "met" if med["total"] <= target else ("met by the best run" if best <= target else "missed")
+            # waiting for the build: its compilers are on the critical path too, at best shared
+            # evenly by the cores (a lower bound for an otherwise idle machine)
+            cpu_path = med["cpu_evaluable"] + (0.0 if background else med["compiler_cpu"] / CORES)
+            cpu = "met" if cpu_path <= target else "missed"
+            extra = "" if background else f" + {med['compiler_cpu'] / CORES:.2f} s (compilers ÷ {CORES} cores)"
+            mode = "default (C build in the background)" if background else "background=False (waits for the build)"
             L.append(f"| {label}, {mode} | {len(rs)} | {med['import']:.2f} s | {med['symbolic']:.2f} s "
-                     f"({med['sympy_import']:.2f}; {med['derivation']:.2f}) | {med['build']:.2f} s | "
-                     f"{med['total']:.2f} / {best:.2f} s | {med['compiled_after']:.2f} s | ≤ {target:g} s: {verdict} "
-                     f"| {med['process_cpu']:.2f} | {med['load_avg']:.1f} |")
+                     f"({med['sympy_import']:.2f}; {med['derivation']:.2f}) | {med['total']:.2f} / {best:.2f} s | "
+                     f"{med['cpu_evaluable']:.2f} s{extra} | {med['build']:.2f} s | {med['compiled_after']:.2f} s | "
+                     f"{med['compiler_cpu']:.2f} s | ≤ {target:g} s: wall {wall}, CPU {cpu} | {med['load_avg']:.1f} |")
     return "\n".join(L)
-
 
 
 # ----------------------------------------------------------------------------- kernel speed vs references
