@@ -489,11 +489,21 @@ def _join_background_builds(timeout: float = 600) -> None:
     vectorised environment) starts with the compiled kernels instead of a copy of an EOM whose
     build thread did not come along. (At exit the interpreter joins them: they are not daemons.)"""
     for build in list(_INFLIGHT.values()):
-        build.thread.join(timeout)
+        if build.thread is not threading.current_thread():
+            build.thread.join(timeout)
+
+
+def _before_fork() -> None:
+    _join_background_builds()
+    _LOCK.acquire()  # so that no thread holds it mid-update when the child's copy is made
+
+
+def _after_fork() -> None:
+    _LOCK.release()
 
 
 if hasattr(os, "register_at_fork"):
-    os.register_at_fork(before=_join_background_builds)
+    os.register_at_fork(before=_before_fork, after_in_parent=_after_fork, after_in_child=_after_fork)
 
 
 def _warn_unwritable(root: Path, exc: OSError) -> None:
