@@ -65,6 +65,7 @@ def run_derive(args) -> int:
     t = time.perf_counter()
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
                      cache=not args.no_cache, cache_root=args.cache_dir, progress=True)
+    eom.wait_compiled()  # time every stage, the C build included (it runs in the background)
     wall = time.perf_counter() - t
     table = Table(title=f"EOM of {len(eom.joint_names)} joints: {', '.join(eom.joint_names)}")
     table.add_column("stage")
@@ -92,6 +93,7 @@ def run_check(args) -> int:
         raise EOMError(f"--states must be at least 1, got {args.states}")
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
                      cache_root=args.cache_dir)
+    eom.wait_compiled()  # check the compiled kernels, not the NumPy ones serving while they build
     res = compare(model, eom, args.states, args.vmax, args.seed)
     return 0 if print_check(res, eom.backend, args.vmax, args.tol) else 1
 
