@@ -307,7 +307,8 @@ def render_kernel_speed(res: dict) -> str:
     L = [f"Kernel speed, CPU µs per state, one thread, N = {res['N']:,}, {res['rounds']} interleaved rounds, "
          "best of 3 calls per round (median over rounds); ratio = this tree ÷ reference: median of the per-round ratios "
          "[quartiles] (ratio of the minima).", "",
-         "| model | kernel | " + " | ".join(f"{r} ({res['refs'][r][:7]})" for r in refs) + " | this tree | "
+         "| model | kernel | " + " | ".join(r if res["refs"][r].startswith(r) else f"{r} ({res['refs'][r][:7]})"
+                                             for r in refs) + " | this tree | "
          + " | ".join(f"÷ {r}" for r in refs) + " |",
          "|---|---|" + "---:|" * (2 * len(refs) + 1)]
     for label, m in res["models"].items():
@@ -628,7 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_eom", description=__doc__.split("\n")[0])
     p.add_argument("--cap", type=float, default=60.0, help="time limit per capped derivation variant, s")
     p.add_argument("--repeat", type=int, default=5, help="timing repeats (best is reported)")
-    p.add_argument("--N", type=int, default=100_000, help="batch size")
+    p.add_argument("--N", type=int, default=100_000, help="batch size (with --kernel-speed: default 20 000)")
     p.add_argument("--no-ablations", action="store_true", help="skip the idea-by-idea derivation variants")
     p.add_argument("--markdown", default=None, help="write the tables to this Markdown file")
     p.add_argument("--json", default=None, help="write the raw numbers to this JSON file")
