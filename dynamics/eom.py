@@ -390,7 +390,8 @@ def _derive_rest(chain, entry, early, key, module, root, backend, cache, progres
         else:  # wait for it instead of compiling the same kernels a second time
             flight.thread.join()
             impl = flight.impl  # None if it failed: then try here, to raise or warn as usual
-            used = "compiled"
+            if impl is not None:
+                used = "compiled"
     if backend in ("auto", "compiled") and impl is None and later is None:
         try:
             ready = {"kernels.c": early[1]} if early is not None and (path / "kernels.c").read_text() == early[2] else None
