@@ -134,6 +134,9 @@ def _mul_factors(factors: list[sp.Expr]) -> sp.Expr:
 
 def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
     n = sym.n
+    if kind in ("C", "bias") and not (sym.bias or sym.C):
+        raise ValueError("code generation needs the momentum-form bias or the Christoffel C: derive with "
+                         "DeriveOptions(momentum_bias=True, tape=True) or christoffel=True")
     if kind == "D":
         return [("D", i * n + j, sym.D[i][j]) for i in range(n) for j in range(n)]
     if kind == "C":
