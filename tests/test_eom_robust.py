@@ -269,9 +269,18 @@ def _gated_compiler(tmp_path: Path, fail_segments: bool = False) -> tuple[Path, 
     return cc, gate, log
 
 
-def test_background_is_the_default_and_calls_share_one_build(tmp_path, monkeypatch):
+@pytest.fixture
+def gated_cc(tmp_path, monkeypatch):
+    """``$CC`` set to :func:`_gated_compiler`; the gate is opened at teardown whatever happened,
+    so that no build thread is left waiting at it (the process would not exit)."""
     cc, gate, log = _gated_compiler(tmp_path)
     monkeypatch.setenv("CC", str(cc))
+    yield gate, log
+    gate.touch()
+
+
+def test_background_is_the_default_and_calls_share_one_build(tmp_path, gated_cc):
+    gate, log = gated_cc
     ref = derive_eom(SKEW, backend="numpy", cache_root=tmp_path / "ref")
     eom = derive_eom(SKEW, cache_root=tmp_path / "c")  # backend="auto": background by default
     assert eom.backend == "numpy"  # the compiler is held at the gate: nothing can be loaded yet
@@ -289,9 +298,8 @@ def test_background_is_the_default_and_calls_share_one_build(tmp_path, monkeypat
     assert derive_eom(SKEW, cache_root=tmp_path / "c", background=False).backend == "compiled"
 
 
-def test_blocking_call_waits_for_a_running_background_build(tmp_path, monkeypatch):
-    cc, gate, log = _gated_compiler(tmp_path)
-    monkeypatch.setenv("CC", str(cc))
+def test_blocking_call_waits_for_a_running_background_build(tmp_path, gated_cc):
+    gate, log = gated_cc
     first = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path)
     assert first.backend == "numpy"
     import threading
@@ -317,7 +325,7 @@ def test_failed_background_build_warns_and_numpy_keeps_serving(tmp_path, monkeyp
     assert not any("-build-" in e.name for e in (tmp_path / "c" / "eom").iterdir())  # no build cached
 
 
-def test_fork_waits_for_the_background_build(tmp_path, monkeypatch):
+def test_fork_waits_for_the_background_build(tmp_path, gated_cc):
     """A child forked while the build runs (SubprocVecEnv's default on Linux) gets the compiled
     kernels: a fork does not copy the build thread, so without waiting it would stay on NumPy."""
     import multiprocessing as mp
@@ -325,8 +333,7 @@ def test_fork_waits_for_the_background_build(tmp_path, monkeypatch):
 
     if "fork" not in mp.get_all_start_methods():
         pytest.skip("no fork on this platform")
-    cc, gate, _ = _gated_compiler(tmp_path)
-    monkeypatch.setenv("CC", str(cc))
+    gate, _ = gated_cc
     eom = derive_eom(SLIDE, joints=["h0", "h1"], cache_root=tmp_path)
     assert eom.backend == "numpy"
     threading.Timer(0.3, gate.touch).start()  # the fork below must wait for this
