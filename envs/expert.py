@@ -192,24 +192,38 @@ class PourExpert:
         q, _ = self.ik.solve(pos, quat_from_yaw_tilt(yaw, tilt), q0)
         return q
 
-    def plan_grasp(self, obs: np.ndarray) -> _Plan:
-        """Approach, grasp and lift waypoints for the cup seen in ``obs`` (42,)."""
-        q = _obs(obs, "qpos")
-        cup = _obs(obs, "cup_pos")
+    @staticmethod
+    def approach_points(cup: np.ndarray) -> dict[str, Any]:
+        """The grasp's pinch targets for a cup standing at ``cup`` (3,) (bottom centre, m):
+        ``yaw`` (rad) and the ``above``, ``beside``, ``grasp`` and ``lifted`` points (3,)."""
         yaw = float(np.arctan2(cup[1], cup[0]))
         u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         # The cup axis sits 4 mm past the pinch point (toward the finger tips) so the
         # cup wall clears the gripper's rail behind the pads.
         grasp = cup + np.array([0.0, 0.0, GRASP_HEIGHT]) - GRASP_DEPTH * u
-        above = grasp - APPROACH * u + np.array([0, 0, 0.08])
-        beside = grasp - APPROACH * u
-        lifted = grasp + np.array([0, 0, 0.15])
-        q_above = self._ik(above, yaw, 0.0, q)
-        q_beside = self._ik(beside, yaw, 0.0, q_above)
-        q_grasp = self._ik(grasp, yaw, 0.0, q_beside)
-        q_lift = self._ik(lifted, yaw, 0.0, q_grasp)
-        segs = [
-            self._seg("approach", q, q_above, 1.0, fast=True),
+        return {
+            "yaw": yaw,
+            "above": grasp - APPROACH * u + np.array([0, 0, 0.08]),
+            "beside": grasp - APPROACH * u,
+            "grasp": grasp,
+            "lifted": grasp + np.array([0, 0, 0.15]),
+        }
+
+    def _grasp_segments(self, q: np.ndarray, cup: np.ndarray, look: bool) -> list[_Segment]:
+        """Approach (from ``q``), grasp and lift segments for the cup at ``cup`` (3,).
+
+        ``look``: stop above the cup (a "look" segment) so the wrist camera can refine it.
+        """
+        pts = self.approach_points(cup)
+        yaw = pts["yaw"]
+        q_above = self._ik(pts["above"], yaw, 0.0, q)
+        q_beside = self._ik(pts["beside"], yaw, 0.0, q_above)
+        q_grasp = self._ik(pts["grasp"], yaw, 0.0, q_beside)
+        q_lift = self._ik(pts["lifted"], yaw, 0.0, q_grasp)
+        segs = [self._seg("approach", q, q_above, 1.0, fast=True)]
+        if look:
+            segs.append(_Segment(q_above, 1.0, 2, "look", settle=True))
+        return segs + [
             self._seg("approach", q_above, q_beside, 1.0),
             _Segment(q_beside, 1.0, 1, "approach", settle=True),
             self._seg("approach", q_beside, q_grasp, 1.0, min_steps=12),
@@ -218,7 +232,13 @@ class PourExpert:
             self._seg("lift", q_grasp, q_lift, -1.0, min_steps=25),
             _Segment(q_lift, -1.0, 5, "lift"),
         ]
-        return _Plan(segments=segs, start_q=q.copy(), glass=_obs(obs, "glass_pos"))
+
+    def plan_grasp(self, obs: np.ndarray) -> _Plan:
+        """Approach, grasp and lift waypoints for the cup seen in ``obs`` (42,)."""
+        q = _obs(obs, "qpos")
+        cup = _obs(obs, "cup_pos")
+        return _Plan(segments=self._grasp_segments(q, cup, look=False), start_q=q.copy(),
+                     glass=_obs(obs, "glass_pos"))
 
     def plan_pour(self, obs: np.ndarray, plan: _Plan) -> None:
         """Append carry, tilt, hold and return waypoints, from the cup as held now."""
