@@ -14,8 +14,10 @@
     <texture name="floor" type="2d" builtin="checker" rgb1="0.32 0.34 0.36" rgb2="0.24 0.26 0.28"
              width="300" height="300" mark="edge" markrgb="0.4 0.4 0.4"/>
     <material name="floor" texture="floor" texrepeat="8 8" reflectance="0.05"/>
-    <texture name="wood" type="2d" builtin="flat" rgb1="0.62 0.48 0.33" width="64" height="64"/>
-    <material name="table" texture="wood" rgba="0.62 0.48 0.33 1" specular="0.1"/>
+    <!-- A plain colour, not a flat texture: texture sampling was a third of an 84x84
+         observation render on llvmpipe. The rgba is the old texture x material product
+         (0.62 0.48 0.33 squared), so the table looks the same. -->
+    <material name="table" rgba="0.3844 0.2304 0.1089 1" specular="0.1"/>
   </asset>
 
   <worldbody>
