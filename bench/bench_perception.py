@@ -6,8 +6,8 @@ For each scene (``ViperXPour-v0`` reset with seed ``seed + i``):
   with the arm at its start pose; the cup and the glass are estimated from it.
 * **wrist**: the arm is placed (kinematically) at the expert's "above" waypoint for the
   cup *as the overview camera estimated it* (where the expert stops to look), and the
-  cup is re-estimated from the wrist camera (the glass is usually out of its view and is
-  reported, misses counted, for information).
+  cup is re-estimated from the wrist camera (the glass is out of its view there: the
+  wrist camera refines only the cup).
 
 The error is the distance between the estimated and the true bottom centre (the body's
 origin), mm. A missed detection counts as an error of :data:`MISS_MM` in every statistic
@@ -37,7 +37,7 @@ import numpy as np
 
 MISS_MM = 1000.0  # the error a missed detection counts as, mm
 TARGET_MEDIAN_MM, TARGET_P95_MM = 5.0, 10.0
-CASES = (("overview", "cup"), ("overview", "glass"), ("wrist", "cup"), ("wrist", "glass"))
+CASES = (("overview", "cup"), ("overview", "glass"), ("wrist", "cup"))
 
 
 def _err_mm(det, truth: np.ndarray) -> float:
@@ -83,7 +83,7 @@ def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = T
             d.qpos[u.arm_qpos] = q
             mujoco.mj_forward(m, d)
             f_wrist = cam.capture(d, "wrist_cam")
-            est["wrist"] = P.estimate(f_wrist, seed=s)
+            est["wrist"] = P.estimate(f_wrist, seed=s, objects=("cup",))
         row = {"seed": s}
         for c, o in CASES:
             key = f"{c}/{o}"

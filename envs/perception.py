@@ -498,8 +498,9 @@ def find_glass(
     return Detection(True, guess + basis @ best, int(sizes[k]), 1.0 - best_iou)
 
 
-def estimate(frame: Frame, *, seed: int = 0) -> SceneEstimate:
-    """Both objects from one :class:`Frame` (the plane, then the cup, then the glass)."""
+def estimate(frame: Frame, *, seed: int = 0, objects: tuple[str, ...] = ("cup", "glass")) -> SceneEstimate:
+    """The ``objects`` from one :class:`Frame` (the plane, then the cup, then the glass);
+    an object not asked for is reported as missed ("not looked for")."""
     rng = np.random.default_rng(seed)
     pts = points_of(frame)
     near = WRIST_NEAR if frame.camera == "wrist_cam" else 0.0
@@ -508,6 +509,9 @@ def estimate(frame: Frame, *, seed: int = 0) -> SceneEstimate:
     plane = fit_plane(flat[ok], rng=rng)
     if plane is None:
         return SceneEstimate(_missed("no table plane"), _missed("no table plane"), None, frame.camera)
-    cup = find_cup(frame, pts, plane, part="inner" if frame.camera == "wrist_cam" else "wall", near=near)
-    glass = find_glass(frame, pts, plane)
+    cup, glass = _missed("not looked for"), _missed("not looked for")
+    if "cup" in objects:
+        cup = find_cup(frame, pts, plane, part="inner" if frame.camera == "wrist_cam" else "wall", near=near)
+    if "glass" in objects:
+        glass = find_glass(frame, pts, plane)
     return SceneEstimate(cup, glass, plane, frame.camera)
