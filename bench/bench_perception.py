@@ -10,8 +10,8 @@ For each scene (``ViperXPour-v0`` reset with seed ``seed + i``):
   wrist camera refines only the cup).
 
 The error is the distance between the estimated and the true bottom centre (the body's
-origin), mm. A missed detection counts as an error of :data:`MISS_MM` in every statistic
-(and is counted in ``n_missed``). Statistics use the runner schema
+origin), mm. A missed detection counts as an error of 1000 mm in every statistic
+(and is counted in ``n_missed``; ``envs.perception.MISS_MM``). Statistics use the runner schema
 (``outputs.error_stats``: mean, median, p90, p95, max, n). The scene data are simulated:
 rendered images with a modelled depth noise, not a real camera's.
 
@@ -35,12 +35,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco
 import numpy as np
 
-MISS_MM = 1000.0  # the error a missed detection counts as, mm
 TARGET_MEDIAN_MM, TARGET_P95_MM = 5.0, 10.0
 CASES = (("overview", "cup"), ("overview", "glass"), ("wrist", "cup"))
 
 
 def _err_mm(det, truth: np.ndarray) -> float:
+    from envs.perception import MISS_MM
+
     return float(np.linalg.norm(det.position - truth) * 1e3) if det.found else MISS_MM
 
 
@@ -50,9 +51,10 @@ def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = T
 
     import envs  # noqa: F401  (registers the env)
     from envs import perception as P
+    from envs.perception import MISS_MM
     from envs.expert import PourExpert
     from envs.kinematics import ArmIK, quat_from_yaw_tilt
-    from outputs import error_stats, provenance
+    from outputs import provenance
 
     started = provenance()
     env = gym.make("ViperXPour-v0")
@@ -105,9 +107,7 @@ def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = T
     elapsed = time.perf_counter() - t0
     cases = {}
     for key, vals in errors.items():
-        v = np.array(vals)
-        st = error_stats(v)
-        st["n_missed"] = int(np.count_nonzero(v >= MISS_MM))
+        st = P.error_stats_with_misses(vals)
         st["missed_reasons"] = reasons[key]
         st["meets_target"] = bool(st["median"] <= TARGET_MEDIAN_MM and st["p95"] <= TARGET_P95_MM)
         cases[key] = st

@@ -73,6 +73,9 @@ SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
 APPROACH = 0.07  # the gripper slides in to the grasp from this far back, m
 GRASP_DEPTH = 0.004  # cup axis beyond the pinch site along the approach, m
+PERCEPTION_MODES = ("state", "camera")
+LOCATE_TRIES = 5  # perception="camera": overview captures before the expert gives up
+WRIST_MAX_SHIFT = 0.03  # a wrist estimate further than this from the overview's is not used, m
 
 
 @dataclass
@@ -98,6 +101,11 @@ class _Plan:
     prev_left: float = 0.0  # amount task: liquid out of the cup at the last step, ml
     tilt_table: np.ndarray | None = None  # (len(tilts), 6) joint waypoints of the tilt
     theta: float = 0.0  # amount task: the tilt reference while metering, rad
+    # perception="camera" only:
+    cup: np.ndarray | None = None  # (3,) the cup's estimated bottom centre before the grasp, m
+    locate_tries: int = 0  # overview captures so far that missed an object
+    in_hand: tuple[np.ndarray, np.ndarray] | None = None  # cup bottom and axis, gripper frame
+    located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
 
     @property
     def phase(self) -> str:
@@ -124,6 +132,16 @@ class PourExpert:
             it back, ml (tuned on seeds below 10 000).
         speed: reference joint speed, rad/s.
         tilt_max: final cup tilt, rad.
+        perception: "state": the cup and glass poses come from the state observation;
+            "camera": from ``cameras`` (the pour task only), and of the observation only
+            the proprioception (:data:`envs.pour_env.PROPRIO_FIELDS`) is read. The
+            overview camera locates both objects at the start; the arm stops above the
+            cup ("look") and the wrist camera refines it; the held cup's pose is the
+            grasp as made (the estimated cup in the gripper frame at the moment the
+            gripper closed, centred between the pads) carried by the forward kinematics.
+        cameras: with ``perception="camera"``: an object whose ``locate(camera,
+            objects)`` returns an :class:`envs.perception.SceneEstimate`
+            (:class:`envs.perception.EnvCameras` for a made env).
     """
 
     def __init__(
@@ -135,6 +153,8 @@ class PourExpert:
         task: str = "pour",
         liquid_ml: float = 100.0,
         lead_ml: float | None = None,
+        perception: str = "state",
+        cameras: Any = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -142,6 +162,17 @@ class PourExpert:
             )
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; valid values: {', '.join(map(repr, TASKS))}")
+        if perception not in PERCEPTION_MODES:
+            raise ValueError(
+                f"unknown perception {perception!r}; valid values: {', '.join(map(repr, PERCEPTION_MODES))}"
+            )
+        if perception == "camera" and task != "pour":
+            raise ValueError("perception='camera' plans the pour task only (the amount task meters "
+                             "the pour from the liquid fractions, which no camera here measures)")
+        if perception == "camera" and cameras is None:
+            raise ValueError("perception='camera' needs cameras= (e.g. envs.perception.EnvCameras(env))")
+        self.perception = perception
+        self.cameras = cameras
         self.controller = controller
         self.task = task
         self.liquid_ml = float(liquid_ml)
@@ -243,12 +274,17 @@ class PourExpert:
     def plan_pour(self, obs: np.ndarray, plan: _Plan) -> None:
         """Append carry, tilt, hold and return waypoints, from the cup as held now."""
         q = _obs(obs, "qpos")
-        pinch, gq = self.ik.fk(q)
-        rg = rotmat(gq)
-        cup_pos = _obs(obs, "cup_pos")
-        rc = rotmat(_obs(obs, "cup_quat"))
-        axis_g = rg.T @ rc[:, 2]  # cup axis in the gripper frame
-        mouth_g = rg.T @ (cup_pos + rc[:, 2] * sc.CUP_HEIGHT - pinch)
+        if self.perception == "camera":
+            # The cup as grasped (see _grasp_made), carried by the gripper.
+            cup_g, axis_g = plan.in_hand
+            mouth_g = cup_g + axis_g * sc.CUP_HEIGHT
+        else:
+            pinch, gq = self.ik.fk(q)
+            rg = rotmat(gq)
+            cup_pos = _obs(obs, "cup_pos")
+            rc = rotmat(_obs(obs, "cup_quat"))
+            axis_g = rg.T @ rc[:, 2]  # cup axis in the gripper frame
+            mouth_g = rg.T @ (cup_pos + rc[:, 2] * sc.CUP_HEIGHT - pinch)
         glass = plan.glass
         rim_z = glass[2] + sc.GLASS_HEIGHT
         best = None
@@ -301,6 +337,69 @@ class PourExpert:
         plan.segments.extend(segs)
         plan.replanned = True
 
+    # ----------------------------------------------------- camera perception
+    def _plan_from_camera(self, obs: np.ndarray, plan: _Plan | None) -> _Plan:
+        """Locate the cup and glass with the overview camera and plan the grasp (or, if
+        the episode starts with the cup in the closed gripper, the pour). While an object
+        is missed the arm holds still and looks again, :data:`LOCATE_TRIES` times."""
+        q = _obs(obs, "qpos")
+        if plan is None:
+            plan = _Plan(start_q=q.copy())
+        held = self._holding_proprio(obs)
+        est = self.cameras.locate("overview", ("glass",) if held else ("cup", "glass"))
+        plan.located.update({f"overview/{k}": getattr(est, k).position.copy()
+                             for k in ("cup", "glass") if getattr(est, k).found})
+        if est.glass.found and (held or est.cup.found):
+            plan.glass = est.glass.position.copy()
+            plan.start_q = q.copy()
+            plan.index = plan.k = 0
+            if held:
+                # Started with the cup in the hand (start_grasped_prob): the env puts it
+                # upright with its grasp point at the pinch.
+                up_g = rotmat(self.ik.fk(q)[1]).T @ np.array([0.0, 0.0, 1.0])
+                plan.in_hand = (np.array([0.0, 0.0, -GRASP_HEIGHT]), up_g)
+                plan.segments = [_Segment(q, -1.0, 3, "grasp")]
+            else:
+                plan.cup = est.cup.position.copy()
+                plan.segments = self._grasp_segments(q, plan.cup, look=True)
+            return plan
+        plan.locate_tries += 1
+        if plan.locate_tries >= LOCATE_TRIES:  # give up: stand still for the episode
+            plan.segments, plan.replanned = [_Segment(q, 1.0, 10**6, "done")], True
+        else:
+            plan.segments = [_Segment(q, _obs(obs, "gripper_cmd")[0], 1, "locate")]
+        plan.index = plan.k = 0
+        return plan
+
+    def _look(self, obs: np.ndarray, plan: _Plan) -> None:
+        """At the "look" stop above the cup: refine the cup from the wrist camera and
+        re-plan the rest of the grasp from it."""
+        est = self.cameras.locate("wrist_cam", ("cup",))
+        if not est.cup.found or np.linalg.norm(est.cup.position - plan.cup) > WRIST_MAX_SHIFT:
+            return  # keep the overview's estimate
+        plan.located["wrist/cup"] = est.cup.position.copy()
+        plan.cup = est.cup.position.copy()
+        q = _obs(obs, "qpos")
+        plan.segments = plan.segments[: plan.index] + self._grasp_segments(q, plan.cup, look=False)
+
+    def _grasp_made(self, obs: np.ndarray, plan: _Plan) -> None:
+        """The gripper has closed: the cup in the gripper frame, from the estimated cup and
+        the forward kinematics of the measured joints. The pads centre the cup between
+        them (the gripper's y axis is the finger axis); along the approach and vertically
+        it is where it was estimated; it stood upright."""
+        pinch, gq = self.ik.fk(_obs(obs, "qpos"))
+        rg = rotmat(gq)
+        cup_g = rg.T @ (plan.cup - pinch)
+        cup_g[1] = 0.0
+        plan.in_hand = (cup_g, rg.T @ np.array([0.0, 0.0, 1.0]))
+
+    @staticmethod
+    def _holding_proprio(obs: np.ndarray) -> bool:
+        """From proprioception alone: the gripper is commanded closed and its pads stand
+        about a cup's width apart (closed on the cup)."""
+        gap = float(_obs(obs, "gripper_gap")[0])
+        return bool(_obs(obs, "gripper_cmd")[0] < 0 and abs(gap - 2 * sc.CUP_RADIUS) < 0.01)
+
     @staticmethod
     def _holding(obs: np.ndarray) -> bool:
         """The gripper is closed on the cup (pads around its grasp point) and it is lifted."""
@@ -314,6 +413,8 @@ class PourExpert:
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
         """One action (7,) float32 for one observation (42,) or (43,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
+        if self.perception == "camera" and (plan is None or plan.phase == "locate"):
+            plan = self._plan_from_camera(obs, plan)
         if plan is None:
             if self._holding(obs):
                 # Started with the cup in the hand (start_grasped_prob): keep the grip a
@@ -358,6 +459,11 @@ class PourExpert:
         ):
             plan.index += 1
             plan.k = 0
+            if self.perception == "camera":
+                if seg.name == "look":
+                    self._look(obs, plan)
+                elif seg.name == "grasp" and plan.in_hand is None:
+                    self._grasp_made(obs, plan)
         return action.astype(np.float32), plan
 
     def _q_at(self, plan: _Plan, theta: float) -> np.ndarray:

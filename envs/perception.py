@@ -58,6 +58,10 @@ __all__ = [
     "find_cup",
     "find_glass",
     "estimate",
+    "EnvCameras",
+    "MISS_MM",
+    "error_stats_with_misses",
+    "without_object_state",
     "pixel_rays",
     "project",
     "WIDTH",
@@ -77,6 +81,7 @@ CUP_INNER_R = sc.CUP_INNER_RADIUS * (1.0 + 1.0 / np.cos(np.pi / sc.N_WALL)) / 2.
 OBJECT_TOP = 0.12  # nothing on the table to localise is taller than this, m
 BASE_FOOTPRINT = 0.2  # points within this of the arm's base axis are the arm, m
 WRIST_NEAR = 0.09  # wrist camera: nearer points are the gripper itself, m
+MISS_MM = 1000.0  # the localisation error a missed detection counts as, in every statistic, mm
 
 
 @dataclass(frozen=True)
@@ -515,3 +520,58 @@ def estimate(frame: Frame, *, seed: int = 0, objects: tuple[str, ...] = ("cup", 
     if "glass" in objects:
         glass = find_glass(frame, pts, plane)
     return SceneEstimate(cup, glass, plane, frame.camera)
+
+
+class EnvCameras:
+    """A made pour env's cameras as the arm's RGB-D sensors (for ``PourExpert(perception="camera")``).
+
+    ``locate(camera, objects)`` captures a :class:`Frame` of the env's current state with
+    :class:`RGBDCamera` (its own renderer, so the env's renders are untouched) and runs
+    :func:`estimate` on it. ``frames`` counts the captures.
+
+    Args:
+        env: a ``ViperXPour-v0`` env (wrapped or not).
+        noise: the depth camera's errors.
+        seed: seed of the noise (reseed with :meth:`reseed` per episode).
+    """
+
+    def __init__(self, env, *, noise: DepthNoise = DepthNoise(), seed: int | None = 0,
+                 width: int = WIDTH, height: int = HEIGHT) -> None:
+        u = env.unwrapped
+        self._data = u.data
+        self.sensor = RGBDCamera(u.model, width=width, height=height, noise=noise, seed=seed)
+        self.frames = 0
+
+    def reseed(self, seed: int | None) -> None:
+        self.sensor.rng = np.random.default_rng(seed)
+
+    def locate(self, camera: str, objects: tuple[str, ...] = ("cup", "glass")) -> SceneEstimate:
+        self.frames += 1
+        return estimate(self.sensor.capture(self._data, camera), objects=objects)
+
+    def close(self) -> None:
+        self.sensor.close()
+
+
+def error_stats_with_misses(errors_mm) -> dict:
+    """``outputs.error_stats`` of localisation errors (mm) where a miss (None or NaN) counts
+    as :data:`MISS_MM`; plus ``n_missed``."""
+    from outputs import error_stats
+
+    v = np.array([MISS_MM if e is None or not np.isfinite(e) else float(e) for e in errors_mm])
+    out = error_stats(v)
+    out["n_missed"] = int(np.count_nonzero(v >= MISS_MM))
+    return out
+
+
+def without_object_state(obs: np.ndarray) -> np.ndarray:
+    """A copy of a "state" observation (..., D) with every entry that a real arm does not
+    measure (the object poses, the liquid fractions and what is derived from them: all
+    but :data:`envs.pour_env.PROPRIO_FIELDS` and the task's extra fields) set to NaN."""
+    from .pour_env import OBS_LAYOUT, PROPRIO_FIELDS
+
+    out = np.array(obs, dtype=np.float32, copy=True)
+    for name, sl in OBS_LAYOUT.items():
+        if name not in PROPRIO_FIELDS:
+            out[..., sl] = np.nan
+    return out

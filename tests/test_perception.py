@@ -1,0 +1,128 @@
+"""Camera perception (envs.perception) and the expert that plans from it.
+
+The estimator is checked against poses placed by the test (the simulator's truth), with
+the depth noise on; a missing object must be reported as missed, never as a made-up
+position; and the camera expert must pour with every object and liquid entry of its
+observation set to NaN.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the env)
+from envs import perception as P
+from envs.expert import PourExpert
+from envs.pour_env import OBS_LAYOUT, PROPRIO_FIELDS
+
+TOL = 0.004  # m: the issue's target is a 5 mm median; one placed scene must be well inside
+
+
+@pytest.fixture(scope="module")
+def scene():
+    env = gym.make("ViperXPour-v0")
+    env.reset(seed=7)
+    u = env.unwrapped
+    cam = P.RGBDCamera(u.model, seed=0)
+    yield u, cam
+    cam.close()
+    env.close()
+
+
+def _move_cup(u, pos):
+    """Put the cup (upright, as it stands) at ``pos``; its liquid goes with it."""
+    d = u.data
+    shift = np.asarray(pos, dtype=float) - d.qpos[u.cup_qpos : u.cup_qpos + 3]
+    d.qpos[u.cup_qpos : u.cup_qpos + 3] += shift
+    for adr in u.particle_qpos:  # the particles are separate bodies
+        d.qpos[adr : adr + 3] += shift
+
+
+def _place(u, cup_xy, glass_xy):
+    d = u.data
+    _move_cup(u, [*cup_xy, 0.0])
+    d.qpos[u.glass_qpos : u.glass_qpos + 7] = [*glass_xy, 0.0, 1, 0, 0, 0]
+    mujoco.mj_forward(u.model, d)
+
+
+@pytest.mark.parametrize("cup_xy, glass_xy", [((0.45, -0.2), (0.38, 0.12)), ((0.40, 0.25), (0.33, -0.1))])
+def test_overview_locates_placed_cup_and_glass(scene, cup_xy, glass_xy):
+    u, cam = scene
+    _place(u, cup_xy, glass_xy)
+    est = P.estimate(cam.capture(u.data, "overview"))
+    assert est.cup.found and est.glass.found, (est.cup.reason, est.glass.reason)
+    np.testing.assert_allclose(est.cup.position, [*cup_xy, 0.0], atol=TOL)
+    np.testing.assert_allclose(est.glass.position, [*glass_xy, 0.0], atol=TOL)
+
+
+def test_missing_objects_are_reported_missed(scene):
+    u, cam = scene
+    # Cup and glass far off the table, out of view: nothing may be made up.
+    _place(u, (0.45, -0.2), (0.38, 0.12))
+    _move_cup(u, [3.0, 3.0, -0.7])
+    mujoco.mj_forward(u.model, u.data)
+    est = P.estimate(cam.capture(u.data, "overview"))
+    assert not est.cup.found and np.all(np.isnan(est.cup.position)) and est.cup.reason
+    assert est.glass.found  # the glass alone is still found
+    u.data.qpos[u.glass_qpos : u.glass_qpos + 3] = [-3.0, 3.0, -0.7]
+    mujoco.mj_forward(u.model, u.data)
+    est = P.estimate(cam.capture(u.data, "overview"))
+    assert not est.glass.found and np.all(np.isnan(est.glass.position))
+    stats = P.error_stats_with_misses([1.0, None, float("nan")])
+    assert stats["n_missed"] == 2 and stats["max"] == P.MISS_MM and stats["n"] == 3
+
+
+def test_depth_sees_through_the_glass_and_noise_grows_with_distance_squared(scene):
+    u, cam = scene
+    _place(u, (0.45, -0.2), (0.38, 0.12))
+    clean = P.RGBDCamera(u.model, noise=P.NOISE_FREE)
+    f = clean.capture(u.data, "overview", with_truth=True)
+    clean.close()
+    glass = np.isin(f.truth_seg, np.flatnonzero(u.model.geom_bodyid == u.glass_id))
+    h = P.points_of(f)[..., 2]
+    assert glass.sum() > 500
+    # Through the glass the depth sees the table behind it (z = 0), not the glass.
+    assert np.median(np.abs(h[glass])) < 1e-3
+    # The noise model: sigma_1m at 1 m, 4x at 2 m.
+    flat = np.ones((200, 200))
+    for dist in (1.0, 2.0):
+        z = cam._noisy(flat * dist, flat * dist, np.zeros_like(flat, dtype=bool))
+        assert np.nanstd(z) == pytest.approx(P.DepthNoise().sigma_1m * dist**2, rel=0.1)
+
+
+def test_without_object_state_keeps_only_proprioception():
+    obs = np.arange(42, dtype=np.float32)
+    out = P.without_object_state(obs)
+    for name, sl in OBS_LAYOUT.items():
+        assert np.all(np.isnan(out[sl])) == (name not in PROPRIO_FIELDS), name
+    assert np.all(np.isfinite(obs))  # the input is not changed
+
+
+def test_camera_expert_refuses_what_it_cannot_do():
+    with pytest.raises(ValueError, match="cameras="):
+        PourExpert(perception="camera")
+    with pytest.raises(ValueError, match="pour task only"):
+        PourExpert(perception="camera", cameras=object(), task="amount")
+    with pytest.raises(ValueError, match="unknown perception"):
+        PourExpert(perception="lidar")
+
+
+def test_camera_expert_pours_with_object_state_nan():
+    env = gym.make("ViperXPour-v0", controller="servo")
+    cams = P.EnvCameras(env, seed=5)
+    expert = PourExpert("servo", perception="camera", cameras=cams)
+    obs, _ = env.reset(seed=5)
+    state, start, done = None, True, False
+    while not done:
+        action, state = expert.predict(P.without_object_state(obs), state, episode_start=start)
+        start = False
+        obs, _, term, trunc, info = env.step(action)
+        done = term or trunc
+    plan = state[0]
+    env.close()
+    cams.close()
+    assert info["is_success"], info
+    assert {"overview/cup", "overview/glass", "wrist/cup"} <= set(plan.located)
