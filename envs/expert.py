@@ -35,6 +35,7 @@ CLI::
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
+    python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
 """
 
 from __future__ import annotations
@@ -548,10 +549,31 @@ class PourExpert:
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
-def expert_for(env: Any) -> PourExpert:
-    """The expert for a made pour env (its task, controller and liquid volume)."""
+def expert_for(env: Any, perception: str = "state", cameras: Any = None) -> PourExpert:
+    """The expert for a made pour env (its task, controller and liquid volume).
+
+    ``perception="camera"``: the expert sees the env through ``cameras`` (made here,
+    :class:`envs.perception.EnvCameras`, when not given)."""
     u = env.unwrapped
-    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml)
+    if perception == "camera" and cameras is None:
+        from .perception import EnvCameras
+
+        cameras = EnvCameras(env)
+    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml,
+                      perception=perception, cameras=cameras)
+
+
+def _localisation(plan: _Plan, truth: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """Error, mm, of each estimate the camera expert made ("camera/object"; None: missed),
+    and of the two it planned from ("planned/cup": the wrist's if it refined the cup)."""
+    located = plan.located if plan is not None else {}
+    out = {}
+    for key in ("overview/cup", "overview/glass", "wrist/cup"):
+        pos = located.get(key)
+        out[key] = None if pos is None else float(np.linalg.norm(pos - truth[key.split("/")[1]]) * 1e3)
+    out["planned/cup"] = out["wrist/cup"] if out["wrist/cup"] is not None else out["overview/cup"]
+    out["planned/glass"] = out["overview/glass"]
+    return out
 
 
 def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:
@@ -597,8 +619,16 @@ def run_episodes(
     rerun: str | Path | None = None,
     env_kwargs: dict | None = None,
     env_id: str = ENV_ID,
+    perception: str = "state",
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
+
+    ``perception="camera"``: the expert locates the objects with the env's cameras
+    (:mod:`envs.perception`; noise seeded per episode) and is given observations with every
+    object and liquid entry set to NaN (:func:`envs.perception.without_object_state`); the
+    summary adds ``localisation_error_mm`` (``{mean, median, p90, p95, max, n, n_missed}``
+    over the cup and glass estimates the expert planned from, a miss counting as
+    ``envs.perception.MISS_MM``) and ``localisation_error_mm_by`` (each estimate).
 
     ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
     ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
@@ -624,7 +654,10 @@ def run_episodes(
     if n_particles is not None:
         kwargs["n_particles"] = n_particles
     env = gym.make(env_id, **kwargs)
-    expert = expert_for(env)
+    expert = expert_for(env, perception=perception)
+    camera = perception == "camera"
+    if camera:
+        from .perception import error_stats_with_misses, without_object_state
     rows = []
     it = range(episodes)
     if progress:
@@ -636,10 +669,16 @@ def run_episodes(
         for e in it:
             obs, info = env.reset(seed=seed + e)
             log.reset(obs, info, meta={"seed": seed + e, "controller": controller})
+            if camera:
+                expert.cameras.reseed(seed + e)
+                # The judge's truth (never shown to the expert).
+                u = env.unwrapped
+                truth = {"cup": u.data.xpos[u.cup_id].copy(), "glass": u.data.xpos[u.glass_id].copy()}
             state, start = None, True
             steps, ret, done = 0, 0.0, False
             while not done:
-                action, state = expert.predict(obs, state, episode_start=start)
+                seen = without_object_state(obs) if camera else obs
+                action, state = expert.predict(seen, state, episode_start=start)
                 start = False
                 obs, r, term, trunc, info = env.step(action)
                 log.step(obs, action, r, info)
@@ -647,17 +686,28 @@ def run_episodes(
                 steps += 1
                 done = term or trunc
             rows.append(_episode_row(seed + e, info, ret, steps, env))
+            if camera:
+                rows[-1]["localisation_error_mm"] = _localisation(state[0], truth)
         log.close()
     env.close()
+    if camera:
+        expert.cameras.close()
     summary = episode_summary(
         rows=rows,
         stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
         meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
-              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
+              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml, "perception": perception},
         provenance_at_start=started,
     )
     if rows and "tracking_max_rad" in rows[0]:
         summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
+    if camera:
+        loc = [r["localisation_error_mm"] for r in rows]
+        summary["localisation_error_mm"] = error_stats_with_misses(
+            [x[k] for x in loc for k in ("planned/cup", "planned/glass")]
+        )
+        summary["localisation_error_mm_by"] = {k: error_stats_with_misses([x[k] for x in loc]) for k in loc[0]}
+        summary["perception_data"] = "simulated renders with a modelled depth noise (not a real camera)"
     return summary
 
 
@@ -671,6 +721,7 @@ def record_episode(
     fps: int = 25,
     camera: str = "closeup",
     env_id: str = ENV_ID,
+    perception: str = "state",
 ) -> dict:
     """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
 
@@ -694,13 +745,18 @@ def record_episode(
         env_id, controller=controller, render_mode="rgb_array",
         render_width=width, render_height=height, render_camera=camera,
     )
-    expert = expert_for(env)
+    expert = expert_for(env, perception=perception)
     obs, info = env.reset(seed=seed)
+    if perception == "camera":
+        from .perception import without_object_state
+
+        expert.cameras.reseed(seed)
     frames = [env.render()]
     state, start, done = None, True, False
     still_frame, best_flight = None, -1.0
     while not done:
-        action, state = expert.predict(obs, state, episode_start=start)
+        seen = without_object_state(obs) if perception == "camera" else obs
+        action, state = expert.predict(seen, state, episode_start=start)
         start = False
         obs, _, term, trunc, info = env.step(action)
         done = term or trunc
@@ -735,6 +791,10 @@ def _summary_line(summary: dict) -> str:
     if "tracking_rms_rad" in summary:
         line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
                  f" max={summary['tracking_max_rad']:.4f} rad")
+    if "localisation_error_mm" in summary:
+        e = summary["localisation_error_mm"]
+        line += (f" localisation median={e['median']:.2f} p95={e['p95']:.2f} mm"
+                 f" missed={e['n_missed']}/{e['n']}")
     return line
 
 
@@ -749,6 +809,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="seed of the first episode (tune below 10000, report from 10000 on)")
     p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
+    p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
+                   help="where the expert learns the cup and glass poses: the state, or the cameras "
+                        "(envs.perception; the pour task only)")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
@@ -770,6 +833,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
             env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
+            perception=args.perception,
         )
     except ValueError as exc:  # e.g. a particle count the cup cannot hold
         p.error(str(exc))
@@ -778,7 +842,8 @@ def main(argv: list[str] | None = None) -> int:
         write_json(args.json, summary)
         print(f"wrote {args.json}")
     if args.video is not None:
-        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env)
+        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env,
+                             perception=args.perception)
         print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
     if args.rerun is not None:
         print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
