@@ -45,8 +45,12 @@ def _err_mm(det, truth: np.ndarray) -> float:
     return float(np.linalg.norm(det.position - truth) * 1e3) if det.found else MISS_MM
 
 
-def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = True) -> dict:
-    """Estimate both objects in ``scenes`` seeded scenes; the errors per camera and object."""
+def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = True,
+        visual_randomization: bool = False) -> dict:
+    """Estimate both objects in ``scenes`` seeded scenes; the errors per camera and object.
+
+    ``visual_randomization``: the env option (lights, colours, camera poses varied; the
+    estimator keeps the MJCF's nominal camera poses as its calibration)."""
     import gymnasium as gym
 
     import envs  # noqa: F401  (registers the env)
@@ -57,10 +61,10 @@ def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = T
     from outputs import provenance
 
     started = provenance()
-    env = gym.make("ViperXPour-v0")
+    env = gym.make("ViperXPour-v0", visual_randomization=visual_randomization)
     u = env.unwrapped
     m, d = u.model, u.data
-    cam = P.RGBDCamera(m)
+    cam = P.RGBDCamera(m, calibration=u.nominal_cameras)
     ik = ArmIK()
     errors = {f"{c}/{o}": [] for c, o in CASES}
     reasons = {k: {} for k in errors}
@@ -114,6 +118,7 @@ def run(scenes: int, seed: int, *, keep_frames: bool = False, progress: bool = T
     out = {
         "runner": "bench.bench_perception",
         "scenes": scenes,
+        "visual_randomization": visual_randomization,
         "seeds": [seed, seed + scenes - 1],
         "resolution": [P.WIDTH, P.HEIGHT],
         "depth_noise": dataclasses.asdict(P.DepthNoise()),
@@ -202,12 +207,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of the error distributions")
     p.add_argument("--picture", type=Path, default=None, help="PNG of the first scene's views with the estimates")
+    p.add_argument("--visual-randomization", action="store_true",
+                   help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied")
     args = p.parse_args(argv)
     if args.scenes < 1:
         p.error(f"--scenes must be >= 1, got {args.scenes}")
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--plot", args.plot, (".png",)),
                           ("--picture", args.picture, (".png",))])
-    result, frames = run(args.scenes, args.seed, keep_frames=True)
+    result, frames = run(args.scenes, args.seed, keep_frames=True, visual_randomization=args.visual_randomization)
     for key, st in result["error_mm"].items():
         print(f"{key:15s} median {st['median']:7.2f} mm  p95 {st['p95']:7.2f} mm  max {st['max']:7.1f} mm  "
               f"missed {st['n_missed']}/{result['scenes']}  {st['missed_reasons'] or ''}")

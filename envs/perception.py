@@ -4,8 +4,10 @@ The pipeline is the one a lab would run on a real RGB-D camera, so that it carri
 
 1. **Sensor** (:class:`RGBDCamera`): MuJoCo renders RGB and depth at a real depth camera's
    resolution (640x480 by default) from a named MJCF camera. The intrinsics come from
-   the camera's ``fovy`` and the image size, the pose from ``data.cam_xpos`` /
-   ``data.cam_xmat`` (the camera's mount, known from calibration on a real arm). The depth
+   the camera's ``fovy`` and the image size, the pose from the MJCF's camera pose in its
+   body (the calibration; :meth:`RGBDCamera.pose`) composed with that body's pose: the
+   world for the overview camera, the wrist link (forward kinematics) for the wrist camera.
+   The depth
    is made realistic by :class:`DepthNoise`: Gaussian noise of ``sigma_1m`` at 1 m,
    growing with the square of the distance; dropouts (NaN) at depth edges and a few at
    random; and **transparent surfaces are not seen**: the depth of a glass pixel is what
@@ -180,11 +182,18 @@ class RGBDCamera:
         width, height: image size, px.
         noise: the depth camera's errors (:data:`NOISE_FREE` for none).
         seed: seed of the noise.
+        calibration: the cameras' poses in their bodies as (positions (ncam, 3),
+            quaternions (ncam, 4)): what the frame's pose is computed from (with the
+            body's pose, e.g. the wrist link's from the arm's joints). Default: the
+            model's values now. Pass the MJCF's nominal poses when the rendered cameras
+            are moved (``ViperXPourEnv.nominal_cameras``): the difference is then a
+            calibration error.
     """
 
     def __init__(
         self, model: mujoco.MjModel, *, width: int = WIDTH, height: int = HEIGHT,
         noise: DepthNoise = DepthNoise(), seed: int | None = 0,
+        calibration: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         if model.vis.global_.offwidth < width or model.vis.global_.offheight < height:
             raise ValueError(
@@ -196,7 +205,17 @@ class RGBDCamera:
         self.noise = noise
         self.rng = np.random.default_rng(seed)
         self._renderer = mujoco.Renderer(model, self.height, self.width)
-        self._transparent = np.flatnonzero(model.geom_rgba[:, 3] < 1.0)
+        if calibration is None:
+            calibration = (model.cam_pos.copy(), model.cam_quat.copy())
+        self.calibration = (np.array(calibration[0], dtype=float), np.array(calibration[1], dtype=float))
+
+    def pose(self, data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and orientation (3, 3) of camera ``cam_id`` by the calibration."""
+        body = self.model.cam_bodyid[cam_id]
+        xmat = data.xmat[body].reshape(3, 3)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, self.calibration[1][cam_id])
+        return data.xpos[body] + xmat @ self.calibration[0][cam_id], xmat @ rot.reshape(3, 3)
 
     def close(self) -> None:
         self._renderer.close()
@@ -205,6 +224,7 @@ class RGBDCamera:
         """RGB and noisy depth from ``camera`` (an MJCF camera name) for the state ``data``."""
         m, r = self.model, self._renderer
         cam_id = m.camera(camera).id
+        transparent = np.flatnonzero(m.geom_rgba[:, 3] < 1.0)
         r.update_scene(data, camera=camera)
         rgb = r.render().astype(np.float64)
         r.enable_segmentation_rendering()
@@ -212,23 +232,23 @@ class RGBDCamera:
         r.disable_segmentation_rendering()
         r.enable_depth_rendering()
         depth_glass = r.render().astype(np.float64)  # depth with the transparent surfaces
-        alpha = m.geom_rgba[self._transparent, 3].copy()
-        m.geom_rgba[self._transparent, 3] = 0.0  # update_scene leaves out geoms of alpha 0
+        alpha = m.geom_rgba[transparent, 3].copy()
+        m.geom_rgba[transparent, 3] = 0.0  # update_scene leaves out geoms of alpha 0
         try:
             r.update_scene(data, camera=camera)
             depth = r.render().astype(np.float64)
         finally:
-            m.geom_rgba[self._transparent, 3] = alpha
+            m.geom_rgba[transparent, 3] = alpha
         r.disable_depth_rendering()
         depth[depth > 0.999 * m.vis.map.zfar * m.stat.extent] = np.nan  # nothing hit
-        depth = self._noisy(depth, depth_glass, np.isin(seg, self._transparent))
+        depth = self._noisy(depth, depth_glass, np.isin(seg, transparent))
         nz = self.noise.rgb_sigma
         if nz > 0:
             rgb = rgb + self.rng.normal(0.0, nz, rgb.shape)
+        cam_pos, cam_mat = self.pose(data, cam_id)
         return Frame(
             rgb=np.clip(np.rint(rgb), 0, 255).astype(np.uint8), depth=depth,
-            fovy=float(m.cam_fovy[cam_id]), cam_pos=data.cam_xpos[cam_id].copy(),
-            cam_mat=data.cam_xmat[cam_id].reshape(3, 3).copy(), camera=camera,
+            fovy=float(m.cam_fovy[cam_id]), cam_pos=cam_pos, cam_mat=cam_mat, camera=camera,
             truth_seg=seg if with_truth else None,
         )
 
@@ -539,7 +559,8 @@ class EnvCameras:
                  width: int = WIDTH, height: int = HEIGHT) -> None:
         u = env.unwrapped
         self._data = u.data
-        self.sensor = RGBDCamera(u.model, width=width, height=height, noise=noise, seed=seed)
+        self.sensor = RGBDCamera(u.model, width=width, height=height, noise=noise, seed=seed,
+                                 calibration=getattr(u, "nominal_cameras", None))
         self.frames = 0
 
     def reseed(self, seed: int | None) -> None:

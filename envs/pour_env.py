@@ -13,6 +13,7 @@ from . import scene as sc
 from .controllers import CONTROLLERS
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .visuals import VisualRandomizer
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
@@ -176,6 +177,12 @@ class ViperXPourEnv(gym.Env):
       for learning); ``info["start_grasped"]`` says which start was used.
     * ``ctc_friction_ff`` (True): with ``controller="ctc"``, add the model's joint friction
       as a feed-forward on the reference velocity (see :mod:`envs.controllers`).
+    * ``visual_randomization`` (False): at each reset vary the lights' direction and
+      intensity, the table's, cup's and glass's colours and every camera's pose (up to
+      5 mm and 0.5 deg) with draws from the episode's seeded generator, taken after all
+      other reset draws (the layout of a seed is the same either way); see
+      :mod:`envs.visuals`. ``nominal_cameras`` keeps the MJCF's camera poses (the
+      calibration perception uses).
 
     **Version history.**
 
@@ -196,7 +203,7 @@ class ViperXPourEnv(gym.Env):
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
-        "ctc_friction_ff",
+        "ctc_friction_ff", "visual_randomization",
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
@@ -217,6 +224,7 @@ class ViperXPourEnv(gym.Env):
         reset_noise: float = 0.02,
         start_grasped_prob: float = 0.0,
         ctc_friction_ff: bool = True,
+        visual_randomization: bool = False,
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -313,6 +321,11 @@ class ViperXPourEnv(gym.Env):
             m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
         self._ik: ArmIK | None = None
+        self.visual_randomization = bool(visual_randomization)
+        self._visuals = VisualRandomizer(m, self.cup_id, self.glass_id)
+        #: The MJCF's camera poses in their bodies (positions (ncam, 3), quaternions (ncam, 4)):
+        #: the cameras' calibration, unchanged by visual_randomization.
+        self.nominal_cameras = self._visuals.nominal_cameras
         self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
 
@@ -352,7 +365,6 @@ class ViperXPourEnv(gym.Env):
         super().reset(seed=seed)
         m, d = self.model, self.data
         rng = self.np_random
-        mujoco.mj_resetData(m, d)
         cup_xy, glass_xy = self._sample_layout(rng)
         cup_yaw = rng.uniform(-np.pi, np.pi)
         q = np.clip(HOME + rng.uniform(-self.reset_noise, self.reset_noise, 6), self.lo, self.hi)
@@ -364,6 +376,11 @@ class ViperXPourEnv(gym.Env):
             q, cup_pos, finger = self._grasped_start(cup_pos, q)
             self.finger_cmd = -1.0
         self._task_reset(rng)
+        if self.visual_randomization:
+            self._visuals.apply(rng)  # the last draws of a reset
+        # Reset after the model's look is set: MuJoCo computes the world body's camera
+        # poses (the overview camera) at reset, not at every forward.
+        mujoco.mj_resetData(m, d)
         d.qpos[self.arm_qpos] = q
         d.qpos[self.finger_qpos] = [finger, -finger]
         cup_quat = np.array([np.cos(cup_yaw / 2), 0, 0, np.sin(cup_yaw / 2)])

@@ -126,3 +126,31 @@ def test_camera_expert_pours_with_object_state_nan():
     cams.close()
     assert info["is_success"], info
     assert {"overview/cup", "overview/glass", "wrist/cup"} <= set(plan.located)
+
+
+def test_calibrated_pose_is_the_cameras_pose_and_randomisation_moves_only_the_render():
+    env = gym.make("ViperXPour-v0", visual_randomization=True)
+    plain = gym.make("ViperXPour-v0")
+    u, v = env.unwrapped, plain.unwrapped
+    env.reset(seed=11)
+    plain.reset(seed=11)
+    # Same layout either way (the visual draws come last).
+    np.testing.assert_array_equal(u.data.xpos[u.cup_id], v.data.xpos[v.cup_id])
+    cam = P.RGBDCamera(v.model, calibration=v.nominal_cameras)
+    for name in ("overview", "wrist_cam"):
+        i = v.model.camera(name).id
+        pos, mat = cam.pose(v.data, i)
+        np.testing.assert_allclose(pos, v.data.cam_xpos[i], atol=1e-9)
+        np.testing.assert_allclose(mat.ravel(), v.data.cam_xmat[i], atol=1e-9)
+        # With the option on, the rendered camera is off its calibration by at most
+        # 5 mm and 0.5 deg, and not by nothing.
+        cal = P.RGBDCamera(u.model, calibration=u.nominal_cameras)
+        pos_n, mat_n = cal.pose(u.data, i)
+        shift = np.linalg.norm(u.data.cam_xpos[i] - pos_n)
+        angle = np.degrees(np.arccos(np.clip((np.trace(mat_n.T @ u.data.cam_xmat[i].reshape(3, 3)) - 1) / 2, -1, 1)))
+        assert 0.0 < shift <= 0.005 + 1e-9 and 0.0 < angle <= 0.5 + 1e-6
+        cal.close()
+    assert not np.allclose(u.model.mat_rgba, v.model.mat_rgba)
+    cam.close()
+    env.close()
+    plain.close()
