@@ -812,6 +812,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
                    help="where the expert learns the cup and glass poses: the state, or the cameras "
                         "(envs.perception; the pour task only)")
+    p.add_argument("--visual-randomization", action="store_true",
+                   help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied per episode")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
@@ -832,8 +834,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
-            env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
-            perception=args.perception,
+            env_kwargs={**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
+                        **({"visual_randomization": True} if args.visual_randomization else {})} or None,
+            env_id=args.env, perception=args.perception,
         )
     except ValueError as exc:  # e.g. a particle count the cup cannot hold
         p.error(str(exc))
