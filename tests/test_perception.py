@@ -154,3 +154,19 @@ def test_calibrated_pose_is_the_cameras_pose_and_randomisation_moves_only_the_re
     cam.close()
     env.close()
     plain.close()
+
+
+def test_cli_camera_json_carries_success_and_localisation(tmp_path):
+    import json
+
+    from envs.expert import main
+
+    out = tmp_path / "camera.json"
+    assert main(["--perception", "camera", "--episodes", "1", "--seed", "3", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["perception"] == "camera" and 0.0 <= res["success_rate"] <= 1.0
+    loc = res["localisation_error_mm"]
+    assert loc["n"] == 2 and loc["n_missed"] == 0 and loc["p95"] < 5.0, loc
+    assert set(res["localisation_error_mm_by"]) >= {"overview/cup", "overview/glass", "wrist/cup"}
+    with pytest.raises(SystemExit):  # the amount task meters from the liquid: refused
+        main(["--perception", "camera", "--env", "ViperXPourAmount-v0", "--episodes", "1"])
