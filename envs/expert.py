@@ -563,15 +563,19 @@ def expert_for(env: Any, perception: str = "state", cameras: Any = None) -> Pour
                       perception=perception, cameras=cameras)
 
 
-def _localisation(plan: _Plan, truth: dict[str, np.ndarray]) -> dict[str, float | None]:
+def _localisation(plan: _Plan, truth: dict[str, np.ndarray], cup_on_table: bool = True) -> dict[str, float | None]:
     """Error, mm, of each estimate the camera expert made ("camera/object"; None: missed),
-    and of the two it planned from ("planned/cup": the wrist's if it refined the cup)."""
+    and of the two it planned from ("planned/cup": the wrist's if it refined the cup).
+    ``cup_on_table=False`` (the episode started with the cup in the hand): the cup is not
+    looked for, and its keys are left out."""
     located = plan.located if plan is not None else {}
     out = {}
-    for key in ("overview/cup", "overview/glass", "wrist/cup"):
+    keys = ("overview/cup", "overview/glass", "wrist/cup") if cup_on_table else ("overview/glass",)
+    for key in keys:
         pos = located.get(key)
         out[key] = None if pos is None else float(np.linalg.norm(pos - truth[key.split("/")[1]]) * 1e3)
-    out["planned/cup"] = out["wrist/cup"] if out["wrist/cup"] is not None else out["overview/cup"]
+    if cup_on_table:
+        out["planned/cup"] = out["wrist/cup"] if out["wrist/cup"] is not None else out["overview/cup"]
     out["planned/glass"] = out["overview/glass"]
     return out
 
@@ -668,6 +672,7 @@ def run_episodes(
         log = trial_logger(rec, env)
         for e in it:
             obs, info = env.reset(seed=seed + e)
+            reset_info = info
             log.reset(obs, info, meta={"seed": seed + e, "controller": controller})
             if camera:
                 expert.cameras.reseed(seed + e)
@@ -687,7 +692,8 @@ def run_episodes(
                 done = term or trunc
             rows.append(_episode_row(seed + e, info, ret, steps, env))
             if camera:
-                rows[-1]["localisation_error_mm"] = _localisation(state[0], truth)
+                rows[-1]["localisation_error_mm"] = _localisation(
+                    state[0], truth, cup_on_table=not reset_info.get("start_grasped", False))
         log.close()
     env.close()
     if camera:
@@ -704,9 +710,12 @@ def run_episodes(
     if camera:
         loc = [r["localisation_error_mm"] for r in rows]
         summary["localisation_error_mm"] = error_stats_with_misses(
-            [x[k] for x in loc for k in ("planned/cup", "planned/glass")]
+            [x[k] for x in loc for k in ("planned/cup", "planned/glass") if k in x]
         )
-        summary["localisation_error_mm_by"] = {k: error_stats_with_misses([x[k] for x in loc]) for k in loc[0]}
+        keys = dict.fromkeys(k for x in loc for k in x)
+        summary["localisation_error_mm_by"] = {
+            k: error_stats_with_misses([x[k] for x in loc if k in x]) for k in keys
+        }
         summary["perception_data"] = "simulated renders with a modelled depth noise (not a real camera)"
     return summary
 
