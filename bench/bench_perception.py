@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import os
 import sys
 import time
@@ -194,8 +195,14 @@ def draw_estimates(frames: dict, path: Path) -> None:
         ax.set_title(f"{name} camera, 640x480: estimated bottom centres (+) and outlines", fontsize=9)
         ax.set_axis_off()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
     plt.close(fig)
+    # A 256-colour palette keeps the two renders under 100 kB.
+    from PIL import Image
+
+    buf.seek(0)
+    Image.open(buf).convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(path, optimize=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -206,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=10000, help="first scene's seed (tune below 10000)")
     p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of the error distributions")
-    p.add_argument("--picture", type=Path, default=None, help="PNG of the first scene's views with the estimates")
+    p.add_argument("--picture", type=Path, default=None,
+                   help="PNG of the first scene's views with the estimates (the same with --scenes 1)")
     p.add_argument("--visual-randomization", action="store_true",
                    help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied")
     args = p.parse_args(argv)
