@@ -13,7 +13,11 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["VARIANTS", "model_path", "load_model"]
+__all__ = ["VARIANTS", "ARM_JOINTS", "model_path", "load_model"]
+
+#: The six arm joints of the vx300s MJCF, base to tip (the hinge joints of ``vx300s_arm.xml``;
+#: the two finger slides follow them). Code that holds a model reads the names from it.
+ARM_JOINTS: tuple[str, ...] = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 
 #: Model variant name -> file in ``assets/vx300s/``.
 VARIANTS: dict[str, str] = {

@@ -86,8 +86,9 @@ def _expert_steps(controller: str, episodes: int, seed: int) -> tuple[float, flo
     import gymnasium as gym
 
     from envs.expert import PourExpert
+    from envs.tasks import ENV_ID
 
-    env = gym.make("ViperXPour-v0", controller=controller)
+    env = gym.make(ENV_ID, controller=controller)
     expert = PourExpert(controller)
     steps, clock = 0, _Clock()
     for e in range(episodes):
@@ -114,14 +115,16 @@ def run(particles: list[int], steps: int, repeats: int, default: int, progress: 
     import gymnasium as gym
 
     import envs  # noqa: F401  (registers ViperXPour-v0)
+    from envs.controllers import CONTROLLER_NAMES
+    from envs.tasks import ENV_ID
 
     rows: list[dict] = []
     jobs = [("Pusher-v5", "state", None, "random", {})]
     for n in particles:
-        jobs.append(("ViperXPour-v0", "state", n, "random", {"n_particles": n}))
+        jobs.append((ENV_ID, "state", n, "random", {"n_particles": n}))
     for n in particles:
-        jobs.append(("ViperXPour-v0", "rgb", n, "random", {"n_particles": n, "obs_mode": "rgb", "image_size": 84}))
-    jobs.append(("ViperXPour-v0", "state", default, "random, ctc", {"controller": "ctc"}))
+        jobs.append((ENV_ID, "rgb", n, "random", {"n_particles": n, "obs_mode": "rgb", "image_size": 84}))
+    jobs.append((ENV_ID, "state", default, "random, ctc", {"controller": "ctc"}))
     # All envs exist at once and every repeat measures each case in turn (round robin), so a
     # slow spell of a shared machine slows all cases alike instead of skewing one ratio.
     made = []
@@ -145,9 +148,9 @@ def run(particles: list[int], steps: int, repeats: int, default: int, progress: 
         wall, cpu = _median(res)
         rows.append({"env": env_id, "obs_mode": mode, "particles": n, "actions": how,
                      "steps_per_s": wall, "steps_per_cpu_s": cpu})
-    for ctrl in ("servo", "ctc"):
+    for ctrl in CONTROLLER_NAMES:
         wall, cpu = _median([_expert_steps(ctrl, 1, 100 + r) for r in range(repeats)])
-        rows.append({"env": "ViperXPour-v0", "obs_mode": "state", "particles": default,
+        rows.append({"env": ENV_ID, "obs_mode": "state", "particles": default,
                      "actions": f"expert, {ctrl}", "steps_per_s": wall, "steps_per_cpu_s": cpu})
     pusher = [_median(pusher)]
     ref = sum(p[0] for p in pusher) / len(pusher)

@@ -48,9 +48,10 @@ def _trial(obs_mode: str, rrd: Path | None, steps: int, seed: int, cameras: tupl
 
     import envs  # noqa: F401  (registers ViperXPour-v0)
     from envs.expert import PourExpert
+    from envs.tasks import ENV_ID
     from recording import open_recording, trial_logger
 
-    env = gym.make("ViperXPour-v0", obs_mode=obs_mode)
+    env = gym.make(ENV_ID, obs_mode=obs_mode)
     expert = PourExpert("servo")
     obs, info = env.reset(seed=seed)
     env.step(np.zeros(env.action_space.shape, dtype=np.float32))  # warm up renderers/caches

@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from dynamics.eom import BACKENDS
+
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default=None,
@@ -14,7 +16,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="hinge joints of the chain (default: the vx300s arm joints / every hinge)")
     p.add_argument("--fixed", nargs="+", default=[], metavar="JOINT=VALUE",
                    help="freeze a joint outside the chain at VALUE, e.g. left_finger=0.04")
-    p.add_argument("--backend", default="auto", choices=["auto", "compiled", "numpy"])
+    p.add_argument("--backend", default="auto", choices=list(BACKENDS))
     p.add_argument("--cache-dir", default=None, help="cache root (default $VIPERX_POUR_CACHE or ~/.cache/viperx-pour)")
 
 

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .eom import BACKENDS
+
 __all__ = ["add_parser", "run_simulate", "run_fit"]
 
 
@@ -29,7 +31,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt", type=float, default=0.001,
                    help="MuJoCo RK4 / EOM RK4 step, s (default 0.001; 0.002 is unstable for "
                         "the vx300s wrist)")
-    p.add_argument("--backend", default="auto", choices=["auto", "compiled", "numpy"],
+    p.add_argument("--backend", default="auto", choices=list(BACKENDS),
                    help="EOM backend")
     p.add_argument("--v-eps", type=_width, default="auto",
                    help="smooth-sign width of the friction models in simulation: 'auto' "

@@ -23,7 +23,7 @@ from dynamics.errors import EOMError
 __all__ = ["EOM", "EOMError", "derive_eom", "VX300S_ARM_JOINTS", "BACKENDS"]
 
 #: The six arm joints of the vx300s, base to tip (the default joint set).
-VX300S_ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+from assets import ARM_JOINTS as VX300S_ARM_JOINTS  # noqa: E402  (one home: assets)
 BACKENDS = ("auto", "compiled", "numpy")
 
 # Fixed test states whose D, C, G are stored with the entry: a loaded binary must reproduce them.

@@ -92,7 +92,8 @@ class ComputedTorqueController:
             ) from exc
         self.model = model
         self.eom = derive_eom()
-        expected = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+        # The env's arm joints, read from its model: the EOM's vectors must be in their order.
+        expected = tuple(model.joint(int(model.dof_jntid[d])).name for d in arm_dofs)
         if tuple(self.eom.joint_names) != expected:
             raise RuntimeError(
                 f"EOM joints {tuple(self.eom.joint_names)} differ from the arm's {expected}"

@@ -425,7 +425,7 @@ VIDEO_SUFFIXES = (".mp4", ".gif")
 def expert_for(env: Any) -> PourExpert:
     """The expert for a made pour env (its task, controller and liquid volume)."""
     u = env.unwrapped
-    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml)
+    return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml)
 
 
 def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:

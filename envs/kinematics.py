@@ -11,11 +11,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from assets import load_model
+from assets import ARM_JOINTS, load_model
 
 __all__ = ["ARM_JOINTS", "ArmIK", "quat_from_yaw_tilt", "rotmat"]
-
-ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 
 
 def quat_from_yaw_tilt(yaw: float, tilt: float = 0.0) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 
 from .liquid import Fractions
 from .pour_env import TILT_TARGET, ViperXPourEnv
+from .tasks import AMOUNT_ENV_ID
 
 __all__ = ["ViperXPourAmountEnv", "TARGET_RANGE", "POUR_OVER_TILT", "FLIGHT_SPEED"]
 
@@ -71,7 +72,7 @@ class ViperXPourAmountEnv(ViperXPourEnv):
 
     _KWARGS = ViperXPourEnv._KWARGS + ("tolerance_ml",)
     _EXTRA_FIELDS = (("target_ml", 1, "the target amount to pour, ml"),)
-    _ENV_NAME = "ViperXPourAmount-v0"
+    env_id = AMOUNT_ENV_ID
 
     def __init__(self, *, tolerance_ml: float = 10.0, **kwargs: Any) -> None:
         if (

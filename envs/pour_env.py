@@ -10,9 +10,10 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .controllers import CONTROLLERS
+from .controllers import CONTROLLER_NAMES, CONTROLLERS
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .tasks import ENV_ID, task_of
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
@@ -200,7 +201,13 @@ class ViperXPourEnv(gym.Env):
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
-    _ENV_NAME = "ViperXPour-v0"
+    #: The Gymnasium id this class is registered as (:mod:`envs.tasks`).
+    env_id: str = ENV_ID
+
+    @property
+    def task(self) -> str:
+        """The task name of this env ("pour" or "amount"; :data:`envs.tasks.TASKS`)."""
+        return task_of(self.env_id)
 
     def __init__(
         self,
@@ -221,11 +228,11 @@ class ViperXPourEnv(gym.Env):
     ) -> None:
         if unknown:
             raise ValueError(
-                f"unknown argument(s) {sorted(unknown)} for {self._ENV_NAME}; valid ones: "
+                f"unknown argument(s) {sorted(unknown)} for {self.env_id}; valid ones: "
                 f"{', '.join(self._KWARGS)}"
             )
         _choice("obs_mode", obs_mode, OBS_MODES)
-        _choice("controller", controller, tuple(CONTROLLERS))
+        _choice("controller", controller, CONTROLLER_NAMES)
         _choice("camera", camera, CAMERAS)
         _choice("render_camera", render_camera, RENDER_CAMERAS)
         if render_mode is not None:
@@ -432,7 +439,7 @@ class ViperXPourEnv(gym.Env):
     # ------------------------------------------------------------------- step
     def step(self, action):
         if self._warn0 is None:
-            raise RuntimeError(f"{self._ENV_NAME}: call reset() before step()")
+            raise RuntimeError(f"{self.env_id}: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")

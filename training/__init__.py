@@ -14,5 +14,8 @@ Modules (data flows top to bottom):
   policy next to the random policy and the expert, copy a run's policy into ``policies/``).
 """
 
+from envs.tasks import ENV_ID as _ENV_ID
+
 ALGOS: tuple[str, ...] = ("sac", "ppo", "td3")
-POUR_ENV_ID = "envs:ViperXPour-v0"
+#: The default training env; the ``envs:`` prefix makes a fresh worker process import ``envs``.
+POUR_ENV_ID = f"envs:{_ENV_ID}"

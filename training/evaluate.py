@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from envs.controllers import CONTROLLER_NAMES
 from outputs import OutputPathError, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1000, help="first evaluation seed (unseen in training)")
     ap.add_argument("--obs", default=None, help="observation mode (default: the policy's)")
-    ap.add_argument("--controller", default=None, help="servo or ctc (default: the policy's)")
+    ap.add_argument("--controller", default=None, help=f"{' or '.join(CONTROLLER_NAMES)} (default: the policy's)")
     ap.add_argument("--compare", default="random,expert",
                     help="comma list of baselines to run on the same seeds (random, expert; '' for none)")
     ap.add_argument("--json", type=Path, default=None, help="write the results here (.json; its folder must exist)")

@@ -124,11 +124,12 @@ def stage_expert(out: Path) -> dict:
     """One expert pour, recorded three ways (video + still, JSON, rerun), and one pour of a
     drawn amount (ViperXPourAmount-v0, JSON)."""
     from envs.expert import main as expert_main
+    from envs.tasks import AMOUNT_ENV_ID
 
     _run(expert_main, ["--episodes", "1", "--seed", "0", "--json", str(out / "expert.json"),
                        "--video", str(out / "expert_pour.mp4"), "--still", str(out / "expert_pour.png"),
                        "--rerun", str(out / "expert.rrd")], "envs.expert")
-    _run(expert_main, ["--env", "ViperXPourAmount-v0", "--episodes", "1", "--seed", "0",
+    _run(expert_main, ["--env", AMOUNT_ENV_ID, "--episodes", "1", "--seed", "0",
                        "--json", str(out / "expert_amount.json")], "envs.expert")
     res = json.loads((out / "expert.json").read_text())
     amount = json.loads((out / "expert_amount.json").read_text())

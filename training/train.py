@@ -36,6 +36,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 
+from envs.controllers import CONTROLLER_NAMES
+from envs.pour_env import OBS_MODES
 from training import ALGOS, POUR_ENV_ID
 from training.callbacks import Evaluator, TrainerCallback
 from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
@@ -44,16 +46,13 @@ from training.plot import plot_curve
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
 from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature
 
-OBS_MODES = ("state", "rgb", "state+rgb")
-CONTROLLERS = ("servo", "ctc")
-
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m training.train", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--algo", default=None, help=f"one of {', '.join(ALGOS)} (default sac)")
     ap.add_argument("--obs", default=None, help=f"observation mode: {', '.join(OBS_MODES)} (default state)")
-    ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLERS)} (default servo)")
+    ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLER_NAMES)} (default servo)")
     ap.add_argument("--steps", type=int, default=None, help="RL environment steps (after demos/DAgger)")
     ap.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv), default 2")
     ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
@@ -103,8 +102,8 @@ def resolve_args(ns: argparse.Namespace) -> dict[str, Any]:
     args["algo"] = check_algo(args["algo"])
     if args["obs"] not in OBS_MODES:
         raise ValueError(f"unknown observation mode {args['obs']!r}; choose one of {', '.join(OBS_MODES)}")
-    if args["controller"] not in CONTROLLERS:
-        raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLERS)}")
+    if args["controller"] not in CONTROLLER_NAMES:
+        raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
     if args["steps"] < 0 or args["n_envs"] < 1:
         raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
     return args

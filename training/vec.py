@@ -16,13 +16,14 @@ import numpy as np
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from envs.tasks import ENV_IDS
 from training import POUR_ENV_ID
 
 INFO_KEYS = ("is_success", "fraction_in_glass", "fraction_spilled")
 
 
 def is_pour_env(env_id: str) -> bool:
-    return env_id.split(":")[-1].startswith("ViperXPour")
+    return env_id.split(":")[-1] in ENV_IDS
 
 
 def env_kwargs_for(env_id: str, obs_mode: str, controller: str, extra: dict[str, Any] | None) -> dict:
