@@ -60,7 +60,8 @@ def _trial(obs_mode: str, rrd: Path | None, steps: int, seed: int, cameras: tupl
     t0, c0 = clock(), time.process_time()
     s = clock()
     rec = open_recording(rrd, "viperx-pour-bench")
-    log = trial_logger(rec, env) if cameras is None else trial_logger(rec, env, cameras=cameras)
+    plot = env.unwrapped.recording_plot()  # what the task asks the recording to plot
+    log = trial_logger(rec, env, plot=plot) if cameras is None else trial_logger(rec, env, plot=plot, cameras=cameras)
     log.reset(obs, info, meta={"seed": seed})
     in_log = clock() - s
     state, start, n = None, True, 0

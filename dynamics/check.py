@@ -10,13 +10,14 @@ exactly those of the rigid (welded) chain.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from dynamics.chain import load_mjmodel
 
-__all__ = ["random_states", "mujoco_reference", "compare"]
+__all__ = ["random_states", "mujoco_reference", "compare", "CheckResult"]
 
 
 def random_states(eom, count: int, vmax: float = 3.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -55,9 +56,39 @@ def mujoco_reference(model: "mujoco.MjModel | str | os.PathLike", eom, q: np.nda
     return Ds, bs
 
 
-def compare(model, eom, count: int = 1000, vmax: float = 3.0, seed: int = 0) -> dict[str, float]:
-    """Largest absolute errors (max over states and entries) of ``D`` and ``C q̇ + G`` against
-    MuJoCo, plus the checks that need no simulator (symmetry, Ḋ − 2C skew, G = ∂P/∂q)."""
+@dataclass(frozen=True)
+class CheckResult:
+    """Largest absolute errors (max over states and entries) of an EOM against MuJoCo, and the
+    checks that need no simulator. Units: kg·m² for D, N·m for torques.
+
+    Attributes:
+        states: number of random states compared.
+        d_vs_mujoco: ``D`` vs ``mj_fullM``.
+        bias_vs_mujoco: ``C q̇ + G`` (the Christoffel-matrix kernel) vs ``qfrc_bias``.
+        bias_kernel_vs_mujoco: ``bias()`` (the momentum-form kernel) vs ``qfrc_bias``.
+        symmetry: ``|D - Dᵀ|``.
+        min_eig_d: smallest eigenvalue of ``D`` over the states (positive: definite).
+        skew: ``|N + Nᵀ|`` with ``N = Ḋ - 2C`` (must be skew).
+        inverse_roundtrip: ``|inverse(forward(τ)) - τ|``.
+    """
+
+    states: int
+    d_vs_mujoco: float
+    bias_vs_mujoco: float
+    bias_kernel_vs_mujoco: float
+    symmetry: float
+    min_eig_d: float
+    skew: float
+    inverse_roundtrip: float
+
+    def passes(self, tol: float = 1e-9) -> bool:
+        """Both MuJoCo errors (D and C q̇ + G) within ``tol``."""
+        return self.d_vs_mujoco <= tol and self.bias_vs_mujoco <= tol
+
+
+def compare(model, eom, count: int = 1000, vmax: float = 3.0, seed: int = 0) -> CheckResult:
+    """The errors of ``D`` and ``C q̇ + G`` against MuJoCo over ``count`` random states, plus the
+    checks that need no simulator (symmetry, Ḋ − 2C skew, forward/inverse round trip)."""
     q, qd = random_states(eom, count, vmax, seed)
     Dm, bm = mujoco_reference(model, eom, q, qd)
     D, C, G = eom.dcg(q, qd)
@@ -66,15 +97,15 @@ def compare(model, eom, count: int = 1000, vmax: float = 3.0, seed: int = 0) -> 
     h = 1e-6
     Ddot = (eom.D(q + h * qd) - eom.D(q - h * qd)) / (2 * h)
     N = Ddot - 2 * C
-    return {
-        "states": count,
-        "D vs mj_fullM": float(np.max(np.abs(D - Dm))),
-        "C qd + G vs qfrc_bias": float(np.max(np.abs(bias - bm))),
-        "bias() vs qfrc_bias": float(np.max(np.abs(eom.bias(q, qd) - bm))),
-        "D - D^T": float(np.max(np.abs(D - np.swapaxes(D, 1, 2)))),
-        "min eig D": float(np.min(np.linalg.eigvalsh(D))),
-        "Ddot - 2C skew: |N + N^T|": float(np.max(np.abs(N + np.swapaxes(N, 1, 2)))),
-        "inverse(forward(tau)) - tau": float(
+    return CheckResult(
+        states=int(count),
+        d_vs_mujoco=float(np.max(np.abs(D - Dm))),
+        bias_vs_mujoco=float(np.max(np.abs(bias - bm))),
+        bias_kernel_vs_mujoco=float(np.max(np.abs(eom.bias(q, qd) - bm))),
+        symmetry=float(np.max(np.abs(D - np.swapaxes(D, 1, 2)))),
+        min_eig_d=float(np.min(np.linalg.eigvalsh(D))),
+        skew=float(np.max(np.abs(N + np.swapaxes(N, 1, 2)))),
+        inverse_roundtrip=float(
             np.max(np.abs(eom.inverse_dynamics(q, qd, eom.forward_dynamics(q, qd, bm)) - bm))
         ),
-    }
+    )

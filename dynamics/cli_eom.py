@@ -51,10 +51,23 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run_check)
 
 
-def run_derive(args) -> int:
+def print_derive(eom, wall: float) -> None:
+    """Print each stage's seconds of a ``derive_eom`` call, its backend and cache entry, and
+    the call's ``wall`` time, s."""
     from rich.console import Console
     from rich.table import Table
 
+    table = Table(title=f"EOM of {len(eom.joint_names)} joints: {', '.join(eom.joint_names)}")
+    table.add_column("stage")
+    table.add_column("seconds", justify="right")
+    for stage, sec in eom.timings.items():
+        table.add_row(stage, f"{sec:.4f}")
+    Console().print(table)
+    print(f"backend: {eom.backend}; from cache: {eom.from_cache}; cache entry: {eom.cache_path}; "
+          f"wall time {wall:.3f} s")
+
+
+def run_derive(args) -> int:
     from dynamics import derive_eom
     from outputs import OutputPathError, check_output_path, write_json
 
@@ -68,14 +81,7 @@ def run_derive(args) -> int:
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
                      cache=not args.no_cache, cache_root=args.cache_dir, progress=True)
     wall = time.perf_counter() - t
-    table = Table(title=f"EOM of {len(eom.joint_names)} joints: {', '.join(eom.joint_names)}")
-    table.add_column("stage")
-    table.add_column("seconds", justify="right")
-    for stage, sec in eom.timings.items():
-        table.add_row(stage, f"{sec:.4f}")
-    Console().print(table)
-    print(f"backend: {eom.backend}; from cache: {eom.from_cache}; cache entry: {eom.cache_path}; "
-          f"wall time {wall:.3f} s")
+    print_derive(eom, wall)
     if args.json:
         write_json(args.json, {"joints": list(eom.joint_names), "backend": eom.backend,
                                "from_cache": eom.from_cache, "timings": eom.timings, "wall": wall})
@@ -98,19 +104,30 @@ def run_check(args) -> int:
     return 0 if print_check(res, eom.backend, args.vmax, args.tol) else 1
 
 
-def print_check(res: dict[str, float], backend: str, vmax: float, tol: float = 1e-9) -> bool:
-    """Print a :func:`dynamics.check.compare` result as a table and a PASS/FAIL line."""
+#: How :func:`print_check` labels each field of a :class:`dynamics.check.CheckResult`.
+CHECK_LABELS = {
+    "d_vs_mujoco": "D vs mj_fullM",
+    "bias_vs_mujoco": "C qd + G vs qfrc_bias",
+    "bias_kernel_vs_mujoco": "bias() vs qfrc_bias",
+    "symmetry": "D - D^T",
+    "min_eig_d": "min eig D",
+    "skew": "Ddot - 2C skew: |N + N^T|",
+    "inverse_roundtrip": "inverse(forward(tau)) - tau",
+}
+
+
+def print_check(res, backend: str, vmax: float, tol: float = 1e-9) -> bool:
+    """Print a :class:`dynamics.check.CheckResult` as a table and a PASS/FAIL line; returns the verdict."""
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"EOM ({backend}) vs MuJoCo over {res['states']} random states, |q̇| ≤ {vmax} rad/s "
+    table = Table(title=f"EOM ({backend}) vs MuJoCo over {res.states} random states, |q̇| ≤ {vmax} rad/s "
                         "(max-abs norm over all states and entries)")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    for key, value in res.items():
-        if key != "states":
-            table.add_row(key, f"{value:.3e}")
+    for field, label in CHECK_LABELS.items():
+        table.add_row(label, f"{getattr(res, field):.3e}")
     Console().print(table)
-    ok = res["D vs mj_fullM"] <= tol and res["C qd + G vs qfrc_bias"] <= tol
+    ok = res.passes(tol)
     print(("PASS" if ok else "FAIL") + f": MuJoCo errors {'≤' if ok else '>'} {tol:g}")
     return ok

@@ -12,16 +12,26 @@ fit-friction:  identify friction parameters (lsq | nelder-mead | pso) for a fric
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import json
 import sys
 import time
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .eom import BACKENDS
 
-__all__ = ["add_parser", "run_simulate", "run_fit"]
+if TYPE_CHECKING:  # annotations only: the CLI imports the heavy modules when it runs
+    import mujoco
+
+    from .friction import FrictionModel
+    from .simulate import SimResult
+    from .trials import Trial
+
+__all__ = ["add_parser", "run_simulate", "run_fit", "SimulateResult"]
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -156,12 +166,22 @@ def _guard(fn, args) -> int:
 
 
 def _simulate_cmd(args) -> int:
-    from recording import log_simulation, open_recording
+    from recording import open_recording
 
     if _guard(lambda a: check_outputs(a, save=True), args):
         return 2
     with open_recording(args.rerun, "viperx-pour-dynamics") as rec:
-        return _guard(lambda a: _print_simulate(log_simulation(rec, run_simulate(a)), a), args)
+        return _guard(lambda a: _simulate(a, rec), args)
+
+
+def _simulate(args, recorder) -> int:
+    res = run_simulate(model=args.model, dt=args.dt, backend=args.backend, v_eps=args.v_eps, seed=args.seed,
+                       duration=args.duration, friction=args.friction, params=args.params, method=args.method,
+                       integrator=args.integrator)
+    info = res.info()
+    log_result(recorder, mujoco_trial=res.mujoco, sim=res.eom, model=res.model, errors=res.errors,
+               meta={k: info[k] for k in ("model", "seed", "friction", "eom_wall_s")}, name="simulate")
+    return _print_simulate(res, args, _simulate_outputs(res, args))
 
 
 def _fit_cmd(args) -> int:
@@ -169,8 +189,8 @@ def _fit_cmd(args) -> int:
 
     if _guard(check_outputs, args):
         return 2
-    with open_recording(args.rerun, "viperx-pour-friction") as args.recorder:
-        return _guard(run_fit, args)
+    with open_recording(args.rerun, "viperx-pour-friction") as rec:
+        return _guard(lambda a: run_fit(a, recorder=rec), args)
 
 
 def _load_params(spec: str, model, method: str, truth: dict, n: int) -> np.ndarray:
@@ -191,82 +211,140 @@ def _load_params(spec: str, model, method: str, truth: dict, n: int) -> np.ndarr
     raise ValueError(f"--params {path}: no {model.name}/{method} entry")
 
 
-def run_simulate(args) -> dict:
-    """The simulate command's work; returns plain arrays (for printing, saving, logging).
+@dataclass
+class SimulateResult:
+    """One open-loop torque trial run in MuJoCo and through the EOM + a friction model.
 
-    Output paths are checked first (see :func:`check_outputs`).
-
-    Returns a dict with ``t`` (N,), ``mujoco`` and ``eom`` (each a dict of ``q, qd, qdd``
-    (N, n), plus ``tau`` for MuJoCo), ``joint_names``, ``errors`` and ``info``.
+    Attributes:
+        model: the compiled, fingers-welded trial model both ran on (for drawing it).
+        model_name: the MJCF it came from (``"arm_torque"``: the shipped arm).
+        mujoco: the MuJoCo trial (``t``, ``q``, ``qd``, ``qdd``, ``tau``; (N,) / (N, n)).
+        eom: the EOM simulation under the same torques.
+        friction: the friction model (smooth-sign width resolved); ``params`` (n, k) its values.
+        truth: ``{"damping": (n,), "frictionloss": (n,)}`` read from the model.
+        errors: ``{"max_abs_q": (n,) rad, "max_abs_qd": (n,) rad/s}`` EOM vs MuJoCo.
+        seed: the excitation seed; ``eom_wall_s``: the EOM simulation's wall time, s.
     """
+
+    model: mujoco.MjModel
+    model_name: str
+    mujoco: Trial
+    eom: SimResult
+    friction: FrictionModel
+    params: np.ndarray
+    truth: dict[str, np.ndarray]
+    errors: dict[str, np.ndarray]
+    seed: int
+    eom_wall_s: float
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.mujoco.joint_names)
+
+    def info(self) -> dict:
+        """The run's settings and timing (the ``info`` block of the JSON output)."""
+        return {"model": self.model_name, "seed": self.seed, "friction": self.friction.name,
+                "params": self.params, "integrator": self.eom.info, "eom_wall_s": self.eom_wall_s}
+
+
+def run_simulate(
+    *,
+    model: str | Path | None = None,
+    dt: float = 0.001,
+    backend: str = "auto",
+    v_eps: str | float = "auto",
+    seed: int = 1,
+    duration: float = 5.0,
+    friction: str = "coulomb-viscous",
+    params: str = "truth",
+    method: str = "lsq",
+    integrator: str = "rk4",
+) -> SimulateResult:
+    """Run a seeded open-loop torque trial in MuJoCo and the same torques through the EOM +
+    ``friction`` with ``params`` ("truth", "zero" or a fit-friction JSON file, whose
+    ``friction``/``method`` entry is used); ``integrator`` "rk4" (fixed step ``dt``, s) or
+    "ivp" (scipy, adaptive). Arguments as the ``simulate`` command's options."""
     from .friction import get_model
     from .friction_experiment import eom_for
-    from .simulate import simulate_fixed, simulate_ivp
+    from .simulate import min_inertia, resolve_width, simulate_fixed, simulate_ivp
     from .trials import excitation_trial, joint_names, torque_trial, trial_model, truth_friction
 
-    check_outputs(args, save=True)  # again if the CLI did (cheap, idempotent)
-    m = trial_model(args.model, dt=args.dt)
-    eom = eom_for(m, backend=args.backend)
+    m = trial_model(model, dt=dt)
+    eom = eom_for(m, backend=backend)
     names = joint_names(m)
-    src, _ = excitation_trial(m, seed=args.seed, duration=args.duration)
+    src, _ = excitation_trial(m, seed=seed, duration=duration)
     mj = torque_trial(m, src.tau, src.q[0], src.qd[0])
-    model = get_model(args.friction)
+    fmodel = get_model(friction)
     truth = truth_friction(m)
-    params = _load_params(args.params, model, args.method, truth, len(names))
-    from .simulate import min_inertia, resolve_width
-
-    model = resolve_width(model, params, args.v_eps, d_min=min_inertia(eom, mj.q), dt=mj.dt)
+    values = _load_params(params, fmodel, method, truth, len(names))
+    fmodel = resolve_width(fmodel, values, v_eps, d_min=min_inertia(eom, mj.q), dt=mj.dt)
     t0 = time.perf_counter()
-    if args.integrator == "rk4":
-        sim = simulate_fixed(eom, mj.tau, mj.q[0], mj.qd[0], mj.dt, model, params)
+    if integrator == "rk4":
+        sim = simulate_fixed(eom, mj.tau, mj.q[0], mj.qd[0], mj.dt, fmodel, values)
     else:
-        sim = simulate_ivp(eom, mj.tau, mj.q[0], mj.qd[0], mj.t, model, params, progress=True)
+        sim = simulate_ivp(eom, mj.tau, mj.q[0], mj.qd[0], mj.t, fmodel, values, progress=True)
     wall = time.perf_counter() - t0
     errors = {"max_abs_q": np.max(np.abs(sim.q - mj.q), 0),
               "max_abs_qd": np.max(np.abs(sim.qd - mj.qd), 0)}
-    out = {"t": mj.t, "joint_names": names, "mujoco": mj.arrays(), "eom": sim.arrays(),
-           "errors": errors, "truth": truth,
-           "info": {"model": str(args.model or "arm_torque"), "seed": args.seed,
-                    "friction": model.name, "params": params, "integrator": sim.info,
-                    "eom_wall_s": wall}}
+    return SimulateResult(model=m, model_name=str(model or "arm_torque"), mujoco=mj, eom=sim, friction=fmodel,
+                          params=values, truth=truth, errors=errors, seed=seed, eom_wall_s=wall)
+
+
+def log_result(recorder, *, mujoco_trial: Trial, sim: SimResult, model: mujoco.MjModel, errors: dict,
+               meta: dict, name: str) -> None:
+    """Log one EOM-vs-MuJoCo run into ``recorder`` (its arrays, the model to draw, the
+    per-joint errors beside ``meta``)."""
+    from recording import log_simulation
+
+    meta = dict(meta, **{f"{k} per joint": np.array2string(np.asarray(v), precision=3) for k, v in errors.items()})
+    log_simulation(recorder, t=mujoco_trial.t, joint_names=mujoco_trial.joint_names,
+                   mujoco_arrays=mujoco_trial.arrays(), eom_arrays=sim.arrays(), model=model, meta=meta, name=name)
+
+
+def _simulate_outputs(res: SimulateResult, args) -> Path | None:
+    """Write what the simulate command's options ask for (npz, plot, JSON); the plot's path."""
+    mj, sim = res.mujoco, res.eom
     if args.save:
         np.savez(args.save, **mj.arrays(), **{f"eom_{k}": v for k, v in sim.arrays().items()},
-                 joint_names=np.array(names), dt=np.array(mj.dt))
+                 joint_names=np.array(res.joint_names), dt=np.array(mj.dt))
+    plot = None
     if not args.no_plots:
         from .friction_report import plot_heldout
 
-        out["plot"] = plot_heldout(mj, sim, args.out / f"simulate_{model.name}_{args.params if args.params in ('truth', 'zero') else args.method}.png",
-                                   title=f"open-loop torque trial (seed {args.seed}): MuJoCo vs "
-                                         f"EOM + {model.name} ({args.params})")
+        which = args.params if args.params in ("truth", "zero") else args.method
+        plot = plot_heldout(mj, sim, args.out / f"simulate_{res.friction.name}_{which}.png",
+                            title=f"open-loop torque trial (seed {res.seed}): MuJoCo vs "
+                                  f"EOM + {res.friction.name} ({args.params})")
     if args.json:
         from outputs import write_json
 
-        write_json(args.json, {k: out[k] for k in ("joint_names", "errors", "info")})
-    return out
+        write_json(args.json, {"joint_names": res.joint_names, "errors": res.errors, "info": res.info()})
+    return plot
 
 
-def _print_simulate(out: dict, args) -> int:
+def _print_simulate(res: SimulateResult, args, plot: Path | None) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    tab = Table(title=f"EOM ({out['info']['integrator']['integrator']}) + {out['info']['friction']} "
+    tab = Table(title=f"EOM ({res.eom.info['integrator']}) + {res.friction.name} "
                       f"({args.params}) vs MuJoCo RK4, {args.duration:g} s open-loop")
     for c in ("joint", "max |Δq| rad", "max |Δq̇| rad/s"):
         tab.add_column(c, justify="left" if c == "joint" else "right")
-    for i, name in enumerate(out["joint_names"]):
-        tab.add_row(name, f"{out['errors']['max_abs_q'][i]:.2e}", f"{out['errors']['max_abs_qd'][i]:.2e}")
+    for i, name in enumerate(res.joint_names):
+        tab.add_row(name, f"{res.errors['max_abs_q'][i]:.2e}", f"{res.errors['max_abs_qd'][i]:.2e}")
     con = Console()
     con.print(tab)
-    con.print(f"EOM simulation wall time {out['info']['eom_wall_s']:.2f} s")
-    if "plot" in out:
-        con.print(f"plot: {out['plot']}")
+    con.print(f"EOM simulation wall time {res.eom_wall_s:.2f} s")
+    if plot is not None:
+        con.print(f"plot: {plot}")
     if getattr(args, "rerun", None) is not None:
         con.print(f"rerun recording: {args.rerun} (open it with: rerun {args.rerun})")
     return 0
 
 
-def run_fit(args) -> int:
-    """The fit-friction command: fits, tables, plots, JSON. Returns the exit code."""
+def run_fit(args, recorder=None) -> int:
+    """The fit-friction command: fits, tables, plots, JSON, each held-out comparison logged
+    into ``recorder`` (default: none). Returns the exit code."""
     from rich.console import Console
 
     check_outputs(args)  # again if the CLI did (cheap, idempotent): run_fit may be called directly
@@ -322,14 +400,9 @@ def run_fit(args) -> int:
                 con.print(f"  plot: {p}")
             entries.append(entry)
             fits.append(res)
-            if sim is not None:
-                from recording import log_simulation
-
-                log_simulation(getattr(args, "recorder", None),
-                               {"t": exp.heldout.t, "joint_names": exp.joint_names,
-                                "mujoco": exp.heldout.arrays(), "eom": sim.arrays(), "errors": err,
-                                "info": {"model": str(exp.model_path), "friction": mname}},
-                               name=f"heldout/{mname}/{method}")
+            if sim is not None and recorder is not None:
+                log_result(recorder, mujoco_trial=exp.heldout, sim=sim, model=exp.mj, errors=err,
+                           meta={"model": str(exp.model_path), "friction": mname}, name=f"heldout/{mname}/{method}")
         if not args.no_plots:
             p = plot_friction_curves(exp.fit_trial, residual, fits, exp.truth,
                                      args.out / f"friction_curves_{mname}.png", v_band=args.v_band)

@@ -506,7 +506,7 @@ def run_episodes(
 
         it = tqdm(it, desc=f"expert ({controller})", unit="ep")
     with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
-        log = trial_logger(rec, env)
+        log = trial_logger(rec, env, plot=env.unwrapped.recording_plot())
         for e in it:
             obs, info = env.reset(seed=seed + e)
             log.reset(obs, info, meta={"seed": seed + e, "controller": controller})

@@ -82,6 +82,13 @@ SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside 
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
 IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
+#: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
+RECORDED_INFO = {
+    "fraction_in_glass": "liquid/fraction_in_glass",
+    "fraction_in_container": "liquid/fraction_in_container",
+    "fraction_spilled": "liquid/fraction_spilled",
+    "is_success": "is_success",
+}
 
 
 class ViperXPourEnv(gym.Env):
@@ -726,6 +733,16 @@ class ViperXPourEnv(gym.Env):
         else:
             self._renderer.update_scene(self.data, camera=self.render_camera)
         return self._renderer.render().copy()
+
+    def recording_plot(self):
+        """What a recording of this env's episodes shows (a :class:`recording.EpisodePlot`): the
+        liquid fractions and success, the liquid as one point cloud, the observation's image."""
+        from recording import EpisodePlot
+
+        return EpisodePlot(
+            info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
+            obs_images={"image": self.camera} if self.obs_mode != "state" else {},
+        )
 
     def close(self):
         for r in (self._obs_renderer, self._renderer):

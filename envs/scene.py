@@ -53,6 +53,7 @@ __all__ = [
 ]
 
 N_WALL = 16  # boxes per container wall
+PARTICLE_PREFIX = "liquid_"  # the liquid spheres' body and geom names: liquid_0, liquid_1, ...
 CUP_RADIUS = 0.027  # outer radius of the cup wall, m
 CUP_WALL = 0.004  # wall thickness, m
 CUP_INNER_RADIUS = CUP_RADIUS - CUP_WALL
@@ -286,14 +287,14 @@ def build_spec(params: SceneParams = SceneParams()) -> mujoco.MjSpec:
 
 def _add_particles(world: mujoco.MjsBody, n: int, r: float, mass: float) -> None:
     for i in range(int(n)):
-        p = world.add_body(name=f"liquid_{i}", pos=[0.0, 0.0, 0.0])
+        p = world.add_body(name=f"{PARTICLE_PREFIX}{i}", pos=[0.0, 0.0, 0.0])
         # Translation only: frictionless spheres feel no torque, so three slide joints
         # (qpos = world position) carry the same motion as a free joint with half the
         # degrees of freedom, which roughly halves the constraint solver's work.
         for ax, vec in zip("xyz", np.eye(3)):
-            p.add_joint(name=f"liquid_{i}_{ax}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=vec)
+            p.add_joint(name=f"{PARTICLE_PREFIX}{i}_{ax}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=vec)
         p.add_geom(
-            name=f"liquid_{i}",
+            name=f"{PARTICLE_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_SPHERE,
             size=[r, 0, 0],
             mass=mass,

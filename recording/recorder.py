@@ -39,24 +39,20 @@ from .interrupts import sigint_deferred
 from .paths import validate_rrd_path
 from .scene import ScenePoses, SceneLogger
 from .series import JOINT_QUANTITIES, JointSignals, ScalarBuffer, time_columns
+from .spec import EpisodePlot
+from .timeline import SIM_TIME, STEP, Timeline
 
 __all__ = [
     "Recorder",
     "Episode",
     "NullRecorder",
-    "NullEpisode",
+    "NULL_RECORDER",
     "open_recording",
     "STEP",
     "SIM_TIME",
-    "INFO_FRACTIONS",
 ]
 
-STEP = "step"  #: sequence timeline: control steps, continuing across episodes
-SIM_TIME = "sim_time"  #: duration timeline: simulation seconds, continuing across episodes
-#: ``info`` keys logged under ``<episode>/liquid/<key>`` when present.
-INFO_FRACTIONS = ("fraction_in_glass", "fraction_in_container", "fraction_spilled")
-#: Colours of comparison sources, in order (the first is MuJoCo, the ground truth).
-_SOURCE_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)]
+_NO_PLOT = EpisodePlot()
 
 
 def _image_format(name: str, img: np.ndarray) -> rr.components.ImageFormat:
@@ -78,31 +74,49 @@ class Episode:
 
     Create it with :meth:`Recorder.episode`; log each state with :meth:`log_step`;
     close it (or use it as a context manager) to send what is buffered.
+
+    Args:
+        stream: the recording's stream.
+        timeline: the recording's shared cursor: the episode starts there and moves it past
+            its end when it closes.
+        contents: the recording's layout list; the closed episode adds what it holds.
+        model, name: the simulated model and the entity subtree.
+        plot: what the task wants shown besides the scene and joints (:class:`EpisodePlot`).
+        joints, meta: see :meth:`Recorder.episode`.
+        chunk_steps: states buffered before they are sent.
     """
 
     def __init__(
         self,
-        recorder: Recorder,
+        stream: rr.RecordingStream,
+        timeline: Timeline,
+        contents: list[EpisodeContents],
         model: mujoco.MjModel,
         name: str,
         *,
-        joints: Sequence[str] | None,
-        liquid_prefix: str,
-        meta: Mapping[str, Any] | None,
+        plot: EpisodePlot = _NO_PLOT,
+        joints: Sequence[str] | None = None,
+        meta: Mapping[str, Any] | None = None,
+        chunk_steps: int = 200,
     ) -> None:
-        self.recorder = recorder
+        self.stream = stream
+        self.timeline = timeline
+        self.contents = contents
+        self.chunk_steps = int(chunk_steps)
         self.model = model
         self.name = name
-        self.scene = SceneLogger(model, f"{name}/scene", liquid_prefix=liquid_prefix)
+        self.plot = plot
+        self.scene = SceneLogger(model, f"{name}/scene", particle_prefix=plot.particle_prefix,
+                                 particle_entity=plot.particle_entity)
         self.joints = JointSignals(
-            model, joints, exclude_bodies=np.unique(model.geom_bodyid[self.scene.liquid_geoms])
+            model, joints, exclude_bodies=np.unique(model.geom_bodyid[self.scene.particle_geoms])
         )
         self._joint_entities = [
             [f"{name}/joints/{rr.escape_entity_path_part(j)}/{qty}" for j in self.joints.names]
             for qty in JOINT_QUANTITIES
         ]
-        self.step0 = recorder._next_step
-        self.t0 = recorder._next_time
+        self.step0 = timeline.next_step
+        self.t0 = timeline.next_time
         self.n_steps = 0
         self.closed = False
         self._data_t0: float | None = None
@@ -113,10 +127,11 @@ class Episode:
         self._poses: list[ScenePoses] = []
         self._joint_rows: list[np.ndarray] = []
         self._scalars = ScalarBuffer()
-        self._plotted: dict[str, None] = {}  # reward / liquid / success entities, in order
+        self._plotted: dict[str, None] = {}  # reward / info series entities, in order
+        self._info_paths = {k: f"{name}/{v}" for k, v in plot.info_series.items()}
         self._images: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = {}
         self._image_shape: dict[str, tuple[int, ...]] = {}
-        rec = recorder.stream
+        rec = stream
         if meta:
             text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items())
             rec.log(f"{name}/meta", rr.TextDocument(text, media_type="text/markdown"), static=True)
@@ -140,8 +155,8 @@ class Episode:
         Args:
             data: the simulation state (poses from its last forward pass).
             reward: logged as ``<episode>/reward``.
-            info: the env's info dict; the keys in :data:`INFO_FRACTIONS` are logged as
-                ``<episode>/liquid/<key>``, ``is_success`` as ``<episode>/is_success``.
+            info: the env's info dict; the keys of the episode's
+                :attr:`EpisodePlot.info_series` are logged under the series it names.
             images: camera name -> uint8 H×W×3 image, logged as ``<episode>/camera/<name>``.
             scalars: extra name -> value, logged as ``<episode>/<name>``.
             tau_cmd: (n_joints,) commanded torques, overriding the ones derived from ctrl.
@@ -150,7 +165,7 @@ class Episode:
         """
         if self.closed:
             raise RuntimeError(f"episode {self.name!r} is closed; start a new one with recorder.episode()")
-        rec = self.recorder.stream
+        rec = self.stream
         # Everything that can refuse the input runs before any buffer is touched, so a
         # rejected call leaves the episode consistent.
         if data.qpos.shape != (self.model.nq,) or data.ctrl.shape != (self.model.nu,):
@@ -169,7 +184,7 @@ class Episode:
         if not self._shapes_logged:
             rec.set_time(STEP, sequence=step)
             rec.set_time(SIM_TIME, duration=t)
-            self._fk_forward(data)
+            self.scene.log_shapes_posed(rec, data)
             self._shapes_logged = True
         if self.n_steps:
             self._dt = t - self._last_time
@@ -183,13 +198,10 @@ class Episode:
             sc.add(f"{self.name}/reward", step, t, reward)
             self._plotted.setdefault(f"{self.name}/reward")
         if info:
-            for key in INFO_FRACTIONS:
+            for key, path in self._info_paths.items():
                 if key in info:
-                    sc.add(f"{self.name}/liquid/{key}", step, t, info[key])
-                    self._plotted.setdefault(f"{self.name}/liquid/{key}")
-            if "is_success" in info:
-                sc.add(f"{self.name}/is_success", step, t, float(bool(info["is_success"])))
-                self._plotted.setdefault(f"{self.name}/is_success")
+                    sc.add(path, step, t, float(info[key]))
+                    self._plotted.setdefault(path)
         if scalars:
             for key, value in scalars.items():
                 sc.add(f"{self.name}/{key}", step, t, value)
@@ -199,24 +211,15 @@ class Episode:
             times.append(t)
             buf.append(img)
         self.n_steps += 1
-        if len(self._steps) >= self.recorder.chunk_steps:
+        if len(self._steps) >= self.chunk_steps:
             self.flush()
-
-    def _fk_forward(self, data: mujoco.MjData) -> None:
-        """Log the shapes, with fixed bodies posed by the private kinematics of ``data``."""
-        fk = self.scene._fk
-        fk.qpos[:] = data.qpos
-        fk.mocap_pos[:] = data.mocap_pos
-        fk.mocap_quat[:] = data.mocap_quat
-        mujoco.mj_kinematics(self.model, fk)
-        self.scene.log_shapes(self.recorder.stream, fk)
 
     def _check_image(self, cam: str, img: np.ndarray) -> np.ndarray:
         shape = self._image_shape.get(cam)
         if shape is None:
             fmt = _image_format(cam, img)
             self._image_shape[cam] = img.shape
-            self.recorder.stream.log(
+            self.stream.log(
                 self._image_entity(cam), rr.Image.from_fields(format=fmt), static=True
             )
         elif img.shape != shape or img.dtype != np.uint8:
@@ -243,7 +246,7 @@ class Episode:
             self._send_buffered()
 
     def _send_buffered(self) -> None:
-        rec = self.recorder.stream
+        rec = self.stream
         n = min(len(self._steps), len(self._times), len(self._poses), len(self._joint_rows))
         if n:
             idx = time_columns(self._steps[:n], self._times[:n], STEP, SIM_TIME)
@@ -274,7 +277,7 @@ class Episode:
             return
         self.flush()
         self.closed = True
-        rec = self.recorder.stream
+        rec = self.stream
         end_step = self.step0 + self.n_steps
         end_time = self._last_time + (self._dt if self._dt > 0 else 0.0)
         if self.n_steps:
@@ -283,8 +286,8 @@ class Episode:
             self.scene.clear(rec)
             for cam in self._image_shape:
                 rec.log(self._image_entity(cam), rr.Clear(recursive=False))
-        self.recorder._episode_closed(self, end_step, end_time)
-        self.recorder._contents.append(
+        self.timeline.advance(end_step, end_time)
+        self.contents.append(
             EpisodeContents(
                 self.name,
                 joints=[rr.escape_entity_path_part(j) for j in self.joints.names],
@@ -331,11 +334,12 @@ class Recorder:
         self.app_id = re.sub(r"[^A-Za-z0-9_-]", "-", app_id) or "viperx-pour"
         self.stream = rr.RecordingStream(self.app_id, recording_id=uuid.uuid4())
         self.stream.save(self.path)
-        self._next_step = 0
-        self._next_time = 0.0
+        #: Where the next episode or comparison starts on the two timelines.
+        self.timeline = Timeline()
         self._episode: Episode | None = None
         self.episode_names: list[str] = []
-        self._contents: list[EpisodeContents] = []
+        #: What each closed episode / comparison holds, for the default layout.
+        self.contents: list[EpisodeContents] = []
         self._closed = False
         lines = [f"- **command**: `{' '.join(sys.argv)}`"]
         lines += [f"- **{k}**: {v}" for k, v in (meta or {}).items()]
@@ -348,8 +352,8 @@ class Recorder:
         model: mujoco.MjModel,
         *,
         name: str | None = None,
+        plot: EpisodePlot = _NO_PLOT,
         joints: Sequence[str] | None = None,
-        liquid_prefix: str = "liquid_",
         meta: Mapping[str, Any] | None = None,
         prefix: str = "episode",
     ) -> Episode:
@@ -358,147 +362,38 @@ class Recorder:
         Args:
             model: the model being simulated (its geoms become the 3D scene).
             name: entity subtree; default ``<prefix>_000``, ``<prefix>_001``, ...
+            plot: what the task wants shown: ``info`` series, particles, observation images.
             joints: joints for the time series (default all hinge/slide joints).
-            liquid_prefix: geom-name prefix of the liquid particles.
             meta: shown as a Markdown document at ``<name>/meta`` (seed, controller, ...).
             prefix: of default names (e.g. ``"expert"``, ``"policy"`` when one recording
                 holds episodes of several kinds).
         """
-        self._check_open()
-        if self._episode is not None:
-            self._episode.close()
-        name = self._unique_name(name, prefix=prefix)
-        self._episode = Episode(self, model, name, joints=joints, liquid_prefix=liquid_prefix, meta=meta)
-        self.episode_names.append(name)
+        name = self.new_entry(name, prefix=prefix)
+        self._episode = Episode(self.stream, self.timeline, self.contents, model, name, plot=plot,
+                                joints=joints, meta=meta, chunk_steps=self.chunk_steps)
         return self._episode
 
-    def log_comparison(
-        self,
-        t: np.ndarray,
-        trajectories: Mapping[str, Mapping[str, np.ndarray]],
-        *,
-        joint_names: Sequence[str],
-        name: str | None = None,
-        model: mujoco.MjModel | None = None,
-        qpos_ref: np.ndarray | None = None,
-        meta: Mapping[str, Any] | None = None,
-    ) -> str:
-        """Log trajectories of several sources (e.g. MuJoCo and the EOM) to plot together.
+    def log_comparison(self, t: np.ndarray, trajectories: Mapping[str, Mapping[str, np.ndarray]],
+                       **kwargs: Any) -> str:
+        """:func:`recording.comparison.log_comparison` into this recording."""
+        from .comparison import log_comparison
 
-        Args:
-            t: (T,) times, s.
-            trajectories: source -> quantity -> (T, n) array, e.g.
-                ``{"mujoco": {"q": ..., "qd": ...}, "eom": {"q": ..., "qd": ...}}``.
-                Each (quantity, joint) becomes ``<name>/compare/<quantity>/<joint>``
-                with one child series per source; with exactly two sources the
-                difference (second minus first) goes to ``<name>/error/<quantity>/<joint>``.
-            joint_names: the n joints, in column order.
-            name: entity subtree (default ``comparison_000``, ...).
-            model: if given, each source with a ``"q"`` is also drawn as a robot in 3D
-                (``<name>/scene_<source>``, sources after the first semi-transparent).
-            qpos_ref: (model.nq,) positions of the joints not in ``joint_names`` for the
-                3D drawing (default the ``home`` keyframe if the model has one, else qpos0).
+        return log_comparison(self, t, trajectories, **kwargs)
 
-        Returns:
-            The entity subtree's name.
+    def new_entry(self, name: str | None, prefix: str = "episode") -> str:
+        """Claim the name of the next episode or comparison (closing an open episode first).
 
         Raises:
-            ValueError: an array has the wrong shape, a joint is not in ``model``.
+            RuntimeError: the recording is closed.
+            ValueError: ``name`` is empty or already used.
         """
         self._check_open()
         if self._episode is not None:
             self._episode.close()
-        t = np.asarray(t, dtype=float)
-        if t.ndim != 1 or t.size == 0:
-            raise ValueError(f"t must be a non-empty 1-D array of times, got shape {t.shape}")
-        if not trajectories:
-            raise ValueError("trajectories is empty: give at least one source, e.g. {'mujoco': {'q': q}}")
-        n = len(joint_names)
-        arrays: dict[str, dict[str, np.ndarray]] = {}
-        for src, quantities in trajectories.items():
-            arrays[src] = {}
-            for qty, arr in quantities.items():
-                a = np.asarray(arr, dtype=float)
-                if a.shape != (t.size, n):
-                    raise ValueError(
-                        f"trajectory {src!r} {qty!r} must have shape ({t.size}, {n}) "
-                        f"(times × joints {list(joint_names)}), got {a.shape}"
-                    )
-                arrays[src][qty] = a
-        name = self._unique_name(name, prefix="comparison")
+            self._episode = None
+        name = self._unique_name(name, prefix=prefix)
         self.episode_names.append(name)
-        rec = self.stream
-        steps = self._next_step + np.arange(t.size)
-        times = self._next_time + (t - t[0])
-        idx = time_columns(steps, times, STEP, SIM_TIME)
-        if meta:
-            text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items())
-            rec.log(f"{name}/meta", rr.TextDocument(text, media_type="text/markdown"), static=True)
-        sources = list(arrays)
-        for s_i, src in enumerate(sources):
-            color = _SOURCE_COLORS[s_i % len(_SOURCE_COLORS)]
-            for qty, a in arrays[src].items():
-                for j, joint in enumerate(joint_names):
-                    path = f"{name}/compare/{qty}/{rr.escape_entity_path_part(joint)}/{rr.escape_entity_path_part(src)}"
-                    rec.log(path, rr.SeriesLines(names=src, colors=color), static=True)
-                    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=a[:, j]))
-        if len(sources) == 2:
-            a_src, b_src = sources
-            for qty in arrays[a_src].keys() & arrays[b_src].keys():
-                diff = arrays[b_src][qty] - arrays[a_src][qty]
-                for j, joint in enumerate(joint_names):
-                    path = f"{name}/error/{qty}/{rr.escape_entity_path_part(joint)}"
-                    rec.log(path, rr.SeriesLines(names=f"{b_src} - {a_src}"), static=True)
-                    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=diff[:, j]))
-        scenes = []
-        if model is not None:
-            self._log_comparison_scenes(name, model, joint_names, arrays, idx, qpos_ref, steps, times)
-            scenes = [f"{name}/scene_{rr.escape_entity_path_part(s)}" for s in sources if "q" in arrays[s]]
-        quantities = list(dict.fromkeys(q for src in sources for q in arrays[src]))
-        joints_esc = [rr.escape_entity_path_part(j) for j in joint_names]
-        self._contents.append(
-            EpisodeContents(name, compare={q: joints_esc for q in quantities}, scenes=scenes)
-        )
-        dt = float(times[-1] - times[-2]) if t.size > 1 else 0.0
-        self._next_step = int(steps[-1]) + 1
-        self._next_time = float(times[-1]) + dt
         return name
-
-    def _log_comparison_scenes(self, name, model, joint_names, arrays, idx, qpos_ref, steps, times) -> None:
-        jid = []
-        for j in joint_names:
-            i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-            if i < 0:
-                valid = [model.joint(k).name for k in range(model.njnt)]
-                raise ValueError(f"joint {j!r} is not in the model; its joints: {valid}")
-            jid.append(i)
-        adr = model.jnt_qposadr[jid]
-        data = mujoco.MjData(model)
-        if qpos_ref is not None:
-            qpos_ref = np.asarray(qpos_ref, dtype=float)
-            if qpos_ref.shape != (model.nq,):
-                raise ValueError(f"qpos_ref must have shape ({model.nq},), got {qpos_ref.shape}")
-            base = qpos_ref.copy()
-        else:
-            key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
-            base = model.key_qpos[key].copy() if key >= 0 else model.qpos0.copy()
-        rec = self.stream
-        for s_i, (src, quantities) in enumerate(arrays.items()):
-            if "q" not in quantities:
-                continue
-            tint = None if s_i == 0 else (1.0, 0.5, 0.05, 0.45)
-            scene = SceneLogger(model, f"{name}/scene_{rr.escape_entity_path_part(src)}", liquid_prefix="", tint=tint)
-            states = []
-            for q in quantities["q"]:
-                qpos = base.copy()
-                qpos[adr] = q
-                states.append(ScenePoses(qpos, data.mocap_pos.copy(), data.mocap_quat.copy()))
-            data.qpos[:] = states[0].qpos
-            mujoco.mj_kinematics(model, data)
-            rec.set_time(STEP, sequence=int(steps[0]))
-            rec.set_time(SIM_TIME, duration=float(times[0]))
-            scene.log_shapes(rec, data)
-            scene.send(rec, idx, states)
 
     # -- bookkeeping ---------------------------------------------------------------
 
@@ -512,12 +407,6 @@ class Recorder:
         if name in self.episode_names:
             raise ValueError(f"episode name {name!r} is already used in this recording")
         return name
-
-    def _episode_closed(self, ep: Episode, end_step: int, end_time: float) -> None:
-        if self._episode is ep:
-            self._episode = None
-        self._next_step = max(self._next_step, end_step)
-        self._next_time = max(self._next_time, end_time)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -549,7 +438,7 @@ class Recorder:
     def _send_blueprint(self) -> None:
         """The default layout (see :mod:`recording.blueprint`); never fatal to the data."""
         try:
-            self.stream.send_blueprint(default_blueprint(self._contents), make_active=True, make_default=True)
+            self.stream.send_blueprint(default_blueprint(self.contents), make_active=True, make_default=True)
         except Exception as exc:  # the layout is a convenience; the data must still be saved
             warnings.warn(f"rerun blueprint not written to {self.path}: {exc}", stacklevel=2)
 
@@ -560,44 +449,45 @@ class Recorder:
         self.close(exc)
 
 
-class NullEpisode:
-    """What :class:`NullRecorder` hands out: every method does nothing."""
+class NullRecorder:
+    """Recording switched off (the default): one object for every "off" case.
 
+    It stands in for a :class:`Recorder` (``episode``, ``log_comparison``, ``close``), an
+    :class:`Episode` (``log_step``, ``flush``) and a trial logger or step hook
+    (``reset``, ``step``, ``on_step``, calling it): every call returns at once, no file.
+    """
+
+    enabled = False
+    path = None
     closed = False
     n_steps = 0
+    episodes = 0
     name = ""
+    episode_names: tuple[str, ...] = ()
+
+    def episode(self, *args: Any, **kwargs: Any) -> NullRecorder:
+        return self
+
+    def log_comparison(self, *args: Any, **kwargs: Any) -> None:
+        return None
 
     def log_step(self, *args: Any, **kwargs: Any) -> None:
         pass
 
+    def reset(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def step(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def on_step(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __call__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
     def flush(self) -> None:
         pass
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> NullEpisode:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        pass
-
-
-_NULL_EPISODE = NullEpisode()
-
-
-class NullRecorder:
-    """Recording switched off (the default): same interface, no work, no file."""
-
-    enabled = False
-    path = None
-    episode_names: list[str] = []
-
-    def episode(self, *args: Any, **kwargs: Any) -> NullEpisode:
-        return _NULL_EPISODE
-
-    def log_comparison(self, *args: Any, **kwargs: Any) -> None:
-        return None
 
     def close(self, error: BaseException | None = None) -> None:
         pass
@@ -607,6 +497,10 @@ class NullRecorder:
 
     def __exit__(self, *exc: object) -> None:
         pass
+
+
+#: The one null recorder (it holds no state).
+NULL_RECORDER = NullRecorder()
 
 
 class _Borrowed:
@@ -639,7 +533,7 @@ def open_recording(
     runs, e.g. in the tour): then it is used as is and not closed by the ``with`` block.
     """
     if path is None:
-        return NullRecorder()
+        return NULL_RECORDER
     if isinstance(path, (Recorder, NullRecorder)):
         return _Borrowed(path)
     return Recorder(path, app_id, chunk_steps=chunk_steps, meta=meta)

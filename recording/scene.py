@@ -8,8 +8,9 @@ Layout under a scene root ``<root>`` (see ``docs/recording.md``)::
     <root>/<body>/<geom>        Transform3D: the geom's pose in its body (once), plus the
                                 shape: Boxes3D / Capsules3D / Cylinders3D / Ellipsoids3D
                                 (spheres and ellipsoids) / Mesh3D (planes become thin boxes)
-    <root>/liquid               Points3D: one point per liquid particle (geoms whose name
-                                starts with ``liquid_prefix``), positions per step
+    <root>/<particles>          Points3D: one point per particle (geoms whose name starts
+                                with ``particle_prefix``; the entity is ``particle_entity``),
+                                positions per step
 
 Only geoms that MuJoCo's own viewer shows by default are logged (groups 0-2, alpha > 0).
 Rerun quaternions are (x, y, z, w); MuJoCo's are (w, x, y, z).
@@ -74,8 +75,9 @@ class SceneLogger:
     Args:
         model: the compiled model.
         root: entity path of the scene (e.g. ``"episode_000/scene"``).
-        liquid_prefix: geoms whose names start with this are logged as the one
-            ``<root>/liquid`` point cloud instead of as shapes (``""`` disables it).
+        particle_prefix: geoms whose names start with this are logged as the one
+            ``<root>/<particle_entity>`` point cloud instead of as shapes (``""``: none).
+        particle_entity: the point cloud's entity name under ``root``.
         tint: optional RGBA (0..1) that replaces every shape's colour (used to draw a
             second, "ghost" robot, e.g. the EOM prediction next to MuJoCo's).
     """
@@ -85,20 +87,22 @@ class SceneLogger:
         model: mujoco.MjModel,
         root: str,
         *,
-        liquid_prefix: str = "liquid_",
+        particle_prefix: str = "",
+        particle_entity: str = "particles",
         tint: tuple[float, float, float, float] | None = None,
     ) -> None:
         self.model = model
         self.root = root.rstrip("/")
         self.tint = None if tint is None else np.clip(np.round(np.asarray(tint) * 255), 0, 255).astype(np.uint8)
         names = [model.geom(g).name for g in range(model.ngeom)]
-        is_liquid = np.array(
-            [bool(liquid_prefix) and n.startswith(liquid_prefix) for n in names], dtype=bool
+        self.particle_path = f"{self.root}/{rr.escape_entity_path_part(particle_entity)}"
+        is_particle = np.array(
+            [bool(particle_prefix) and n.startswith(particle_prefix) for n in names], dtype=bool
         )
         visible = np.isin(model.geom_group, _VISIBLE_GROUPS) & (model.geom_rgba[:, 3] > 0)
-        self.liquid_geoms = np.flatnonzero(is_liquid)
+        self.particle_geoms = np.flatnonzero(is_particle)
         self.skipped_geoms: list[str] = []
-        shape_geoms = [g for g in np.flatnonzero(visible & ~is_liquid)]
+        shape_geoms = [g for g in np.flatnonzero(visible & ~is_particle)]
         self._geoms_by_body: dict[int, list[int]] = {}
         for g in shape_geoms:
             if int(model.geom_type[g]) in (int(_GEOM.mjGEOM_HFIELD), int(_GEOM.mjGEOM_SDF)):
@@ -125,7 +129,7 @@ class SceneLogger:
 
     @property
     def n_particles(self) -> int:
-        return int(self.liquid_geoms.size)
+        return int(self.particle_geoms.size)
 
     @property
     def body_entities(self) -> dict[int, str]:
@@ -154,10 +158,10 @@ class SceneLogger:
                 static=static,
             )
         if self.n_particles:
-            colors = np.stack([self._color(int(g)) for g in self.liquid_geoms])
+            colors = np.stack([self._color(int(g)) for g in self.particle_geoms])
             rec.log(
-                f"{self.root}/liquid",
-                rr.Points3D.from_fields(radii=m.geom_size[self.liquid_geoms, 0], colors=colors),
+                self.particle_path,
+                rr.Points3D.from_fields(radii=m.geom_size[self.particle_geoms, 0], colors=colors),
                 static=static,
             )
         if self.skipped_geoms:
@@ -170,6 +174,16 @@ class SceneLogger:
                 ),
                 static=static,
             )
+
+    def log_shapes_posed(self, rec: rr.RecordingStream, data: mujoco.MjData) -> None:
+        """:meth:`log_shapes` with the fixed bodies posed by this logger's own kinematics of
+        ``data``'s configuration (``data`` itself is not touched, and need not be forwarded)."""
+        fk = self._fk
+        fk.qpos[:] = data.qpos
+        fk.mocap_pos[:] = data.mocap_pos
+        fk.mocap_quat[:] = data.mocap_quat
+        mujoco.mj_kinematics(self.model, fk)
+        self.log_shapes(rec, fk)
 
     def _color(self, g: int) -> np.ndarray:
         return self.tint if self.tint is not None else _rgba_u8(self.model, g)
@@ -244,7 +258,7 @@ class SceneLogger:
             mujoco.mj_kinematics(m, d)
             pos[k] = d.xpos[self.moving_bodies]
             quat[k] = d.xquat[self.moving_bodies][:, [1, 2, 3, 0]]
-            pts[k] = d.geom_xpos[self.liquid_geoms]
+            pts[k] = d.geom_xpos[self.particle_geoms]
         return pos, quat, pts
 
     def send(
@@ -262,7 +276,7 @@ class SceneLogger:
             )
         if self.n_particles:
             rec.send_columns(
-                f"{self.root}/liquid",
+                self.particle_path,
                 indexes=indexes,
                 columns=rr.Points3D.columns(positions=pts.reshape(-1, 3)).partition(
                     [self.n_particles] * len(states)

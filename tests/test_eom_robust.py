@@ -247,4 +247,4 @@ def test_seven_joint_bench_model_matches_mujoco(tmp_path):
     assert m.njnt == 7 and np.abs(m.body_iquat[1:] - [1, 0, 0, 0]).max() > 0.1  # principal axes rotated
     eom = derive_eom(ARM7, backend="numpy", cache_root=tmp_path)
     res = compare(ARM7, eom, count=200)
-    assert res["D vs mj_fullM"] <= 1e-9 and res["C qd + G vs qfrc_bias"] <= 1e-9, res
+    assert res.d_vs_mujoco <= 1e-9 and res.bias_vs_mujoco <= 1e-9, res

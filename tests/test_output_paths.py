@@ -108,7 +108,7 @@ def test_fit_friction_json_inside_a_new_out_folder(tmp_path, monkeypatch):
 
     seen = {}
 
-    def fake_run_fit(args):
+    def fake_run_fit(args, recorder=None):
         seen.update(out=args.out, json=args.json)
         return 0
 

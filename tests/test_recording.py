@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 import assets
 from recording import (
     CameraRenderer,
+    EpisodePlot,
     JointSignals,
     NullRecorder,
     RecordingPathError,
@@ -37,6 +38,12 @@ N_PARTICLES = 7
 N_STEPS = 12  # control steps per test episode
 SUBSTEPS = 10  # physics steps per control step (0.02 s)
 ARM_JOINTS = ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"]
+#: What this test's "task" asks the recording to plot (recording knows no task of its own).
+PLOT = EpisodePlot(
+    info_series={k: f"liquid/{k}" for k in ("fraction_in_glass", "fraction_in_container", "fraction_spilled")}
+    | {"is_success": "is_success"},
+    particle_prefix="liquid_", particle_entity="liquid",
+)
 
 
 def scene_with_particles(n: int = N_PARTICLES) -> mujoco.MjModel:
@@ -107,7 +114,7 @@ def scene_recording(tmp_path_factory):
         with open_recording(path, "viperx-pour-test", meta={"purpose": "test"}) as rec:
             for e in range(2):
                 data = home(model)
-                with rec.episode(model, meta={"seed": e}) as ep:
+                with rec.episode(model, plot=PLOT, meta={"seed": e}) as ep:
                     truths.append(run_episode(ep, model, data, cam=cam))
     return model, path, read_recording(path), truths
 

@@ -24,7 +24,7 @@ from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
 from training.policy_io import check_policy_matches_env, load_policy
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
-from training.vec import env_kwargs_for, is_pour_env, make_env
+from training.vec import env_kwargs_for, episode_plot, is_pour_env, make_env
 
 WHO = ("trained", "random", "expert")
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -158,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with open_recording(a.rerun, "viperx-pour-evaluate", meta={"policy": a.policy}) as rec:
             results = {"trained": evaluate_policy_file(a.policy, a.episodes, a.seed, a.obs, a.controller,
-                                                       on_step=step_hook(rec), progress=True)}
+                                                       on_step=step_hook(rec, plot_for=episode_plot),
+                                                       progress=True)}
         meta = load_policy(a.policy).meta
         for who in [w.strip() for w in a.compare.split(",") if w.strip()]:
             results[who] = evaluate_baseline(who, meta, a.episodes, a.seed, a.obs, a.controller, progress=True)

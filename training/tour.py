@@ -94,19 +94,20 @@ def _run(main, argv: list[str], what: str) -> None:
 
 
 def stage_eom(out: Path) -> dict:
-    """Derive (or load) the EOM and print its errors against MuJoCo."""
-    from dynamics.cli import main as dynamics_main
+    """Derive (or load) the EOM, time each stage and print its errors against MuJoCo."""
+    from dataclasses import asdict
 
     from dynamics import derive_eom
     from dynamics.check import compare
-    from dynamics.cli_eom import print_check
+    from dynamics.cli_eom import print_check, print_derive
 
-    _run(dynamics_main, ["derive"], "dynamics")  # prints each stage's time
-    eom = derive_eom()  # a cache hit now
+    start = time.perf_counter()
+    eom = derive_eom(progress=True)
+    print_derive(eom, time.perf_counter() - start)
     res = compare(model_path("arm_torque"), eom, 1000)
     if not print_check(res, eom.backend, vmax=3.0):
         raise SystemExit("tour: the EOM does not match MuJoCo")
-    return {"backend": eom.backend, "joints": list(eom.joint_names), **{k: float(v) for k, v in res.items()}}
+    return {"backend": eom.backend, "joints": list(eom.joint_names), **asdict(res)}
 
 
 def stage_friction(out: Path) -> dict:

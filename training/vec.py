@@ -26,6 +26,16 @@ def is_pour_env(env_id: str) -> bool:
     return env_id.split(":")[-1] in ENV_IDS
 
 
+def episode_plot(env: gym.Env):
+    """What a recording of ``env``'s episodes plots: the pour task's own choice
+    (:meth:`envs.ViperXPourEnv.recording_plot`), nothing extra for a stand-in env."""
+    from envs import ViperXPourEnv
+    from recording import EpisodePlot
+
+    base = env.unwrapped
+    return base.recording_plot() if isinstance(base, ViperXPourEnv) else EpisodePlot()
+
+
 def env_kwargs_for(env_id: str, obs_mode: str, controller: str, extra: dict[str, Any] | None) -> dict:
     """Keyword arguments for ``gymnasium.make``: obs mode and controller only for the pour env
     (stand-in envs such as ``Pendulum-v1`` take neither)."""

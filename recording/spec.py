@@ -1,0 +1,29 @@
+"""What a task asks a recording of its episodes to show: recording itself knows no task."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+__all__ = ["EpisodePlot"]
+
+
+@dataclass(frozen=True)
+class EpisodePlot:
+    """The task-specific part of an episode's recording, handed in by whoever runs the task.
+
+    Attributes:
+        info_series: ``info`` key -> series path under the episode, e.g.
+            ``{"is_success": "is_success"}``; each present key is logged at every state as a
+            float (booleans as 0/1).
+        particle_prefix: geoms whose names start with this are drawn as one point cloud
+            (``""``: none).
+        particle_entity: the point cloud's entity under the scene root.
+        obs_images: observation-dict key -> camera name: an image the observation already
+            carries is logged as ``camera/<name>`` instead of rendering one.
+    """
+
+    info_series: Mapping[str, str] = field(default_factory=dict)
+    particle_prefix: str = ""
+    particle_entity: str = "particles"
+    obs_images: Mapping[str, str] = field(default_factory=dict)
