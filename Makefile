@@ -24,7 +24,7 @@ $(VENV)/.bench: $(VENV)/.installed
 install: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(PY) -m training.tour --out $(OUT)
+	$(PY) -m tour --out $(OUT)
 
 test: $(VENV)/.installed
 	$(PY) -m pytest -q

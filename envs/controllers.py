@@ -27,10 +27,16 @@ finger target, and advance the physics by ``n_substeps`` MuJoCo steps.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Protocol
+
 import mujoco
 import numpy as np
 
-__all__ = ["ServoController", "ComputedTorqueController", "CONTROLLERS", "CONTROLLER_NAMES", "GRIPPER_KP"]
+__all__ = [
+    "Controller", "Tracking", "ServoController", "ComputedTorqueController", "CONTROLLERS", "CONTROLLER_NAMES",
+    "make_controller", "GRIPPER_KP",
+]
 
 GRIPPER_KP = 300.0  # N/m, the servo model's gripper gain (the finger joint damping is kv)
 # Natural frequency of the computed-torque error dynamics per arm joint, rad/s. The wrist
@@ -39,15 +45,57 @@ GRIPPER_KP = 300.0  # N/m, the servo model's gripper gain (the finger joint damp
 CTC_OMEGA = np.array([40.0, 40.0, 40.0, 50.0, 80.0, 80.0])
 
 
+@dataclass(frozen=True)
+class Tracking:
+    """Joint-tracking error of the reference since the last ``reset_stats``, rad (|q* - q|
+    over all physics steps and arm joints)."""
+
+    rms_rad: float
+    max_rad: float
+
+
+class Controller(Protocol):
+    """What the env asks of a joint controller; both controllers here implement it.
+
+    Attributes:
+        name: the name the env is given (:data:`CONTROLLER_NAMES`).
+        compensates_dynamics: the controller cancels the arm's gravity and lag itself
+            (computed torque): a policy that follows a joint reference then needs no model
+            feed-forward of its own. Position servos do not.
+    """
+
+    name: str
+    compensates_dynamics: bool
+
+    def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
+        """Set the controls for an episode that starts at joint targets ``target`` (6,)."""
+
+    def step(self, data: mujoco.MjData, prev_target: np.ndarray, target: np.ndarray, finger: float,
+             n_substeps: int) -> None:
+        """Move the joint targets from ``prev_target`` to ``target`` over ``n_substeps`` physics steps."""
+
+    def reset_stats(self) -> None:
+        """Forget the tracking statistics (the episode starts now)."""
+
+    def tracking(self) -> Tracking | None:
+        """The tracking error since :meth:`reset_stats`, or None if this controller does not
+        measure it."""
+
+
 class ServoController:
     """MuJoCo position servos (``scene`` model): ctrl = joint targets."""
 
     name = "servo"
+    compensates_dynamics = False
 
-    def __init__(
-        self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray, **_: object
-    ) -> None:
+    def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
+
+    def reset_stats(self) -> None:
+        pass  # the servos run inside MuJoCo: no reference is tracked here
+
+    def tracking(self) -> None:
+        return None
 
     def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
         data.ctrl[:6] = target
@@ -75,6 +123,7 @@ class ComputedTorqueController:
     """
 
     name = "ctc"
+    compensates_dynamics = True
 
     def __init__(
         self,
@@ -163,7 +212,21 @@ class ComputedTorqueController:
         """RMS joint-tracking error since the last reset, rad."""
         return float(np.sqrt(self.track_sq_sum / max(self.track_count, 1)))
 
+    def tracking(self) -> Tracking:
+        return Tracking(rms_rad=self.track_rms, max_rad=float(self.track_max))
 
-CONTROLLERS = {"servo": ServoController, "ctc": ComputedTorqueController}
+
+CONTROLLERS: dict[str, type[Controller]] = {"servo": ServoController, "ctc": ComputedTorqueController}
 #: The controller names, in order (CLI choices and argument checks use these).
 CONTROLLER_NAMES = tuple(CONTROLLERS)
+
+
+def make_controller(name: str, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray, *,
+                    friction_ff: bool = True) -> Controller:
+    """The controller ``name`` for ``model``'s arm (dof and qpos addresses of the six joints);
+    ``friction_ff`` is the computed-torque controller's friction feed-forward."""
+    if name == "servo":
+        return ServoController(model)
+    if name == "ctc":
+        return ComputedTorqueController(model, arm_dofs, arm_qpos, friction_ff=friction_ff)
+    raise ValueError(f"unknown controller {name!r}; valid values: {', '.join(map(repr, CONTROLLER_NAMES))}")

@@ -1,4 +1,4 @@
-"""A model-based scripted expert for ``ViperXPour-v0`` and ``ViperXPourAmount-v0``, and its CLI.
+"""A model-based scripted expert (a policy) for ``ViperXPour-v0`` and ``ViperXPourAmount-v0``.
 
 :class:`PourExpert` reads only the ``"state"`` observation. At the first step of an
 episode it plans joint-space waypoints with :class:`envs.kinematics.ArmIK` (MuJoCo
@@ -30,7 +30,8 @@ environment is carried
 in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
 does).
 
-CLI::
+Its runner, video writer and CLI live with the other runners
+(:mod:`training.expert_runner`); ``python -m envs.expert`` runs that CLI::
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
@@ -39,11 +40,8 @@ CLI::
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -52,10 +50,10 @@ import numpy as np
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
 from .pour_env import CONTROL_DT as DT, GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
-from .controllers import CONTROLLER_NAMES
-from .tasks import ENV_ID, TASK_ENV_IDS, TASKS, task_of
+from .controllers import CONTROLLER_NAMES, CONTROLLERS
+from .tasks import TASKS
 
-__all__ = ["PourExpert", "expert_for", "run_episodes", "record_episode", "main"]
+__all__ = ["PourExpert", "expert_for"]
 
 SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over the joints)
 TILT_MAX = 2.1  # final cup tilt, rad
@@ -133,7 +131,7 @@ class PourExpert:
         tilt_max: float = TILT_MAX,
         *,
         task: str = "pour",
-        liquid_ml: float = 100.0,
+        liquid_ml: float = sc.SceneParams.liquid_ml,
         lead_ml: float | None = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
@@ -168,7 +166,7 @@ class PourExpert:
         damping / kp, so the target also leads by that times the reference velocity
         ``qd`` (6,) rad/s. Computed torque already cancels both: no offset.
         """
-        if self.controller != "servo":
+        if CONTROLLERS[self.controller].compensates_dynamics:
             return np.zeros(6)
         m, d = self.ik.model, self._ff_data
         d.qpos[self.ik.qadr] = q
@@ -418,246 +416,13 @@ class PourExpert:
         return (actions[0] if single else actions), out_state
 
 
-# ---------------------------------------------------------------- running
-VIDEO_SUFFIXES = (".mp4", ".gif")
-
-
 def expert_for(env: Any) -> PourExpert:
     """The expert for a made pour env (its task, controller and liquid volume)."""
     u = env.unwrapped
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml)
 
 
-def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:
-    row = {
-        "seed": seed,
-        "success": bool(info["is_success"]),
-        "fraction_in_glass": info["fraction_in_glass"],
-        "fraction_outside": info["fraction_outside"],
-        "fraction_spilled": info["fraction_spilled"],
-        "fraction_in_container": info["fraction_in_container"],
-        "poured_ml": info["poured_ml"],
-        "spilled_ml": info["spilled_ml"],
-        "termination": info.get("termination"),
-        "return": ret,
-        "steps": steps,
-        "unstable": bool(info.get("unstable", False)),
-    }
-    if "target_ml" in info:
-        row["target_ml"] = info["target_ml"]
-        row["abs_error_ml"] = info["abs_error_ml"]
-    ctrl = env.unwrapped.controller
-    if hasattr(ctrl, "track_rms"):
-        row["tracking_rms_rad"] = ctrl.track_rms
-        row["tracking_max_rad"] = ctrl.track_max
-    return row
+if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI, kept at its old name
+    from training.expert_runner import main
 
-
-#: Summary statistic -> per-episode field, written by every runner that has the field.
-SUMMARY_STATS = {
-    "poured_ml": "poured_ml",
-    "spilled_ml": "spilled_ml",
-    "abs_error_ml": "abs_error_ml",
-    "tracking_rms_rad": "tracking_rms_rad",
-}
-
-
-def run_episodes(
-    episodes: int,
-    seed: int = 0,
-    controller: str = "servo",
-    n_particles: int | None = None,
-    progress: bool = True,
-    rerun: str | Path | None = None,
-    env_kwargs: dict | None = None,
-    env_id: str = ENV_ID,
-) -> dict:
-    """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
-
-    ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
-    ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
-    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
-
-    Returns the runner summary (:func:`outputs.episode_summary`): ``success_rate`` in
-    [0, 1], ``n_episodes``, ``seeds``, the statistics ``poured_ml``, ``spilled_ml``,
-    ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
-    ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
-    """
-    import gymnasium as gym
-
-    from outputs import episode_summary, provenance
-    from recording import open_recording, trial_logger
-
-    started = provenance()
-    from . import ENV_ID as _registered  # noqa: F401  (registers the envs)
-
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    task_of(env_id)
-    kwargs = {"controller": controller, **(env_kwargs or {})}
-    if n_particles is not None:
-        kwargs["n_particles"] = n_particles
-    env = gym.make(env_id, **kwargs)
-    expert = expert_for(env)
-    rows = []
-    it = range(episodes)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"expert ({controller})", unit="ep")
-    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
-        log = trial_logger(rec, env, plot=env.unwrapped.recording_plot())
-        for e in it:
-            obs, info = env.reset(seed=seed + e)
-            log.reset(obs, info, meta={"seed": seed + e, "controller": controller})
-            state, start = None, True
-            steps, ret, done = 0, 0.0, False
-            while not done:
-                action, state = expert.predict(obs, state, episode_start=start)
-                start = False
-                obs, r, term, trunc, info = env.step(action)
-                log.step(obs, action, r, info)
-                ret += r
-                steps += 1
-                done = term or trunc
-            rows.append(_episode_row(seed + e, info, ret, steps, env))
-        log.close()
-    env.close()
-    summary = episode_summary(
-        rows=rows,
-        stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
-        meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
-              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
-        provenance_at_start=started,
-    )
-    if rows and "tracking_max_rad" in rows[0]:
-        summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
-    return summary
-
-
-def record_episode(
-    path: str | Path,
-    seed: int = 0,
-    controller: str = "servo",
-    still: str | Path | None = None,
-    width: int = 640,
-    height: int = 480,
-    fps: int = 25,
-    camera: str = "closeup",
-    env_id: str = ENV_ID,
-) -> dict:
-    """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
-
-    Args:
-        path: output file; its suffix chooses the format; its folder must exist.
-        still: optional PNG path for one frame at the height of the pour.
-        camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
-    Returns: the final ``info`` plus ``frames`` and the written paths.
-    """
-    import gymnasium as gym
-    import imageio.v2 as imageio
-
-    from outputs import check_output_path
-
-    from . import ENV_ID as _registered  # noqa: F401
-
-    path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
-    if still is not None:
-        still = check_output_path(still, what="still", suffixes=(".png",))
-    env = gym.make(
-        env_id, controller=controller, render_mode="rgb_array",
-        render_width=width, render_height=height, render_camera=camera,
-    )
-    expert = expert_for(env)
-    obs, info = env.reset(seed=seed)
-    frames = [env.render()]
-    state, start, done = None, True, False
-    still_frame, best_flight = None, -1.0
-    while not done:
-        action, state = expert.predict(obs, state, episode_start=start)
-        start = False
-        obs, _, term, trunc, info = env.step(action)
-        done = term or trunc
-        frame = env.render()
-        frames.append(frame)
-        # The still: the frame with most liquid in the air (mid-pour).
-        flight = info["fraction_outside"] - info["fraction_spilled"]
-        if flight > best_flight or still_frame is None:
-            best_flight, still_frame = flight, frame
-    env.close()
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
-    out = {k: v for k, v in info.items() if k != "reward_terms"}
-    out.update(frames=len(frames), video=str(path))
-    if still is not None:
-        imageio.imwrite(still, still_frame)
-        out["still"] = str(still)
-    return out
-
-
-def _summary_line(summary: dict) -> str:
-    line = (
-        f"{summary['env_id']} controller={summary['controller']} episodes={summary['n_episodes']} "
-        f"success={summary['success_rate']:.0%} "
-        f"poured={summary['poured_ml']['mean']:.1f} ml spilled={summary['spilled_ml']['mean']:.1f} ml"
-    )
-    if "abs_error_ml" in summary:
-        e = summary["abs_error_ml"]
-        line += f" |error| median={e['median']:.1f} p90={e['p90']:.1f} max={e['max']:.1f} ml"
-    if "tracking_rms_rad" in summary:
-        line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
-                 f" max={summary['tracking_max_rad']:.4f} rad")
-    return line
-
-
-def main(argv: list[str] | None = None) -> int:
-    from outputs import check_cli_outputs, write_json
-    from recording import add_rerun_argument
-
-    p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
-    p.add_argument("--env", default=ENV_ID, choices=list(TASK_ENV_IDS.values()), help="the task")
-    p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the first episode (tune below 10000, report from 10000 on)")
-    p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
-    p.add_argument("--particles", type=int, default=None, help="liquid particle count")
-    p.add_argument(
-        "--no-friction-ff", action="store_true",
-        help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
-    )
-    p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
-    p.add_argument("--video", type=Path, default=None,
-                   help="also record episode --seed to .mp4/.gif (its folder must exist)")
-    p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
-    add_rerun_argument(p)
-    args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.still is not None and args.video is None:
-        p.error("--still needs --video")
-    # Every output path is checked before any episode runs.
-    check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
-                          ("--still", args.still, (".png",))])
-    try:
-        summary = run_episodes(
-            args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
-            env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
-        )
-    except ValueError as exc:  # e.g. a particle count the cup cannot hold
-        p.error(str(exc))
-    print(_summary_line(summary))
-    if args.json is not None:
-        write_json(args.json, summary)
-        print(f"wrote {args.json}")
-    if args.video is not None:
-        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env)
-        print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
-    if args.rerun is not None:
-        print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
-    return 0
-
-
-if __name__ == "__main__":
     sys.exit(main())

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .controllers import CONTROLLER_NAMES, CONTROLLERS
+from .controllers import CONTROLLER_NAMES, make_controller
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
 from .tasks import ENV_ID, task_of
@@ -323,8 +323,8 @@ class ViperXPourEnv(gym.Env):
             mujoco.mjtWarning.mjWARN_BADQPOS,
             mujoco.mjtWarning.mjWARN_BADQVEL,
         )
-        self.controller = CONTROLLERS[controller](
-            m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
+        self.controller = make_controller(
+            controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
         self._ik: ArmIK | None = None
         self._obs_renderer: mujoco.Renderer | None = None
@@ -396,8 +396,7 @@ class ViperXPourEnv(gym.Env):
         # first observation.
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
-        if hasattr(self.controller, "reset_stats"):
-            self.controller.reset_stats()
+        self.controller.reset_stats()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:

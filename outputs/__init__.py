@@ -12,7 +12,7 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 """
 
 from .jsonio import to_jsonable, write_json
-from .paths import check_cli_outputs, OutputPathError, check_output_dir, check_output_path
+from .paths import VIDEO_SUFFIXES, OutputPathError, check_cli_outputs, check_output_dir, check_output_path
 from .provenance import provenance
 from .stats import ERROR_STAT_KEYS, error_stats
 from .summary import episode_summary
@@ -27,5 +27,6 @@ __all__ = [
     "error_stats",
     "provenance",
     "to_jsonable",
+    "VIDEO_SUFFIXES",
     "write_json",
 ]

@@ -7,7 +7,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["check_cli_outputs", "OutputPathError", "check_output_dir", "check_output_path"]
+__all__ = ["check_cli_outputs", "OutputPathError", "check_output_dir", "check_output_path", "VIDEO_SUFFIXES"]
+
+#: The video formats every command writes (imageio picks the writer by suffix).
+VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
 class OutputPathError(ValueError):

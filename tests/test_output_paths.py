@@ -181,7 +181,7 @@ def test_evaluate_outputs_checked_before_any_episode(tmp_path, monkeypatch, caps
 
 # ---------------------------------------------------------------- the tour's --out (defect 6)
 def test_tour_refuses_a_foreign_non_empty_folder(tmp_path, capsys):
-    from training import tour
+    import tour
 
     mine = tmp_path / "results"
     mine.mkdir()
@@ -196,7 +196,7 @@ def test_tour_refuses_a_foreign_non_empty_folder(tmp_path, capsys):
 
 
 def test_tour_force_and_rerun_touch_no_foreign_file(tmp_path, capsys):
-    from training import tour
+    import tour
 
     out = tmp_path / "out"
     out.mkdir()

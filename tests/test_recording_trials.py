@@ -34,7 +34,7 @@ def expert_recording(tmp_path_factory):
     import gymnasium as gym
 
     import envs  # noqa: F401
-    from envs.expert import run_episodes
+    from training.expert_runner import run_episodes
 
     path = tmp_path_factory.mktemp("expert") / "expert.rrd"
     summary = run_episodes(1, seed=EXPERT_SEED, controller="servo", progress=False, rerun=path)
@@ -74,7 +74,7 @@ def test_expert_episode_values_are_the_episode(expert_recording):
     assert glass[-1] == pytest.approx(ep["fraction_in_glass"]) and glass[-1] >= 0.8
     assert np.all((glass >= 0) & (glass <= 1))
     _, ret = rec.scalars("episode_000/reward")
-    assert ret.sum() == pytest.approx(ep["return"], rel=1e-9)
+    assert ret.sum() == pytest.approx(ep["episode_return"], rel=1e-9)
     # the cup was lifted, and the particles end up around the glass's axis
     _, cup_pos = rec.column("episode_000/scene/cup", "Transform3D:translation")
     cup_z = np.array([p[0][2] for p in cup_pos])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import pytest
 
-from training import tour
+import tour
 
 
 def test_model_stage_writes_summary_and_picture(tmp_path, capsys):

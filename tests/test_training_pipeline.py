@@ -18,7 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from training.checkpoint import latest_checkpoint
 from training.policy_io import load_policy
-from training.train import build_parser, run_training
+from training.train import parse_args, run_training
 from training.vec import make_env
 
 torch.set_num_threads(1)
@@ -41,7 +41,7 @@ def _ns(tmp: Path, algo: str, steps: int, n_envs: int = 1, extra: list[str] | No
             "--n-envs", str(n_envs), "--seed", "3", "--out", str(tmp)] + SMOKE + PER_ALGO[algo] + (extra or [])
     if resume:
         argv = ["--out", str(tmp), "--resume", "--steps", str(steps), "--no-progress"]
-    return build_parser().parse_args(argv)
+    return parse_args(argv)
 
 
 class _StopAt(BaseCallback):
@@ -97,9 +97,9 @@ def test_resume_refuses_changed_settings(tmp_path):
     run = tmp_path / "r"
     run_training(_ns(run, "td3", 100))
     with pytest.raises(ValueError, match="only --steps may change"):
-        run_training(build_parser().parse_args(["--out", str(run), "--resume", "--algo", "sac"]))
+        run_training(parse_args(["--out", str(run), "--resume", "--algo", "sac"]))
     with pytest.raises(ValueError, match=r"only eval\.\* and checkpoint\.\* settings may change"):
-        run_training(build_parser().parse_args(["--out", str(run), "--resume", "--set", "hyperparameters.gamma=0.5"]))
+        run_training(parse_args(["--out", str(run), "--resume", "--set", "hyperparameters.gamma=0.5"]))
     with pytest.raises(FileExistsError, match="--resume"):
         run_training(_ns(run, "td3", 100))
 
@@ -138,7 +138,7 @@ def test_demo_pipeline_expert_bc_dagger_prefill_then_rl(tmp_path):
              "--set", "demos.critic_warmup_steps=20"]
     argv = ["--algo", "td3", "--steps", "60", "--n-envs", "1", "--out", str(run)] + SMOKE + PER_ALGO["td3"] + extra
     # SMOKE turns demos off first; the later --set values win.
-    out = run_training(build_parser().parse_args(argv))
+    out = run_training(parse_args(argv))
     assert out["status"] == "done"
     assert out["demo_env_steps"] == 80  # one expert + one DAgger episode of 40 steps
     phases = [line.split(",")[0] for line in (run / "evaluations.csv").read_text().splitlines()[1:]]
@@ -158,7 +158,7 @@ def test_rgb_observations_train_a_cnn_policy(tmp_path):
         "--set", "hyperparameters.learning_starts=40", "--set", "hyperparameters.batch_size=8",
         "--set", "hyperparameters.buffer_size=200", "--set", "env_kwargs.image_size=48",
         "--set", "eval.freq=1000"]
-    out = run_training(build_parser().parse_args(argv))
+    out = run_training(parse_args(argv))
     assert out["status"] == "done" and out["rl_timesteps"] >= 60
     policy = load_policy(run / "final" / "model.zip")
     assert "image" in policy.observation_space.spaces and "time" in policy.observation_space.spaces

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import envs
-from training.train import expert_factory_for
+from training.experts import expert_factory_for
 from training.vec import make_env
 
 

@@ -19,15 +19,16 @@ import numpy as np
 import torch
 
 from envs.controllers import CONTROLLER_NAMES
-from outputs import OutputPathError, check_output_path, write_json
+from outputs import VIDEO_SUFFIXES, OutputPathError, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
+from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
 from training.vec import env_kwargs_for, episode_plot, is_pour_env, make_env
 
 WHO = ("trained", "random", "expert")
-VIDEO_SUFFIXES = (".mp4", ".gif")
+DEFAULT_SEED = 1000  # the first evaluation seed: unseen in training
 
 
 def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False):
@@ -77,9 +78,7 @@ def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str |
         elif who == "expert":
             if not is_pour_env(env_id):
                 raise ValueError(f"env {env_id!r} has no expert")
-            from training.train import expert_factory_for
-
-            policy = expert_factory_for(kwargs)()
+            policy = expert_factory_for(kwargs, env_id)()
         else:
             raise ValueError(f"unknown baseline {who!r}; choose random or expert")
         return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress, desc=who)
@@ -128,12 +127,32 @@ def format_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | None = None,
+                   controller: str | None = None, compare: tuple[str, ...] = (), rerun=None,
+                   progress: bool = True) -> dict[str, Any]:
+    """The trained policy at ``policy`` and the ``compare`` baselines ("random", "expert") on
+    the seeds ``seed..seed+episodes-1``; the trained policy's episodes recorded to ``rerun``
+    (a ``.rrd`` path, an open recorder or None). Returns the document ``--json`` writes:
+    ``policy``, ``n_episodes``, ``seeds``, ``results`` (who -> runner summary), ``provenance``."""
+    from outputs import provenance
+
+    with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
+        results = {"trained": evaluate_policy_file(policy, episodes, seed, obs, controller,
+                                                   on_step=step_hook(rec, plot_for=episode_plot),
+                                                   progress=progress)}
+    meta = load_policy(policy).meta
+    for who in compare:
+        results[who] = evaluate_baseline(who, meta, episodes, seed, obs, controller, progress=progress)
+    return {"policy": str(policy), "n_episodes": episodes, "seeds": list(range(seed, seed + episodes)),
+            "results": results, "provenance": provenance()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", required=True, help="policy zip (or the name of a shipped one)")
     ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=1000, help="first evaluation seed (unseen in training)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="first evaluation seed (unseen in training)")
     ap.add_argument("--obs", default=None, help="observation mode (default: the policy's)")
     ap.add_argument("--controller", default=None, help=f"{' or '.join(CONTROLLER_NAMES)} (default: the policy's)")
     ap.add_argument("--compare", default="random,expert",
@@ -156,13 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        with open_recording(a.rerun, "viperx-pour-evaluate", meta={"policy": a.policy}) as rec:
-            results = {"trained": evaluate_policy_file(a.policy, a.episodes, a.seed, a.obs, a.controller,
-                                                       on_step=step_hook(rec, plot_for=episode_plot),
-                                                       progress=True)}
-        meta = load_policy(a.policy).meta
-        for who in [w.strip() for w in a.compare.split(",") if w.strip()]:
-            results[who] = evaluate_baseline(who, meta, a.episodes, a.seed, a.obs, a.controller, progress=True)
+        report = run_evaluation(policy=a.policy, episodes=a.episodes, seed=a.seed, obs=a.obs,
+                                controller=a.controller, rerun=a.rerun,
+                                compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()))
         if a.video is not None:
             print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
     except (ValueError, FileNotFoundError) as exc:
@@ -171,13 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.rerun is not None:
         print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
-    print(format_table(results))
+    print(format_table(report["results"]))
     if a.json is not None:
-        from outputs import provenance
-
-        write_json(a.json, {"policy": str(a.policy), "n_episodes": a.episodes,
-                            "seeds": list(range(a.seed, a.seed + a.episodes)), "results": results,
-                            "provenance": provenance()})
+        write_json(a.json, report)
         print(f"wrote {a.json}")
     return 0
 

@@ -1,4 +1,5 @@
-"""The per-step episode loop, shared by evaluation, in-training evaluation and video writing.
+"""The per-step episode loop, shared by evaluation, in-training evaluation, the expert's runner
+and video writing, and the one summary every runner writes.
 
 Any object with stable-baselines3's ``predict(obs, state=None, episode_start=None,
 deterministic=True) -> (action, state)`` can drive it: a trained policy, the env's scripted expert
@@ -51,6 +52,11 @@ class EpisodeResult:
     spilled_ml: float = math.nan
     abs_error_ml: float = math.nan
     termination: str | None = None
+    fraction_in_container: float = math.nan
+    target_ml: float = math.nan
+    #: Joint-tracking error of the env's controller, rad (NaN where it measures none).
+    tracking_rms_rad: float = math.nan
+    tracking_max_rad: float = math.nan
 
 
 # on_step(env, obs, action, reward, info, t): called after reset (action None, t=0) and after each step.
@@ -93,7 +99,9 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = T
                          poured_ml=_info_float(info, "poured_ml"),
                          spilled_ml=_info_float(info, "spilled_ml"),
                          abs_error_ml=_info_float(info, "abs_error_ml"),
-                         termination=info.get("termination"))
+                         termination=info.get("termination"),
+                         fraction_in_container=_info_float(info, "fraction_in_container"),
+                         target_ml=_info_float(info, "target_ml"))
 
 
 #: Summary statistic -> EpisodeResult field ({mean, median, p90, p95, max, n} each).
@@ -106,13 +114,16 @@ SUMMARY_STATS = {
     "abs_error_ml": "abs_error_ml",
     "episode_return": "episode_return",
     "episode_length": "steps",
+    "tracking_rms_rad": "tracking_rms_rad",
 }
 
 
-def summarize(results: list[EpisodeResult], meta: dict[str, Any] | None = None) -> dict[str, Any]:
+def summarize(results: list[EpisodeResult], meta: dict[str, Any] | None = None,
+              provenance_at_start: dict[str, Any] | None = None) -> dict[str, Any]:
     """The runner summary (:func:`outputs.episode_summary`): ``success_rate`` in [0, 1],
     ``n_episodes``, ``seeds``, a ``{mean, median, p90, p95, max, n}`` statistic per entry of
-    :data:`SUMMARY_STATS` that the env reports, ``unstable_episodes``, provenance and the rows."""
+    :data:`SUMMARY_STATS` that the env reports, ``unstable_episodes``, provenance (the one
+    taken when the run started, if given) and the rows; ``tracking_max_rad`` where measured."""
     from outputs import episode_summary
 
     if not results:
@@ -123,8 +134,11 @@ def summarize(results: list[EpisodeResult], meta: dict[str, Any] | None = None) 
         row["success"] = r.is_success
         rows.append({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
     stats = {k: f for k, f in SUMMARY_STATS.items() if any(row.get(f) is not None for row in rows)}
-    out = episode_summary(rows=rows, stats=stats, meta=meta)
+    out = episode_summary(rows=rows, stats=stats, meta=meta, provenance_at_start=provenance_at_start)
     out["unstable_episodes"] = int(sum(r.unstable for r in results))
+    tracked = [r.tracking_max_rad for r in results if not math.isnan(r.tracking_max_rad)]
+    if tracked:
+        out["tracking_max_rad"] = float(max(tracked))
     return out
 
 

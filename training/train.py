@@ -23,6 +23,7 @@ import shlex
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from training import ALGOS, POUR_ENV_ID
 from training.callbacks import Evaluator, TrainerCallback
 from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.config import check_algo, load_config
+from training.experts import expert_factory_for
 from training.plot import plot_curve
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
 from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature
@@ -67,11 +69,43 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@dataclass(frozen=True)
+class TrainRequest:
+    """What to train (the ``python -m training.train`` options as keywords).
+
+    ``None`` means the default for a fresh run (:data:`DEFAULTS`) or the saved value on
+    ``resume``. ``out`` is the run folder; ``overrides`` are ``KEY=VALUE`` config settings;
+    ``progress`` shows progress bars.
+    """
+
+    out: Path
+    resume: bool = False
+    algo: str | None = None
+    obs: str | None = None
+    controller: str | None = None
+    steps: int | None = None
+    n_envs: int | None = None
+    seed: int | None = None
+    env_id: str | None = None
+    config: Path | None = None
+    overrides: list[str] | None = None
+    device: str = "cpu"
+    progress: bool = True
+
+
+def parse_args(argv: list[str] | None = None) -> TrainRequest:
+    """The command line as a :class:`TrainRequest`."""
+    ns = build_parser().parse_args(argv)
+    return TrainRequest(out=ns.out, resume=ns.resume, algo=ns.algo, obs=ns.obs, controller=ns.controller,
+                        steps=ns.steps, n_envs=ns.n_envs, seed=ns.seed, env_id=ns.env_id, config=ns.config,
+                        overrides=ns.overrides, device=ns.device, progress=not ns.no_progress)
+
+
 DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "seed": 0,
             "env_id": POUR_ENV_ID, "config": None, "overrides": []}
 
 
-def resolve_args(ns: argparse.Namespace) -> dict[str, Any]:
+def resolve_args(ns: TrainRequest) -> dict[str, Any]:
     """Merge CLI values with defaults (fresh run) or with the run's saved settings (``--resume``)."""
     run_dir: Path = ns.out
     given = {k: getattr(ns, k) for k in DEFAULTS if getattr(ns, k) is not None}
@@ -107,30 +141,6 @@ def resolve_args(ns: argparse.Namespace) -> dict[str, Any]:
     if args["steps"] < 0 or args["n_envs"] < 1:
         raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
     return args
-
-
-def expert_factory_for(env_kwargs: dict):
-    """A zero-argument constructor of the env's scripted expert for these env kwargs."""
-    from envs.expert import PourExpert  # imported lazily: stand-in envs have no expert
-
-    if env_kwargs.get("obs_mode", "state") != "state":
-        raise ValueError(f"the expert reads the 'state' observation; demos need obs_mode='state', "
-                         f"got {env_kwargs.get('obs_mode')!r}")
-    controller = env_kwargs.get("controller", "servo")
-    if env_kwargs.get("time_feature"):
-        return lambda: _StripTimeFeature(PourExpert(controller=controller))
-    return lambda: PourExpert(controller=controller)
-
-
-class _StripTimeFeature:
-    """The expert on observations that carry the time feature (last entry), which it does not read."""
-
-    def __init__(self, expert):
-        self.expert = expert
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        return self.expert.predict(np.asarray(obs)[..., :-1], state=state, episode_start=episode_start,
-                                   deterministic=deterministic)
 
 
 def _make_model(algo: str, cfg: dict, env, seed: int, device: str) -> BaseAlgorithm:
@@ -215,14 +225,15 @@ def _sigterm_to_interrupt(signum, frame):  # noqa: ARG001
     raise _Interrupt()
 
 
-def run_training(ns: argparse.Namespace, extra_callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
-    """Run (or resume) training; returns a summary dict (``status`` is "done" or "interrupted")."""
+def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
+    """Run (or resume) training as ``ns`` asks; returns a summary dict (``status`` is "done" or
+    "interrupted")."""
     args = resolve_args(ns)
     run_dir: Path = ns.out
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg = load_config(args["algo"], args["config"], args["overrides"])
     torch.set_num_threads(1)
-    progress = not ns.no_progress
+    progress = ns.progress
     algo, env_id = args["algo"], args["env_id"]
     env_kwargs = env_kwargs_for(env_id, args["obs"], args["controller"], cfg["env_kwargs"])
     if cfg["demos"]["expert_episodes"] > 0 and is_pour_env(env_id) and args["obs"] != "state":
@@ -355,7 +366,7 @@ def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | N
     if not is_pour_env(env_id):
         raise ValueError(f"demos need the pour env's expert; env {env_id!r} has none "
                          f"(set demos.expert_episodes=0)")
-    factory = expert_factory_for(env_kwargs)
+    factory = expert_factory_for(env_kwargs, env_id)
     data = [demos.collect(venv, factory, d["expert_episodes"], noise_std=d["expert_noise_std"],
                           desc=f"expert demos (noise {d['expert_noise_std']})")]
     state["demo_summary"]["expert"] = {"episodes": data[0].episodes, "successes": data[0].successes,
@@ -408,7 +419,7 @@ def _save_dataset(path: Path, data) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ns = build_parser().parse_args(argv)
+    ns = parse_args(argv)
     # A process started in the background by a shell inherits SIGINT as ignored; the trainer always
     # wants Ctrl-C/SIGINT to reach it so that it can save a checkpoint.
     signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -1,6 +1,7 @@
 """The main job: a tour of the project that writes every artefact to one output folder.
 
-Run it with ``make demo`` (or ``python -m training.tour --out out``). Each stage prints what
+Run it with ``make demo`` (or ``python -m tour --out out``). It sits above every other package
+(it runs the whole project) and calls their library functions. Each stage prints what
 it measured and saves its artefacts under ``--out``; the last line is the folder's path.
 
 Stages (``--only`` picks some):
@@ -24,7 +25,6 @@ into it replaces its artefacts; a non-empty folder without that mark is refused 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -124,16 +124,18 @@ def stage_friction(out: Path) -> dict:
 def stage_expert(out: Path) -> dict:
     """One expert pour, recorded three ways (video + still, JSON, rerun), and one pour of a
     drawn amount (ViperXPourAmount-v0, JSON)."""
-    from envs.expert import main as expert_main
     from envs.tasks import AMOUNT_ENV_ID
+    from outputs import write_json
+    from training.expert_runner import _summary_line, record_episode, run_episodes
 
-    _run(expert_main, ["--episodes", "1", "--seed", "0", "--json", str(out / "expert.json"),
-                       "--video", str(out / "expert_pour.mp4"), "--still", str(out / "expert_pour.png"),
-                       "--rerun", str(out / "expert.rrd")], "envs.expert")
-    _run(expert_main, ["--env", AMOUNT_ENV_ID, "--episodes", "1", "--seed", "0",
-                       "--json", str(out / "expert_amount.json")], "envs.expert")
-    res = json.loads((out / "expert.json").read_text())
-    amount = json.loads((out / "expert_amount.json").read_text())
+    res = run_episodes(1, seed=0, progress=False, rerun=out / "expert.rrd")
+    console.print(_summary_line(res))
+    write_json(out / "expert.json", res)
+    video = record_episode(out / "expert_pour.mp4", seed=0, still=out / "expert_pour.png")
+    console.print(f"wrote {out / 'expert.json'}, {video['video']}, {video['still']} and {out / 'expert.rrd'}")
+    amount = run_episodes(1, seed=0, progress=False, env_id=AMOUNT_ENV_ID)
+    console.print(_summary_line(amount))
+    write_json(out / "expert_amount.json", amount)
     row = amount["per_episode"][0]
     return {"success_rate": res["success_rate"], "poured_ml": res["poured_ml"]["mean"],
             "spilled_ml": res["spilled_ml"]["mean"], "video": str(out / "expert_pour.mp4"),
@@ -144,7 +146,9 @@ def stage_expert(out: Path) -> dict:
 
 def shipped_policy() -> Path:
     """The policy shipped in ``training/policies/`` (the first zip, by name)."""
-    policies = sorted((Path(__file__).parent / "policies").glob("*.zip"))
+    from training.policy_io import POLICY_DIR
+
+    policies = sorted(POLICY_DIR.glob("*.zip"))
     if not policies:
         raise SystemExit("tour: no shipped policy in training/policies/")
     return policies[0]
@@ -152,14 +156,19 @@ def shipped_policy() -> Path:
 
 def stage_policy(out: Path) -> dict:
     """The shipped trained policy on one unseen-seed episode."""
-    from training.evaluate import main as evaluate_main
+    import torch
 
+    from outputs import write_json
+    from training.evaluate import DEFAULT_SEED, format_table, run_evaluation, write_video
+
+    torch.set_num_threads(1)
     policy = shipped_policy()
-    _run(evaluate_main, ["--policy", str(policy), "--episodes", "1", "--compare", "",
-                         "--json", str(out / "policy.json"), "--video", str(out / "policy_pour.mp4"),
-                         "--rerun", str(out / "policy.rrd")], "training.evaluate")
-    return {"policy": str(policy), "results": json.loads((out / "policy.json").read_text()),
-            "video": str(out / "policy_pour.mp4"), "rerun": str(out / "policy.rrd")}
+    report = run_evaluation(policy=policy, episodes=1, seed=DEFAULT_SEED, rerun=out / "policy.rrd")
+    console.print(format_table(report["results"]))
+    write_json(out / "policy.json", report)
+    video = write_video(out / "policy_pour.mp4", policy, DEFAULT_SEED)
+    console.print(f"wrote {out / 'policy.json'}, {video} and {out / 'policy.rrd'}")
+    return {"policy": str(policy), "results": report, "video": str(video), "rerun": str(out / "policy.rrd")}
 
 
 #: The file that marks a folder as the tour's output (a later tour may write there again).
@@ -185,7 +194,7 @@ STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m training.tour", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m tour", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("out"),
                         help="output folder (created if missing; its parent must exist). A non-empty "
@@ -208,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         out = check_output_dir(out, what="output folder")
     except OutputPathError as exc:
         parser.error(f"cannot write to output folder: {exc}")
-    write_json(out / MARKER, {"written_by": "python -m training.tour",
+    write_json(out / MARKER, {"written_by": "python -m tour",
                               "note": "this folder holds the tour's artefacts; a later tour may replace them"})
 
     summary: dict = {}

@@ -1,0 +1,113 @@
+"""The project's layering and its one-home facts (issue 12).
+
+Imports run one way: assets -> dynamics -> envs -> training, with recording below everything it
+draws (it is handed what to draw). The check walks every module's AST, so an import inside a
+function counts as much as one at the top. The one exception is a module-level
+``if __name__ == "__main__":`` block: it runs only when the file is run as a program (the
+``python -m envs.expert`` entry point hands over to the runner in ``training``), so no library
+code depends on it.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import mujoco
+import pytest
+
+from assets import ARM_JOINTS, load_model
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("assets", "dynamics", "envs", "training", "recording", "outputs", "tour")
+
+#: package -> the project packages it must never import.
+FORBIDDEN = {
+    "recording": {"dynamics", "envs", "training", "tour"},
+    "dynamics": {"envs", "training", "tour"},
+    "envs": {"training", "tour"},
+    "outputs": {"assets", "dynamics", "envs", "training", "recording", "tour"},
+    "assets": {"dynamics", "envs", "training", "recording", "tour"},
+    "training": {"tour"},
+}
+
+
+def _package_of(module: str) -> str:
+    return module.split(".", 1)[0]
+
+
+def imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
+    """(line, top-level package) of every import in the file at ``path`` (relative ones resolved)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    script = {id(n) for block in tree.body if _is_main_block(block) for n in ast.walk(block)}
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in script:
+            continue
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, _package_of(a.name)) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: inside the file's own package
+                out.append((node.lineno, package))
+            elif node.module:
+                out.append((node.lineno, _package_of(node.module)))
+    return out
+
+
+def _is_main_block(node: ast.stmt) -> bool:
+    """``if __name__ == "__main__":`` at module level."""
+    return (isinstance(node, ast.If) and isinstance(node.test, ast.Compare)
+            and isinstance(node.test.left, ast.Name) and node.test.left.id == "__name__"
+            and len(node.test.comparators) == 1 and isinstance(node.test.comparators[0], ast.Constant)
+            and node.test.comparators[0].value == "__main__")
+
+
+def _modules(package: str) -> list[Path]:
+    root = REPO / package
+    if root.is_dir():
+        return sorted(root.rglob("*.py"))
+    single = REPO / f"{package}.py"
+    return [single] if single.is_file() else []
+
+
+def layering_violations() -> list[str]:
+    bad = []
+    for package, forbidden in FORBIDDEN.items():
+        for path in _modules(package):
+            for line, imported in imported_packages(path, package):
+                if imported in forbidden:
+                    bad.append(f"{path.relative_to(REPO)}:{line} imports {imported}")
+    return bad
+
+
+def test_imports_run_one_way():
+    assert layering_violations() == []
+
+
+def test_the_layering_check_sees_a_violation(tmp_path):
+    """The walker finds imports at any depth, absolute and inside functions."""
+    f = tmp_path / "m.py"
+    f.write_text("import numpy\n\ndef g():\n    from dynamics.trials import trial_model\n    import envs.scene\n"
+                 "\nif __name__ == '__main__':\n    import training\n")
+    assert sorted(p for _, p in imported_packages(f, "recording")) == ["dynamics", "envs", "numpy"]
+
+
+def test_every_package_is_checked():
+    for package in PACKAGES:
+        assert _modules(package), f"no modules found for {package}"
+
+
+def test_arm_joints_are_the_mjcf_hinges():
+    """The one list of arm joint names is the arm model's hinge joints, base to tip."""
+    m = load_model("arm")
+    hinges = tuple(m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE)
+    assert ARM_JOINTS == hinges
+
+
+@pytest.mark.parametrize("name", ["dynamics.eom", "envs.kinematics"])
+def test_arm_joints_have_one_home(name):
+    import importlib
+
+    mod = importlib.import_module(name)
+    value = getattr(mod, "VX300S_ARM_JOINTS", None) or getattr(mod, "ARM_JOINTS")
+    assert value is ARM_JOINTS

@@ -1,0 +1,7 @@
+"""``python -m tour``: the main job (see :mod:`tour`)."""
+
+import sys
+
+from tour import main
+
+sys.exit(main())

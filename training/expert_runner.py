@@ -1,0 +1,223 @@
+"""Running the scripted expert (:class:`envs.expert.PourExpert`): episodes, a video, the CLI.
+
+The episodes go through the one rollout loop (:func:`training.rollout.run_episode`) and are
+summarised in the one runner schema (:func:`training.rollout.summarize`). The CLI is
+``python -m envs.expert`` (also ``python -m training.expert_runner``)::
+
+    python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
+    python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
+    python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from envs.controllers import CONTROLLER_NAMES
+from envs.expert import expert_for
+from envs.tasks import ENV_ID, ENV_IDS, task_of
+from outputs import VIDEO_SUFFIXES
+from training.rollout import EpisodeResult, run_episode, summarize
+
+__all__ = ["run_episodes", "record_episode", "main"]
+
+
+def _make_env(env_id: str, **kwargs: Any):
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the pour envs)
+
+    task_of(env_id)  # an unknown id is refused with the valid ones
+    return gym.make(env_id, **kwargs)
+
+
+def _with_tracking(result: EpisodeResult, env: Any) -> EpisodeResult:
+    """The episode's result with the env controller's tracking error (where it measures one)."""
+    tracking = env.unwrapped.controller.tracking()
+    if tracking is None:
+        return result
+    return dataclasses.replace(result, tracking_rms_rad=tracking.rms_rad, tracking_max_rad=tracking.max_rad)
+
+
+def run_episodes(
+    episodes: int,
+    seed: int = 0,
+    controller: str = "servo",
+    n_particles: int | None = None,
+    progress: bool = True,
+    rerun: str | Path | None = None,
+    env_kwargs: dict | None = None,
+    env_id: str = ENV_ID,
+) -> dict:
+    """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
+
+    ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
+    ``rerun``: optional ``.rrd`` path (or an open recorder); the episodes are recorded there.
+    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
+
+    Returns the runner summary (:func:`training.rollout.summarize`): ``success_rate`` in
+    [0, 1], ``n_episodes``, ``seeds``, statistics such as ``poured_ml``, ``spilled_ml``,
+    ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
+    ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
+    """
+    from outputs import provenance
+    from recording import open_recording, trial_logger
+
+    started = provenance()
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    kwargs = {"controller": controller, **(env_kwargs or {})}
+    if n_particles is not None:
+        kwargs["n_particles"] = n_particles
+    env = _make_env(env_id, **kwargs)
+    expert = expert_for(env)
+    results = []
+    seeds = range(seed, seed + episodes)
+    if progress:
+        from tqdm import tqdm
+
+        seeds = tqdm(seeds, desc=f"expert ({controller})", unit="ep")
+    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
+        log = trial_logger(rec, env, plot=env.unwrapped.recording_plot())
+        for s in seeds:
+            def on_step(env_, obs, action, reward, info, t, s=s):
+                if t == 0:
+                    log.reset(obs, info, meta={"seed": s, "controller": controller})
+                else:
+                    log.step(obs, action, reward, info)
+
+            results.append(_with_tracking(run_episode(env, expert, s, on_step=on_step), env))
+        log.close()
+    env.close()
+    return summarize(results, meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
+                                    "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
+                     provenance_at_start=started)
+
+
+def record_episode(
+    path: str | Path,
+    seed: int = 0,
+    controller: str = "servo",
+    still: str | Path | None = None,
+    width: int = 640,
+    height: int = 480,
+    fps: int = 25,
+    camera: str = "closeup",
+    env_id: str = ENV_ID,
+) -> dict:
+    """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
+
+    Args:
+        path: output file; its suffix chooses the format; its folder must exist.
+        still: optional PNG path for one frame at the height of the pour.
+        camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
+    Returns: the final ``info`` plus ``frames`` and the written paths.
+    """
+    import imageio.v2 as imageio
+
+    from outputs import check_output_path
+
+    path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
+    if still is not None:
+        still = check_output_path(still, what="still", suffixes=(".png",))
+    env = _make_env(env_id, controller=controller, render_mode="rgb_array", render_width=width,
+                    render_height=height, render_camera=camera)
+    frames: list = []
+    last: dict = {}
+    best = {"flight": -1.0, "frame": None}
+
+    def grab(env_, obs, action, reward, info, t):
+        frame = env_.render()
+        frames.append(frame)
+        last.clear()
+        last.update(info)
+        if t == 0:
+            return
+        # The still: the frame with most liquid in the air (mid-pour).
+        flight = info["fraction_outside"] - info["fraction_spilled"]
+        if flight > best["flight"] or best["frame"] is None:
+            best.update(flight=flight, frame=frame)
+
+    run_episode(env, expert_for(env), seed, on_step=grab)
+    env.close()
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
+    out = {k: v for k, v in last.items() if k != "reward_terms"}
+    out.update(frames=len(frames), video=str(path))
+    if still is not None:
+        imageio.imwrite(still, best["frame"])
+        out["still"] = str(still)
+    return out
+
+
+def _summary_line(summary: dict) -> str:
+    line = (
+        f"{summary['env_id']} controller={summary['controller']} episodes={summary['n_episodes']} "
+        f"success={summary['success_rate']:.0%} "
+        f"poured={summary['poured_ml']['mean']:.1f} ml spilled={summary['spilled_ml']['mean']:.1f} ml"
+    )
+    if "abs_error_ml" in summary:
+        e = summary["abs_error_ml"]
+        line += f" |error| median={e['median']:.1f} p90={e['p90']:.1f} max={e['max']:.1f} ml"
+    if "tracking_rms_rad" in summary:
+        line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
+                 f" max={summary['tracking_max_rad']:.4f} rad")
+    return line
+
+
+def main(argv: list[str] | None = None) -> int:
+    from outputs import check_cli_outputs, write_json
+    from recording import add_rerun_argument
+
+    p = argparse.ArgumentParser(prog="python -m envs.expert",
+                                description="Run the model-based scripted expert on the pour tasks.")
+    p.add_argument("--env", default=ENV_ID, choices=list(ENV_IDS), help="the task")
+    p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the first episode (tune below 10000, report from 10000 on)")
+    p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
+    p.add_argument("--particles", type=int, default=None, help="liquid particle count")
+    p.add_argument(
+        "--no-friction-ff", action="store_true",
+        help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
+    )
+    p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
+    p.add_argument("--video", type=Path, default=None,
+                   help="also record episode --seed to .mp4/.gif (its folder must exist)")
+    p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
+    add_rerun_argument(p)
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.still is not None and args.video is None:
+        p.error("--still needs --video")
+    # Every output path is checked before any episode runs.
+    check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
+                          ("--still", args.still, (".png",))])
+    try:
+        summary = run_episodes(
+            args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
+            env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
+        )
+    except ValueError as exc:  # e.g. a particle count the cup cannot hold
+        p.error(str(exc))
+    print(_summary_line(summary))
+    if args.json is not None:
+        write_json(args.json, summary)
+        print(f"wrote {args.json}")
+    if args.video is not None:
+        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env)
+        print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
+    if args.rerun is not None:
+        print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
