@@ -11,6 +11,7 @@ code depends on it.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import mujoco
@@ -111,3 +112,31 @@ def test_arm_joints_have_one_home(name):
     mod = importlib.import_module(name)
     value = getattr(mod, "VX300S_ARM_JOINTS", None) or getattr(mod, "ARM_JOINTS")
     assert value is ARM_JOINTS
+
+
+def readme_layout() -> dict[str, str]:
+    """The README's layout table: path -> what it holds."""
+    text = (REPO / "README.md").read_text()
+    section = text.split("## Layout and development", 1)[1]
+    rows = {}
+    for line in section.splitlines():
+        m = re.match(r"\| `([^`]+)` \| (.*) \|$", line)
+        if m:
+            rows[m.group(1)] = m.group(2)
+        elif rows and not line.startswith("|"):
+            break
+    return rows
+
+
+def test_readme_layout_matches_the_tree():
+    rows = readme_layout()
+    assert rows, "no layout table under '## Layout and development' in README.md"
+    for path, text in rows.items():
+        folder = REPO / path
+        assert folder.is_dir(), f"README layout names {path}, which is not a folder"
+        named = re.findall(r"`([\w*]+\.py)`", text)
+        for name in named:  # every module it names is there (cli*.py: at least one)
+            assert list(folder.rglob(name)), f"README layout: {path} has no {name}"
+    packages = {p.parent.name + "/" for p in REPO.glob("*/__init__.py")} - {"build/"}
+    assert packages <= set(rows), f"packages missing from the README layout: {sorted(packages - set(rows))}"
+    assert {f"{p}/" for p in PACKAGES} <= set(rows)
