@@ -126,15 +126,15 @@ def stage_expert(out: Path) -> dict:
     drawn amount (ViperXPourAmount-v0, JSON)."""
     from envs.tasks import AMOUNT_ENV_ID
     from outputs import write_json
-    from training.expert_runner import _summary_line, record_episode, run_episodes
+    from training.expert_runner import record_episode, run_episodes, summary_line
 
     res = run_episodes(1, seed=0, progress=False, rerun=out / "expert.rrd")
-    console.print(_summary_line(res))
+    console.print(summary_line(res))
     write_json(out / "expert.json", res)
     video = record_episode(out / "expert_pour.mp4", seed=0, still=out / "expert_pour.png")
     console.print(f"wrote {out / 'expert.json'}, {video['video']}, {video['still']} and {out / 'expert.rrd'}")
     amount = run_episodes(1, seed=0, progress=False, env_id=AMOUNT_ENV_ID)
-    console.print(_summary_line(amount))
+    console.print(summary_line(amount))
     write_json(out / "expert_amount.json", amount)
     row = amount["per_episode"][0]
     return {"success_rate": res["success_rate"], "poured_ml": res["poured_ml"]["mean"],

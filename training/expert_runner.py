@@ -23,7 +23,7 @@ from envs.tasks import ENV_ID, ENV_IDS, task_of
 from outputs import VIDEO_SUFFIXES
 from training.rollout import EpisodeResult, run_episode, summarize
 
-__all__ = ["run_episodes", "record_episode", "main"]
+__all__ = ["run_episodes", "record_episode", "summary_line", "main"]
 
 
 def _make_env(env_id: str, **kwargs: Any):
@@ -156,7 +156,8 @@ def record_episode(
     return out
 
 
-def _summary_line(summary: dict) -> str:
+def summary_line(summary: dict) -> str:
+    """The one-line result the CLI prints: env, controller, success, poured and spilled ml, errors."""
     line = (
         f"{summary['env_id']} controller={summary['controller']} episodes={summary['n_episodes']} "
         f"success={summary['success_rate']:.0%} "
@@ -207,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as exc:  # e.g. a particle count the cup cannot hold
         p.error(str(exc))
-    print(_summary_line(summary))
+    print(summary_line(summary))
     if args.json is not None:
         write_json(args.json, summary)
         print(f"wrote {args.json}")
