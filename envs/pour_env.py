@@ -741,6 +741,7 @@ class ViperXPourEnv(gym.Env):
         return EpisodePlot(
             info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
             obs_images={"image": self.camera} if self.obs_mode != "state" else {},
+            series_title="reward & liquid",
         )
 
     def close(self):

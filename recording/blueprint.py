@@ -25,11 +25,13 @@ class EpisodeContents:
         scalars: Sequence[str] = (),
         compare: dict[str, Sequence[str]] | None = None,
         scenes: Sequence[str] = (),
+        scalars_title: str = "reward & info",
     ) -> None:
         self.name = name
         self.joints = list(joints)
         self.cameras = list(cameras)
-        self.scalars = list(scalars)  # entity paths of reward / fraction / ... series
+        self.scalars = list(scalars)  # entity paths of reward / info series
+        self.scalars_title = scalars_title  # the tab they are plotted in
         self.compare = dict(compare or {})  # quantity -> joints with "<name>/compare/<qty>/<joint>"
         self.scenes = list(scenes)  # scene roots
 
@@ -63,9 +65,8 @@ def default_blueprint(episodes: Sequence[EpisodeContents]) -> rrb.Blueprint:
     paths = [f"{e.name}/joints/{j}/{q}" for e in joint_eps for j in e.joints for q in ("tau_cmd", "tau_applied")]
     if paths:
         tabs.append(_series("torque cmd / applied", paths))
-    paths = [p for e in episodes for p in e.scalars]
-    if paths:
-        tabs.append(_series("reward & liquid", paths))
+    for title in dict.fromkeys(e.scalars_title for e in episodes if e.scalars):
+        tabs.append(_series(title, [p for e in episodes if e.scalars_title == title for p in e.scalars]))
     for e in episodes:
         for qty, joints in e.compare.items():
             tabs.append(

@@ -293,6 +293,7 @@ class Episode:
                 joints=[rr.escape_entity_path_part(j) for j in self.joints.names],
                 cameras=[rr.escape_entity_path_part(c) for c in self._image_shape],
                 scalars=list(self._plotted),
+                scalars_title=self.plot.series_title,
                 scenes=[self.scene.root],
             )
         )

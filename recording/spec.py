@@ -21,9 +21,11 @@ class EpisodePlot:
         particle_entity: the point cloud's entity under the scene root.
         obs_images: observation-dict key -> camera name: an image the observation already
             carries is logged as ``camera/<name>`` instead of rendering one.
+        series_title: the layout's tab for the reward and the ``info`` series.
     """
 
     info_series: Mapping[str, str] = field(default_factory=dict)
     particle_prefix: str = ""
     particle_entity: str = "particles"
     obs_images: Mapping[str, str] = field(default_factory=dict)
+    series_title: str = "reward & info"
