@@ -349,11 +349,10 @@ def run_fit(args, recorder=None) -> int:
 
     check_outputs(args)  # again if the CLI did (cheap, idempotent): run_fit may be called directly
 
-    from .friction import MODELS, get_model
-    from .friction_experiment import compare_to_truth, heldout_errors, setup
-    from .friction_report import (plot_friction_curves, plot_heldout, print_table,
-                                  result_entry, results_json)
-    from .identify import METHODS, fit, friction_residual
+    from .friction import MODELS
+    from .friction_experiment import FitSettings, fit_and_score, setup
+    from .friction_report import plot_friction_curves, plot_heldout, print_table, result_entry, results_json
+    from .identify import METHODS, friction_residual
 
     con = Console()
     t0 = time.perf_counter()
@@ -363,34 +362,23 @@ def run_fit(args, recorder=None) -> int:
     con.print(f"model {exp.model_path}  joints {', '.join(exp.joint_names)}; "
               f"fitting trial {len(exp.fit_trial) * exp.fit_trial.dt:.1f} s, held-out "
               f"{len(exp.heldout) * exp.heldout.dt:.1f} s open-loop (setup {time.perf_counter() - t0:.1f} s)")
+    settings = FitSettings(v_band=args.v_band, maxfev=args.maxfev, particles=args.particles, iters=args.iters,
+                           windows=args.windows, window=args.window, v_eps=args.v_eps, seed=args.seed,
+                           progress=not args.quiet)
     models = list(MODELS) if args.friction == "all" else [args.friction]
     methods = list(METHODS) if args.method == "all" else [args.method]
     residual = friction_residual(exp.fit_trial, exp.eom) if not args.no_plots else None
     entries = []
     for mname in models:
-        model = get_model(mname)
         fits = []
         for method in methods:
-            kw = {}
-            if method == "lsq":
-                kw = {"v_band": args.v_band}
-            elif method == "nelder-mead":
-                kw = {"maxfev": args.maxfev, "n_windows": args.windows, "window": args.window,
-                      "v_eps": args.v_eps, "progress": not args.quiet}
-            else:
-                kw = {"n_particles": args.particles, "iters": args.iters, "window": args.window,
-                      "n_windows": args.windows, "v_eps": args.v_eps,
-                      "progress": not args.quiet, "seed": args.seed}
-            res = fit(method, exp.fit_trial, exp.eom, model, **kw)
-            rows = compare_to_truth(res, exp.truth, exp.joint_names)
-            sim, err = heldout_errors(exp, model, res.params, args.v_eps)
+            out = fit_and_score(exp, mname, method, settings)
+            res, rows, sim, err = out.fit, out.rows, out.heldout, out.errors
             print_table(rows, err, exp.joint_names,
                         title=f"{mname} / {method}: fit {res.wall_time:.2f} s, residual "
                               f"{res.residual:.3g}")
-            worst_v = max((r["error_pct"] for r in rows if r["param"] in model.viscous(res.params)), default=0)
-            worst_c = max((r["error_pct"] for r in rows if r["param"] in model.coulomb(res.params)), default=0)
-            con.print(f"  worst viscous error {worst_v:.2f} % (target 5 %), worst Coulomb error "
-                      f"{worst_c:.2f} % (target 10 %), held-out max |Δq| "
+            con.print(f"  worst viscous error {out.worst_viscous_pct:.2f} % (target 5 %), worst Coulomb error "
+                      f"{out.worst_coulomb_pct:.2f} % (target 10 %), held-out max |Δq| "
                       f"{np.max(err['max_abs_q']):.2e} rad (target 0.01), wall {res.wall_time:.2f} s")
             entry = result_entry(res, rows, err)
             if not args.no_plots and sim is not None:

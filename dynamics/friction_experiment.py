@@ -28,7 +28,8 @@ from .trials import (
     truth_friction,
 )
 
-__all__ = ["Experiment", "eom_for", "setup", "heldout_errors", "compare_to_truth"]
+__all__ = ["Experiment", "eom_for", "setup", "heldout_errors", "compare_to_truth", "FitSettings", "FitOutcome",
+           "fit_and_score"]
 
 
 def eom_for(m: mujoco.MjModel, backend: str = "auto"):
@@ -153,3 +154,82 @@ def compare_to_truth(fit: FitResult, truth: dict[str, np.ndarray], names: list[s
             err = 100.0 * abs(f - t) / abs(t) if t != 0 else (0.0 if f == 0 else float("inf"))
             rows.append({"joint": joint, "param": pname, "truth": t, "fitted": f, "error_pct": err})
     return rows
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """How the methods fit (the ``fit-friction`` options).
+
+    Attributes:
+        v_band: lsq: |q̇| below this is left out, rad/s (MuJoCo's soft dry friction).
+        maxfev: nelder-mead: cost evaluations.
+        particles, iters: pso: swarm size and iterations.
+        windows, window: nelder-mead/pso: number and length (s) of the shooting windows.
+        v_eps: smooth-sign width in simulation, ``"auto"`` or rad/s.
+        seed: pso's random seed.
+        progress: progress bars.
+    """
+
+    v_band: float = 0.2
+    maxfev: int = 2500
+    particles: int = 48
+    iters: int = 150
+    windows: int = 8
+    window: float = 0.15
+    v_eps: str | float = "auto"
+    seed: int = 0
+    progress: bool = False
+
+    def method_kwargs(self, method: str) -> dict:
+        """The keyword arguments of :func:`dynamics.identify.fit` for ``method``."""
+        if method == "lsq":
+            return {"v_band": self.v_band}
+        if method == "nelder-mead":
+            return {"maxfev": self.maxfev, "n_windows": self.windows, "window": self.window,
+                    "v_eps": self.v_eps, "progress": self.progress}
+        return {"n_particles": self.particles, "iters": self.iters, "window": self.window,
+                "n_windows": self.windows, "v_eps": self.v_eps, "progress": self.progress, "seed": self.seed}
+
+
+@dataclass
+class FitOutcome:
+    """One (friction model, method) fit scored against the truth and on the held-out trial.
+
+    Attributes:
+        fit: the fit (model, method, params (n, k), residual, wall time).
+        rows: :func:`compare_to_truth` rows.
+        heldout: the held-out simulation (None if it diverged); ``errors`` its
+            ``{"max_abs_q": (n,) rad, "max_abs_qd": (n,) rad/s}``.
+    """
+
+    fit: FitResult
+    rows: list[dict]
+    heldout: SimResult | None
+    errors: dict[str, np.ndarray]
+
+    def _worst(self, params: dict) -> float:
+        return max((r["error_pct"] for r in self.rows if r["param"] in params), default=0)
+
+    @property
+    def worst_viscous_pct(self) -> float:
+        """Largest viscous-parameter error against the MJCF damping, %."""
+        return self._worst(self.fit.model.viscous(self.fit.params))
+
+    @property
+    def worst_coulomb_pct(self) -> float:
+        """Largest Coulomb-parameter error against the MJCF frictionloss, %."""
+        return self._worst(self.fit.model.coulomb(self.fit.params))
+
+
+def fit_and_score(exp: Experiment, friction: str, method: str, settings: FitSettings = FitSettings()) -> FitOutcome:
+    """Fit ``friction`` ("asymmetric", "coulomb-viscous", "stribeck") by ``method`` ("lsq",
+    "nelder-mead", "pso") to the experiment's fitting trial, compare it with the MJCF truth and
+    simulate the held-out trial with it."""
+    from .friction import get_model
+    from .identify import fit
+
+    model = get_model(friction)
+    res = fit(method, exp.fit_trial, exp.eom, model, **settings.method_kwargs(method))
+    rows = compare_to_truth(res, exp.truth, exp.joint_names)
+    sim, err = heldout_errors(exp, model, res.params, settings.v_eps)
+    return FitOutcome(fit=res, rows=rows, heldout=sim, errors=err)
