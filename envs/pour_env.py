@@ -10,9 +10,10 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .controllers import CONTROLLERS
+from .controllers import CONTROLLER_NAMES, make_controller
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .tasks import ENV_ID, task_of
 from .visuals import VisualRandomizer
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
@@ -82,6 +83,13 @@ SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside 
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
 IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
+#: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
+RECORDED_INFO = {
+    "fraction_in_glass": "liquid/fraction_in_glass",
+    "fraction_in_container": "liquid/fraction_in_container",
+    "fraction_spilled": "liquid/fraction_spilled",
+    "is_success": "is_success",
+}
 
 
 class ViperXPourEnv(gym.Env):
@@ -207,7 +215,13 @@ class ViperXPourEnv(gym.Env):
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
-    _ENV_NAME = "ViperXPour-v0"
+    #: The Gymnasium id this class is registered as (:mod:`envs.tasks`).
+    env_id: str = ENV_ID
+
+    @property
+    def task(self) -> str:
+        """The task name of this env ("pour" or "amount"; :data:`envs.tasks.TASKS`)."""
+        return task_of(self.env_id)
 
     def __init__(
         self,
@@ -229,11 +243,11 @@ class ViperXPourEnv(gym.Env):
     ) -> None:
         if unknown:
             raise ValueError(
-                f"unknown argument(s) {sorted(unknown)} for {self._ENV_NAME}; valid ones: "
+                f"unknown argument(s) {sorted(unknown)} for {self.env_id}; valid ones: "
                 f"{', '.join(self._KWARGS)}"
             )
         _choice("obs_mode", obs_mode, OBS_MODES)
-        _choice("controller", controller, tuple(CONTROLLERS))
+        _choice("controller", controller, CONTROLLER_NAMES)
         _choice("camera", camera, CAMERAS)
         _choice("render_camera", render_camera, RENDER_CAMERAS)
         if render_mode is not None:
@@ -317,8 +331,8 @@ class ViperXPourEnv(gym.Env):
             mujoco.mjtWarning.mjWARN_BADQPOS,
             mujoco.mjtWarning.mjWARN_BADQVEL,
         )
-        self.controller = CONTROLLERS[controller](
-            m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
+        self.controller = make_controller(
+            controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
         self._ik: ArmIK | None = None
         self.visual_randomization = bool(visual_randomization)
@@ -399,8 +413,7 @@ class ViperXPourEnv(gym.Env):
         # first observation.
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
-        if hasattr(self.controller, "reset_stats"):
-            self.controller.reset_stats()
+        self.controller.reset_stats()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
@@ -449,7 +462,7 @@ class ViperXPourEnv(gym.Env):
     # ------------------------------------------------------------------- step
     def step(self, action):
         if self._warn0 is None:
-            raise RuntimeError(f"{self._ENV_NAME}: call reset() before step()")
+            raise RuntimeError(f"{self.env_id}: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
@@ -736,6 +749,17 @@ class ViperXPourEnv(gym.Env):
         else:
             self._renderer.update_scene(self.data, camera=self.render_camera)
         return self._renderer.render().copy()
+
+    def recording_plot(self):
+        """What a recording of this env's episodes shows (a :class:`recording.EpisodePlot`): the
+        liquid fractions and success, the liquid as one point cloud, the observation's image."""
+        from recording import EpisodePlot
+
+        return EpisodePlot(
+            info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
+            obs_images={"image": self.camera} if self.obs_mode != "state" else {},
+            series_title="reward & liquid",
+        )
 
     def close(self):
         for r in (self._obs_renderer, self._renderer):
