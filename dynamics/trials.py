@@ -97,8 +97,8 @@ class Trial:
         """Read a trial written by :meth:`save`, or a recorded log with the same keys.
 
         The one loader for logs (``fit-friction --data`` and the identification code use it).
-        Arrays: ``q``, ``qd``, ``tau`` (samples, joints); optional ``qdd`` (else estimated
-        from ``qd`` by central differences over ``t``), ``joint_names``, and ``t`` and/or
+        Arrays: ``q``, ``tau`` (samples, joints); optional ``qd`` (else estimated from ``q``)
+        and ``qdd`` (else from ``qd``), by central differences over ``t``; ``joint_names``, and ``t`` and/or
         ``dt`` (s). ``t`` is authoritative: a ``dt`` beside it must match the median of
         ``diff(t)`` within 1 %; ``t`` must increase strictly; its median step (or ``dt``
         alone) must lie in [1e-4, 0.1] s (a larger one usually means ``t`` in ms). Jittered
@@ -128,10 +128,11 @@ class Trial:
 
     @classmethod
     def _from_arrays(cls, z: dict[str, np.ndarray], path: Path) -> "Trial":
-        missing = {"q", "qd", "tau"} - set(z)
+        missing = {"q", "tau"} - set(z)
         if missing:
             raise TrialError(f"{path}: missing arrays {sorted(missing)} (have {sorted(z)})")
-        q, qd, tau = (_numeric(z[k], k, path) for k in ("q", "qd", "tau"))
+        q, tau = (_numeric(z[k], k, path) for k in ("q", "tau"))
+        qd = _numeric(z["qd"], "qd", path) if "qd" in z else None
         dt = None
         if "dt" in z:
             dt_arr = _numeric(z["dt"], "dt", path)
@@ -162,6 +163,9 @@ class Trial:
             t = dt * np.arange(len(q))
         else:
             raise TrialError(f"{path}: needs 't' (sample times, s) or 'dt' (sample period, s)")
+        if qd is None:  # a log of positions only: central differences over t
+            qd = (np.gradient(q, t, axis=0) if q.ndim == 2 and len(q) == len(t) and len(q) > 1
+                  else np.zeros_like(q))
         if "qdd" in z:
             qdd = _numeric(z["qdd"], "qdd", path)
         elif qd.ndim == 2 and len(qd) == len(t) and len(qd) > 1:

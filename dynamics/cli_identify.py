@@ -1,0 +1,165 @@
+"""``make-log`` and ``identify``: robot-like logs, and inertia + friction identification from a log.
+
+    python -m dynamics make-log --robot-seed 10000 --out log.npz
+    python -m dynamics make-log --robot-seed 10000 --excitation-seed 1 --duration 15 --out heldout.npz
+    python -m dynamics identify --data log.npz --inertial --json id.json --write-model id.xml \\
+        --validate heldout.npz
+
+``make-log`` writes the log (``t, q, qd, tau, joint_names``) and, beside it, the robot's
+truth: ``LOG.truth.json`` (masses, COMs, payload, damping, frictionloss, sensor gains and
+delay), ``LOG.truth.npz`` (noise-free q, qd, tau at the log times) and ``LOG.robot.xml``
+(the robot's MJCF). ``identify`` reads only the log. See docs/identify.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "truth_paths"]
+
+
+def truth_paths(out: Path) -> dict[str, Path]:
+    """The truth files ``make-log --out out`` writes beside the log."""
+    stem = out.with_suffix("")
+    return {"json": Path(f"{stem}.truth.json"), "npz": Path(f"{stem}.truth.npz"),
+            "xml": Path(f"{stem}.robot.xml")}
+
+
+def _delay(text: str):
+    if text == "auto":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--delay must be 'auto' or seconds, got {text!r}") from None
+    if not 0 <= v <= 0.2:
+        raise argparse.ArgumentTypeError(f"--delay must be within 0..0.2 s, got {v}")
+    return v
+
+
+def add_parser(sub) -> None:
+    from .friction import MODELS
+
+    g = sub.add_parser("make-log", help="a robot-like log of a seeded robot that differs from its model",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g.add_argument("--robot-seed", type=int, required=True, help="which robot (masses, COMs, payload, friction)")
+    g.add_argument("--out", type=Path, required=True, help="the log, .npz (truth files go beside it)")
+    g.add_argument("--model", type=Path, default=None, help="nominal MJCF (default: the shipped arm_torque)")
+    g.add_argument("--excitation-seed", type=int, default=None,
+                   help="excitation seed (default: the robot seed); another one gives a held-out log")
+    g.add_argument("--duration", type=float, default=60.0, help="log length, s")
+    g.add_argument("--rate", type=float, default=200.0, help="sample rate, Hz (100..500)")
+    g.add_argument("--jitter", type=float, default=0.05, help="σ of the sample-time jitter, fraction of the period")
+    g.add_argument("--delay", type=float, default=0.0, help="torque transport delay, s")
+    g.add_argument("--gain-error", type=float, default=0.0, help="per-joint torque gain error up to ± this %%")
+    g.add_argument("--candidates", type=int, default=12,
+                   help="excitations drawn; the best-conditioned one is used")
+    g.set_defaults(func=_make_log_cmd, parser=g)
+
+    f = sub.add_parser("identify", help="identify friction (and inertia) from a log; write an MJCF",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    f.add_argument("--model", type=Path, default=None, help="nominal MJCF (default: the shipped arm_torque)")
+    f.add_argument("--data", type=Path, required=True, help="the log, .npz: q, tau, t (qd, qdd, joint_names optional)")
+    f.add_argument("--friction", default="coulomb-viscous", choices=list(MODELS))
+    f.add_argument("--inertial", action="store_true", help="identify the link inertias too")
+    f.add_argument("--json", type=Path, required=True, help="results, .json")
+    f.add_argument("--write-model", type=Path, default=None, help="the identified MJCF, .xml")
+    f.add_argument("--validate", type=Path, default=None, help="held-out log, .npz")
+    f.add_argument("--plot", type=Path, default=None, help="held-out plot, .png (with --validate)")
+    f.add_argument("--delay", type=_delay, default="auto", help="torque delay, s, or 'auto' (estimated)")
+    f.add_argument("--cutoff", type=float, default=None, help="filter cutoff, Hz (default: the documented rule)")
+    f.add_argument("--v-band", type=float, default=None, help="leave out |q̇| below this, rad/s (default 0.2)")
+    f.set_defaults(func=_identify_cmd, parser=f)
+
+
+def _errors():
+    from outputs import OutputPathError
+
+    from .eom import EOMError
+    from .trials import TrialError
+
+    return (OutputPathError, TrialError, EOMError, ValueError, FileNotFoundError)
+
+
+def _make_log_cmd(args) -> int:
+    import numpy as np
+
+    from outputs import check_cli_outputs, write_json
+
+    from .robot_log import SensorModel, make_log
+
+    out = args.out
+    tp = truth_paths(out)
+    check_cli_outputs(args.parser, [("--out", out, (".npz",)), ("--out (truth .json)", tp["json"], (".json",)),
+                                    ("--out (truth .npz)", tp["npz"], (".npz",)),
+                                    ("--out (robot .xml)", tp["xml"], (".xml",))])
+    if args.duration < 10:
+        args.parser.error(f"--duration must be at least 10 s (the excitation period), got {args.duration:g}")
+    try:
+        sensor = SensorModel(rate=args.rate, jitter=args.jitter, delay=args.delay, gain_pct=args.gain_error)
+        sensor.check()
+        r = make_log(robot_seed=args.robot_seed, model=args.model, excitation_seed=args.excitation_seed,
+                     duration=args.duration, sensor=sensor, candidates=args.candidates)
+    except _errors() as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    np.savez(out, **r.log)
+    np.savez(tp["npz"], **r.truth_arrays)
+    tp["xml"].write_text(r.robot_xml)
+    write_json(tp["json"], {**r.truth, "log": str(out), "robot_xml": str(tp["xml"])})
+    print(f"log {out}: {len(r.log['t'])} samples, {args.duration:g} s at {args.rate:g} Hz; "
+          f"excitation condition number {r.truth['excitation']['cond']:.1f}; "
+          f"truth {tp['json']}, {tp['npz']}, {tp['xml']} ({r.info['wall_s']:.1f} s)")
+    return 0
+
+
+def _identify_cmd(args) -> int:
+    from outputs import check_cli_outputs, provenance, write_json
+
+    from .identify_pipeline import run_identification
+
+    check_cli_outputs(args.parser, [("--json", args.json, (".json",)), ("--write-model", args.write_model, (".xml",)),
+                                    ("--plot", args.plot, (".png",))])
+    if args.plot is not None and args.validate is None:
+        args.parser.error("--plot draws the held-out validation: give --validate HELDOUT.npz too")
+    for flag, p in (("--data", args.data), ("--validate", args.validate), ("--model", args.model)):
+        if p is not None and not Path(p).is_file():
+            args.parser.error(f"{flag}: file not found: {p}")
+    try:
+        doc = run_identification(model=args.model, data=args.data, friction=args.friction,
+                                 inertial=args.inertial, delay=args.delay, cutoff=args.cutoff,
+                                 v_band=args.v_band, validate=args.validate,
+                                 write_model=args.write_model, plot=args.plot)
+    except _errors() as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    doc["provenance"] = provenance()
+    write_json(args.json, doc)
+    _print(doc)
+    print(f"json: {args.json}")
+    return 0
+
+
+def _print(doc: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    v = doc.get("validation")
+    tab = Table(title=f"identify ({doc['friction_model']}{', inertial' if doc['inertial'] else ', friction only'}): "
+                      f"delay {1000 * doc['delay_s']:.1f} ms, cond {doc['condition_number']:.1f}, "
+                      f"cutoff {doc['filter']['cutoff_hz']:.2f} Hz")
+    cols = ["joint", "damping", "frictionloss"] + (["held-out NRMSE %", "open-loop max |Δq| rad"] if v else [])
+    for c in cols:
+        tab.add_column(c, justify="left" if c == "joint" else "right")
+    for name, e in doc["joints"].items():
+        row = [name, f"{e['damping']:.4g}", f"{e['frictionloss']:.4g}"]
+        if v:
+            row += [f"{100 * v['torque_nrmse']['per_joint'][name]:.2f}", f"{v['max_abs_dq_per_joint'][name]:.4f}"]
+        tab.add_row(*row)
+    con = Console()
+    con.print(tab)
+    if v:
+        con.print(f"held-out torque NRMSE overall {100 * v['torque_nrmse']['overall']:.2f} %, "
+                  f"open-loop {v['open_loop_s']:.0f} s max |Δq| {v['max_abs_dq_rad']:.4f} rad")

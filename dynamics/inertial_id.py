@@ -1,0 +1,472 @@
+"""Inertial and friction identification from a filtered robot log (library side of ``identify``).
+
+The model is linear in its parameters,
+
+    τ − armature ⊙ q̈ = Y(q, q̇, q̈) π + Φ(q̇) φ,
+
+with ``Y`` the rigid-body regressor of :mod:`dynamics.regressor` (10 inertial parameters per
+link) and ``Φ`` the friction regressor of a :mod:`dynamics.friction` model (per joint, the
+exact sign). Steps (:func:`identify`):
+
+1. **Filtering** (:mod:`dynamics.log_filter`): q̇, q̈ from positions; τ, Y and Φ filtered by
+   the same zero-phase low-pass (parallel filtering). Rows of joint i with
+   ``|q̇_i| < v_band`` are left out (MuJoCo's soft dry friction, and any real servo's
+   stiction, is no function of q̇ there).
+2. **Base parameters** (:func:`base_parameters`): column-pivoted QR of ``Y`` at random states
+   finds the independent columns; the others are exact combinations ``Y_d = Y_b K``, so
+   only ``β = π_b + K π_d`` is identifiable.
+3. **Delay** (:func:`estimate_delay`): the torque is shifted by ``d`` (grid of 1 ms up to
+   ``max_delay``, refined by a parabola) and the ``d`` with the smallest least-squares
+   residual is taken.
+4. **Weighted least squares** on ``[Y_b Φ]``: ordinary LSQ first, then each joint's rows
+   weighted by ``1/σ_i`` (its residual RMS); standard deviations from
+   ``σ² (Wᵀ W)⁻¹`` of the weighted problem. The condition number is that of the weighted
+   base regressor with unit-norm columns.
+5. **Physical consistency** (:func:`physical_solution`): all 10 n inertial parameters from
+   the same data, each link's pseudo-inertia ``J = [[½ tr(I) 1 − I, h], [hᵀ, m]]`` written
+   as ``U Uᵀ`` (U upper triangular), so J ⪰ 0: positive mass, positive-definite inertia
+   about the COM, triangle inequalities. Least squares in U (scipy ``least_squares``) with
+   a weak pull towards the nominal file for the directions the data cannot see (the
+   non-identifiable combinations), friction coefficients bounded ≥ 0.
+
+Without ``inertial`` the inertias stay at the nominal file's and only friction is fitted
+on ``τ − Y π_nominal`` (the friction-only fit, also behind ``fit-friction``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from scipy.optimize import least_squares, minimize_scalar
+
+from .friction import FrictionModel, Stribeck
+from .log_filter import Filtered, filter_log, lowpass
+from .regressor import NP, PARAM_NAMES, Regressor
+
+__all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay",
+           "physical_solution", "excitation_score", "friction_columns", "predict"]
+
+DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
+
+
+@dataclass
+class BaseParams:
+    """``β = π[ind] + K π[dep]``; ``names`` of all 10 n parameters (``joint.param``)."""
+
+    ind: np.ndarray
+    dep: np.ndarray
+    K: np.ndarray  # (len(ind), len(dep))
+    names: list[str]
+
+    def beta(self, pi: np.ndarray) -> np.ndarray:
+        return pi[self.ind] + self.K @ pi[self.dep]
+
+    def describe(self) -> list[str]:
+        """Each base parameter as ``name + Σ coef·name`` (coefficients to 6 digits)."""
+        out = []
+        for r, i in enumerate(self.ind):
+            terms = [self.names[i]]
+            for c, j in zip(self.K[r], self.dep):
+                if abs(c) > 1e-9:
+                    terms.append(f"{c:+.6g}*{self.names[j]}")
+            out.append(" ".join(terms))
+        return out
+
+
+def base_parameters(reg: Regressor, *, states: int = 300, seed: int = 0, tol: float = 1e-7) -> BaseParams:
+    """Independent regressor columns by column-pivoted QR at random states (see module doc)."""
+    rng = np.random.default_rng(seed)
+    n = reg.n
+    q = rng.uniform(-np.pi, np.pi, (states, n))
+    qd = rng.uniform(-3, 3, (states, n))
+    qdd = rng.uniform(-10, 10, (states, n))
+    W = reg(q, qd, qdd).reshape(states * n, -1)
+    norms = np.linalg.norm(W, axis=0)
+    live = np.flatnonzero(norms > 1e-12 * norms.max())
+    Wn = W[:, live] / norms[live]
+    Q, R, piv = scipy.linalg.qr(Wn, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    r = int(np.sum(d > tol * d[0]))
+    ind_l, dep_l = piv[:r], piv[r:]
+    Kn = scipy.linalg.solve_triangular(R[:r, :r], R[:r, r:])
+    order = np.argsort(live[ind_l])
+    ind = live[ind_l][order]
+    Kn = Kn[order]
+    dead = np.setdiff1d(np.arange(W.shape[1]), live)
+    dep = np.concatenate([live[dep_l], dead]).astype(int)
+    K = np.zeros((r, dep.size))
+    K[:, :dep_l.size] = Kn * norms[live[dep_l]][None, :] / norms[ind][:, None]
+    K[np.abs(K) < 1e-10] = 0.0
+    return BaseParams(ind, dep, K, reg.param_names)
+
+
+def friction_columns(model: FrictionModel, qd: np.ndarray, vs: np.ndarray | None = None) -> np.ndarray:
+    """(N, n, k') friction regressor with the exact sign (Stribeck: in (b, F_c, F_s) at ``vs``)."""
+    if isinstance(model, Stribeck):
+        return model.regressor_fixed_vs(qd, vs, v_eps=0.0)
+    return model.regressor(qd, v_eps=0.0)
+
+
+@dataclass
+class _Normal:
+    """Per-joint normal equations of the rows of ``W x ≈ y``: ``G`` (n, p, p), ``b`` (n, p),
+    ``yy`` (n,), ``rows`` (n,). All fits work on these (p is at most ~80)."""
+
+    G: np.ndarray
+    b: np.ndarray
+    yy: np.ndarray
+    rows: np.ndarray
+
+
+def _design(Yb: np.ndarray, Ff: np.ndarray, mask: np.ndarray, i: int) -> np.ndarray:
+    """Rows of joint i: ``[Y_b, friction block of joint i at its columns]`` (R_i, P + n k)."""
+    N, n, P = Yb.shape
+    k = Ff.shape[2]
+    m = mask[:, i]
+    X = np.zeros((int(m.sum()), P + n * k))
+    X[:, :P] = Yb[m, i]
+    X[:, P + i * k:P + (i + 1) * k] = Ff[m, i]
+    return X
+
+
+def _normal(Yb: np.ndarray, Ff: np.ndarray, y: np.ndarray, mask: np.ndarray) -> _Normal:
+    n = Yb.shape[1]
+    G, b, yy, rows = [], [], [], []
+    for i in range(n):
+        X = _design(Yb, Ff, mask, i)
+        yi = y[mask[:, i], i]
+        G.append(X.T @ X), b.append(X.T @ yi), yy.append(float(yi @ yi)), rows.append(len(yi))
+    return _Normal(np.array(G), np.array(b), np.array(yy), np.array(rows))
+
+
+def _solve(G: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.lstsq(G, b, rcond=1e-12)[0]
+
+
+@dataclass
+class _Columns:
+    """Filtered, trimmed columns of one log: ``Y`` (N, n, P), ``tau``, ``qd``, ``arm`` (N, n)."""
+
+    filt: Filtered
+    Y: np.ndarray
+    tau: np.ndarray  # filtered torque minus the filtered armature term
+    qd: np.ndarray
+    qdd: np.ndarray
+    t: np.ndarray
+
+
+def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0) -> _Columns:
+    filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay)
+    Y = filt.parallel(reg(filt.q, filt.qd, filt.qdd))
+    arm = filt.parallel(reg.armature * filt.qdd)
+    k = filt.keep
+    return _Columns(filt, Y, filt.tau[k] - arm, filt.qd[k], filt.qdd[k], filt.t[k])
+
+
+def _friction_filtered(cols: _Columns, model: FrictionModel, vs=None) -> np.ndarray:
+    F = friction_columns(model, cols.filt.qd, vs)
+    return cols.filt.parallel(F)
+
+
+def estimate_delay(t, q, tau, reg: Regressor, model: FrictionModel, *, max_delay: float = 0.04,
+                   cutoff=None, v_band: float = DEFAULT_V_BAND, inertial: bool = True,
+                   base: BaseParams | None = None) -> tuple[float, dict]:
+    """Torque transport delay (s) minimising the least-squares residual; (delay, info)."""
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, max_delay=max_delay)
+    vs = np.full(reg.n, 0.1) if isinstance(model, Stribeck) else None
+    Ff = _friction_filtered(cols, model, vs)
+    mask = np.abs(cols.qd) >= v_band
+    Yb = cols.Y[..., base.ind] if inertial else cols.Y[..., :0]
+    offset = 0.0 if inertial else np.einsum("nip,p->ni", cols.Y, reg.nominal)
+    scale = 1.0 / np.maximum(np.std(cols.tau, 0), 1e-9)  # joints on a comparable footing
+    X = [_design(Yb, Ff, mask, i) * scale[i] for i in range(reg.n)]
+    G = sum(x.T @ x for x in X)
+    filt = cols.filt
+    raw_t = np.asarray(t, float)
+    arm = filt.parallel(reg.armature * filt.qdd)
+    grid = np.arange(0.0, max_delay + 1e-12, 0.001)
+    rss = []
+    for d in grid:
+        tau_d = np.stack([np.interp(filt.t + d, raw_t, tau[:, i]) for i in range(tau.shape[1])], 1)
+        y = (lowpass(tau_d, filt.ba)[filt.keep] - arm - offset) * scale
+        ys = [y[mask[:, i], i] for i in range(reg.n)]
+        b = sum(x.T @ yi for x, yi in zip(X, ys))
+        rss.append(float(sum(yi @ yi for yi in ys) - b @ _solve(G, b)))
+    rss = np.array(rss)
+    j = int(np.argmin(rss))
+    d = float(grid[j])
+    if 0 < j < len(grid) - 1:  # parabola through the three grid points around the minimum
+        a, b, c = rss[j - 1], rss[j], rss[j + 1]
+        den = a - 2 * b + c
+        if den > 0:
+            d += 0.5 * (a - c) / den * (grid[1] - grid[0])
+    return max(d, 0.0), {"grid_s": grid.tolist(), "rss": rss.tolist()}
+
+
+@dataclass
+class Identified:
+    """Result of :func:`identify` (units: SI; arrays per joint in ``joint_names`` order)."""
+
+    joint_names: list[str]
+    model: FrictionModel
+    inertial: bool
+    friction: np.ndarray  # (n, k) in model.param_names order
+    pi: np.ndarray  # (10 n,) physically consistent inertial parameters (nominal if not inertial)
+    base: BaseParams | None
+    beta: np.ndarray | None  # WLS base parameters
+    beta_std: np.ndarray | None
+    beta_physical: np.ndarray | None  # β of the physically consistent solution
+    condition_number: float
+    delay: float
+    cutoff_hz: float
+    excitation_hz: float
+    sigma: np.ndarray  # (n,) per-joint residual RMS of the WLS fit, N·m
+    friction_std: np.ndarray  # (n, k) WLS standard deviations of the friction parameters
+    info: dict = field(default_factory=dict)
+
+    def damping(self) -> np.ndarray:
+        return np.mean(np.stack(list(self.model.viscous(self.friction).values()), -1), -1)
+
+    def frictionloss(self) -> np.ndarray:
+        return np.mean(np.stack(list(self.model.coulomb(self.friction).values()), -1), -1)
+
+
+def _wls(ne: _Normal, inflate: float = 1.0):
+    """OLS, then each joint's rows weighted by 1/σ_joint (its OLS residual RMS).
+
+    Returns (x, std, σ (n,), cond, weighted normal equations (G, b, yy)). ``std`` is
+    multiplied by ``inflate`` (the filtered residual is not white; see :func:`identify`).
+    """
+    x0 = _solve(ne.G.sum(0), ne.b.sum(0))
+    rss = ne.yy - 2 * ne.b @ x0 + np.einsum("p,ipq,q->i", x0, ne.G, x0)
+    sig = np.maximum(np.sqrt(np.maximum(rss, 0) / np.maximum(ne.rows, 1)), 1e-9)
+    w2 = 1.0 / sig**2
+    Gw = np.einsum("i,ipq->pq", w2, ne.G)
+    bw = w2 @ ne.b
+    yyw = float(w2 @ ne.yy)
+    x = _solve(Gw, bw)
+    rw = yyw - 2 * bw @ x + x @ Gw @ x
+    dof = max(int(ne.rows.sum()) - len(x), 1)
+    cov = max(rw, 0) / dof * np.linalg.pinv(Gw)
+    std = inflate * np.sqrt(np.maximum(np.diag(cov), 0))
+    dn = 1.0 / np.sqrt(np.maximum(np.diag(Gw), 1e-300))
+    ev = np.linalg.eigvalsh(dn[:, None] * Gw * dn[None, :])
+    cond = float(np.sqrt(ev[-1] / max(ev[0], 1e-300)))
+    return x, std, sig, cond, (Gw, bw, yyw)
+
+
+def _pseudo(p: np.ndarray) -> np.ndarray:
+    """4×4 pseudo-inertia of one link's 10 parameters."""
+    m, h = p[0], p[1:4]
+    I = np.array([[p[4], p[5], p[6]], [p[5], p[7], p[8]], [p[6], p[8], p[9]]])
+    J = np.zeros((4, 4))
+    J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
+    J[:3, 3] = J[3, :3] = h
+    J[3, 3] = m
+    return J
+
+
+def _from_pseudo(J: np.ndarray) -> np.ndarray:
+    S = J[:3, :3]
+    I = np.trace(S) * np.eye(3) - S
+    return np.array([J[3, 3], *J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]])
+
+
+_TRIU = np.triu_indices(4)
+
+
+def _upper_factor(J: np.ndarray) -> np.ndarray:
+    """U upper triangular with U Uᵀ = J (J ≻ 0; nudged to PD if it is not)."""
+    w, V = np.linalg.eigh(J)
+    J = (V * np.maximum(w, 1e-9 * max(w.max(), 1e-12))) @ V.T
+    P = np.eye(4)[::-1]
+    L = np.linalg.cholesky(P @ J @ P)
+    return P @ L @ P
+
+
+def physical_solution(G: np.ndarray, b: np.ndarray, reg: Regressor, x_friction: np.ndarray,
+                      *, nonneg: np.ndarray, reg_weight: float = 1.0,
+                      max_nfev: int = 300) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Physically consistent (π, φ) from the weighted normal equations of ``W [π; φ] ≈ y``.
+
+    ``G = Wᵀ W`` (10 n + nf square), ``b = Wᵀ y``; ``x_friction`` (nf,) start, ``nonneg``
+    (nf,) bool: friction coefficients bounded below by 0. Returns (π (10 n,), φ (nf,), info).
+    """
+    t0 = time.perf_counter()
+    n, P = reg.n, NP * reg.n
+    # ||W x − y||² = ||R x − qy||² + const with R = Λ^½ Vᵀ over G's non-null eigenvectors.
+    lam, V = np.linalg.eigh(G)
+    ok = lam > 1e-12 * lam.max()
+    R = np.sqrt(lam[ok])[:, None] * V[:, ok].T
+    qy = (V[:, ok].T @ b) / np.sqrt(lam[ok])
+    nom = reg.nominal.reshape(n, NP)
+    scale = np.empty((n, NP))
+    for k in range(n):
+        m = max(nom[k, 0], 1e-3)
+        tr = max(nom[k, 4] + nom[k, 7] + nom[k, 9], 1e-6)
+        scale[k] = [m, *[0.02 * m] * 3, *[tr / 3] * 6]
+    scale = scale.ravel()
+    U0 = np.concatenate([_upper_factor(_pseudo(nom[k]))[_TRIU] for k in range(n)])
+
+    def pi_of(u):
+        out = np.empty(P)
+        for k in range(n):
+            U = np.zeros((4, 4))
+            U[_TRIU] = u[10 * k:10 * (k + 1)]
+            out[NP * k:NP * (k + 1)] = _from_pseudo(U @ U.T)
+        return out
+
+    nu = U0.size
+    sw = np.sqrt(reg_weight)
+    E = []  # the 10 unit upper-triangular matrices
+    for a, b in zip(*_TRIU):
+        e = np.zeros((4, 4))
+        e[a, b] = 1.0
+        E.append(e)
+
+    def res(x):
+        pi = pi_of(x[:nu])
+        full = np.concatenate([pi, x[nu:]])
+        return np.concatenate([R @ full - qy, sw * (pi - reg.nominal) / scale])
+
+    def jac(x):
+        # π is linear in J and J = U Uᵀ, so ∂J/∂U_ab = E_ab Uᵀ + U E_abᵀ.
+        dpi = np.zeros((P, nu))
+        for k in range(n):
+            U = np.zeros((4, 4))
+            U[_TRIU] = x[10 * k:10 * (k + 1)]
+            for j, e in enumerate(E):
+                dJ = e @ U.T + U @ e.T
+                dpi[NP * k:NP * (k + 1), 10 * k + j] = _from_pseudo(dJ)
+        top = np.concatenate([R[:, :P] @ dpi, R[:, P:]], 1)
+        bot = np.concatenate([sw * dpi / scale[:, None], np.zeros((P, x.size - nu))], 1)
+        return np.concatenate([top, bot], 0)
+
+    x0 = np.concatenate([U0, np.where(nonneg, np.maximum(x_friction, 0), x_friction)])
+    lo = np.concatenate([np.full(nu, -np.inf), np.where(nonneg, 0.0, -np.inf)])
+    sol = least_squares(res, x0, jac=jac, bounds=(lo, np.full(x0.size, np.inf)), method="trf",
+                        x_scale="jac", max_nfev=max_nfev)
+    pi = pi_of(sol.x[:nu])
+    mins = [float(np.linalg.eigvalsh(_pseudo(pi[NP * k:NP * (k + 1)])).min()) for k in range(n)]
+    return pi, sol.x[nu:], {"nfev": int(sol.nfev), "status": int(sol.status), "cost": float(sol.cost),
+                            "min_pseudo_inertia_eig": mins, "wall_s": time.perf_counter() - t0,
+                            "reg_weight": reg_weight}
+
+
+def _fit_once(cols: _Columns, reg: Regressor, model: FrictionModel, base: BaseParams | None,
+              inertial: bool, v_band: float, vs=None, physical: bool = True) -> dict:
+    n = reg.n
+    Ff = _friction_filtered(cols, model, vs)
+    k = Ff.shape[2]
+    mask = np.abs(cols.qd) >= v_band
+    # Residual correlation after filtering: ~2 f_c independent samples per second.
+    inflate = float(np.sqrt(max(1.0, 1.0 / (2 * cols.filt.cutoff * cols.filt.dt))))
+    if inertial:
+        ne = _normal(cols.Y[..., base.ind], Ff, cols.tau, mask)
+    else:
+        y0 = cols.tau - np.einsum("nip,p->ni", cols.Y, reg.nominal)
+        ne = _normal(cols.Y[..., :0], Ff, y0, mask)
+    x, std, sig, cond, (Gw, bw, yyw) = _wls(ne, inflate)
+    nb = len(base.ind) if inertial else 0
+    out = {"x": x, "std": std, "sigma": sig, "cond": cond, "nb": nb, "k": k, "rows": int(ne.rows.sum()),
+           "rss": float(yyw - 2 * bw @ x + x @ Gw @ x), "std_inflation": inflate}
+    phi = x[nb:]
+    if inertial and physical:
+        full = _normal(cols.Y, Ff, cols.tau, mask)
+        w2 = 1.0 / sig**2
+        pi, phi, pinfo = physical_solution(np.einsum("i,ipq->pq", w2, full.G), w2 @ full.b, reg, phi,
+                                           nonneg=np.ones(phi.size, bool))
+        out.update(pi=pi, phi=phi, physical=pinfo)
+    else:
+        out.update(pi=reg.nominal.copy(), phi=phi)
+    return out
+
+
+def identify(t: np.ndarray, q: np.ndarray, tau: np.ndarray, reg: Regressor, model: FrictionModel, *,
+             inertial: bool = True, delay: float | str = "auto", max_delay: float = 0.04,
+             cutoff: float | None = None, v_band: float = DEFAULT_V_BAND,
+             base: BaseParams | None = None) -> Identified:
+    """Identify friction (and, with ``inertial``, the link inertias) from one log.
+
+    ``t`` (N,) s, ``q``, ``tau`` (N, n); ``delay`` a number of seconds or ``"auto"``
+    (:func:`estimate_delay`); ``cutoff`` Hz overrides the filter rule.
+    """
+    t0 = time.perf_counter()
+    base = base or base_parameters(reg)
+    info: dict = {}
+    if delay == "auto":
+        delay, dinfo = estimate_delay(t, q, tau, reg, model, max_delay=max_delay, cutoff=cutoff,
+                                      v_band=v_band, inertial=inertial, base=base)
+        info["delay_search"] = dinfo
+    delay = float(delay)
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=delay, max_delay=max_delay)
+    vs = None
+    if isinstance(model, Stribeck):
+        # Variable projection: the WLS residual as a function of one shared log v_s.
+        lo, hi = np.log(max(v_band, 0.02)), np.log(1.0)
+        opt = minimize_scalar(lambda s: _fit_once(cols, reg, model, base, inertial, v_band,
+                                                  np.full(reg.n, np.exp(s)), physical=False)["rss"],
+                              bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+        vs = np.full(reg.n, float(np.exp(opt.x)))
+    fit = _fit_once(cols, reg, model, base, inertial, v_band, vs)
+    n, k, nb = reg.n, fit["k"], fit["nb"]
+    phi = fit["phi"].reshape(n, k)
+    phi_std = fit["std"][nb:].reshape(n, k)
+    if vs is not None:
+        phi = np.concatenate([phi, vs[:, None]], 1)
+        phi_std = np.concatenate([phi_std, np.full((n, 1), np.nan)], 1)
+    beta = fit["x"][:nb] if inertial else None
+    res = Identified(
+        joint_names=list(reg.joint_names), model=model, inertial=inertial, friction=phi, pi=fit["pi"],
+        base=base if inertial else None, beta=beta, beta_std=fit["std"][:nb] if inertial else None,
+        beta_physical=base.beta(fit["pi"]) if inertial else None, condition_number=fit["cond"],
+        delay=delay, cutoff_hz=cols.filt.cutoff, excitation_hz=cols.filt.excitation_hz,
+        sigma=fit["sigma"], friction_std=phi_std,
+        info={**info, "rows": fit["rows"], "samples": int(len(cols.t)), "v_band": v_band,
+              "physical": fit.get("physical"), "wall_s": time.perf_counter() - t0})
+    return res
+
+
+def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarray]:
+    """Predicted vs measured (filtered) torque on another log, with the identified delay and filter.
+
+    Returns ``t``, ``tau`` (measured, filtered) and ``tau_hat`` (N, n), and ``nrmse`` (n,),
+    ``nrmse_overall``: RMS(τ̂ − τ) / RMS(τ) per joint and pooled.
+    """
+    cols = _columns(t, q, tau, reg, cutoff=ident.cutoff_hz, delay=ident.delay)
+    model = ident.model
+    vs = ident.friction[:, 3] if isinstance(model, Stribeck) else None
+    Ff = _friction_filtered(cols, model, vs)
+    k = Ff.shape[2]
+    arm = cols.filt.tau[cols.filt.keep] - cols.tau
+    tau_hat = np.einsum("nip,p->ni", cols.Y, ident.pi) + np.einsum("nik,ik->ni", Ff, ident.friction[:, :k]) + arm
+    meas = cols.filt.tau[cols.filt.keep]
+    err = tau_hat - meas
+    nrmse = np.sqrt(np.mean(err**2, 0)) / np.maximum(np.sqrt(np.mean(meas**2, 0)), 1e-12)
+    overall = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(meas**2)), 1e-12))
+    return {"t": cols.t, "tau": meas, "tau_hat": tau_hat, "nrmse": nrmse, "nrmse_overall": overall,
+            "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
+
+
+def excitation_score(m) -> "callable":
+    """``score(q, qd, qdd)``: condition number of the column-normalised identification
+    regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``."""
+    from .chain import extract_chain
+
+    reg = Regressor(extract_chain(m))
+    base = base_parameters(reg)
+
+    def score(q, qd, qdd):
+        Y = reg(q, qd, qdd)[..., base.ind]
+        N, n, _ = Y.shape
+        F = np.zeros((N, n, 2 * n))
+        for i in range(n):
+            F[:, i, 2 * i] = qd[:, i]
+            F[:, i, 2 * i + 1] = np.sign(qd[:, i])
+        W = np.concatenate([Y, F], 2).reshape(N * n, -1)
+        return float(np.linalg.cond(W / np.maximum(np.linalg.norm(W, axis=0), 1e-300)))
+
+    return score
