@@ -289,7 +289,7 @@ def _upper_factor(J: np.ndarray) -> np.ndarray:
 
 def physical_solution(G: np.ndarray, b: np.ndarray, reg: Regressor, x_friction: np.ndarray,
                       *, nonneg: np.ndarray, reg_weight: float = 1.0,
-                      max_nfev: int = 300) -> tuple[np.ndarray, np.ndarray, dict]:
+                      max_nfev: int = 100) -> tuple[np.ndarray, np.ndarray, dict]:
     """Physically consistent (π, φ) from the weighted normal equations of ``W [π; φ] ≈ y``.
 
     ``G = Wᵀ W`` (10 n + nf square), ``b = Wᵀ y``; ``x_friction`` (nf,) start, ``nonneg``
@@ -309,7 +309,15 @@ def physical_solution(G: np.ndarray, b: np.ndarray, reg: Regressor, x_friction: 
         tr = max(nom[k, 4] + nom[k, 7] + nom[k, 9], 1e-6)
         scale[k] = [m, *[0.02 * m] * 3, *[tr / 3] * 6]
     scale = scale.ravel()
-    U0 = np.concatenate([_upper_factor(_pseudo(nom[k]))[_TRIU] for k in range(n)])
+    # Start: the regularised unconstrained solution, each link's pseudo-inertia projected on
+    # the positive-definite cone (eigenvalues clipped); from there few iterations are needed.
+    nf = G.shape[0] - P
+    reg_diag = np.concatenate([reg_weight / scale**2, np.zeros(nf)])
+    x_lin = np.linalg.lstsq(G + np.diag(reg_diag),
+                            b + np.concatenate([reg_weight * reg.nominal / scale**2, np.zeros(nf)]),
+                            rcond=1e-12)[0]
+    U0 = np.concatenate([_upper_factor(_pseudo(x_lin[NP * k:NP * (k + 1)]))[_TRIU] for k in range(n)])
+    x_friction = x_lin[P:]
 
     def pi_of(u):
         out = np.empty(P)
@@ -347,7 +355,8 @@ def physical_solution(G: np.ndarray, b: np.ndarray, reg: Regressor, x_friction: 
 
     x0 = np.concatenate([U0, np.where(nonneg, np.maximum(x_friction, 0), x_friction)])
     lo = np.concatenate([np.full(nu, -np.inf), np.where(nonneg, 0.0, -np.inf)])
-    sol = least_squares(res, x0, jac=jac, bounds=(lo, np.full(x0.size, np.inf)), method="trf",
+    # lsmr: no dense SVD per iteration (the exact solver is slow under BLAS oversubscription).
+    sol = least_squares(res, x0, jac=jac, bounds=(lo, np.full(x0.size, np.inf)), method="trf", tr_solver="lsmr",
                         x_scale="jac", max_nfev=max_nfev)
     pi = pi_of(sol.x[:nu])
     mins = [float(np.linalg.eigvalsh(_pseudo(pi[NP * k:NP * (k + 1)])).min()) for k in range(n)]

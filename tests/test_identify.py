@@ -1,0 +1,249 @@
+"""Issue 14: regressor, filtering, robot-like logs and identification against known truths.
+
+Truths are independent of the code under test: MuJoCo's mass matrix and bias for the
+regressor, the robot's own (perturbed) parameters written by make-log for the
+identification, analytic signals for the filter.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import mujoco
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from dynamics.chain import extract_chain  # noqa: E402
+from dynamics.friction import get_model  # noqa: E402
+from dynamics.inertial_id import (_from_pseudo, _pseudo, base_parameters, identify,  # noqa: E402
+                                  predict)
+from dynamics.log_filter import choose_cutoff, filter_log  # noqa: E402
+from dynamics.regressor import Regressor, link_params, params_to_inertial  # noqa: E402
+from dynamics.robot_log import (ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel,  # noqa: E402
+                                make_log)
+from dynamics.trials import Trial, TrialError, trial_model  # noqa: E402
+
+DELAY = 0.01
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    m = trial_model()
+    return m, Regressor(extract_chain(m))
+
+
+@pytest.fixture(scope="module")
+def base(nominal):
+    return base_parameters(nominal[1])
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """A 30 s fitting log and a 10 s held-out log of robot 7 (200 Hz, 10 ms torque delay)."""
+    d = tmp_path_factory.mktemp("logs")
+    out = {}
+    for kind, exc, dur in (("fit", 7, 30.0), ("heldout", 8, 10.0)):
+        r = make_log(robot_seed=7, excitation_seed=exc, duration=dur, candidates=2,
+                     sensor=SensorModel(rate=200, delay=DELAY))
+        np.savez(d / f"{kind}.npz", **r.log)
+        (d / f"{kind}.robot.xml").write_text(r.robot_xml)
+        out[kind] = r
+    out["dir"] = d
+    return out
+
+
+def test_regressor_matches_mujoco(nominal):
+    """Y(q, q̇, q̈) π + armature q̈ = M(q) q̈ + bias(q, q̇) from MuJoCo, at random states."""
+    m, reg = nominal
+    rng = np.random.default_rng(1)
+    q, qd, qdd = rng.uniform(-2, 2, (3, 20, m.nv))
+    tau = reg.torque(q, qd, qdd)
+    d = mujoco.MjData(m)
+    M = np.zeros((m.nv, m.nv))
+    for k in range(20):
+        d.qpos[:], d.qvel[:] = q[k], qd[k]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        np.testing.assert_allclose(tau[k], M @ qdd[k] + d.qfrc_bias, atol=1e-10)
+
+
+def test_link_params_round_trip_and_pseudo_inertia():
+    # A solid box 0.1 × 0.2 × 0.3 m of 0.7 kg, turned by a random rotation: a physical body.
+    rng = np.random.default_rng(2)
+    Rq, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    a, b, c = 0.1, 0.2, 0.3
+    I = Rq @ np.diag(0.7 / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])) @ Rq.T
+    p = link_params(0.7, np.array([0.01, -0.02, 0.03]), I)
+    m, c, I2 = params_to_inertial(p)
+    assert m == pytest.approx(0.7)
+    np.testing.assert_allclose(c, [0.01, -0.02, 0.03])
+    np.testing.assert_allclose(I2, I, atol=1e-12)
+    np.testing.assert_allclose(_from_pseudo(_pseudo(p)), p, atol=1e-12)
+    # A physical body has a positive-definite pseudo-inertia; a negative mass does not.
+    assert np.linalg.eigvalsh(_pseudo(p)).min() > 0
+    bad = p.copy()
+    bad[0] = -0.1
+    assert np.linalg.eigvalsh(_pseudo(bad)).min() < 0
+
+
+def test_base_parameters_reconstruct_dependent_columns(nominal, base):
+    """At fresh random states, every dependent column is the stated combination of base columns."""
+    _, reg = nominal
+    rng = np.random.default_rng(3)
+    W = reg(*rng.uniform(-3, 3, (3, 50, reg.n))).reshape(50 * reg.n, -1)
+    np.testing.assert_allclose(W[:, base.dep], W[:, base.ind] @ base.K, atol=1e-9)
+    # And the base regressor has full column rank.
+    assert np.linalg.matrix_rank(W[:, base.ind]) == len(base.ind) < W.shape[1]
+
+
+def test_filter_cutoff_rule_and_derivatives():
+    """A quantised 0.5 Hz sine: cutoff 3 × 0.5 Hz, q̇ and q̈ close to the analytic ones."""
+    rng = np.random.default_rng(4)
+    t = np.cumsum(np.full(8000, 1 / 200) + rng.normal(0, 0.05 / 200, 8000))
+    w = 2 * np.pi * 0.5
+    tick = 2 * np.pi / ENCODER_TICKS
+    q = np.round(np.sin(w * t)[:, None] / tick) * tick
+    f = filter_log(t, q, np.zeros_like(q))
+    assert f.excitation_hz == pytest.approx(0.5, abs=0.05)
+    assert f.cutoff == pytest.approx(1.5, abs=0.15)
+    k = f.keep
+    np.testing.assert_allclose(f.qd[k, 0], w * np.cos(w * f.t[k]), atol=0.01 * w)
+    np.testing.assert_allclose(f.qdd[k, 0], -w * w * np.sin(w * f.t[k]), atol=0.03 * w * w)
+    fc, _ = choose_cutoff(np.sin(2 * np.pi * 2.0 * np.arange(4000) / 200)[:, None], 1 / 200)
+    assert fc == pytest.approx(6.0, abs=0.3)
+
+
+def test_log_looks_like_the_sensors(logs):
+    """Quantisation steps, jittered times, torque noise of 1 % of the limit, a separate truth."""
+    r = logs["fit"]
+    lg = r.log
+    for key, step in (("q", 2 * np.pi / ENCODER_TICKS), ("qd", VELOCITY_UNIT), ("tau", TORQUE_LSB)):
+        np.testing.assert_allclose(lg[key] / step, np.round(lg[key] / step), atol=1e-6)
+    dt = np.diff(lg["t"])
+    assert np.median(dt) == pytest.approx(1 / 200, rel=0.01) and dt.std() > 1e-4
+    # Noise against the noise-free torque the truth holds (delayed like the log): σ ≈ 1 % of the limit.
+    limits = trial_model().actuator_ctrlrange[:, 1]
+    truth_tau = r.truth_arrays["tau"]
+    shift = int(round(DELAY * 200))
+    noise = lg["tau"][shift + 5:] - truth_tau[5:-shift]
+    sig = noise.std(0) / limits
+    assert np.all((sig > 0.008) & (sig < 0.013)), sig
+    assert "damping" not in lg and set(lg) == {"t", "q", "qd", "tau", "joint_names"}
+    # The robot differs from the nominal file (masses, friction).
+    nominal = trial_model()
+    assert not np.allclose(r.truth["robot"]["damping"], nominal.dof_damping)
+
+
+def _errors(res, truth):
+    return (res.damping() / np.array(truth["damping"]) - 1,
+            res.frictionloss() / np.array(truth["frictionloss"]) - 1)
+
+
+def test_identify_inertial_recovers_friction_and_delay(logs, nominal, base):
+    """From a 30 s robot-like log: damping within 5 %, delay within 2 ms, held-out NRMSE small."""
+    _, reg = nominal
+    r = logs["fit"]
+    res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
+                   inertial=True, base=base)
+    de, fe = _errors(res, r.truth["robot"])
+    assert np.all(np.abs(de) < 0.05), de
+    # The elbow's and waist's Coulomb levels are large enough to pin at this noise (the shoulder's is not).
+    assert np.all(np.abs(fe[[0, 2, 3]]) < 0.1), fe
+    assert abs(res.delay - DELAY) < 0.002
+    assert all(e >= -1e-12 for e in res.info["physical"]["min_pseudo_inertia_eig"])
+    ho = logs["heldout"].log
+    p = predict(res, reg, ho["t"], ho["q"], ho["tau"])
+    assert p["nrmse_overall"] < 0.05 and p["nrmse"].max() < 0.15, p["nrmse"]
+
+
+def test_inertia_identification_beats_nominal_inertias(logs, nominal, base):
+    """Friction-only on the nominal (wrong) inertias predicts the held-out torque worse."""
+    _, reg = nominal
+    r = logs["fit"]
+    ho = logs["heldout"].log
+    nrmse = {}
+    for inertial in (True, False):
+        res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
+                       inertial=inertial, base=base, delay=DELAY)
+        nrmse[inertial] = predict(res, reg, ho["t"], ho["q"], ho["tau"])["nrmse_overall"]
+    assert nrmse[True] < 0.8 * nrmse[False], nrmse
+
+
+def test_ignoring_the_delay_costs_accuracy(logs, nominal, base):
+    """A broken delay (0 instead of the log's 10 ms) fits measurably worse: the estimate matters."""
+    _, reg = nominal
+    r = logs["fit"]
+    ho = logs["heldout"].log
+    out = {}
+    for d in (DELAY, 0.0):
+        res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
+                       inertial=False, base=base, delay=d)
+        out[d] = predict(res, reg, ho["t"], ho["q"], ho["tau"])["nrmse_overall"]
+    assert out[0.0] > 1.2 * out[DELAY], out
+
+
+def test_cli_make_log_identify_validate(tmp_path, logs):
+    """identify's JSON: per-joint friction, base parameters with std, cond, validation; no NaN."""
+    from dynamics.cli import main
+
+    d = logs["dir"]
+    out = tmp_path / "id.json"
+    xml = tmp_path / "id.xml"
+    rc = main(["identify", "--data", str(d / "fit.npz"), "--inertial", "--json", str(out),
+               "--write-model", str(xml), "--validate", str(d / "heldout.npz")])
+    assert rc == 0
+    text = out.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    doc = json.loads(text)
+    truth = logs["fit"].truth["robot"]
+    for i, name in enumerate(truth["joint_names"]):
+        assert doc["joints"][name]["damping"] == pytest.approx(truth["damping"][i], rel=0.05)
+        assert "frictionloss" in doc["joints"][name]
+    bp = doc["base_parameters"]
+    assert len(bp["values"]) == len(bp["std"]) == bp["count"] and all(s > 0 for s in bp["std"])
+    assert doc["condition_number"] > 1
+    v = doc["validation"]
+    assert set(v["torque_nrmse"]["per_joint"]) == set(truth["joint_names"])
+    assert v["torque_nrmse"]["overall"] < 0.05 and v["max_abs_dq_rad"] > 0
+    # The written model loads in MuJoCo, and its lumped links carry the identified inertials.
+    m = trial_model(xml)
+    reg2 = Regressor(extract_chain(m))
+    ident_mass = [doc["links"][n]["mass"] for n in truth["joint_names"]]
+    np.testing.assert_allclose(reg2.nominal[::10], ident_mass, rtol=1e-3)
+    np.testing.assert_allclose(m.dof_damping, [doc["joints"][n]["damping"] for n in truth["joint_names"]])
+
+
+def test_cli_refuses_bad_input_before_work(tmp_path, logs, capsys):
+    from dynamics.cli import main
+
+    d = logs["dir"]
+    with pytest.raises(SystemExit) as e:  # unwritable output: refused by argparse before any work
+        main(["identify", "--data", str(d / "fit.npz"), "--json", str(tmp_path / "nope" / "x.json")])
+    assert e.value.code == 2
+    assert "--json" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["make-log", "--robot-seed", "1", "--out", str(tmp_path / "log.txt")])
+    assert not list(tmp_path.iterdir())
+    # A log whose joint names disagree with the model's: one line naming the file and field.
+    with np.load(d / "fit.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["joint_names"] = np.array(["a", "b", "c", "d", "e", "f"])
+    np.savez(tmp_path / "renamed.npz", **arrays)
+    rc = main(["identify", "--data", str(tmp_path / "renamed.npz"), "--json", str(tmp_path / "o.json")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "joint_names" in err and "renamed.npz" in err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_loader_accepts_positions_only_log(tmp_path, logs):
+    """qd is optional in a log (the loader differentiates q); identification never uses it."""
+    lg = logs["fit"].log
+    np.savez(tmp_path / "p.npz", t=lg["t"], q=lg["q"], tau=lg["tau"])
+    tr = Trial.load(tmp_path / "p.npz")
+    assert tr.qd.shape == tr.q.shape and np.isfinite(tr.qd).all()
+    np.savez(tmp_path / "bad.npz", t=lg["t"], q=lg["q"])
+    with pytest.raises(TrialError, match="missing arrays"):
+        Trial.load(tmp_path / "bad.npz")
