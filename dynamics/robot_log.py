@@ -89,8 +89,9 @@ def perturbed_robot(model: str | Path | None, seed: int, *, mass_pct: float = 15
         raise TrialError("the model has no 'gripper_link' body to hold the payload")
     if mp > 0:
         r = 0.025
-        grip.add_body(name="payload", pos=[0.1, 0.0, 0.0], mass=mp,
-                      inertia=[0.4 * mp * r * r] * 3, explicitinertial=True)
+        pb = grip.add_body()  # (add_body's keyword arguments do not set the inertial)
+        pb.name, pb.pos, pb.ipos = "payload", [0.1, 0.0, 0.0], [0.0, 0.0, 0.0]  # NaN ipos: not written
+        pb.mass, pb.inertia, pb.explicitinertial = mp, [0.4 * mp * r * r] * 3, True
     m = spec.compile()
     n = m.njnt
     damping = m.dof_damping * rng.uniform(1 - friction_pct / 100, 1 + friction_pct / 100, n)

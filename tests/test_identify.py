@@ -42,11 +42,11 @@ def base(nominal):
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
-    """A 30 s fitting log and a 10 s held-out log of robot 7 (200 Hz, 10 ms torque delay)."""
+    """A 30 s fitting log and a 10 s held-out log of robot 5 (payload 0.28 kg; 200 Hz, 10 ms delay)."""
     d = tmp_path_factory.mktemp("logs")
     out = {}
-    for kind, exc, dur in (("fit", 7, 30.0), ("heldout", 8, 10.0)):
-        r = make_log(robot_seed=7, excitation_seed=exc, duration=dur, candidates=2,
+    for kind, exc, dur in (("fit", 5, 30.0), ("heldout", 6, 10.0)):
+        r = make_log(robot_seed=5, excitation_seed=exc, duration=dur, candidates=2,
                      sensor=SensorModel(rate=200, delay=DELAY))
         np.savez(d / f"{kind}.npz", **r.log)
         (d / f"{kind}.robot.xml").write_text(r.robot_xml)
@@ -135,6 +135,12 @@ def test_log_looks_like_the_sensors(logs):
     # The robot differs from the nominal file (masses, friction).
     nominal = trial_model()
     assert not np.allclose(r.truth["robot"]["damping"], nominal.dof_damping)
+    # The robot's MJCF (the truth file) holds its payload: the simulated robot and the file agree.
+    robot = mujoco.MjModel.from_xml_string(r.robot_xml)
+    assert robot.body("payload").mass[0] == pytest.approx(r.truth["robot"]["payload_kg"])
+    assert robot.body_mass.sum() == pytest.approx(
+        nominal.body_mass.sum() + r.truth["robot"]["payload_kg"]
+        + sum(b["mass"] * (1 - 1 / b["mass_scale"]) for b in r.truth["robot"]["bodies"].values()))
 
 
 def _errors(res, truth):
@@ -142,34 +148,49 @@ def _errors(res, truth):
             res.frictionloss() / np.array(truth["frictionloss"]) - 1)
 
 
-def test_identify_inertial_recovers_friction_and_delay(logs, nominal, base):
-    """From a 30 s robot-like log: damping within 5 %, delay within 2 ms, held-out NRMSE small."""
-    _, reg = nominal
+@pytest.fixture(scope="module")
+def ident(logs, nominal, base):
+    """Inertia + friction identified from the fitting log (delay estimated)."""
     r = logs["fit"]
-    res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
-                   inertial=True, base=base)
-    de, fe = _errors(res, r.truth["robot"])
+    return identify(r.log["t"], r.log["q"], r.log["tau"], nominal[1], get_model("coulomb-viscous"),
+                    inertial=True, base=base)
+
+
+def test_identify_inertial_recovers_friction_and_delay(logs, nominal, ident):
+    """From a 30 s robot-like log: damping within 5 %, delay within 4 ms, held-out NRMSE small."""
+    _, reg = nominal
+    de, fe = _errors(ident, logs["fit"].truth["robot"])
     assert np.all(np.abs(de) < 0.05), de
-    # The elbow's and waist's Coulomb levels are large enough to pin at this noise (the shoulder's is not).
+    # The waist's, elbow's and forearm's Coulomb levels are large enough to pin at this noise
+    # in 30 s (the shoulder's, ~0.05 N·m against σ = 0.57 N·m of torque noise, is not).
     assert np.all(np.abs(fe[[0, 2, 3]]) < 0.1), fe
-    assert abs(res.delay - DELAY) < 0.002
-    assert all(e >= -1e-12 for e in res.info["physical"]["min_pseudo_inertia_eig"])
+    # Within 4 ms: MuJoCo's soft dry friction reverses ~1/105 s ahead of the velocity (see
+    # dynamics/identify.py), which on a 30 s log pulls the estimate ~2-3 ms low.
+    assert abs(ident.delay - DELAY) < 0.004
+    assert all(e >= -1e-12 for e in ident.info["physical"]["min_pseudo_inertia_eig"])
     ho = logs["heldout"].log
-    p = predict(res, reg, ho["t"], ho["q"], ho["tau"])
+    p = predict(ident, reg, ho["t"], ho["q"], ho["tau"])
     assert p["nrmse_overall"] < 0.05 and p["nrmse"].max() < 0.15, p["nrmse"]
 
 
-def test_inertia_identification_beats_nominal_inertias(logs, nominal, base):
-    """Friction-only on the nominal (wrong) inertias predicts the held-out torque worse."""
+def test_inertia_identification_beats_nominal_inertias(logs, nominal, base, ident):
+    """The identified base parameters are much closer to the robot's true ones (its MJCF,
+    written by make-log) than the nominal file's; and the held-out shoulder torque, which
+    carries the gravity load of the mass, COM and payload changes, is predicted better than by
+    friction-only fitting on the nominal inertias."""
     _, reg = nominal
+    robot = Regressor(extract_chain(trial_model(logs["dir"] / "fit.robot.xml")))
+    beta_true = base.beta(robot.nominal)
+    z_ident = (ident.beta - beta_true) / ident.beta_std
+    z_nominal = (base.beta(reg.nominal) - beta_true) / ident.beta_std
+    assert np.sum(z_ident**2) < 0.2 * np.sum(z_nominal**2), (np.sum(z_ident**2), np.sum(z_nominal**2))
     r = logs["fit"]
     ho = logs["heldout"].log
-    nrmse = {}
-    for inertial in (True, False):
-        res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
-                       inertial=inertial, base=base, delay=DELAY)
-        nrmse[inertial] = predict(res, reg, ho["t"], ho["q"], ho["tau"])["nrmse_overall"]
-    assert nrmse[True] < 0.8 * nrmse[False], nrmse
+    fo = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
+                  inertial=False, base=base, delay=ident.delay)
+    with_inertia = predict(ident, reg, ho["t"], ho["q"], ho["tau"])["nrmse"]
+    friction_only = predict(fo, reg, ho["t"], ho["q"], ho["tau"])["nrmse"]
+    assert with_inertia[1] < 0.7 * friction_only[1], (with_inertia, friction_only)
 
 
 def test_ignoring_the_delay_costs_accuracy(logs, nominal, base):
