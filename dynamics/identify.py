@@ -117,10 +117,13 @@ def fit_lsq(trial: Trial, eom, model: FrictionModel, *, v_band: float = DEFAULT_
         if isinstance(model, Stribeck):
             p, res = _stribeck_vp(model, v, y, v_band)
         else:
-            # Hard sign outside the band (the smooth sign is for simulation only).
-            phi = model.regressor(v[:, None], v_eps=0.0)[:, 0, :]
-            p, *_ = np.linalg.lstsq(phi, y, rcond=None)
-            res = y - phi @ p
+            # Hard sign outside the band (the smooth sign is for simulation only); the same
+            # least squares as `identify` without --inertial (one implementation).
+            from .inertial_id import friction_lsq
+
+            phi = model.regressor(v[:, None], v_eps=0.0)
+            p = friction_lsq(y[:, None], phi, np.ones((v.size, 1), bool))[0][0]
+            res = y - phi[:, 0, :] @ p
         params[i] = p
         sq += float(res @ res)
         used += v.size

@@ -46,7 +46,7 @@ from .friction import FrictionModel, Stribeck
 from .log_filter import Filtered, filter_log, lowpass
 from .regressor import NP, PARAM_NAMES, Regressor
 
-__all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay",
+__all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
            "physical_solution", "excitation_score", "friction_columns", "predict"]
 
 DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
@@ -258,6 +258,19 @@ def _wls(ne: _Normal, inflate: float = 1.0):
     return x, std, sig, cond, (Gw, bw, yyw)
 
 
+def friction_lsq(y: np.ndarray, Phi: np.ndarray, mask: np.ndarray, inflate: float = 1.0):
+    """The friction-only least squares: residual torques ``y`` (N, n) = ``Φ`` (N, n, k) φ on
+    the rows ``mask`` (N, n). The one implementation behind ``identify`` without
+    ``--inertial`` and ``fit-friction``'s lsq (linear models).
+
+    Returns (φ (n, k), std (n, k), residual RMS per joint (n,), condition number).
+    """
+    N, n, k = Phi.shape
+    ne = _normal(np.zeros((N, n, 0)), Phi, y, mask)
+    x, std, sig, cond, _ = _wls(ne, inflate)
+    return x.reshape(n, k), std.reshape(n, k), sig, cond
+
+
 def _pseudo(p: np.ndarray) -> np.ndarray:
     """4×4 pseudo-inertia of one link's 10 parameters."""
     m, h = p[0], p[1:4]
@@ -373,13 +386,17 @@ def _fit_once(cols: _Columns, reg: Regressor, model: FrictionModel, base: BasePa
     mask = np.abs(cols.qd) >= v_band
     # Residual correlation after filtering: ~2 f_c independent samples per second.
     inflate = float(np.sqrt(max(1.0, 1.0 / (2 * cols.filt.cutoff * cols.filt.dt))))
-    if inertial:
-        ne = _normal(cols.Y[..., base.ind], Ff, cols.tau, mask)
-    else:
+    if not inertial:
         y0 = cols.tau - np.einsum("nip,p->ni", cols.Y, reg.nominal)
-        ne = _normal(cols.Y[..., :0], Ff, y0, mask)
+        phi, std, sig, cond = friction_lsq(y0, Ff, mask, inflate)
+        rss = float(sum(np.sum(((y0 - np.einsum("nik,ik->ni", Ff, phi))[mask[:, i], i] / sig[i]) ** 2)
+                        for i in range(n)))
+        return {"x": phi.ravel(), "std": std.ravel(), "sigma": sig, "cond": cond, "nb": 0, "k": k,
+                "rows": int(mask.sum()), "rss": rss, "std_inflation": inflate,
+                "pi": reg.nominal.copy(), "phi": phi.ravel()}
+    ne = _normal(cols.Y[..., base.ind], Ff, cols.tau, mask)
     x, std, sig, cond, (Gw, bw, yyw) = _wls(ne, inflate)
-    nb = len(base.ind) if inertial else 0
+    nb = len(base.ind)
     out = {"x": x, "std": std, "sigma": sig, "cond": cond, "nb": nb, "k": k, "rows": int(ne.rows.sum()),
            "rss": float(yyw - 2 * bw @ x + x @ Gw @ x), "std_inflation": inflate}
     phi = x[nb:]
