@@ -1,0 +1,102 @@
+"""Markdown tables for docs/identify.md and the README from the identification results JSON.
+
+Run: ``python -m bench.identify_tables [--targets docs/results/identify_targets.json]
+[--example docs/results/identify_example_10000.json --truth docs/results/identify_example_10000.truth.json]
+[--sysid docs/results/identify_sysid.json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def summary(doc: dict) -> str:
+    """Per seed and mode: worst errors and validation numbers, ✓/✗ against the targets."""
+    T = doc["targets"]
+    names = doc["joint_names"]
+    ok = lambda b: "✓" if b else "✗"  # noqa: E731
+    lines = ["| robot | mode | worst damping err | worst frictionloss err (joint) | held-out NRMSE overall / worst joint | "
+             "open-loop max \\|Δq\\| | same, robot's true model | same, noise-free torques |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in doc["results"]:
+        for mode, m in r["modes"].items():
+            de, fe = np.abs(m["damping_err_pct"]), np.abs(m["frictionloss_err_pct"])
+            j = int(np.argmax(fe))
+            lines.append(
+                f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {mode.replace('_', '-')} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
+                f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])} | "
+                f"{100 * m['nrmse_overall']:.2f} / {100 * max(m['nrmse_per_joint']):.2f} % {ok(m['met']['nrmse'])} | "
+                f"{m['max_abs_dq_rad']:.3f} rad {ok(m['met']['open_loop'])} | "
+                f"{m['truth_model_noisy_torque_max_abs_dq_rad']:.3f} rad | {m['noise_free_torque_max_abs_dq_rad']:.3f} rad |")
+    return "\n".join(lines)
+
+
+def per_joint(doc: dict, seed: int) -> str:
+    """Truth vs identified damping / frictionloss (± std) for one robot, both modes."""
+    r = next(x for x in doc["results"] if x["seed"] == seed)
+    names = doc["joint_names"]
+    inn, fo = r["modes"]["inertial"], r["modes"]["friction_only"]
+    lines = ["| joint | damping truth | identified (inertial) | friction-only | frictionloss truth | identified (inertial) ± std | friction-only |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for i, n in enumerate(names):
+        lines.append(f"| {n} | {r['truth']['damping'][i]:.3f} | {inn['damping'][i]:.3f} | {fo['damping'][i]:.3f} | "
+                     f"{r['truth']['frictionloss'][i]:.3f} | {inn['frictionloss'][i]:.3f} ± {inn['frictionloss_std'][i]:.3f} | "
+                     f"{fo['frictionloss'][i]:.3f} |")
+    return "\n".join(lines)
+
+
+def masses(example: dict, truth: dict) -> str:
+    """Link masses: nominal file, the robot (its bodies lumped per link), identified."""
+    import mujoco
+
+    from dynamics.chain import extract_chain
+    from dynamics.trials import trial_model
+
+    robot = extract_chain(trial_model(truth["robot_xml"])) if Path(truth["robot_xml"]).is_file() else None
+    lines = ["| link (joint) | nominal kg | robot kg | identified kg |", "|---|---:|---:|---:|"]
+    for i, (n, e) in enumerate(example["links"].items()):
+        rob = f"{robot.links[i].mass:.3f}" if robot else "—"
+        lines.append(f"| {n} | {e['nominal_mass']:.3f} | {rob} | {e['mass']:.3f} |")
+    del mujoco
+    return "\n".join(lines)
+
+
+def sysid_table(doc: dict) -> str:
+    lines = ["| robot | method | wall time | worst damping err | worst frictionloss err | held-out NRMSE | open-loop max \\|Δq\\| |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["results"]:
+        for k in ("identify", "sysid"):
+            e = r[k]
+            lines.append(f"| {r['seed']} | {k} | {e['wall_s']:.0f} s | {np.max(np.abs(e['damping_err_pct'])):.1f} % | "
+                         f"{np.max(np.abs(e['frictionloss_err_pct'])):.1f} % | {100 * e['nrmse_overall']:.2f} % | "
+                         f"{e['max_abs_dq_rad']:.3f} rad |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--targets", type=Path, default=Path("docs/results/identify_targets.json"))
+    ap.add_argument("--seed", type=int, default=10000)
+    ap.add_argument("--example", type=Path, default=None)
+    ap.add_argument("--truth", type=Path, default=None)
+    ap.add_argument("--sysid", type=Path, default=None)
+    args = ap.parse_args(argv)
+    doc = json.loads(args.targets.read_text())
+    print(summary(doc))
+    print()
+    print(per_joint(doc, args.seed))
+    if args.example and args.truth:
+        print()
+        print(masses(json.loads(args.example.read_text()), json.loads(args.truth.read_text())))
+    if args.sysid and args.sysid.is_file():
+        print()
+        print(sysid_table(json.loads(args.sysid.read_text())))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
