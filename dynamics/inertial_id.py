@@ -477,15 +477,22 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
             "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
 
 
-def excitation_score(m) -> "callable":
+def excitation_score(m, torque_fraction: float = 0.8) -> "callable":
     """``score(q, qd, qdd)``: condition number of the column-normalised identification
-    regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``."""
+    regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``;
+    ``inf`` when the reference needs more than ``torque_fraction`` of a joint's torque limit
+    (rigid body + the model's damping and frictionloss)."""
     from .chain import extract_chain
+    from .trials import torque_limits
 
     reg = Regressor(extract_chain(m))
     base = base_parameters(reg)
+    limit = torque_fraction * np.min(np.abs(torque_limits(m)), axis=1)
 
     def score(q, qd, qdd):
+        tau = reg.torque(q, qd, qdd) + m.dof_damping * qd + m.dof_frictionloss * np.sign(qd)
+        if np.any(np.abs(tau) > limit):
+            return float("inf")
         Y = reg(q, qd, qdd)[..., base.ind]
         N, n, _ = Y.shape
         F = np.zeros((N, n, 2 * n))

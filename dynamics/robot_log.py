@@ -9,7 +9,8 @@
   welded, contacts off (as :func:`dynamics.trials.trial_model`).
 * **The excitation** (:func:`fourier_excitation`): band-limited Fourier series (Swevers),
   harmonics ``1..H`` of ``f0`` Hz, kept inside a box around the home pose within the joint
-  limits, under a speed limit, clear of the table and of the arm itself (checked with
+  limits, under a speed limit, within 80 % of the torque limits (nominal model), clear of the
+  table and of the arm itself (checked with
   MuJoCo's collision detection on the shipped scene, 2 cm margin), and chosen among
   ``candidates`` random draws for the smallest condition number of the identification
   regressor (a random search; the cheapest optimiser that still buys a better-posed fit).
@@ -163,8 +164,11 @@ def fourier_excitation(lower: np.ndarray, upper: np.ndarray, seed: int, *, f0: f
         if not check.clear(q[::2]):
             rejected += 1
             continue
-        tried += 1
         s = 0.0 if score is None else float(score(q, qd, qdd))
+        if not np.isfinite(s):  # beyond the torque limits
+            rejected += 1
+            continue
+        tried += 1
         if s < best_s or best is None:
             best, best_s = exc, s
         if score is None:
