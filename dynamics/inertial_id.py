@@ -477,7 +477,7 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
             "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
 
 
-def excitation_score(m, torque_fraction: float = 0.8) -> "callable":
+def excitation_score(m, torque_fraction: float = 0.9) -> "callable":
     """``score(q, qd, qdd)``: condition number of the column-normalised identification
     regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``;
     ``inf`` when the reference needs more than ``torque_fraction`` of a joint's torque limit

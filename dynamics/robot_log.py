@@ -9,7 +9,7 @@
   welded, contacts off (as :func:`dynamics.trials.trial_model`).
 * **The excitation** (:func:`fourier_excitation`): band-limited Fourier series (Swevers),
   harmonics ``1..H`` of ``f0`` Hz, kept inside a box around the home pose within the joint
-  limits, under a speed limit, within 80 % of the torque limits (nominal model), clear of the
+  limits, under a speed limit, within 90 % of the torque limits (nominal model), clear of the
   table and of the arm itself (checked with
   MuJoCo's collision detection on the shipped scene, 2 cm margin), and chosen among
   ``candidates`` random draws for the smallest condition number of the identification
