@@ -112,6 +112,9 @@ def open_loop_error(model_xml: str | Path, t: np.ndarray, q: np.ndarray, qd: np.
     Returns ``max_abs_dq_rad`` (overall), ``per_joint`` (n,), ``t``, ``q_sim`` (M, n), ``q``.
     """
     m = trial_model(model_xml, dt=dt)
+    # Joint torques go in as applied forces; actuators (a servo model's position loops) are muted.
+    m.actuator_gainprm[:] = 0.0
+    m.actuator_biasprm[:] = 0.0
     d = mujoco.MjData(m)
     t = np.asarray(t, float) - t[0]
     T = min(duration, t[-1])
