@@ -83,9 +83,9 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
             mass = max(mass, 1e-4)
             w = np.maximum(w, 1e-8)
         # A boundary solution (a rod- or plate-like pseudo-inertia) meets A + B = C only to
-        # rounding; MuJoCo refuses A + B < C, so add the deficit (and 1e-6 of the trace) to all.
+        # rounding; MuJoCo refuses A + B < C, so add the deficit (and 1e-4 of the trace) to all.
         deficit = max(0.0, float(np.max(2 * w - w.sum())))
-        w = w + deficit + 1e-6 * w.sum()
+        w = w + deficit + 1e-4 * w.sum()  # (the file keeps 6 digits: a smaller margin rounds away)
         if np.linalg.det(V) < 0:
             V[:, 0] = -V[:, 0]
         quat = np.empty(4)
