@@ -49,14 +49,18 @@ def per_joint(doc: dict, seed: int) -> str:
     return "\n".join(lines)
 
 
-def masses(example: dict, truth: dict) -> str:
-    """Link masses: nominal file, the robot (its bodies lumped per link), identified."""
+def masses(example: dict, truth_path: Path) -> str:
+    """Link masses: nominal file, the robot (its bodies lumped per link), identified.
+
+    The robot's MJCF is read from beside the truth file (``STEM.truth.json`` → ``STEM.robot.xml``,
+    the names ``make-log`` writes)."""
     import mujoco
 
     from dynamics.chain import extract_chain
     from dynamics.trials import trial_model
 
-    robot = extract_chain(trial_model(truth["robot_xml"])) if Path(truth["robot_xml"]).is_file() else None
+    xml = truth_path.with_name(truth_path.name.replace(".truth.json", ".robot.xml"))
+    robot = extract_chain(trial_model(xml)) if xml.is_file() else None
     lines = ["| link (joint) | nominal kg | robot kg | identified kg |", "|---|---:|---:|---:|"]
     for i, (n, e) in enumerate(example["links"].items()):
         rob = f"{robot.links[i].mass:.3f}" if robot else "—"
@@ -91,7 +95,7 @@ def main(argv=None) -> int:
     print(per_joint(doc, args.seed))
     if args.example and args.truth:
         print()
-        print(masses(json.loads(args.example.read_text()), json.loads(args.truth.read_text())))
+        print(masses(json.loads(args.example.read_text()), args.truth))
     if args.sysid and args.sysid.is_file():
         print()
         print(sysid_table(json.loads(args.sysid.read_text())))
