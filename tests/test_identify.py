@@ -234,6 +234,13 @@ def test_cli_make_log_identify_validate(tmp_path, logs):
     reg2 = Regressor(extract_chain(m))
     ident_mass = [doc["links"][n]["mass"] for n in truth["joint_names"]]
     np.testing.assert_allclose(reg2.nominal[::10], ident_mass, rtol=1e-3)
+    # The EOM loads it too, and agrees with the regressor of that file (checked against MuJoCo above).
+    from dynamics import derive_eom
+
+    eom = derive_eom(m, backend="numpy", cache=False)
+    rng = np.random.default_rng(9)
+    q, qd, qdd = rng.uniform(-1, 1, (3, 4, m.nv))
+    np.testing.assert_allclose(eom.inverse_dynamics(q, qd, qdd), reg2.torque(q, qd, qdd), atol=1e-9)
     # (MjSpec.to_xml writes 6 significant digits)
     np.testing.assert_allclose(m.dof_damping, [doc["joints"][n]["damping"] for n in truth["joint_names"]], rtol=1e-5)
 
