@@ -109,7 +109,8 @@ def open_loop_error(model_xml: str | Path, t: np.ndarray, q: np.ndarray, qd: np.
 
     ``t`` (N,) uniform times, ``q``, ``qd``, ``tau`` (N, n) the filtered held-out log; the run
     starts at ``q[0], qd[0]`` and applies ``tau`` (linear interpolation, held per 1 ms step).
-    Returns ``max_abs_dq_rad`` (overall), ``per_joint`` (n,), ``t``, ``q_sim`` (M, n), ``q``.
+    Returns ``max_abs_dq_rad`` (overall; inf if the model is unstable), ``per_joint`` (n,), ``t``,
+    ``q_sim`` (M, n), ``q``, ``diverged`` (MuJoCo's warning, or None).
     """
     m = trial_model(model_xml, dt=dt)
     # Joint torques go in as applied forces; actuators (a servo model's position loops) are muted.
@@ -122,15 +123,25 @@ def open_loop_error(model_xml: str | Path, t: np.ndarray, q: np.ndarray, qd: np.
     ts = np.arange(steps + 1) * dt
     tau_s = np.stack([np.interp(ts, t, tau[:, i]) for i in range(tau.shape[1])], 1)
     d.qpos[:], d.qvel[:] = q[0], qd[0]
-    qs = np.empty((steps + 1, m.nv))
-    for k in range(steps + 1):
-        qs[k] = d.qpos
-        d.qfrc_applied[:] = tau_s[k]
-        mujoco.mj_step(m, d)
+    qs = np.full((steps + 1, m.nv), np.inf)
+    # MuJoCo's warning (an unstable model: it would reset the state and go on, and write
+    # MUJOCO_LOG.TXT into the working folder) ends the run instead; the error is then inf.
+    warnings: list[str] = []
+    old = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(warnings.append)
+    try:
+        for k in range(steps + 1):
+            qs[k] = d.qpos
+            d.qfrc_applied[:] = tau_s[k]
+            mujoco.mj_step(m, d)
+            if warnings:
+                break
+    finally:
+        mujoco.set_mju_user_warning(old)
     sel = t <= T + 1e-9
     q_sim = np.stack([np.interp(t[sel], ts, qs[:, i]) for i in range(m.nv)], 1)
     err = np.abs(q_sim - q[sel])
     err = np.where(np.isfinite(err), err, np.inf)
     per = err.max(0)
     return {"max_abs_dq_rad": float(per.max()), "per_joint": per, "t": t[sel], "q_sim": q_sim,
-            "q": q[sel], "duration_s": float(T)}
+            "q": q[sel], "duration_s": float(T), "diverged": warnings[0] if warnings else None}

@@ -117,7 +117,7 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
                                  "overall": p["nrmse_overall"]},
                 "max_abs_dq_rad": ol["max_abs_dq_rad"],
                 "max_abs_dq_per_joint": dict(zip(reg.joint_names, ol["per_joint"].tolist())),
-                "open_loop_s": ol["duration_s"],
+                "open_loop_s": ol["duration_s"], "open_loop_diverged": ol["diverged"],
                 "note": "torques compared after the identification's filter and delay; the open-loop "
                         "run is driven by the held-out log's filtered torques from its first filtered state"}
             if plot:
