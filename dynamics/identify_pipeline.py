@@ -11,7 +11,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from .friction import get_model
 from .trials import Trial, TrialError, trial_model

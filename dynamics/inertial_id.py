@@ -44,7 +44,7 @@ from scipy.optimize import least_squares, minimize_scalar
 
 from .friction import FrictionModel, Stribeck
 from .log_filter import Filtered, filter_log, lowpass
-from .regressor import NP, PARAM_NAMES, Regressor
+from .regressor import NP, Regressor
 
 __all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
            "physical_solution", "excitation_score", "friction_columns", "predict"]
