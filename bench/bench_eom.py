@@ -21,6 +21,7 @@ Timings are best-of-``--repeat`` (the machine is shared; the minimum is the leas
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -489,7 +490,7 @@ def bench_eval(repeat: int, N: int, log) -> dict:
 
         B[f"Pinocchio loop (3 calls, {n_loop} states)"] = _best(pin_loop, 1, 2) / n_loop
     log("accuracy against MuJoCo (1000 random states)")
-    res["accuracy"] = compare(assets.model_path("arm_torque"), eom, 1000)
+    res["accuracy"] = dataclasses.asdict(compare(assets.model_path("arm_torque"), eom, 1000))
     try:  # operation counts of the generated kernels (stored with the cache entry)
         with tempfile.TemporaryDirectory(prefix="bench-eom-ops-") as tmp:
             e2 = derive_eom(cache_root=tmp, backend="numpy")
@@ -578,8 +579,8 @@ def render(der: dict, ev: dict, meta: dict) -> str:
              f"(old code: {OLD_EVAL_S_PER_S:.1f} s, later {OLD_EVAL_S_PER_S * 0.09:.2f} s).")
     a = ev["accuracy"]
     L.append("")
-    L.append(f"Accuracy over {a['states']} random states (max-abs): D vs mj_fullM {a['D vs mj_fullM']:.1e}, "
-             f"C q̇ + G vs qfrc_bias {a['C qd + G vs qfrc_bias']:.1e}"
+    L.append(f"Accuracy over {a['states']} random states (max-abs): D vs mj_fullM {a['d_vs_mujoco']:.1e}, "
+             f"C q̇ + G vs qfrc_bias {a['bias_vs_mujoco']:.1e}"
              + (f"; vs Pinocchio: D {ev['pinocchio_D_diff']:.1e}, G {ev['pinocchio_G_diff']:.1e}, "
                 f"C q̇ {ev['pinocchio_Cqd_diff']:.1e}" if "pinocchio_D_diff" in ev else "") + ".")
     return "\n".join(L)

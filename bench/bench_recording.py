@@ -48,9 +48,10 @@ def _trial(obs_mode: str, rrd: Path | None, steps: int, seed: int, cameras: tupl
 
     import envs  # noqa: F401  (registers ViperXPour-v0)
     from envs.expert import PourExpert
+    from envs.tasks import ENV_ID
     from recording import open_recording, trial_logger
 
-    env = gym.make("ViperXPour-v0", obs_mode=obs_mode)
+    env = gym.make(ENV_ID, obs_mode=obs_mode)
     expert = PourExpert("servo")
     obs, info = env.reset(seed=seed)
     env.step(np.zeros(env.action_space.shape, dtype=np.float32))  # warm up renderers/caches
@@ -59,7 +60,8 @@ def _trial(obs_mode: str, rrd: Path | None, steps: int, seed: int, cameras: tupl
     t0, c0 = clock(), time.process_time()
     s = clock()
     rec = open_recording(rrd, "viperx-pour-bench")
-    log = trial_logger(rec, env) if cameras is None else trial_logger(rec, env, cameras=cameras)
+    plot = env.unwrapped.recording_plot()  # what the task asks the recording to plot
+    log = trial_logger(rec, env, plot=plot) if cameras is None else trial_logger(rec, env, plot=plot, cameras=cameras)
     log.reset(obs, info, meta={"seed": seed})
     in_log = clock() - s
     state, start, n = None, True, 0
