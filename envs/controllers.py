@@ -140,7 +140,10 @@ class ComputedTorqueController:
                 f"not be imported: {exc}"
             ) from exc
         self.model = model
-        self.eom = derive_eom()
+        # Blocking build: an episode must not depend on whether the compiled kernels arrived
+        # mid-episode (NumPy and C differ by ~1e-15, which a contact-rich rollout amplifies),
+        # so a seeded episode is the same on a cold and a warm cache.
+        self.eom = derive_eom(background=False)
         # The env's arm joints, read from its model: the EOM's vectors must be in their order.
         expected = tuple(model.joint(int(model.dof_jntid[d])).name for d in arm_dofs)
         if tuple(self.eom.joint_names) != expected:
