@@ -48,6 +48,8 @@ class ServoController:
         self, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray, **_: object
     ) -> None:
         self.model = model
+        #: Called with ``data`` after every physics step when set (e.g. a torque observer).
+        self.substep_hook = None
 
     def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
         data.ctrl[:6] = target
@@ -63,7 +65,12 @@ class ServoController:
     ) -> None:
         data.ctrl[:6] = target
         data.ctrl[6] = finger
-        mujoco.mj_step(self.model, data, nstep=n_substeps)
+        if self.substep_hook is None:
+            mujoco.mj_step(self.model, data, nstep=n_substeps)
+            return
+        for _ in range(n_substeps):  # the same steps as nstep=n_substeps, one at a time
+            mujoco.mj_step(self.model, data)
+            self.substep_hook(data)
 
 
 class ComputedTorqueController:
@@ -108,6 +115,8 @@ class ComputedTorqueController:
         self.frictionloss = model.dof_frictionloss[self.dofs].copy()
         self.lo = model.actuator_ctrlrange[:, 0].copy()
         self.hi = model.actuator_ctrlrange[:, 1].copy()
+        #: Called with ``data`` after every physics step when set (e.g. a torque observer).
+        self.substep_hook = None
         self.reset_stats()
 
     def reset_stats(self) -> None:
@@ -152,6 +161,8 @@ class ComputedTorqueController:
             data.ctrl[6] = GRIPPER_KP * (finger - data.qpos[self.finger_qadr])
             np.clip(data.ctrl, self.lo, self.hi, out=data.ctrl)
             mujoco.mj_step(m, data)
+            if self.substep_hook is not None:
+                self.substep_hook(data)
             err = np.abs(q_ref - data.qpos[self.qadr])
             self.track_sq_sum += float(err @ err)
             self.track_count += err.size

@@ -13,6 +13,7 @@ from . import scene as sc
 from .controllers import CONTROLLERS
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .liquid_observer import LiquidObserver
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
@@ -312,6 +313,7 @@ class ViperXPourEnv(gym.Env):
         self.controller = CONTROLLERS[controller](
             m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
+        self.liquid_observer = LiquidObserver(self)  # info["observed_liquid_ml"], joint readings only
         self._ik: ArmIK | None = None
         self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
@@ -384,6 +386,7 @@ class ViperXPourEnv(gym.Env):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         if hasattr(self.controller, "reset_stats"):
             self.controller.reset_stats()
+        self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
@@ -596,6 +599,7 @@ class ViperXPourEnv(gym.Env):
             "unstable": False,
             "termination": None,
             "reward_terms": terms,
+            **self.liquid_observer.info(),
         }
 
     def _extra_state(self) -> list[float]:

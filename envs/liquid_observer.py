@@ -1,0 +1,227 @@
+"""Weigh the liquid in the held cup from joint readings: the pour envs' ``observed_liquid_ml``.
+
+:class:`LiquidObserver` reads, after every physics step, only what the real arm provides: the
+arm's joint positions and velocities, the finger joint positions, and the torques that the
+controller applies (MuJoCo's actuator forces on the arm joints, ``qfrc_actuator``). It runs
+the momentum observer of :mod:`dynamics.observer` at the physics rate (4 ms) on the
+project's EOM with the nominal (MJCF) joint friction, and once per env step fits the held
+mass and its centre of mass at the pinch site (:func:`dynamics.observer.estimate_payload`,
+the site's acceleration included). The liquid is the held mass less the empty cup's
+(:data:`envs.scene.CUP_MASS`, the tare), in ml of water.
+
+**Validity** (``observed_liquid_valid``), from joint readings only: the fingers are held apart
+by something (between :data:`GAP_MIN` above the closed stop and :data:`GAP_OPEN_MARGIN`
+below the open one) and the pinch site, by forward kinematics of the measured angles, is at
+least :data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
+
+**At rest** a joint's dry friction can take any value in its band, so a joint slower than
+``v_stick`` weighs less in the fit (:func:`dynamics.observer.joint_sigma`); the centre of mass
+found while moving is carried into the still phases as the prior.
+
+Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; NaN while
+invalid), ``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass,
+also while invalid), ``observed_com_m`` (3,) m in the pinch site's frame, ``arm_moving``
+(some arm joint faster than ``v_stick``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dynamics.observer import (MomentumObserver, PayloadModel, PayloadTracker, estimate_payload, joint_sigma,
+                               nominal_friction)
+
+from . import scene as sc
+
+__all__ = ["LiquidObserver", "LiquidReading", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
+
+OBSERVER_GAIN = 50.0  # 1/s: the residual is τ_ext low-passed with a 20 ms time constant
+GAP_MIN = 0.003  # m: a finger this far above its closed stop is held apart by an object ...
+GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop is closed on it
+LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: lifted
+#: Per-joint smooth-sign widths of the dry friction, rad/s. MuJoCo's frictionloss is a soft
+#: constraint: below a few times these speeds it has not reached its level (fitted to the
+#: simulator's friction force on expert pours, tuning seeds; the joint's level and viscous
+#: slope are the MJCF's). A joint slower than STICK_WIDTHS x width may be stuck.
+FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
+STICK_WIDTHS = 2.0
+V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
+COM_PRIOR_STD = 0.03  # m: the prior's spread on the centre of mass (site frame)
+COM_TRACK = 1.0  # carry the tracker's centre of mass into the per-step fit (0: keep the prior)
+COM_HORIZON = 1.0  # s, the tracker's memory
+
+
+@dataclass(frozen=True)
+class LiquidReading:
+    """One env step's estimate.
+
+    Attributes:
+        liquid_ml: liquid in the held cup, ml (NaN while not valid).
+        valid: the cup is held and lifted, judged from joint readings.
+        mass_kg: the fitted held mass (cup and liquid), kg.
+        com_m: its centre of mass in the pinch site's frame (3,), m.
+        moving: some arm joint moves faster than ``V_STICK``.
+    """
+
+    liquid_ml: float
+    valid: bool
+    mass_kg: float
+    com_m: np.ndarray
+    moving: bool
+
+
+def nominal_com(env: Any) -> np.ndarray:
+    """The full cup's centre of mass in the pinch frame for the task's side grasp (3,), m.
+
+    From the scene's design only: the empty cup's centre of mass and the settled liquid's
+    (at reset), relative to the grasp point ``GRASP_HEIGHT`` up the cup's axis (the pinch
+    frame's z axis is the cup's axis in a level side grasp).
+    """
+    from .pour_env import GRASP_HEIGHT
+
+    cup = env.model.body("cup").id
+    m_cup = float(env.model.body_mass[cup])
+    m_liq = env.params.particle_mass * env.n_particles
+    z = (m_cup * env.model.body_ipos[cup][2] + m_liq * float(np.mean(env._settled[:, 2]))) / (m_cup + m_liq)
+    return np.array([0.0, 0.0, z - GRASP_HEIGHT])
+
+
+class LiquidObserver:
+    """The env-side observer: attach to a pour env's controller, read joint signals only.
+
+    Args:
+        env: the (unwrapped) pour env; its ``controller.substep_hook`` is taken.
+        gain: observer gain, 1/s.
+        friction: ``(FrictionModel, params)``, or ``None`` for the MJCF's nominal friction.
+    """
+
+    def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
+                 com_track: float = COM_TRACK, com_prior_std: float = COM_PRIOR_STD,
+                 inertial: bool = True, com_horizon: float = COM_HORIZON, mass_from: str = "step",
+                 width_scale: float = 1.0, com_nominal: bool = True) -> None:
+        from dynamics import derive_eom
+
+        from .kinematics import ARM_JOINTS
+        from .pour_env import FINGER_CLOSED, FINGER_OPEN, GRASP_HEIGHT
+
+        m = env.model
+        self.env = env
+        self.com_track, self.com_prior_std, self.inertial = float(com_track), float(com_prior_std), bool(inertial)
+        self.dt = float(m.opt.timestep)
+        self.arm_qpos = np.asarray(env.arm_qpos)
+        self.arm_dofs = np.asarray(env.arm_dofs)
+        self.finger_qpos = np.asarray(env.finger_qpos)
+        self.finger_lo = FINGER_CLOSED + GAP_MIN
+        self.finger_hi = FINGER_OPEN - GAP_OPEN_MARGIN
+        self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
+        if friction is None:
+            fm, fp = nominal_friction(joints=ARM_JOINTS)
+            friction = (fm.with_width(FRICTION_WIDTH * width_scale), fp)
+        self.friction = friction
+        self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
+        self.coulomb = self.friction[0].coulomb_level(self.friction[1])
+        self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction)
+        self.payload = PayloadModel()
+        self.tracker = PayloadTracker(horizon=com_horizon, mass_prior=self.tare_kg + 0.1 if False else 0.15)
+        self.mass_from = mass_from
+        self.com_nominal = nominal_com(env) if com_nominal else np.zeros(3)
+        self.tare_kg = sc.CUP_MASS
+        self.ml_per_kg = 1e6 / sc.WATER_DENSITY
+        cap = 8 * env.frame_skip
+        self._q = np.zeros((cap, 6))
+        self._qd = np.zeros((cap, 6))
+        self._tau = np.zeros((cap, 6))
+        self._nbuf = 0
+        self.reading: LiquidReading | None = None
+        env.controller.substep_hook = self._on_substep
+
+    # ---------------------------------------------------------------- signals
+    def _on_substep(self, data) -> None:
+        k = self._nbuf
+        if k == len(self._q):  # a long stretch without an update: fold it in now
+            self._fold()
+            k = 0
+        self._q[k] = data.qpos[self.arm_qpos]
+        self._qd[k] = data.qvel[self.arm_dofs]
+        self._tau[k] = data.qfrc_actuator[self.arm_dofs]  # applied during the step just taken
+        self._nbuf = k + 1
+
+    def reset(self) -> None:
+        """Start afresh at the env's current state (after its reset)."""
+        d = self.env.data
+        q, qd = d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_dofs].copy()
+        self.observer.reset(q, qd)
+        self._nbuf = 0
+        self._v_prev = self.payload.site_velocity(q, qd, d.qpos[self.finger_qpos])
+        self._acc = np.zeros(3)
+        self._com = self.com_nominal.copy()
+        self._q_last, self._qd_last = q, qd
+        self.reading = None
+        self._stale = True
+        self._was_valid = False
+        self.tracker.reset()
+
+    def _fold(self) -> None:
+        """Run the observer over the buffered physics steps."""
+        n = self._nbuf
+        obs = self.observer
+        for k in range(n):
+            obs.step(self._q[k], self._qd[k], self._tau[k], self.dt)
+        if n:
+            self._q_last, self._qd_last = self._q[n - 1].copy(), self._qd[n - 1].copy()
+            self._stale = True
+        self._nbuf = 0
+
+    # --------------------------------------------------------------- estimate
+    def update(self) -> LiquidReading:
+        """Fold in the steps since the last call and fit the payload (once per env step)."""
+        self._fold()
+        if not self._stale and self.reading is not None:
+            return self.reading
+        d = self.env.data
+        fingers = d.qpos[self.finger_qpos].copy()
+        q, qd = self._q_last, self._qd_last
+        # The site's acceleration by a backward difference over the env step, low-passed like
+        # the residual (the observer's first-order response), so both lag alike.
+        v = self.payload.site_velocity(q, qd, fingers)
+        period = self.env.frame_skip * self.dt
+        a_raw = (v - self._v_prev) / period
+        alpha = 1.0 - np.exp(-self.observer.gain[0] * period)
+        self._acc = self._acc + alpha * (a_raw - self._acc)
+        self._v_prev = v
+        A = self.payload.regressor(q, acc=self._acc if self.inertial else None, fingers=fingers)
+        sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick)
+        est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
+                               com_prior_std=self.com_prior_std)
+        moving = bool(np.any(np.abs(qd) >= V_STICK))
+        pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]
+        holding = bool(np.all((fingers[0] > self.finger_lo) & (fingers[0] < self.finger_hi)))
+        valid = holding and pinch_z > self.lift_z
+        if valid:
+            if not self._was_valid:
+                self.tracker.reset()
+            self.tracker.add(A, self.observer.r, sigma, period)
+            tr = self.tracker.estimate()
+            self._com = tr.com.copy() if self.com_track > 0 else self._com
+            if self.mass_from == "tracker":
+                est = tr
+        self._was_valid = valid
+        liquid = (est.mass - self.tare_kg) * self.ml_per_kg if valid else float("nan")
+        self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=est.mass,
+                                     com_m=est.com, moving=moving)
+        self._stale = False
+        return self.reading
+
+    def info(self) -> dict[str, Any]:
+        """The info keys of this step (see the module docstring)."""
+        r = self.update()
+        return {
+            "observed_liquid_ml": r.liquid_ml,
+            "observed_liquid_valid": r.valid,
+            "observed_mass_kg": r.mass_kg,
+            "observed_com_m": r.com_m.copy(),
+            "arm_moving": r.moving,
+        }
