@@ -130,17 +130,31 @@ class MomentumObserver:
 
         Returns the residual ``r``, the estimate of the external joint torque, N·m.
         """
+        return self.step_many(np.asarray(q, float)[None], np.asarray(qd, float)[None],
+                              np.asarray(tau, float)[None], dt)
+
+    def step_many(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`step` over ``T`` consecutive samples (T, …, n) in one batched EOM call.
+
+        ``q[k], qd[k]`` is the state after interval k, ``tau[k]`` the torque applied during it.
+        Returns the residual after the last one (…, n), N·m.
+        """
         if self.r is None:
             raise RuntimeError("MomentumObserver: call reset(q, qd) before step()")
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
-        p = self.momentum(q, qd)
-        beta = self._beta(q, qd)
-        # Incremental form of r = K (p - p0 - ∫(τ + β + r)): the running integral is never kept,
-        # so long runs lose no precision. r_new = r + K (Δp - dt (τ + β̄ + r)).
-        inc = p - self._p_prev - dt * (np.asarray(tau, float) + 0.5 * (beta + self._beta_prev) + self.r)
-        self.r = self.r + self.gain * inc
-        self._p_prev, self._beta_prev = p, beta
+        shape = q.shape
+        flat_q, flat_qd = q.reshape(-1, self.n), qd.reshape(-1, self.n)
+        p = self.momentum(flat_q, flat_qd).reshape(shape)
+        beta = self._beta(flat_q, flat_qd).reshape(shape)
+        tau = np.asarray(tau, float)
+        r, p_prev, b_prev, K = self.r, self._p_prev, self._beta_prev, self.gain
+        for k in range(shape[0]):
+            # Incremental form of r = K (p - p0 - ∫(τ + β + r)): no running integral is kept,
+            # so long runs lose no precision. r_new = r + K (Δp - dt (τ + β̄ + r)).
+            r = r + K * (p[k] - p_prev - dt * (tau[k] + 0.5 * (beta[k] + b_prev) + r))
+            p_prev, b_prev = p[k], beta[k]
+        self.r, self._p_prev, self._beta_prev = r, p_prev, b_prev
         return self.r
 
 
@@ -237,21 +251,44 @@ class PayloadModel:
                 self._jp[:, self.dofs].copy(), self._jr[:, self.dofs].copy())
 
     def regressor(self, q: np.ndarray, acc: np.ndarray | None = None,
-                  fingers: np.ndarray | None = None) -> np.ndarray:
+                  fingers: np.ndarray | None = None, omega: np.ndarray | None = None,
+                  alpha: np.ndarray | None = None) -> np.ndarray:
         """A (n, 4) with ``τ_ext = A @ (m, m c_x, m c_y, m c_z)`` (c in the site frame).
 
-        ``acc``: the site's linear acceleration (3,), m/s² (default 0: quasi-static).
+        ``acc``: the site's linear acceleration (3,), m/s² (default 0: quasi-static);
+        ``omega``, ``alpha``: its angular velocity (rad/s) and acceleration (rad/s²), world
+        frame (default 0). The payload's centre then accelerates by
+        ``a + α × ρ + ω × (ω × ρ)`` (ρ = R c), which is linear in ``m c`` in the force; in the
+        moment it adds a term of order ``m |ρ|² α``, neglected like the payload's own inertia.
         """
         _, rot, jp, jr = self.kinematics(q, fingers)
         g = self.gravity - (np.zeros(3) if acc is None else np.asarray(acc, float))
-        skew = np.array([[0.0, -g[2], g[1]], [g[2], 0.0, -g[0]], [-g[1], g[0], 0.0]])
         # (R c) × g = −[g]ₓ R c
-        return np.column_stack([jp.T @ g, -jr.T @ skew @ rot])
+        a_mc = _skew(g) @ rot
+        f_mc = np.zeros((3, 3))  # the force per unit m c: −(α × ρ + ω × (ω × ρ)) / m
+        if omega is not None:
+            w = _skew(np.asarray(omega, float))
+            f_mc -= w @ w @ rot
+        if alpha is not None:
+            f_mc -= _skew(np.asarray(alpha, float)) @ rot
+        return np.column_stack([jp.T @ g, jp.T @ f_mc - jr.T @ a_mc])
+
+    def site_rates(self, q: np.ndarray, qd: np.ndarray,
+                   fingers: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The site's linear (m/s) and angular (rad/s, world) velocities (3,) each."""
+        _, _, jp, jr = self.kinematics(q, fingers)
+        qd = np.asarray(qd, float)
+        return jp @ qd, jr @ qd
 
     def site_velocity(self, q: np.ndarray, qd: np.ndarray, fingers: np.ndarray | None = None) -> np.ndarray:
         """The site's linear velocity J_p(q) q̇ (3,), m/s."""
         _, _, jp, _ = self.kinematics(q, fingers)
         return jp @ np.asarray(qd, float)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]ₓ with [v]ₓ u = v × u."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 @dataclass(frozen=True)
@@ -310,15 +347,15 @@ def estimate_payload(A: np.ndarray, tau_ext: np.ndarray, *, sigma: np.ndarray | 
         prior[:, 1:] = np.diag(1.0 / s)
         Aw = np.vstack([Aw, prior])
         yw = np.concatenate([yw, m0 * c0 / s])
-    theta, _, rank, sv = np.linalg.lstsq(Aw, yw, rcond=1e-10)
+    H = Aw.T @ Aw
+    rank = int(np.sum(np.linalg.eigvalsh(H) > 1e-12 * max(np.trace(H), 1e-300)))
+    # Normal equations (4 unknowns; a pseudo-inverse where the data leave a direction open).
+    cov = np.linalg.inv(H) if rank == 4 else np.linalg.pinv(H)
+    theta = cov @ (Aw.T @ yw)
     m = float(theta[0])
-    try:
-        cov = np.linalg.inv(Aw.T @ Aw)
-        m_std = float(np.sqrt(max(cov[0, 0], 0.0)))
-    except np.linalg.LinAlgError:
-        m_std = float("inf")
     com = theta[1:] / m if abs(m) > 1e-9 else np.zeros(3)
-    return PayloadEstimate(mass=m, com=com, mass_std=m_std, rank=int(rank), n_samples=n_samples)
+    return PayloadEstimate(mass=m, com=com, mass_std=float(np.sqrt(max(cov[0, 0], 0.0))), rank=rank,
+                           n_samples=n_samples)
 
 
 class PayloadTracker:
@@ -366,9 +403,11 @@ class PayloadTracker:
         p_diag = np.r_[1.0 / self.mass_prior_std**2, np.full(3, 1.0 / (max(m0, 1e-6) * self.com_prior_std) ** 2)]
         p_mean = np.r_[m0, m0 * self.com_prior]
         H = self.info + np.diag(p_diag)
-        theta = np.linalg.solve(H, self.vec + p_diag * p_mean)
         cov = np.linalg.inv(H)
+        theta = cov @ (self.vec + p_diag * p_mean)
         m = float(theta[0])
         com = theta[1:] / m if abs(m) > 1e-9 else np.zeros(3)
+        ev = np.linalg.eigvalsh(self.info)
+        rank = int(np.sum(ev > 1e-12 * max(ev[-1], 1e-300))) if ev[-1] > 0 else 0
         return PayloadEstimate(mass=m, com=com, mass_std=float(np.sqrt(max(cov[0, 0], 0.0))),
-                               rank=int(np.linalg.matrix_rank(self.info)), n_samples=int(round(self.weight)))
+                               rank=rank, n_samples=int(round(self.weight)))

@@ -49,8 +49,8 @@ LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: 
 FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
 STICK_WIDTHS = 2.0
 V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
-COM_PRIOR_STD = 0.03  # m: the prior's spread on the centre of mass (site frame)
-COM_TRACK = 1.0  # carry the tracker's centre of mass into the per-step fit (0: keep the prior)
+COM_PRIOR_STD = 0.01  # m: the per-step fit keeps the centre of mass this close to its prior
+COM_TRACK = 0.0  # 1: the tracker's centre of mass becomes the per-step prior (0: the nominal one)
 COM_HORIZON = 1.0  # s, the tracker's memory
 
 
@@ -167,10 +167,8 @@ class LiquidObserver:
     def _fold(self) -> None:
         """Run the observer over the buffered physics steps."""
         n = self._nbuf
-        obs = self.observer
-        for k in range(n):
-            obs.step(self._q[k], self._qd[k], self._tau[k], self.dt)
         if n:
+            self.observer.step_many(self._q[:n], self._qd[:n], self._tau[:n], self.dt)
             self._q_last, self._qd_last = self._q[n - 1].copy(), self._qd[n - 1].copy()
             self._stale = True
         self._nbuf = 0
