@@ -141,6 +141,7 @@ def payload_trial(mass: float, offset: np.ndarray = (0.0, 0.0, -0.02), *, eom=No
         D, bias = eom.dbias(q, qd)
         tau = D @ (kp * (q_ref - q) + kd * (qd_ref - qd)) + bias + fm.torque(qd_ref, friction[1])
         d.ctrl[:6] = np.clip(tau, lo, hi)
+        d.ctrl[6] = 300.0 * (0.039 - d.qpos[fingers[0]])  # the fingers held where the EOM has them
         mujoco.mj_step(m, d)
         q, qd = d.qpos[qadr].copy(), d.qvel[dofs].copy()
         r = obs.step(q, qd, d.qfrc_actuator[dofs], dt)

@@ -9,10 +9,11 @@ mass and its centre of mass at the pinch site (:func:`dynamics.observer.estimate
 the site's acceleration included). The liquid is the held mass less the empty cup's
 (:data:`envs.scene.CUP_MASS`, the tare), in ml of water.
 
-**Validity** (``observed_liquid_valid``), from joint readings only: the fingers are held apart
-by something (between :data:`GAP_MIN` above the closed stop and :data:`GAP_OPEN_MARGIN`
-below the open one) and the pinch site, by forward kinematics of the measured angles, is at
-least :data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
+**Validity** (``observed_liquid_valid``), from joint readings only: the gripper holds something
+(its motor squeezes with more than :data:`GRIP_FORCE_MIN` while the fingers stand still,
+between :data:`GAP_MIN` above the closed stop and :data:`GAP_OPEN_MARGIN` below the open one)
+and the pinch site, by forward kinematics of the measured angles, is at least
+:data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
 
 **At rest** a joint's dry friction can take any value in its band, so a joint slower than
 ``v_stick`` weighs less in the fit (:func:`dynamics.observer.joint_sigma`); the centre of mass
@@ -40,7 +41,9 @@ __all__ = ["LiquidObserver", "LiquidReading", "GAP_MIN", "GAP_OPEN_MARGIN", "LIF
 
 OBSERVER_GAIN = 50.0  # 1/s: the residual is τ_ext low-passed with a 20 ms time constant
 GAP_MIN = 0.003  # m: a finger this far above its closed stop is held apart by an object ...
-GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop is closed on it
+GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop ...
+GRIP_FORCE_MIN = 2.0  # N: ... while the gripper motor squeezes at least this hard ...
+FINGER_STILL = 0.005  # m/s: ... and the fingers have stopped: they hold something
 LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: lifted
 #: Per-joint smooth-sign widths of the dry friction, rad/s. MuJoCo's frictionloss is a soft
 #: constraint: below a few times these speeds it has not reached its level (fitted to the
@@ -114,6 +117,7 @@ class LiquidObserver:
         self.arm_qpos = np.asarray(env.arm_qpos)
         self.arm_dofs = np.asarray(env.arm_dofs)
         self.finger_qpos = np.asarray(env.finger_qpos)
+        self.finger_dof = m.joint("left_finger").dofadr[0]
         self.finger_lo = FINGER_CLOSED + GAP_MIN
         self.finger_hi = FINGER_OPEN - GAP_OPEN_MARGIN
         self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
@@ -196,7 +200,9 @@ class LiquidObserver:
                                com_prior_std=self.com_prior_std)
         moving = bool(np.any(np.abs(qd) >= V_STICK))
         pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]
-        holding = bool(np.all((fingers[0] > self.finger_lo) & (fingers[0] < self.finger_hi)))
+        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
+        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
+                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
         valid = holding and pinch_z > self.lift_z
         if valid:
             if not self._was_valid:

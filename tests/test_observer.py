@@ -1,0 +1,244 @@
+"""The momentum observer and the payload fit, built physically: known masses welded at the
+gripper of the torque model, MuJoCo's own inverse dynamics as the truth; and the pour envs'
+``observed_liquid_ml`` against the simulator's count of the liquid in the held cup."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the envs)
+from dynamics import derive_eom
+from dynamics.friction import CoulombViscous
+from dynamics.observer import MomentumObserver, PayloadModel, estimate_payload, nominal_friction
+from dynamics.observer_trial import HOLD_POSE, payload_model, payload_trial
+
+
+@pytest.fixture(scope="module")
+def eom():
+    return derive_eom()
+
+
+#: Physics step of the exactness checks, s. MuJoCo's semi-implicit Euler and the observer's
+#: trapezoid differ by O(dt) (a few 0.01 N·m at the model's 2 ms in this fast swing).
+FINE_DT = 0.0005
+
+
+def _fine(m: mujoco.MjModel) -> mujoco.MjModel:
+    m.opt.timestep = FINE_DT
+    return m
+
+
+def _swing(m: mujoco.MjModel, eom, seconds: float, amp: float = 1.0):
+    """Drive model ``m`` with computed torque on the bare EOM along a fast multi-joint swing.
+
+    Yields, for each physics step: the state after it (q, qd), the torque applied during it,
+    and the state it started from with MuJoCo's acceleration over it (q0, qd0, qacc).
+    """
+    d = mujoco.MjData(m)
+    qadr = np.array([m.joint(j).qposadr[0] for j in eom.joint_names])
+    dofs = np.array([m.joint(j).dofadr[0] for j in eom.joint_names])
+    fingers = [m.joint(j).qposadr[0] for j in ("left_finger", "right_finger")]
+    d.qpos[qadr] = HOLD_POSE
+    d.qpos[fingers] = [0.039, -0.039]
+    mujoco.mj_forward(m, d)
+    w = np.array([30.0, 30.0, 30.0, 40.0, 60.0, 60.0])
+    a = amp * np.array([0.5, 0.3, 0.4, 1.0, 0.8, 1.5])
+    f = np.array([0.5, 0.4, 0.6, 0.7, 0.8, 0.9]) * 2 * np.pi
+    dt = m.opt.timestep
+    for k in range(int(seconds / dt)):
+        t = (k + 1) * dt
+        q, qd = d.qpos[qadr].copy(), d.qvel[dofs].copy()
+        q_ref, qd_ref = HOLD_POSE + a * np.sin(f * t) * min(t, 1.0), a * f * np.cos(f * t) * min(t, 1.0)
+        D, bias = eom.dbias(q, qd)
+        d.ctrl[:6] = D @ (w**2 * (q_ref - q) + 2 * w * (qd_ref - qd)) + bias + m.dof_damping[dofs] * qd_ref
+        d.ctrl[6] = 300.0 * (0.039 - d.qpos[fingers[0]])  # fingers held where the EOM has them
+        mujoco.mj_step(m, d)
+        yield (d.qpos[qadr].copy(), d.qvel[dofs].copy(), d.qfrc_actuator[dofs].copy(),
+               (q, qd, d.qacc[dofs].copy()))
+
+
+class _PayloadTorque:
+    """The welded payload's joint torque on the arm: MuJoCo's inverse dynamics of the bare arm
+    minus that of the arm with the payload, at the same motion (what the motors must add)."""
+
+    def __init__(self, bare: mujoco.MjModel, full: mujoco.MjModel, joints) -> None:
+        self.parts = []
+        for model in (bare, full):
+            d = mujoco.MjData(model)
+            fq = [model.joint(j).qposadr[0] for j in ("left_finger", "right_finger")]
+            d.qpos[fq] = [0.039, -0.039]
+            self.parts.append((model, d, [model.joint(j).qposadr[0] for j in joints],
+                               [model.joint(j).dofadr[0] for j in joints]))
+
+    def __call__(self, q, qd, qacc) -> np.ndarray:
+        out = []
+        for model, d, qadr, dofs in self.parts:
+            d.qpos[qadr], d.qvel[dofs], d.qacc[dofs] = q, qd, qacc
+            mujoco.mj_inverse(model, d)
+            out.append(d.qfrc_inverse[dofs].copy())
+        return out[0] - out[1]
+
+
+def test_observer_finds_a_welded_payloads_torque_while_swinging(eom):
+    """No dry friction (its stuck band is tested below): the residual follows the payload's
+    joint torque from MuJoCo's inverse dynamics, low-passed by the observer's first order."""
+    full = _fine(payload_model(0.3, (0.01, 0.0, -0.02), frictionloss=False))
+    bare = _fine(payload_model(0.0, frictionloss=False))
+    fm = CoulombViscous()
+    dofs = [full.joint(j).dofadr[0] for j in eom.joint_names]
+    friction = (fm, fm.from_truth(full.dof_damping[dofs], np.zeros(6)))
+    K, dt = 100.0, full.opt.timestep
+    obs = MomentumObserver(eom, gain=K, friction=friction)
+    payload_torque = _PayloadTorque(bare, full, eom.joint_names)
+    truth_f = np.zeros(6)
+    errs, sizes, ctq = [], [], []
+    first = True
+    for q, qd, tau, start in _swing(full, eom, 1.2):
+        if first:
+            obs.reset(q, qd)
+            first = False
+            continue
+        r = obs.step(q, qd, tau, dt)
+        truth = payload_torque(*start)
+        truth_f += K * dt * (truth - truth_f)  # the same first-order response as the observer
+        errs.append(np.abs(r - truth_f))
+        sizes.append(np.abs(truth))
+        ctq.append(np.abs(np.einsum("ji,j->i", eom.C(q, qd), qd)))
+    n0 = int(0.2 / dt)
+    errs, sizes, ctq = np.array(errs)[n0:], np.array(sizes)[n0:], np.array(ctq)[n0:]
+    assert sizes[:, 1].max() > 0.5  # a real load on the shoulder ...
+    assert ctq.max() > 0.3  # ... and a real Coriolis term (a wrong sign of Cᵀq̇ shows)
+    # Within 0.05 N·m + 3 % of the payload torque at every step after the start (the error
+    # left is the O(dt) discretisation; see FINE_DT).
+    assert np.all(errs < 0.05 + 0.03 * sizes.max(axis=0)), errs.max(axis=0)
+
+
+def test_observer_stays_quiet_on_the_bare_arm(eom):
+    """With nothing attached the residual stays near zero through a fast swing, though the
+    Coriolis and inertial terms are large: a sign error in Cᵀq̇ or G would show at once."""
+    bare = _fine(payload_model(0.0, frictionloss=False))
+    fm = CoulombViscous()
+    dofs = [bare.joint(j).dofadr[0] for j in eom.joint_names]
+    obs = MomentumObserver(eom, gain=100.0, friction=(fm, fm.from_truth(bare.dof_damping[dofs], np.zeros(6))))
+    rs, ctq = [], []
+    for i, (q, qd, tau, _) in enumerate(_swing(bare, eom, 1.2, amp=1.3)):
+        if i == 0:
+            obs.reset(q, qd)
+            continue
+        rs.append(np.abs(obs.step(q, qd, tau, bare.opt.timestep)))
+        ctq.append(np.abs(np.einsum("ji,j->i", eom.C(q, qd), qd)))
+    assert np.max(ctq) > 0.3
+    n0 = int(0.2 / FINE_DT)
+    assert np.max(rs[n0:]) < 0.05, np.max(rs[n0:], axis=0)
+
+
+def test_payload_regressor_matches_mujoco_gravity():
+    """A(q) (m, m c) equals the gravity torque of a welded sphere (MuJoCo's qfrc_bias with
+    and without it) at random poses: the moment arm's sign and frame are MuJoCo's."""
+    mass, off = 0.25, np.array([0.02, -0.01, -0.03])
+    full, bare = payload_model(mass, off), payload_model(0.0)
+    pm = PayloadModel(bare)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = HOLD_POSE + rng.uniform(-0.8, 0.8, 6)
+        g = []
+        for model in (full, bare):
+            d = mujoco.MjData(model)
+            d.qpos[pm.qadr] = q
+            d.qpos[pm.finger_qadr] = [0.039, -0.039]
+            mujoco.mj_forward(model, d)
+            g.append(d.qfrc_bias[pm.dofs].copy())
+        tau_ext = -(g[0] - g[1])  # the payload pulls: the arm feels minus its gravity torque
+        A = pm.regressor(q, fingers=np.array([0.039, -0.039]))
+        np.testing.assert_allclose(A @ np.r_[mass, mass * off], tau_ext, atol=1e-9)
+        est = estimate_payload(A, tau_ext, sigma=0.01)
+        assert est.mass == pytest.approx(mass, rel=1e-6)
+
+
+@pytest.mark.parametrize("mass", [0.1, 0.4])
+def test_payload_trial_weighs_known_masses(mass, eom):
+    """The trial on the full model (MJCF friction): held still, stuck dry friction allows a
+    few per cent; swinging through orientations, within 1 % (+3 g) and the offset too."""
+    r = payload_trial(mass, (0.0, 0.0, -0.02), eom=eom, hold=0.6, move=2.5, fit_window=0.3)
+    assert abs(r.hold_error) < 0.012 + 0.03 * mass
+    assert abs(r.move_error) < 0.003 + 0.01 * mass
+    # The offset resolves to about 0.015 N·m of torque over the payload's weight.
+    assert r.com_error < 0.005 + 0.015 / (mass * 9.81)
+
+
+def test_nominal_friction_is_the_mjcf():
+    fm, p = nominal_friction()
+    np.testing.assert_allclose(p[:, 1], [0.5, 0.06, 1.74, 0.3, 0.2, 0.1])  # frictionloss
+    np.testing.assert_allclose(p[:, 0], [2.86, 6.25, 8.15, 3.07, 1.18, 0.78])  # damping
+
+
+# ----------------------------------------------------------------- the pour envs
+def _held_env(controller: str, liquid_ml: float = 100.0):
+    env = gym.make("ViperXPourAmount-v0", controller=controller, start_grasped_prob=1.0, liquid_ml=liquid_ml)
+    return env, env.unwrapped
+
+
+@pytest.mark.parametrize("controller", ["servo", "ctc"])
+def test_observed_liquid_in_a_held_cup(controller):
+    """A cup held up in the gripper (the curriculum start), first still, then raised and
+    lowered by the shoulder and elbow: the estimate is valid, within 15 ml of the simulator's
+    count while still (stuck dry friction) and 10 ml (median) while moving; with 40 ml less
+    liquid it reads about 40 ml less."""
+    readings = {}
+    for liquid in (100.0, 60.0):
+        env, u = _held_env(controller, liquid)
+        obs, info = env.reset(seed=4)
+        assert info["start_grasped"]
+        still, moving = [], []
+        for k in range(45):
+            a = np.zeros(7)
+            a[6] = -1.0
+            if k >= 20:
+                a[1] = -0.2 * np.sin(2 * np.pi * (k - 20) / 25)  # shoulder and elbow swing
+                a[2] = 0.2 * np.sin(2 * np.pi * (k - 20) / 25)
+            obs, _, term, trunc, info = env.step(a)
+            assert not (term or trunc)
+            assert info["observed_liquid_valid"]
+            assert info["cup_ml"] == liquid  # nothing spilled: the truth is the fill
+            err = info["observed_liquid_ml"] - info["cup_ml"]
+            if 5 <= k < 20:
+                still.append(err)
+            elif k >= 22:
+                moving.append(err)
+            if k == 19:
+                readings[liquid] = info["observed_liquid_ml"]
+        env.close()
+        assert np.max(np.abs(still)) < 15.0, still
+        assert np.median(np.abs(moving)) < 10.0, moving
+    assert readings[100.0] - readings[60.0] == pytest.approx(40.0, abs=12.0)
+
+
+def test_observed_liquid_invalid_before_the_lift():
+    """Cup on the table, gripper open: flagged invalid (NaN), from the joint readings."""
+    env = gym.make("ViperXPourAmount-v0")
+    obs, info = env.reset(seed=0)
+    assert not info["observed_liquid_valid"] and np.isnan(info["observed_liquid_ml"])
+    for _ in range(5):
+        obs, _, _, _, info = env.step(np.zeros(7))
+        assert not info["observed_liquid_valid"]
+    env.close()
+
+
+def test_substep_hook_leaves_the_servo_physics_unchanged():
+    """The observer's per-step hook runs the servo's steps one at a time: bit-identical states."""
+    states = []
+    for hook in (True, False):
+        env = gym.make("ViperXPour-v0")
+        u = env.unwrapped
+        env.reset(seed=2)
+        if not hook:
+            u.controller.substep_hook = None
+        rng = np.random.default_rng(0)
+        for _ in range(15):
+            env.step(rng.uniform(-1, 1, 7))
+        states.append(u.data.qpos.copy())
+        env.close()
+    np.testing.assert_array_equal(states[0], states[1])
