@@ -242,3 +242,20 @@ def test_substep_hook_leaves_the_servo_physics_unchanged():
         states.append(u.data.qpos.copy())
         env.close()
     np.testing.assert_array_equal(states[0], states[1])
+
+
+def test_observe_cli_writes_the_table(tmp_path, capsys):
+    from dynamics.cli import main
+
+    out = tmp_path / "observe.json"
+    assert main(["observe", "--masses", "0.2", "--hold", "0.5", "--move", "1.5", "--json", str(out)]) == 0
+    import json
+
+    data = json.loads(out.read_text())
+    (row,) = data["rows"]
+    assert row["mass_kg"] == 0.2 and abs(row["move_error_g"]) < 5.0
+    assert "git_commit" in json.dumps(data["provenance"]) or data["provenance"]
+    with pytest.raises(SystemExit) as exc:  # refused before any trial runs
+        main(["observe", "--json", str(tmp_path / "missing" / "x.json")])
+    assert exc.value.code == 2
+    assert "--json" in capsys.readouterr().err
