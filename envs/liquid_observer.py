@@ -15,13 +15,22 @@ between :data:`GAP_MIN` above the closed stop and :data:`GAP_OPEN_MARGIN` below 
 and the pinch site, by forward kinematics of the measured angles, is at least
 :data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
 
-**At rest** a joint's dry friction can take any value in its band, so a joint slower than
-``v_stick`` weighs less in the fit (:func:`dynamics.observer.joint_sigma`); the centre of mass
-found while moving is carried into the still phases as the prior.
+**Friction.** The MJCF's damping and frictionloss, with per-joint smooth-sign widths
+(:data:`FRICTION_WIDTH`) for MuJoCo's soft dry friction. A joint slower than a few widths may
+be stuck anywhere in its dry-friction band, so it weighs less in the fit
+(:func:`dynamics.observer.joint_sigma`): at rest the weighing rests on the shoulder, whose
+band (0.06 N·m) is worth about 15 ml.
+
+**Centre of mass.** The per-step mass fit keeps the centre of mass within about
+:data:`COM_PRIOR_STD` of the full cup's in the task's grasp (:func:`nominal_com`, from the
+scene's design): one step's six torques, half of them stuck, cannot separate mass from lever
+arm. A :class:`dynamics.observer.PayloadTracker` pools the steps of the last second
+(:data:`COM_HORIZON`) across the orientations the cup passes through and estimates the full
+offset, the part along gravity included; that is ``observed_com_m``.
 
 Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; NaN while
 invalid), ``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass,
-also while invalid), ``observed_com_m`` (3,) m in the pinch site's frame, ``arm_moving``
+also while invalid), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
 (some arm joint faster than ``v_stick``).
 """
 
@@ -53,7 +62,6 @@ FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
 STICK_WIDTHS = 2.0
 V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
 COM_PRIOR_STD = 0.01  # m: the per-step fit keeps the centre of mass this close to its prior
-COM_TRACK = 0.0  # 1: the tracker's centre of mass becomes the per-step prior (0: the nominal one)
 COM_HORIZON = 1.0  # s, the tracker's memory
 
 
@@ -102,9 +110,8 @@ class LiquidObserver:
     """
 
     def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
-                 com_track: float = COM_TRACK, com_prior_std: float = COM_PRIOR_STD,
-                 inertial: bool = True, com_horizon: float = COM_HORIZON, mass_from: str = "step",
-                 width_scale: float = 1.0, com_nominal: bool = True) -> None:
+                 com_prior_std: float = COM_PRIOR_STD, com_track: bool = False,
+                 com_horizon: float = COM_HORIZON, inertial: bool = True) -> None:
         from dynamics import derive_eom
 
         from .kinematics import ARM_JOINTS
@@ -112,7 +119,7 @@ class LiquidObserver:
 
         m = env.model
         self.env = env
-        self.com_track, self.com_prior_std, self.inertial = float(com_track), float(com_prior_std), bool(inertial)
+        self.com_prior_std, self.com_track, self.inertial = float(com_prior_std), bool(com_track), bool(inertial)
         self.dt = float(m.opt.timestep)
         self.arm_qpos = np.asarray(env.arm_qpos)
         self.arm_dofs = np.asarray(env.arm_dofs)
@@ -123,17 +130,17 @@ class LiquidObserver:
         self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
         if friction is None:
             fm, fp = nominal_friction(joints=ARM_JOINTS)
-            friction = (fm.with_width(FRICTION_WIDTH * width_scale), fp)
+            friction = (fm.with_width(FRICTION_WIDTH), fp)
         self.friction = friction
         self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
         self.coulomb = self.friction[0].coulomb_level(self.friction[1])
         self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction)
         self.payload = PayloadModel()
-        self.tracker = PayloadTracker(horizon=com_horizon, mass_prior=self.tare_kg + 0.1 if False else 0.15)
-        self.mass_from = mass_from
-        self.com_nominal = nominal_com(env) if com_nominal else np.zeros(3)
         self.tare_kg = sc.CUP_MASS
         self.ml_per_kg = 1e6 / sc.WATER_DENSITY
+        self.com_nominal = nominal_com(env)
+        full_kg = self.tare_kg + env.params.particle_mass * env.n_particles
+        self.tracker = PayloadTracker(horizon=com_horizon, com_prior=self.com_nominal, mass_prior=full_kg)
         cap = 8 * env.frame_skip
         self._q = np.zeros((cap, 6))
         self._qd = np.zeros((cap, 6))
@@ -159,8 +166,8 @@ class LiquidObserver:
         q, qd = d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_dofs].copy()
         self.observer.reset(q, qd)
         self._nbuf = 0
-        self._v_prev = self.payload.site_velocity(q, qd, d.qpos[self.finger_qpos])
-        self._acc = np.zeros(3)
+        self._v_prev, self._w_prev = self.payload.site_rates(q, qd, d.qpos[self.finger_qpos])
+        self._acc, self._alpha = np.zeros(3), np.zeros(3)
         self._com = self.com_nominal.copy()
         self._q_last, self._qd_last = q, qd
         self.reading = None
@@ -188,13 +195,16 @@ class LiquidObserver:
         q, qd = self._q_last, self._qd_last
         # The site's acceleration by a backward difference over the env step, low-passed like
         # the residual (the observer's first-order response), so both lag alike.
-        v = self.payload.site_velocity(q, qd, fingers)
+        v, w = self.payload.site_rates(q, qd, fingers)
         period = self.env.frame_skip * self.dt
-        a_raw = (v - self._v_prev) / period
         alpha = 1.0 - np.exp(-self.observer.gain[0] * period)
-        self._acc = self._acc + alpha * (a_raw - self._acc)
-        self._v_prev = v
-        A = self.payload.regressor(q, acc=self._acc if self.inertial else None, fingers=fingers)
+        self._acc += alpha * ((v - self._v_prev) / period - self._acc)
+        self._alpha += alpha * ((w - self._w_prev) / period - self._alpha)
+        self._v_prev, self._w_prev = v, w
+        if self.inertial:
+            A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
+        else:
+            A = self.payload.regressor(q, fingers=fingers)
         sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick)
         est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
                                com_prior_std=self.com_prior_std)
@@ -204,18 +214,18 @@ class LiquidObserver:
         holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
                        and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
         valid = holding and pinch_z > self.lift_z
+        com = est.com
         if valid:
             if not self._was_valid:
                 self.tracker.reset()
             self.tracker.add(A, self.observer.r, sigma, period)
-            tr = self.tracker.estimate()
-            self._com = tr.com.copy() if self.com_track > 0 else self._com
-            if self.mass_from == "tracker":
-                est = tr
+            com = self.tracker.estimate().com
+            if self.com_track:
+                self._com = com.copy()
         self._was_valid = valid
         liquid = (est.mass - self.tare_kg) * self.ml_per_kg if valid else float("nan")
         self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=est.mass,
-                                     com_m=est.com, moving=moving)
+                                     com_m=com, moving=moving)
         self._stale = False
         return self.reading
 
@@ -226,6 +236,6 @@ class LiquidObserver:
             "observed_liquid_ml": r.liquid_ml,
             "observed_liquid_valid": r.valid,
             "observed_mass_kg": r.mass_kg,
-            "observed_com_m": r.com_m.copy(),
+            "observed_com_m": np.array(r.com_m, copy=True),
             "arm_moving": r.moving,
         }

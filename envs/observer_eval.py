@@ -167,7 +167,8 @@ def _line(s: dict) -> str:
     return (f"{s['env_id']} controller={s['controller']} episodes={s['n_episodes']} seeds={s['seeds']} "
             f"coverage min={s['coverage']['min']:.3f} mean={s['coverage']['mean']:.3f} | "
             f"|error| moving median={mv['median']:.2f} p90={mv['p90']:.2f} ml (n={mv['n']}), "
-            f"still median={st['median']:.2f} p90={st['p90']:.2f} ml (n={st['n']})")
+            f"still median={st['median']:.2f} p90={st['p90']:.2f} ml (n={st['n']}) | "
+            f"CoM error median={1e3 * s['com_error_m']['median']:.1f} mm")
 
 
 def main(argv: list[str] | None = None) -> int:
