@@ -193,16 +193,18 @@ def run_observer(eom, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float,
 
 
 def joint_sigma(qd: np.ndarray, coulomb: np.ndarray, *, floor: float | np.ndarray = 0.01,
-                v_stick: float = 0.02) -> np.ndarray:
+                v_stick: float | np.ndarray = 0.02, sliding: float = 0.0) -> np.ndarray:
     """Per-joint uncertainty (…, n), N·m, of an external torque estimate from a friction model.
 
     A joint moving faster than ``v_stick`` rad/s slides: its dry friction is the model's, and
-    only ``floor`` (sensor noise, model error) is left. A slower joint may be stuck, and its
-    dry friction can then be anything in ``±coulomb``: the uncertainty is the whole band.
+    only ``floor`` (sensor noise, model error) and ``sliding`` × ``coulomb`` (how well the
+    model knows the sliding level) are left. A slower joint may be stuck, and its dry
+    friction can then be anything in ``±coulomb``: the uncertainty is the whole band.
     """
     qd = np.asarray(qd, float)
+    c = np.asarray(coulomb, float)
     stuck = np.abs(qd) < v_stick
-    return np.sqrt(np.asarray(floor, float) ** 2 + np.where(stuck, np.asarray(coulomb, float), 0.0) ** 2)
+    return np.sqrt(np.asarray(floor, float) ** 2 + (np.where(stuck, 1.0, sliding) * c) ** 2)
 
 
 class PayloadModel:

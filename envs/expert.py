@@ -68,6 +68,14 @@ METER_UP = 0.12  # amount task: tilt rate while nothing flows, rad/s
 METER_BACK = 0.4  # amount task: tilt back-off rate while the flow is too strong, rad/s
 METER_FLOW = 2.5  # amount task: most liquid to leave the cup in one step, ml
 METER_STOP = 1.0  # amount task: tilt rate when turning back at the target, rad/s
+WEIGH_WINDOW = 20  # torque estimator: the mean of this many env steps' readings (a dither period) ...
+FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
+FLOW_STILL = 0.3  # torque estimator: less flow than this (ml per step) counts as none
+TORQUE_FLOW = 2.5  # torque estimator: back off above this weighed flow, ml per step
+DITHER_AMP = 0.015  # torque estimator: shoulder dither while metering, rad ...
+DITHER_PERIOD = 20  # ... over this many env steps (0.8 s)
+#: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
+ESTIMATORS = ("privileged", "torque")
 KI = 0.1  # integral gain on the joint error, per step
 SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
@@ -98,6 +106,9 @@ class _Plan:
     prev_left: float = 0.0  # amount task: liquid out of the cup at the last step, ml
     tilt_table: np.ndarray | None = None  # (len(tilts), 6) joint waypoints of the tilt
     theta: float = 0.0  # amount task: the tilt reference while metering, rad
+    weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
+    full_ml: float | None = None  # torque estimator: the cup's liquid weighed during the carry, ml
+    left_hist: list = field(default_factory=list)  # torque estimator: liquid out of the cup per step, ml
 
     @property
     def phase(self) -> str:
@@ -124,6 +135,11 @@ class PourExpert:
             it back, ml (tuned on seeds below 10 000).
         speed: reference joint speed, rad/s.
         tilt_max: final cup tilt, rad.
+        estimator: amount task: how the liquid that left the cup is known. "privileged":
+            from the fractions in the observation (the simulator's count); "torque": from the
+            arm's momentum observer (:mod:`envs.liquid_observer`, joint readings only), read
+            through ``liquid_source()`` (a :class:`envs.liquid_observer.LiquidReading`), the
+            cup weighed during the carry and then watched as it empties (one env at a time).
     """
 
     def __init__(
@@ -135,6 +151,8 @@ class PourExpert:
         task: str = "pour",
         liquid_ml: float = 100.0,
         lead_ml: float | None = None,
+        estimator: str = "privileged",
+        liquid_source: Any = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -146,6 +164,12 @@ class PourExpert:
         self.task = task
         self.liquid_ml = float(liquid_ml)
         self.lead_ml = float(LEAD_ML if lead_ml is None else lead_ml)
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {estimator!r}; valid values: {', '.join(map(repr, ESTIMATORS))}")
+        if estimator == "torque" and liquid_source is None:
+            raise ValueError("estimator='torque' needs liquid_source (e.g. expert_for(env, estimator='torque'))")
+        self.estimator = estimator
+        self.liquid_source = liquid_source
         self.obs_dim = STATE_DIM + (1 if task == "amount" else 0)
         self.ik = ArmIK()
         self.speed = speed
@@ -309,9 +333,19 @@ class PourExpert:
         target = q + _obs(obs, "target_offset")
         idx = min(plan.index, len(plan.segments) - 1)
         seg = plan.segments[idx]
+        if self.estimator == "torque" and seg.name == "carry":
+            self._weigh(plan)
         if seg.name == "meter":
             q_des, qd_des = self._meter(obs, plan)
             seg = plan.segments[min(plan.index, len(plan.segments) - 1)]
+            if self.estimator == "torque":
+                # A small shoulder dither keeps the shoulder sliding, so its dry friction is
+                # the model's and not stuck somewhere in its band (worth ±15 ml).
+                w = 2 * np.pi / DITHER_PERIOD
+                q_des = q_des.copy()
+                qd_des = qd_des.copy()
+                q_des[1] += DITHER_AMP * np.sin(w * plan.k)
+                qd_des[1] += DITHER_AMP * w / DT * np.cos(w * plan.k)
         else:
             q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
             # Smoothstep timing: zero velocity at both ends keeps accelerations (and the
@@ -355,8 +389,17 @@ class PourExpert:
         portions. Once ``target - lead_ml`` has left, the cup turns back upright (what
         leaves while it turns is the lead) and the plan continues with "return".
         """
-        left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
-        flow = left - plan.prev_left
+        if self.estimator == "torque":
+            # The weighed liquid is a median over a few steps, and the flow its change over
+            # FLOW_SPAN steps: a per-step difference of the estimate would make the tilt chatter
+            # (and the chatter the estimate).
+            left = self._left_weighed(plan)
+            plan.left_hist.append(left)
+            past = plan.left_hist[-FLOW_SPAN - 1] if len(plan.left_hist) > FLOW_SPAN else plan.left_hist[0]
+            flow = (left - past) / FLOW_SPAN
+        else:
+            left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
+            flow = left - plan.prev_left
         plan.prev_left = left
         target = float(obs[self.obs_dim - 1])
         if left >= target - self.lead_ml:
@@ -372,10 +415,11 @@ class PourExpert:
                 ]
                 plan.k = 0
                 return here, np.zeros(6)
-        elif flow <= 1e-6:
+        elif flow <= (FLOW_STILL if self.estimator == "torque" else 1e-6):
             rate = METER_UP
-        elif flow > min(METER_FLOW, 0.2 * (target - left)):
-            # A thinner stream as the target comes near.
+        elif flow > (TORQUE_FLOW if self.estimator == "torque" else min(METER_FLOW, 0.2 * (target - left))):
+            # A thinner stream as the target comes near (the weighed flow is too coarse for
+            # that taper: the torque estimator only caps the stream).
             rate = -METER_BACK
         else:
             rate = 0.0
@@ -384,6 +428,24 @@ class PourExpert:
         qd_des = (q_des - self._q_at(plan, plan.theta)) / DT
         plan.theta = theta
         return q_des, qd_des
+
+    def _weigh(self, plan: _Plan) -> None:
+        """Torque estimator: keep the observer's valid reading of this step, ml."""
+        r = self.liquid_source()
+        if r is not None and r.valid:
+            plan.weighed.append(float(r.liquid_ml))
+
+    def _left_weighed(self, plan: _Plan) -> float:
+        """Torque estimator: liquid out of the cup, ml: the carry's weight less the mean of
+        the last :data:`WEIGH_WINDOW` readings (one dither period: the per-step estimate
+        swings with the dither and jumps as the stream starts and stops)."""
+        if plan.full_ml is None:
+            plan.full_ml = float(np.median(plan.weighed)) if plan.weighed else self.liquid_ml
+            plan.weighed = []
+        self._weigh(plan)
+        if not plan.weighed:
+            return 0.0
+        return plan.full_ml - float(np.mean(plan.weighed[-WEIGH_WINDOW:]))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """SB3-style: ``(action, state)`` for one observation (D,) or a batch (n, D).
@@ -404,6 +466,8 @@ class PourExpert:
                 f"observation must have shape ({dim},) or (n, {dim}) for task {self.task!r}, got {obs.shape}"
             )
         n = len(batch)
+        if self.estimator == "torque" and n != 1:
+            raise ValueError("the torque estimator reads one env's observer: pass one observation at a time")
         plans = list(state) if state is not None else [None] * n
         if len(plans) != n:
             raise ValueError(f"state holds {len(plans)} plans for {n} observations")
@@ -422,10 +486,13 @@ class PourExpert:
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
-def expert_for(env: Any) -> PourExpert:
-    """The expert for a made pour env (its task, controller and liquid volume)."""
+def expert_for(env: Any, estimator: str = "privileged") -> PourExpert:
+    """The expert for a made pour env (its task, controller and liquid volume); with
+    ``estimator="torque"`` it reads this env's liquid observer."""
     u = env.unwrapped
-    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml)
+    source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
+    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml,
+                      estimator=estimator, liquid_source=source)
 
 
 def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:
@@ -471,21 +538,25 @@ def run_episodes(
     rerun: str | Path | None = None,
     env_kwargs: dict | None = None,
     env_id: str = ENV_ID,
+    estimator: str = "privileged",
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
 
     ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
     ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
     ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
+    ``estimator``: amount task: "privileged" or "torque" (see :class:`PourExpert`).
 
     Returns the runner summary (:func:`outputs.episode_summary`): ``success_rate`` in
     [0, 1], ``n_episodes``, ``seeds``, the statistics ``poured_ml``, ``spilled_ml``,
     ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
-    ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
+    ``{mean, median, p90, p95, max, n}``, ``observer_error_ml`` (the liquid observer's
+    |estimate − the simulator's cup_ml| over every valid step), ``provenance`` and
+    ``per_episode`` rows.
     """
     import gymnasium as gym
 
-    from outputs import episode_summary, provenance
+    from outputs import episode_summary, error_stats, provenance
     from recording import open_recording, trial_logger
 
     started = provenance()
@@ -498,8 +569,8 @@ def run_episodes(
     if n_particles is not None:
         kwargs["n_particles"] = n_particles
     env = gym.make(env_id, **kwargs)
-    expert = expert_for(env)
-    rows = []
+    expert = expert_for(env, estimator)
+    rows, observer_err = [], []
     it = range(episodes)
     if progress:
         from tqdm import tqdm
@@ -517,6 +588,8 @@ def run_episodes(
                 start = False
                 obs, r, term, trunc, info = env.step(action)
                 log.step(obs, action, r, info)
+                if info.get("observed_liquid_valid"):
+                    observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
                 ret += r
                 steps += 1
                 done = term or trunc
@@ -527,9 +600,10 @@ def run_episodes(
         rows=rows,
         stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
         meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
-              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml},
+              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml, "estimator": estimator},
         provenance_at_start=started,
     )
+    summary["observer_error_ml"] = error_stats(observer_err)
     if rows and "tracking_max_rad" in rows[0]:
         summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
     return summary
@@ -606,6 +680,9 @@ def _summary_line(summary: dict) -> str:
     if "abs_error_ml" in summary:
         e = summary["abs_error_ml"]
         line += f" |error| median={e['median']:.1f} p90={e['p90']:.1f} max={e['max']:.1f} ml"
+    if summary.get("observer_error_ml", {}).get("n"):
+        e = summary["observer_error_ml"]
+        line += f" observer |error| median={e['median']:.1f} p90={e['p90']:.1f} ml"
     if "tracking_rms_rad" in summary:
         line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
                  f" max={summary['tracking_max_rad']:.4f} rad")
@@ -623,6 +700,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="seed of the first episode (tune below 10000, report from 10000 on)")
     p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
+    p.add_argument("--estimator", default="privileged", choices=list(ESTIMATORS),
+                   help="amount task: stop the pour on the simulator's fractions (privileged) or on "
+                        "the joint-torque observer (torque)")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
@@ -637,6 +717,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.still is not None and args.video is None:
         p.error("--still needs --video")
+    if args.estimator == "torque" and task_of(args.env) != "amount":
+        p.error(f"--estimator torque is for the amount task ({TASK_ENV_IDS['amount']}), not {args.env}")
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])
@@ -644,6 +726,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
             env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
+            estimator=args.estimator,
         )
     except ValueError as exc:  # e.g. a particle count the cup cannot hold
         p.error(str(exc))

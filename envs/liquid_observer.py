@@ -46,9 +46,10 @@ from dynamics.observer import (MomentumObserver, PayloadModel, PayloadTracker, e
 
 from . import scene as sc
 
-__all__ = ["LiquidObserver", "LiquidReading", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
+__all__ = ["LiquidObserver", "LiquidReading", "JointSensor", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
 
 OBSERVER_GAIN = 50.0  # 1/s: the residual is τ_ext low-passed with a 20 ms time constant
+NOISY_GAIN = 3.0  # 1/s: with robot-like torque noise, a slower observer (0.3 s) averages it out
 GAP_MIN = 0.003  # m: a finger this far above its closed stop is held apart by an object ...
 GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop ...
 GRIP_FORCE_MIN = 2.0  # N: ... while the gripper motor squeezes at least this hard ...
@@ -60,9 +61,45 @@ LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: 
 #: slope are the MJCF's). A joint slower than STICK_WIDTHS x width may be stuck.
 FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
 STICK_WIDTHS = 2.0
+#: Uncertainty of a sliding joint's dry friction, a fraction of its level (MuJoCo's soft
+#: friction sits below its level well past the width).
+SLIDING_FRICTION = 0.25
 V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
 COM_PRIOR_STD = 0.01  # m: the per-step fit keeps the centre of mass this close to its prior
 COM_HORIZON = 1.0  # s, the tracker's memory
+
+
+@dataclass(frozen=True)
+class JointSensor:
+    """Robot-like joint readings instead of the simulator's exact ones (the Dynamixel-like
+    sensor model of the identification work, issue #14), applied at every physics step.
+
+    Attributes:
+        torque_noise: σ of white torque noise, a fraction of each joint's torque limit (0.01).
+        torque_lsb: torque-from-current quantum, N·m (0.005).
+        encoder_ticks: position quantisation, ticks per revolution (4096).
+        velocity_unit: velocity quantum, rad/s (0.229 rpm).
+        seed: seed of the noise.
+    """
+
+    torque_noise: float = 0.01
+    torque_lsb: float = 0.005
+    encoder_ticks: int = 4096
+    velocity_unit: float = 0.229 * 2 * np.pi / 60
+    seed: int = 0
+
+    def reader(self, limits: np.ndarray):
+        """A function (q, qd, tau) -> measured (q, qd, tau) for joints with torque ``limits`` (n,) N·m."""
+        rng = np.random.default_rng([int(self.seed), 15])
+        sigma = self.torque_noise * np.asarray(limits, float)
+        tick = 2 * np.pi / self.encoder_ticks
+
+        def read(q, qd, tau):
+            tau_m = tau + sigma * rng.standard_normal(tau.shape)
+            return (np.round(q / tick) * tick, np.round(qd / self.velocity_unit) * self.velocity_unit,
+                    np.round(tau_m / self.torque_lsb) * self.torque_lsb)
+
+        return read
 
 
 @dataclass(frozen=True)
@@ -111,7 +148,8 @@ class LiquidObserver:
 
     def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
                  com_prior_std: float = COM_PRIOR_STD, com_track: bool = False,
-                 com_horizon: float = COM_HORIZON, inertial: bool = True) -> None:
+                 com_horizon: float = COM_HORIZON, inertial: bool = True,
+                 sensor: JointSensor | None = None, sliding: float = SLIDING_FRICTION) -> None:
         from dynamics import derive_eom
 
         from .kinematics import ARM_JOINTS
@@ -120,6 +158,7 @@ class LiquidObserver:
         m = env.model
         self.env = env
         self.com_prior_std, self.com_track, self.inertial = float(com_prior_std), bool(com_track), bool(inertial)
+        self.sliding = float(sliding)
         self.dt = float(m.opt.timestep)
         self.arm_qpos = np.asarray(env.arm_qpos)
         self.arm_dofs = np.asarray(env.arm_dofs)
@@ -135,6 +174,10 @@ class LiquidObserver:
         self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
         self.coulomb = self.friction[0].coulomb_level(self.friction[1])
         self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction)
+        self.sensor = sensor
+        if sensor is not None:
+            lim = m.actuator_forcerange[:6, 1] if m.actuator_forcelimited[0] else m.actuator_ctrlrange[:6, 1]
+            self._read = sensor.reader(lim)
         self.payload = PayloadModel()
         self.tare_kg = sc.CUP_MASS
         self.ml_per_kg = 1e6 / sc.WATER_DENSITY
@@ -155,15 +198,19 @@ class LiquidObserver:
         if k == len(self._q):  # a long stretch without an update: fold it in now
             self._fold()
             k = 0
-        self._q[k] = data.qpos[self.arm_qpos]
-        self._qd[k] = data.qvel[self.arm_dofs]
-        self._tau[k] = data.qfrc_actuator[self.arm_dofs]  # applied during the step just taken
+        q, qd = data.qpos[self.arm_qpos], data.qvel[self.arm_dofs]
+        tau = data.qfrc_actuator[self.arm_dofs]  # applied during the step just taken
+        if self.sensor is not None:
+            q, qd, tau = self._read(q, qd, tau)
+        self._q[k], self._qd[k], self._tau[k] = q, qd, tau
         self._nbuf = k + 1
 
     def reset(self) -> None:
         """Start afresh at the env's current state (after its reset)."""
         d = self.env.data
         q, qd = d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_dofs].copy()
+        if self.sensor is not None:
+            q, qd, _ = self._read(q, qd, np.zeros(6))
         self.observer.reset(q, qd)
         self._nbuf = 0
         self._v_prev, self._w_prev = self.payload.site_rates(q, qd, d.qpos[self.finger_qpos])
@@ -205,7 +252,7 @@ class LiquidObserver:
             A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
         else:
             A = self.payload.regressor(q, fingers=fingers)
-        sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick)
+        sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding)
         est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
                                com_prior_std=self.com_prior_std)
         moving = bool(np.any(np.abs(qd) >= V_STICK))

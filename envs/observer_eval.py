@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +70,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     from .tasks import TASK_ENV_IDS
 
     started = provenance()
+    sensor = (observer_kwargs or {}).get("sensor")
     env_id = env_id or TASK_ENV_IDS["amount"]
     env = gym.make(env_id, controller=controller)
     u = env.unwrapped
@@ -121,9 +123,11 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     cov = [r["coverage"] for r in rows if r["coverage"] is not None]
     return {
         "runner": "envs.observer_eval", "env_id": env_id, "controller": controller,
-        "torques": "exact (the simulator's actuator forces on the arm joints, noise-free)",
+        "torques": ("exact (the simulator's actuator forces on the arm joints, noise-free)" if sensor is None
+                    else "robot-like: JointSensor (white torque noise, quantised torque, encoder, velocity)"),
+        "sensor": None if sensor is None else asdict(sensor),
         "friction": "nominal (MJCF damping and frictionloss)",
-        "observer_kwargs": observer_kwargs or {},
+        "observer_kwargs": {k: v for k, v in (observer_kwargs or {}).items() if k != "sensor"},
         "n_episodes": episodes, "seeds": [seed, seed + episodes - 1],
         "success_rate": float(np.mean([r["is_success"] for r in rows])),
         "coverage": {"min": float(min(cov)) if cov else None, "mean": float(np.mean(cov)) if cov else None},
@@ -175,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
 
     from .controllers import CONTROLLER_NAMES
+    from .liquid_observer import NOISY_GAIN, OBSERVER_GAIN, JointSensor
     from .tasks import TASK_ENV_IDS
 
     p = argparse.ArgumentParser(prog="python -m envs.observer_eval", description=__doc__.split("\n")[0])
@@ -182,20 +187,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="first seed (tune below 10000, report from 10000 on)")
+    p.add_argument("--sensor", default="exact", choices=["exact", "noisy"],
+                   help="exact joint readings, or robot-like ones (envs.liquid_observer.JointSensor)")
+    p.add_argument("--gain", type=float, default=None,
+                   help=f"observer gain, 1/s (default {OBSERVER_GAIN} exact, {NOISY_GAIN} noisy)")
     p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of estimate vs truth over the first episode")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--plot", args.plot, (".png",))])
-    s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, progress=True)
+    kw: dict = {}
+    if args.sensor == "noisy":
+        kw = {"sensor": JointSensor(seed=args.seed), "gain": NOISY_GAIN if args.gain is None else args.gain}
+    elif args.gain is not None:
+        kw = {"gain": args.gain}
+    if "gain" in kw and not 0 < kw["gain"] <= 200:
+        p.error(f"--gain must be in (0, 200] 1/s, got {kw['gain']}")
+    s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, observer_kwargs=kw, progress=True)
     print(_line(s))
     if args.json is not None:
         write_json(args.json, s)
         print(f"wrote {args.json}")
     if args.plot is not None:
-        plot_trace(s["trace"], args.plot, title=f"{args.env}, {args.controller}, seed {args.seed}: "
-                   "liquid in the cup from joint torques vs the simulator's count")
+        plot_trace(s["trace"], args.plot, title=f"{args.env}, {args.controller}, {args.sensor} torques, "
+                   f"seed {args.seed}: liquid in the cup from joint torques vs the simulator's count")
         print(f"wrote {args.plot}")
     return 0
 
