@@ -68,12 +68,12 @@ METER_UP = 0.12  # amount task: tilt rate while nothing flows, rad/s
 METER_BACK = 0.4  # amount task: tilt back-off rate while the flow is too strong, rad/s
 METER_FLOW = 2.5  # amount task: most liquid to leave the cup in one step, ml
 METER_STOP = 1.0  # amount task: tilt rate when turning back at the target, rad/s
-WEIGH_WINDOW = 20  # torque estimator: the mean of this many env steps' readings (a dither period) ...
+WEIGH_WINDOW = 10  # torque estimator: the mean of this many env steps' readings (a dither period) ...
 FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
-FLOW_STILL = 0.3  # torque estimator: less flow than this (ml per step) counts as none
-TORQUE_FLOW = 2.5  # torque estimator: back off above this weighed flow, ml per step
-DITHER_AMP = 0.015  # torque estimator: shoulder dither while metering, rad ...
-DITHER_PERIOD = 20  # ... over this many env steps (0.8 s)
+FLOW_STILL = 0.6  # torque estimator: less flow than this (ml per step) counts as none
+DITHER_AMP = 0.008  # torque estimator: shoulder dither while metering, rad ...
+DITHER_PERIOD = 10  # ... over this many env steps (0.4 s)
+TORQUE_LEAD_ML = 12.0  # torque estimator: the lead (the weighed liquid lags the pour)
 #: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
 ESTIMATORS = ("privileged", "torque")
 KI = 0.1  # integral gain on the joint error, per step
@@ -163,7 +163,8 @@ class PourExpert:
         self.controller = controller
         self.task = task
         self.liquid_ml = float(liquid_ml)
-        self.lead_ml = float(LEAD_ML if lead_ml is None else lead_ml)
+        default_lead = TORQUE_LEAD_ML if estimator == "torque" else LEAD_ML
+        self.lead_ml = float(default_lead if lead_ml is None else lead_ml)
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; valid values: {', '.join(map(repr, ESTIMATORS))}")
         if estimator == "torque" and liquid_source is None:
@@ -417,9 +418,9 @@ class PourExpert:
                 return here, np.zeros(6)
         elif flow <= (FLOW_STILL if self.estimator == "torque" else 1e-6):
             rate = METER_UP
-        elif flow > (TORQUE_FLOW if self.estimator == "torque" else min(METER_FLOW, 0.2 * (target - left))):
-            # A thinner stream as the target comes near (the weighed flow is too coarse for
-            # that taper: the torque estimator only caps the stream).
+        elif self.estimator != "torque" and flow > min(METER_FLOW, 0.2 * (target - left)):
+            # A thinner stream as the target comes near. (The weighed flow is too coarse and
+            # too late for this: the torque estimator holds the tilt while liquid runs.)
             rate = -METER_BACK
         else:
             rate = 0.0
