@@ -259,3 +259,57 @@ def test_observe_cli_writes_the_table(tmp_path, capsys):
         main(["observe", "--json", str(tmp_path / "missing" / "x.json")])
     assert exc.value.code == 2
     assert "--json" in capsys.readouterr().err
+
+
+# ------------------------------------------------------- the expert on the observer
+def _actions_with_random_fractions(estimator: str, steps: int = 230):
+    """Drive the amount task with the expert; at every step also ask a copy of its plan for
+    the action with the observation's liquid fractions replaced by random values. Returns
+    (largest action difference, phases seen)."""
+    import copy
+
+    from envs.expert import expert_for
+
+    env = gym.make("ViperXPourAmount-v0", start_grasped_prob=1.0)
+    u = env.unwrapped
+    expert = expert_for(env, estimator)
+    rng = np.random.default_rng(0)
+    sl = u.obs_layout["fractions"]
+    obs, _ = env.reset(seed=5)
+    state, start, diff, phases = None, True, 0.0, set()
+    for _ in range(steps):
+        shadow = copy.deepcopy(state)
+        fake = obs.copy()
+        fake[sl] = rng.random(3).astype(np.float32)
+        action, state = expert.predict(obs, state, episode_start=start)
+        other, _ = expert.predict(fake, shadow, episode_start=start)
+        start = False
+        diff = max(diff, float(np.max(np.abs(action - other))))
+        phases.add(state[0].phase)
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    env.close()
+    return diff, phases
+
+
+def test_torque_expert_ignores_the_liquid_fractions():
+    """The torque-estimator expert's actions are the same when the fractions in its
+    observation are random, through the metered pour; the privileged one's are not (so
+    the check can fail)."""
+    diff, phases = _actions_with_random_fractions("torque")
+    assert "meter" in phases
+    assert diff == 0.0
+    diff_priv, phases = _actions_with_random_fractions("privileged", steps=120)
+    assert "meter" in phases and diff_priv > 0.0
+
+
+def test_torque_estimator_is_refused_where_it_cannot_work():
+    from envs.expert import PourExpert, main
+
+    with pytest.raises(ValueError, match="liquid_source"):
+        PourExpert("servo", task="amount", estimator="torque")
+    with pytest.raises(ValueError, match="estimator"):
+        PourExpert("servo", task="amount", estimator="camera")
+    with pytest.raises(SystemExit):
+        main(["--env", "ViperXPour-v0", "--estimator", "torque", "--episodes", "1"])
