@@ -25,8 +25,10 @@ class EpisodeContents:
         scalars: Sequence[str] = (),
         compare: dict[str, Sequence[str]] | None = None,
         scenes: Sequence[str] = (),
+        liquid_ml: Sequence[str] = (),
     ) -> None:
         self.name = name
+        self.liquid_ml = list(liquid_ml)  # entity paths of the liquid (ml): count and observer
         self.joints = list(joints)
         self.cameras = list(cameras)
         self.scalars = list(scalars)  # entity paths of reward / fraction / ... series
@@ -66,6 +68,9 @@ def default_blueprint(episodes: Sequence[EpisodeContents]) -> rrb.Blueprint:
     paths = [p for e in episodes for p in e.scalars]
     if paths:
         tabs.append(_series("reward & liquid", paths))
+    paths = [p for e in episodes for p in e.liquid_ml]
+    if paths:
+        tabs.append(_series("liquid in the cup (ml): observed vs count", paths))
     for e in episodes:
         for qty, joints in e.compare.items():
             tabs.append(

@@ -55,6 +55,9 @@ STEP = "step"  #: sequence timeline: control steps, continuing across episodes
 SIM_TIME = "sim_time"  #: duration timeline: simulation seconds, continuing across episodes
 #: ``info`` keys logged under ``<episode>/liquid/<key>`` when present.
 INFO_FRACTIONS = ("fraction_in_glass", "fraction_in_container", "fraction_spilled")
+#: ``info`` keys (ml) logged under ``<episode>/liquid_ml/<name>``: the simulator's count of the
+#: liquid in the cup, and the joint-torque observer's estimate on the steps it is valid.
+INFO_LIQUID_ML = (("cup_ml", "in_cup", None), ("observed_liquid_ml", "observed", "observed_liquid_valid"))
 #: Colours of comparison sources, in order (the first is MuJoCo, the ground truth).
 _SOURCE_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)]
 
@@ -114,6 +117,7 @@ class Episode:
         self._joint_rows: list[np.ndarray] = []
         self._scalars = ScalarBuffer()
         self._plotted: dict[str, None] = {}  # reward / liquid / success entities, in order
+        self._ml_plotted: dict[str, None] = {}  # liquid in ml: the count and the observer
         self._images: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = {}
         self._image_shape: dict[str, tuple[int, ...]] = {}
         rec = recorder.stream
@@ -187,6 +191,10 @@ class Episode:
                 if key in info:
                     sc.add(f"{self.name}/liquid/{key}", step, t, info[key])
                     self._plotted.setdefault(f"{self.name}/liquid/{key}")
+            for key, name, valid in INFO_LIQUID_ML:
+                if key in info and (valid is None or info.get(valid)):
+                    sc.add(f"{self.name}/liquid_ml/{name}", step, t, info[key])
+                    self._ml_plotted.setdefault(f"{self.name}/liquid_ml/{name}")
             if "is_success" in info:
                 sc.add(f"{self.name}/is_success", step, t, float(bool(info["is_success"])))
                 self._plotted.setdefault(f"{self.name}/is_success")
@@ -290,6 +298,7 @@ class Episode:
                 joints=[rr.escape_entity_path_part(j) for j in self.joints.names],
                 cameras=[rr.escape_entity_path_part(c) for c in self._image_shape],
                 scalars=list(self._plotted),
+                liquid_ml=list(self._ml_plotted),
                 scenes=[self.scene.root],
             )
         )

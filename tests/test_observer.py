@@ -313,3 +313,32 @@ def test_torque_estimator_is_refused_where_it_cannot_work():
         PourExpert("servo", task="amount", estimator="camera")
     with pytest.raises(SystemExit):
         main(["--env", "ViperXPour-v0", "--estimator", "torque", "--episodes", "1"])
+
+
+def test_recording_plots_observed_vs_counted_liquid(tmp_path):
+    """A recorded episode carries the liquid in ml, the count at every step and the
+    observer's estimate on its valid steps, close to each other for a held cup."""
+    from recording import open_recording, read_recording, trial_logger
+
+    env, u = _held_env("servo")
+    path = tmp_path / "liquid.rrd"
+    with open_recording(path, "observer-test") as rec:
+        log = trial_logger(rec, env)
+        obs, info = env.reset(seed=4)
+        log.reset(obs, info)
+        for _ in range(15):
+            a = np.zeros(7)
+            a[6] = -1.0
+            obs, r, _, _, info = env.step(a)
+            log.step(obs, a, r, info)
+        log.close()
+    env.close()
+    rd = read_recording(path)
+    paths = rd.entity_paths()
+    count = [p for p in paths if p.endswith("/liquid_ml/in_cup")]
+    observed = [p for p in paths if p.endswith("/liquid_ml/observed")]
+    assert count and observed
+    _, v_count = rd.scalars(count[0])
+    _, v_obs = rd.scalars(observed[0])
+    assert len(v_count) == 16 and 1 <= len(v_obs) <= 16
+    assert np.all(np.abs(v_obs[-5:] - 100.0) < 15.0)
