@@ -18,7 +18,9 @@ Jacobians on a private ``MjData``):
 
 For the amount task (``task="amount"``) the tilt from 1.2 rad follows the flow instead
 (*meter*: rise while nothing runs, hold while a thin stream runs, back off when too much
-leaves), and once the target less a lead has left the cup it turns back and returns.
+leaves), and once the target less a lead has left the cup it turns back and returns. With
+``estimator="torque"`` what has left the cup is weighed by the arm's momentum observer
+(:mod:`envs.liquid_observer`) instead of read from the observation's fractions.
 
 It drives the env through the normal action: joint-target increments toward the
 waypoints, interpolated with smoothstep timing, and the gripper command. With the
@@ -34,6 +36,7 @@ CLI::
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
+    python -m envs.expert --env ViperXPourAmount-v0 --estimator torque --episodes 50 --seed 10000 --json out/torque.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
 """
 

@@ -161,7 +161,9 @@ class ViperXPourEnv(gym.Env):
     the liquid: what success counts against), while ``fraction_spilled`` is only the part
     of it below the glass rim (what the spill termination counts); ``cup_in_glass``,
     ``grasped``, ``is_success`` (False on an unstable step), ``unstable``,
-    ``termination``, ``reward_terms``. As in Gymnasium, calling ``step()`` after the
+    ``termination``, ``reward_terms``; ``observed_liquid_ml``, ``observed_liquid_valid``,
+    ``observed_mass_kg``, ``observed_com_m``, ``arm_moving``: the liquid weighed from the
+    joint readings alone (:mod:`envs.liquid_observer`). As in Gymnasium, calling ``step()`` after the
     episode has ended is not defined: call ``reset()``.
 
     **Arguments.**
