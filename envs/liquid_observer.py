@@ -30,7 +30,7 @@ offset, the part along gravity included; that is ``observed_com_m``.
 
 Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; NaN while
 invalid), ``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass,
-also while invalid), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
+also before the lift; NaN while the gripper holds nothing), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
 (some arm joint faster than ``v_stick``).
 """
 
@@ -109,8 +109,8 @@ class LiquidReading:
     Attributes:
         liquid_ml: liquid in the held cup, ml (NaN while not valid).
         valid: the cup is held and lifted, judged from joint readings.
-        mass_kg: the fitted held mass (cup and liquid), kg.
-        com_m: its centre of mass in the pinch site's frame (3,), m.
+        mass_kg: the fitted held mass (cup and liquid), kg (NaN while nothing is held).
+        com_m: its centre of mass in the pinch site's frame (3,), m (NaN likewise).
         moving: some arm joint moves faster than ``V_STICK``.
     """
 
@@ -248,6 +248,18 @@ class LiquidObserver:
         self._acc += alpha * ((v - self._v_prev) / period - self._acc)
         self._alpha += alpha * ((w - self._w_prev) / period - self._alpha)
         self._v_prev, self._w_prev = v, w
+        moving = bool(np.any(np.abs(qd) >= V_STICK))
+        pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]  # FK of the measured q
+        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
+        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
+                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
+        valid = holding and pinch_z > self.lift_z
+        if not holding:  # nothing held: no payload to fit (and no cost)
+            self._was_valid = False
+            self.reading = LiquidReading(liquid_ml=float("nan"), valid=False, mass_kg=float("nan"),
+                                         com_m=np.full(3, np.nan), moving=moving)
+            self._stale = False
+            return self.reading
         if self.inertial:
             A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
         else:
@@ -255,12 +267,6 @@ class LiquidObserver:
         sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding)
         est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
                                com_prior_std=self.com_prior_std)
-        moving = bool(np.any(np.abs(qd) >= V_STICK))
-        pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]
-        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
-        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
-                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
-        valid = holding and pinch_z > self.lift_z
         com = est.com
         if valid:
             if not self._was_valid:
