@@ -9,7 +9,9 @@ obeys ``ṙ = K (τ_ext − r)``: a first-order low-pass (time constant ``1/K_i`
 the external joint torque, from q, q̇ and the applied torque alone (no q̈). Discretely, each
 :meth:`MomentumObserver.step` takes the state at the end of an interval of ``dt`` seconds and
 the torque applied during it (zero-order hold, as a real arm's command is held); the state
-terms are averaged over the two ends (trapezoid). It runs at any rate (the physics step, or
+terms are averaged over the two ends (trapezoid). Against MuJoCo's semi-implicit Euler this
+leaves an O(dt) error (about 0.04 N·m at 2 ms in a fast swing of the whole arm, a quarter of
+that at 0.5 ms; small in the pour's slow motions). It runs at any rate (the physics step, or
 the control step with the torque averaged over it) and on a batch of ``B`` arms at once.
 
 **Payload.** A point mass ``m`` (kg) held at a site, its centre of mass ``c`` (m, in the site's
@@ -41,6 +43,7 @@ from dynamics.friction import CoulombViscous, FrictionModel
 
 __all__ = [
     "GRAVITY",
+    "SOFT_FRICTION_WIDTH",
     "nominal_friction",
     "MomentumObserver",
     "ObserverTrace",
@@ -53,6 +56,11 @@ __all__ = [
 ]
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # m/s², the models' gravity (checked in PayloadModel)
+#: Per-joint smooth-sign widths (rad/s) of the vx300s arm's dry friction in MuJoCo, for
+#: ``FrictionModel.with_width``: MuJoCo's frictionloss is a soft constraint that reaches its
+#: level only a few times this fast (fitted to the simulator's friction force on expert pours,
+#: tuning seeds; the levels and viscous slopes are the MJCF's).
+SOFT_FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
 
 
 def nominal_friction(model: mujoco.MjModel | None = None,

@@ -22,16 +22,14 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from dynamics.observer import (MomentumObserver, PayloadModel, PayloadTracker, estimate_payload,
-                               joint_sigma, nominal_friction)
+from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
+                               estimate_payload, joint_sigma, nominal_friction)
 
 __all__ = ["payload_model", "PayloadTrialResult", "payload_trial", "HOLD_POSE", "TRIAL_WIDTH"]
 
 #: The pose held (and swung about): the gripper forward at mid height, rad.
 HOLD_POSE = np.array([0.0, -0.3, 0.4, 0.0, 0.5, 0.0])
-#: Smooth-sign widths of the observer's dry-friction model on this arm, rad/s (MuJoCo's soft
-#: frictionloss reaches its level only a few times this fast).
-TRIAL_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
+TRIAL_WIDTH = SOFT_FRICTION_WIDTH  # the observer's dry-friction widths on this arm, rad/s
 _OMEGA = np.array([30.0, 30.0, 30.0, 40.0, 60.0, 60.0])  # PD bandwidths, rad/s
 
 

@@ -16,8 +16,9 @@ and the pinch site, by forward kinematics of the measured angles, is at least
 :data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
 
 **Friction.** The MJCF's damping and frictionloss, with per-joint smooth-sign widths
-(:data:`FRICTION_WIDTH`) for MuJoCo's soft dry friction. A joint slower than a few widths may
-be stuck anywhere in its dry-friction band, so it weighs less in the fit
+(:data:`dynamics.observer.SOFT_FRICTION_WIDTH`) for MuJoCo's soft dry friction. A joint
+slower than a few widths may be stuck anywhere in its dry-friction band, so it weighs less
+in the fit
 (:func:`dynamics.observer.joint_sigma`): at rest the weighing rests on the shoulder, whose
 band (0.06 N·m) is worth about 15 ml.
 
@@ -41,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.observer import (MomentumObserver, PayloadModel, PayloadTracker, estimate_payload, joint_sigma,
-                               nominal_friction)
+from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
+                               estimate_payload, joint_sigma, nominal_friction)
 
 from . import scene as sc
 
@@ -55,11 +56,8 @@ GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop ...
 GRIP_FORCE_MIN = 2.0  # N: ... while the gripper motor squeezes at least this hard ...
 FINGER_STILL = 0.005  # m/s: ... and the fingers have stopped: they hold something
 LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: lifted
-#: Per-joint smooth-sign widths of the dry friction, rad/s. MuJoCo's frictionloss is a soft
-#: constraint: below a few times these speeds it has not reached its level (fitted to the
-#: simulator's friction force on expert pours, tuning seeds; the joint's level and viscous
-#: slope are the MJCF's). A joint slower than STICK_WIDTHS x width may be stuck.
-FRICTION_WIDTH = np.array([0.002, 0.004, 0.016, 0.010, 0.065, 0.14])
+#: A joint slower than this many smooth-sign widths of its dry friction
+#: (:data:`dynamics.observer.SOFT_FRICTION_WIDTH`) may be stuck.
 STICK_WIDTHS = 2.0
 #: Uncertainty of a sliding joint's dry friction, a fraction of its level (MuJoCo's soft
 #: friction sits below its level well past the width).
@@ -169,7 +167,7 @@ class LiquidObserver:
         self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
         if friction is None:
             fm, fp = nominal_friction(joints=ARM_JOINTS)
-            friction = (fm.with_width(FRICTION_WIDTH), fp)
+            friction = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
         self.friction = friction
         self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
         self.coulomb = self.friction[0].coulomb_level(self.friction[1])
