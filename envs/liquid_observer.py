@@ -29,9 +29,10 @@ arm. A :class:`dynamics.observer.PayloadTracker` pools the steps of the last sec
 (:data:`COM_HORIZON`) across the orientations the cup passes through and estimates the full
 offset, the part along gravity included; that is ``observed_com_m``.
 
-Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; NaN while
-invalid), ``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass,
-also before the lift; NaN while the gripper holds nothing), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
+Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; meaningful only
+while valid; 0 while the gripper holds nothing: no NaN, so infos compare equal),
+``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass, also before
+the lift; 0 while the gripper holds nothing), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
 (some arm joint faster than ``v_stick``).
 """
 
@@ -105,10 +106,11 @@ class LiquidReading:
     """One env step's estimate.
 
     Attributes:
-        liquid_ml: liquid in the held cup, ml (NaN while not valid).
+        liquid_ml: liquid in the held cup, ml: the held mass less the cup's (0 while the
+            gripper holds nothing; meaningful only while ``valid``).
         valid: the cup is held and lifted, judged from joint readings.
-        mass_kg: the fitted held mass (cup and liquid), kg (NaN while nothing is held).
-        com_m: its centre of mass in the pinch site's frame (3,), m (NaN likewise).
+        mass_kg: the fitted held mass (cup and liquid), kg (0 while nothing is held).
+        com_m: its centre of mass in the pinch site's frame (3,), m (0 likewise).
         moving: some arm joint moves faster than ``V_STICK``.
     """
 
@@ -252,10 +254,10 @@ class LiquidObserver:
         holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
                        and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
         valid = holding and pinch_z > self.lift_z
-        if not holding:  # nothing held: no payload to fit (and no cost)
+        if not holding:  # nothing held: nothing to weigh (and no fit to pay for)
             self._was_valid = False
-            self.reading = LiquidReading(liquid_ml=float("nan"), valid=False, mass_kg=float("nan"),
-                                         com_m=np.full(3, np.nan), moving=moving)
+            self.reading = LiquidReading(liquid_ml=0.0, valid=False, mass_kg=0.0, com_m=np.zeros(3),
+                                         moving=moving)
             self._stale = False
             return self.reading
         if self.inertial:
@@ -274,7 +276,7 @@ class LiquidObserver:
             if self.com_track:
                 self._com = com.copy()
         self._was_valid = valid
-        liquid = (est.mass - self.tare_kg) * self.ml_per_kg if valid else float("nan")
+        liquid = (est.mass - self.tare_kg) * self.ml_per_kg
         self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=est.mass,
                                      com_m=com, moving=moving)
         self._stale = False

@@ -166,6 +166,12 @@ def plot_trace(trace: dict, path: str | Path, title: str = "") -> Path:
     return path
 
 
+def plot_title(s: dict, sensor: str) -> str:
+    """The plot's title for a summary of :func:`evaluate` (two lines)."""
+    return (f"{s['env_id']}, {s['controller']}, {sensor} joint readings, seed {s['seeds'][0]}\n"
+            "liquid in the cup: observed from joint torques vs the simulator's count")
+
+
 def _line(s: dict) -> str:
     mv, st = s["error_moving_ml"], s["error_still_ml"]
     return (f"{s['env_id']} controller={s['controller']} episodes={s['n_episodes']} seeds={s['seeds']} "
@@ -210,8 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         write_json(args.json, s)
         print(f"wrote {args.json}")
     if args.plot is not None:
-        plot_trace(s["trace"], args.plot, title=f"{args.env}, {args.controller}, {args.sensor} torques, "
-                   f"seed {args.seed}: liquid in the cup from joint torques vs the simulator's count")
+        plot_trace(s["trace"], args.plot, title=plot_title(s, args.sensor))
         print(f"wrote {args.plot}")
     return 0
 

@@ -217,10 +217,10 @@ def test_observed_liquid_in_a_held_cup(controller):
 
 
 def test_observed_liquid_invalid_before_the_lift():
-    """Cup on the table, gripper open: flagged invalid (NaN), from the joint readings."""
+    """Cup on the table, gripper open: flagged invalid, from the joint readings."""
     env = gym.make("ViperXPourAmount-v0")
     obs, info = env.reset(seed=0)
-    assert not info["observed_liquid_valid"] and np.isnan(info["observed_liquid_ml"])
+    assert not info["observed_liquid_valid"] and info["observed_liquid_ml"] == 0.0
     for _ in range(5):
         obs, _, _, _, info = env.step(np.zeros(7))
         assert not info["observed_liquid_valid"]
