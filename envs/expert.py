@@ -1,4 +1,4 @@
-"""A model-based scripted expert for ``ViperXPour-v0`` and ``ViperXPourAmount-v0``, and its CLI.
+"""A model-based scripted expert (a policy) for ``ViperXPour-v0`` and ``ViperXPourAmount-v0``.
 
 :class:`PourExpert` reads only the ``"state"`` observation. At the first step of an
 episode it plans joint-space waypoints with :class:`envs.kinematics.ArmIK` (MuJoCo
@@ -32,21 +32,20 @@ environment is carried
 in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
 does).
 
-CLI::
+Its runner, video writer and CLI live with the other runners
+(:mod:`training.expert_runner`); ``python -m envs.expert`` runs that CLI::
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
     python -m envs.expert --env ViperXPourAmount-v0 --estimator torque --episodes 50 --seed 10000 --json out/torque.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
+    python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -55,10 +54,10 @@ import numpy as np
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
 from .pour_env import CONTROL_DT as DT, GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
-from .controllers import CONTROLLER_NAMES
-from .tasks import ENV_ID, TASK_ENV_IDS, TASKS, task_of
+from .controllers import CONTROLLER_NAMES, CONTROLLERS
+from .tasks import TASKS
 
-__all__ = ["PourExpert", "expert_for", "run_episodes", "record_episode", "main"]
+__all__ = ["PourExpert", "expert_for"]
 
 SPEED = 0.7  # joint speed of the interpolated reference, rad/s (max |dq| over the joints)
 TILT_MAX = 2.1  # final cup tilt, rad
@@ -84,6 +83,9 @@ SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
 APPROACH = 0.07  # the gripper slides in to the grasp from this far back, m
 GRASP_DEPTH = 0.004  # cup axis beyond the pinch site along the approach, m
+PERCEPTION_MODES = ("state", "camera")
+LOCATE_TRIES = 5  # perception="camera": overview captures before the expert gives up
+WRIST_MAX_SHIFT = 0.03  # a wrist estimate further than this from the overview's is not used, m
 
 
 @dataclass
@@ -109,6 +111,11 @@ class _Plan:
     prev_left: float = 0.0  # amount task: liquid out of the cup at the last step, ml
     tilt_table: np.ndarray | None = None  # (len(tilts), 6) joint waypoints of the tilt
     theta: float = 0.0  # amount task: the tilt reference while metering, rad
+    # perception="camera" only:
+    cup: np.ndarray | None = None  # (3,) the cup's estimated bottom centre before the grasp, m
+    locate_tries: int = 0  # overview captures so far that missed an object
+    in_hand: tuple[np.ndarray, np.ndarray] | None = None  # cup bottom and axis, gripper frame
+    located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
     weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
     full_ml: float | None = None  # torque estimator: the cup's liquid weighed during the carry, ml
     left_hist: list = field(default_factory=list)  # torque estimator: liquid out of the cup per step, ml
@@ -138,6 +145,16 @@ class PourExpert:
             it back, ml (tuned on seeds below 10 000).
         speed: reference joint speed, rad/s.
         tilt_max: final cup tilt, rad.
+        perception: "state": the cup and glass poses come from the state observation;
+            "camera": from ``cameras`` (the pour task only), and of the observation only
+            the proprioception (:data:`envs.pour_env.PROPRIO_FIELDS`) is read. The
+            overview camera locates both objects at the start; the arm stops above the
+            cup ("look") and the wrist camera refines it; the held cup's pose is the
+            grasp as made (the estimated cup in the gripper frame at the moment the
+            gripper closed, centred between the pads) carried by the forward kinematics.
+        cameras: with ``perception="camera"``: an object whose ``locate(camera,
+            objects)`` returns an :class:`envs.perception.SceneEstimate`
+            (:class:`envs.perception.EnvCameras` for a made env).
         estimator: amount task: how the liquid that left the cup is known. "privileged":
             from the fractions in the observation (the simulator's count); "torque": from the
             arm's momentum observer (:mod:`envs.liquid_observer`, joint readings only), read
@@ -152,8 +169,10 @@ class PourExpert:
         tilt_max: float = TILT_MAX,
         *,
         task: str = "pour",
-        liquid_ml: float = 100.0,
+        liquid_ml: float = sc.SceneParams.liquid_ml,
         lead_ml: float | None = None,
+        perception: str = "state",
+        cameras: Any = None,
         estimator: str = "privileged",
         liquid_source: Any = None,
     ) -> None:
@@ -163,6 +182,17 @@ class PourExpert:
             )
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; valid values: {', '.join(map(repr, TASKS))}")
+        if perception not in PERCEPTION_MODES:
+            raise ValueError(
+                f"unknown perception {perception!r}; valid values: {', '.join(map(repr, PERCEPTION_MODES))}"
+            )
+        if perception == "camera" and task != "pour":
+            raise ValueError("perception='camera' plans the pour task only (the amount task meters "
+                             "the pour from the liquid fractions, which no camera here measures)")
+        if perception == "camera" and cameras is None:
+            raise ValueError("perception='camera' needs cameras= (e.g. envs.perception.EnvCameras(env))")
+        self.perception = perception
+        self.cameras = cameras
         self.controller = controller
         self.task = task
         self.liquid_ml = float(liquid_ml)
@@ -196,7 +226,7 @@ class PourExpert:
         damping / kp, so the target also leads by that times the reference velocity
         ``qd`` (6,) rad/s. Computed torque already cancels both: no offset.
         """
-        if self.controller != "servo":
+        if CONTROLLERS[self.controller].compensates_dynamics:
             return np.zeros(6)
         m, d = self.ik.model, self._ff_data
         d.qpos[self.ik.qadr] = q
@@ -220,24 +250,38 @@ class PourExpert:
         q, _ = self.ik.solve(pos, quat_from_yaw_tilt(yaw, tilt), q0)
         return q
 
-    def plan_grasp(self, obs: np.ndarray) -> _Plan:
-        """Approach, grasp and lift waypoints for the cup seen in ``obs`` (42,)."""
-        q = _obs(obs, "qpos")
-        cup = _obs(obs, "cup_pos")
+    @staticmethod
+    def approach_points(cup: np.ndarray) -> dict[str, Any]:
+        """The grasp's pinch targets for a cup standing at ``cup`` (3,) (bottom centre, m):
+        ``yaw`` (rad) and the ``above``, ``beside``, ``grasp`` and ``lifted`` points (3,)."""
         yaw = float(np.arctan2(cup[1], cup[0]))
         u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         # The cup axis sits 4 mm past the pinch point (toward the finger tips) so the
         # cup wall clears the gripper's rail behind the pads.
         grasp = cup + np.array([0.0, 0.0, GRASP_HEIGHT]) - GRASP_DEPTH * u
-        above = grasp - APPROACH * u + np.array([0, 0, 0.08])
-        beside = grasp - APPROACH * u
-        lifted = grasp + np.array([0, 0, 0.15])
-        q_above = self._ik(above, yaw, 0.0, q)
-        q_beside = self._ik(beside, yaw, 0.0, q_above)
-        q_grasp = self._ik(grasp, yaw, 0.0, q_beside)
-        q_lift = self._ik(lifted, yaw, 0.0, q_grasp)
-        segs = [
-            self._seg("approach", q, q_above, 1.0, fast=True),
+        return {
+            "yaw": yaw,
+            "above": grasp - APPROACH * u + np.array([0, 0, 0.08]),
+            "beside": grasp - APPROACH * u,
+            "grasp": grasp,
+            "lifted": grasp + np.array([0, 0, 0.15]),
+        }
+
+    def _grasp_segments(self, q: np.ndarray, cup: np.ndarray, look: bool) -> list[_Segment]:
+        """Approach (from ``q``), grasp and lift segments for the cup at ``cup`` (3,).
+
+        ``look``: stop above the cup (a "look" segment) so the wrist camera can refine it.
+        """
+        pts = self.approach_points(cup)
+        yaw = pts["yaw"]
+        q_above = self._ik(pts["above"], yaw, 0.0, q)
+        q_beside = self._ik(pts["beside"], yaw, 0.0, q_above)
+        q_grasp = self._ik(pts["grasp"], yaw, 0.0, q_beside)
+        q_lift = self._ik(pts["lifted"], yaw, 0.0, q_grasp)
+        segs = [self._seg("approach", q, q_above, 1.0, fast=True)]
+        if look:
+            segs.append(_Segment(q_above, 1.0, 2, "look", settle=True))
+        return segs + [
             self._seg("approach", q_above, q_beside, 1.0),
             _Segment(q_beside, 1.0, 1, "approach", settle=True),
             self._seg("approach", q_beside, q_grasp, 1.0, min_steps=12),
@@ -246,17 +290,28 @@ class PourExpert:
             self._seg("lift", q_grasp, q_lift, -1.0, min_steps=25),
             _Segment(q_lift, -1.0, 5, "lift"),
         ]
-        return _Plan(segments=segs, start_q=q.copy(), glass=_obs(obs, "glass_pos"))
+
+    def plan_grasp(self, obs: np.ndarray) -> _Plan:
+        """Approach, grasp and lift waypoints for the cup seen in ``obs`` (42,)."""
+        q = _obs(obs, "qpos")
+        cup = _obs(obs, "cup_pos")
+        return _Plan(segments=self._grasp_segments(q, cup, look=False), start_q=q.copy(),
+                     glass=_obs(obs, "glass_pos"))
 
     def plan_pour(self, obs: np.ndarray, plan: _Plan) -> None:
         """Append carry, tilt, hold and return waypoints, from the cup as held now."""
         q = _obs(obs, "qpos")
-        pinch, gq = self.ik.fk(q)
-        rg = rotmat(gq)
-        cup_pos = _obs(obs, "cup_pos")
-        rc = rotmat(_obs(obs, "cup_quat"))
-        axis_g = rg.T @ rc[:, 2]  # cup axis in the gripper frame
-        mouth_g = rg.T @ (cup_pos + rc[:, 2] * sc.CUP_HEIGHT - pinch)
+        if self.perception == "camera":
+            # The cup as grasped (see _grasp_made), carried by the gripper.
+            cup_g, axis_g = plan.in_hand
+            mouth_g = cup_g + axis_g * sc.CUP_HEIGHT
+        else:
+            pinch, gq = self.ik.fk(q)
+            rg = rotmat(gq)
+            cup_pos = _obs(obs, "cup_pos")
+            rc = rotmat(_obs(obs, "cup_quat"))
+            axis_g = rg.T @ rc[:, 2]  # cup axis in the gripper frame
+            mouth_g = rg.T @ (cup_pos + rc[:, 2] * sc.CUP_HEIGHT - pinch)
         glass = plan.glass
         rim_z = glass[2] + sc.GLASS_HEIGHT
         best = None
@@ -309,6 +364,69 @@ class PourExpert:
         plan.segments.extend(segs)
         plan.replanned = True
 
+    # ----------------------------------------------------- camera perception
+    def _plan_from_camera(self, obs: np.ndarray, plan: _Plan | None) -> _Plan:
+        """Locate the cup and glass with the overview camera and plan the grasp (or, if
+        the episode starts with the cup in the closed gripper, the pour). While an object
+        is missed the arm holds still and looks again, :data:`LOCATE_TRIES` times."""
+        q = _obs(obs, "qpos")
+        if plan is None:
+            plan = _Plan(start_q=q.copy())
+        held = self._holding_proprio(obs)
+        est = self.cameras.locate("overview", ("glass",) if held else ("cup", "glass"))
+        plan.located.update({f"overview/{k}": getattr(est, k).position.copy()
+                             for k in ("cup", "glass") if getattr(est, k).found})
+        if est.glass.found and (held or est.cup.found):
+            plan.glass = est.glass.position.copy()
+            plan.start_q = q.copy()
+            plan.index = plan.k = 0
+            if held:
+                # Started with the cup in the hand (start_grasped_prob): the env puts it
+                # upright with its grasp point at the pinch.
+                up_g = rotmat(self.ik.fk(q)[1]).T @ np.array([0.0, 0.0, 1.0])
+                plan.in_hand = (np.array([0.0, 0.0, -GRASP_HEIGHT]), up_g)
+                plan.segments = [_Segment(q, -1.0, 3, "grasp")]
+            else:
+                plan.cup = est.cup.position.copy()
+                plan.segments = self._grasp_segments(q, plan.cup, look=True)
+            return plan
+        plan.locate_tries += 1
+        if plan.locate_tries >= LOCATE_TRIES:  # give up: stand still for the episode
+            plan.segments, plan.replanned = [_Segment(q, 1.0, 10**6, "done")], True
+        else:
+            plan.segments = [_Segment(q, _obs(obs, "gripper_cmd")[0], 1, "locate")]
+        plan.index = plan.k = 0
+        return plan
+
+    def _look(self, obs: np.ndarray, plan: _Plan) -> None:
+        """At the "look" stop above the cup: refine the cup from the wrist camera and
+        re-plan the rest of the grasp from it."""
+        est = self.cameras.locate("wrist_cam", ("cup",))
+        if not est.cup.found or np.linalg.norm(est.cup.position - plan.cup) > WRIST_MAX_SHIFT:
+            return  # keep the overview's estimate
+        plan.located["wrist/cup"] = est.cup.position.copy()
+        plan.cup = est.cup.position.copy()
+        q = _obs(obs, "qpos")
+        plan.segments = plan.segments[: plan.index] + self._grasp_segments(q, plan.cup, look=False)
+
+    def _grasp_made(self, obs: np.ndarray, plan: _Plan) -> None:
+        """The gripper has closed: the cup in the gripper frame, from the estimated cup and
+        the forward kinematics of the measured joints. The pads centre the cup between
+        them (the gripper's y axis is the finger axis); along the approach and vertically
+        it is where it was estimated; it stood upright."""
+        pinch, gq = self.ik.fk(_obs(obs, "qpos"))
+        rg = rotmat(gq)
+        cup_g = rg.T @ (plan.cup - pinch)
+        cup_g[1] = 0.0
+        plan.in_hand = (cup_g, rg.T @ np.array([0.0, 0.0, 1.0]))
+
+    @staticmethod
+    def _holding_proprio(obs: np.ndarray) -> bool:
+        """From proprioception alone: the gripper is commanded closed and its pads stand
+        about a cup's width apart (closed on the cup)."""
+        gap = float(_obs(obs, "gripper_gap")[0])
+        return bool(_obs(obs, "gripper_cmd")[0] < 0 and abs(gap - 2 * sc.CUP_RADIUS) < 0.01)
+
     @staticmethod
     def _holding(obs: np.ndarray) -> bool:
         """The gripper is closed on the cup (pads around its grasp point) and it is lifted."""
@@ -322,6 +440,8 @@ class PourExpert:
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
         """One action (7,) float32 for one observation (42,) or (43,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
+        if self.perception == "camera" and (plan is None or plan.phase == "locate"):
+            plan = self._plan_from_camera(obs, plan)
         if plan is None:
             if self._holding(obs):
                 # Started with the cup in the hand (start_grasped_prob): keep the grip a
@@ -376,6 +496,11 @@ class PourExpert:
         ):
             plan.index += 1
             plan.k = 0
+            if self.perception == "camera":
+                if seg.name == "look":
+                    self._look(obs, plan)
+                elif seg.name == "grasp" and plan.in_hand is None:
+                    self._grasp_made(obs, plan)
         return action.astype(np.float32), plan
 
     def _q_at(self, plan: _Plan, theta: float) -> np.ndarray:
@@ -486,265 +611,23 @@ class PourExpert:
         return (actions[0] if single else actions), out_state
 
 
-# ---------------------------------------------------------------- running
-VIDEO_SUFFIXES = (".mp4", ".gif")
+def expert_for(env: Any, perception: str = "state", cameras: Any = None,
+               estimator: str = "privileged") -> PourExpert:
+    """The expert for a made pour env (its task, controller and liquid volume).
 
-
-def expert_for(env: Any, estimator: str = "privileged") -> PourExpert:
-    """The expert for a made pour env (its task, controller and liquid volume); with
-    ``estimator="torque"`` it reads this env's liquid observer."""
+    ``perception="camera"``: the expert sees the env through ``cameras`` (made here,
+    :class:`envs.perception.EnvCameras`, when not given). ``estimator="torque"``: the amount
+    task's expert weighs the liquid with this env's liquid observer."""
     u = env.unwrapped
+    if perception == "camera" and cameras is None:
+        from .perception import EnvCameras
+
+        cameras = EnvCameras(env)
     source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
-    return PourExpert(u.controller_name, task=task_of(u.spec.id if u.spec else ENV_ID), liquid_ml=u.liquid_ml,
+    return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
                       estimator=estimator, liquid_source=source)
 
+if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI, kept at its old name
+    from training.expert_runner import main
 
-def _episode_row(seed: int, info: dict, ret: float, steps: int, env: Any) -> dict:
-    row = {
-        "seed": seed,
-        "success": bool(info["is_success"]),
-        "fraction_in_glass": info["fraction_in_glass"],
-        "fraction_outside": info["fraction_outside"],
-        "fraction_spilled": info["fraction_spilled"],
-        "fraction_in_container": info["fraction_in_container"],
-        "poured_ml": info["poured_ml"],
-        "spilled_ml": info["spilled_ml"],
-        "termination": info.get("termination"),
-        "return": ret,
-        "steps": steps,
-        "unstable": bool(info.get("unstable", False)),
-    }
-    if "target_ml" in info:
-        row["target_ml"] = info["target_ml"]
-        row["abs_error_ml"] = info["abs_error_ml"]
-    ctrl = env.unwrapped.controller
-    if hasattr(ctrl, "track_rms"):
-        row["tracking_rms_rad"] = ctrl.track_rms
-        row["tracking_max_rad"] = ctrl.track_max
-    return row
-
-
-#: Summary statistic -> per-episode field, written by every runner that has the field.
-SUMMARY_STATS = {
-    "poured_ml": "poured_ml",
-    "spilled_ml": "spilled_ml",
-    "abs_error_ml": "abs_error_ml",
-    "tracking_rms_rad": "tracking_rms_rad",
-}
-
-
-def run_episodes(
-    episodes: int,
-    seed: int = 0,
-    controller: str = "servo",
-    n_particles: int | None = None,
-    progress: bool = True,
-    rerun: str | Path | None = None,
-    env_kwargs: dict | None = None,
-    env_id: str = ENV_ID,
-    estimator: str = "privileged",
-) -> dict:
-    """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
-
-    ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
-    ``rerun``: optional ``.rrd`` path; the episodes are recorded there (see ``recording``).
-    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
-    ``estimator``: amount task: "privileged" or "torque" (see :class:`PourExpert`).
-
-    Returns the runner summary (:func:`outputs.episode_summary`): ``success_rate`` in
-    [0, 1], ``n_episodes``, ``seeds``, the statistics ``poured_ml``, ``spilled_ml``,
-    ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
-    ``{mean, median, p90, p95, max, n}``, ``observer_error_ml`` (the liquid observer's
-    |estimate − the simulator's cup_ml| over every valid step), ``provenance`` and
-    ``per_episode`` rows.
-    """
-    import gymnasium as gym
-
-    from outputs import episode_summary, error_stats, provenance
-    from recording import open_recording, trial_logger
-
-    started = provenance()
-    from . import ENV_ID as _registered  # noqa: F401  (registers the envs)
-
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    task_of(env_id)
-    kwargs = {"controller": controller, **(env_kwargs or {})}
-    if n_particles is not None:
-        kwargs["n_particles"] = n_particles
-    env = gym.make(env_id, **kwargs)
-    expert = expert_for(env, estimator)
-    rows, observer_err = [], []
-    it = range(episodes)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"expert ({controller})", unit="ep")
-    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
-        log = trial_logger(rec, env)
-        for e in it:
-            obs, info = env.reset(seed=seed + e)
-            log.reset(obs, info, meta={"seed": seed + e, "controller": controller})
-            state, start = None, True
-            steps, ret, done = 0, 0.0, False
-            while not done:
-                action, state = expert.predict(obs, state, episode_start=start)
-                start = False
-                obs, r, term, trunc, info = env.step(action)
-                log.step(obs, action, r, info)
-                if info.get("observed_liquid_valid"):
-                    observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
-                ret += r
-                steps += 1
-                done = term or trunc
-            rows.append(_episode_row(seed + e, info, ret, steps, env))
-        log.close()
-    env.close()
-    summary = episode_summary(
-        rows=rows,
-        stats={k: v for k, v in SUMMARY_STATS.items() if any(v in r for r in rows)},
-        meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
-              "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml, "estimator": estimator},
-        provenance_at_start=started,
-    )
-    summary["observer_error_ml"] = error_stats(observer_err)
-    if rows and "tracking_max_rad" in rows[0]:
-        summary["tracking_max_rad"] = float(max(r["tracking_max_rad"] for r in rows))
-    return summary
-
-
-def record_episode(
-    path: str | Path,
-    seed: int = 0,
-    controller: str = "servo",
-    still: str | Path | None = None,
-    width: int = 640,
-    height: int = 480,
-    fps: int = 25,
-    camera: str = "closeup",
-    env_id: str = ENV_ID,
-) -> dict:
-    """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
-
-    Args:
-        path: output file; its suffix chooses the format; its folder must exist.
-        still: optional PNG path for one frame at the height of the pour.
-        camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
-    Returns: the final ``info`` plus ``frames`` and the written paths.
-    """
-    import gymnasium as gym
-    import imageio.v2 as imageio
-
-    from outputs import check_output_path
-
-    from . import ENV_ID as _registered  # noqa: F401
-
-    path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
-    if still is not None:
-        still = check_output_path(still, what="still", suffixes=(".png",))
-    env = gym.make(
-        env_id, controller=controller, render_mode="rgb_array",
-        render_width=width, render_height=height, render_camera=camera,
-    )
-    expert = expert_for(env)
-    obs, info = env.reset(seed=seed)
-    frames = [env.render()]
-    state, start, done = None, True, False
-    still_frame, best_flight = None, -1.0
-    while not done:
-        action, state = expert.predict(obs, state, episode_start=start)
-        start = False
-        obs, _, term, trunc, info = env.step(action)
-        done = term or trunc
-        frame = env.render()
-        frames.append(frame)
-        # The still: the frame with most liquid in the air (mid-pour).
-        flight = info["fraction_outside"] - info["fraction_spilled"]
-        if flight > best_flight or still_frame is None:
-            best_flight, still_frame = flight, frame
-    env.close()
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
-    out = {k: v for k, v in info.items() if k != "reward_terms"}
-    out.update(frames=len(frames), video=str(path))
-    if still is not None:
-        imageio.imwrite(still, still_frame)
-        out["still"] = str(still)
-    return out
-
-
-def _summary_line(summary: dict) -> str:
-    line = (
-        f"{summary['env_id']} controller={summary['controller']} episodes={summary['n_episodes']} "
-        f"success={summary['success_rate']:.0%} "
-        f"poured={summary['poured_ml']['mean']:.1f} ml spilled={summary['spilled_ml']['mean']:.1f} ml"
-    )
-    if "abs_error_ml" in summary:
-        e = summary["abs_error_ml"]
-        line += f" |error| median={e['median']:.1f} p90={e['p90']:.1f} max={e['max']:.1f} ml"
-    if summary.get("observer_error_ml", {}).get("n"):
-        e = summary["observer_error_ml"]
-        line += f" observer |error| median={e['median']:.1f} p90={e['p90']:.1f} ml"
-    if "tracking_rms_rad" in summary:
-        line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
-                 f" max={summary['tracking_max_rad']:.4f} rad")
-    return line
-
-
-def main(argv: list[str] | None = None) -> int:
-    from outputs import check_cli_outputs, write_json
-    from recording import add_rerun_argument
-
-    p = argparse.ArgumentParser(prog="python -m envs.expert", description=__doc__.split("\n")[0])
-    p.add_argument("--env", default=ENV_ID, choices=list(TASK_ENV_IDS.values()), help="the task")
-    p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the first episode (tune below 10000, report from 10000 on)")
-    p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
-    p.add_argument("--particles", type=int, default=None, help="liquid particle count")
-    p.add_argument("--estimator", default="privileged", choices=list(ESTIMATORS),
-                   help="amount task: stop the pour on the simulator's fractions (privileged) or on "
-                        "the joint-torque observer (torque)")
-    p.add_argument(
-        "--no-friction-ff", action="store_true",
-        help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
-    )
-    p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
-    p.add_argument("--video", type=Path, default=None,
-                   help="also record episode --seed to .mp4/.gif (its folder must exist)")
-    p.add_argument("--still", type=Path, default=None, help="with --video: PNG of the pour")
-    add_rerun_argument(p)
-    args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.still is not None and args.video is None:
-        p.error("--still needs --video")
-    if args.estimator == "torque" and task_of(args.env) != "amount":
-        p.error(f"--estimator torque is for the amount task ({TASK_ENV_IDS['amount']}), not {args.env}")
-    # Every output path is checked before any episode runs.
-    check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
-                          ("--still", args.still, (".png",))])
-    try:
-        summary = run_episodes(
-            args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
-            env_kwargs={"ctc_friction_ff": False} if args.no_friction_ff else None, env_id=args.env,
-            estimator=args.estimator,
-        )
-    except ValueError as exc:  # e.g. a particle count the cup cannot hold
-        p.error(str(exc))
-    print(_summary_line(summary))
-    if args.json is not None:
-        write_json(args.json, summary)
-        print(f"wrote {args.json}")
-    if args.video is not None:
-        res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env)
-        print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
-    if args.rerun is not None:
-        print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
-    return 0
-
-
-if __name__ == "__main__":
     sys.exit(main())

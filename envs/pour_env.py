@@ -10,10 +10,12 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .controllers import CONTROLLERS
+from .controllers import CONTROLLER_NAMES, make_controller
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
 from .liquid_observer import LiquidObserver
+from .tasks import ENV_ID, task_of
+from .visuals import VisualRandomizer
 
 __all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
@@ -82,6 +84,15 @@ SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside 
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
 IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
+#: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
+RECORDED_INFO = {
+    "fraction_in_glass": "liquid/fraction_in_glass",
+    "fraction_in_container": "liquid/fraction_in_container",
+    "fraction_spilled": "liquid/fraction_spilled",
+    "is_success": "is_success",
+    "cup_ml": "liquid_ml/in_cup",  # the simulator's count, ml ...
+    "observed_liquid_ml": "liquid_ml/observed",  # ... and the joint-torque observer's (envs.liquid_observer)
+}
 
 
 class ViperXPourEnv(gym.Env):
@@ -179,6 +190,12 @@ class ViperXPourEnv(gym.Env):
       for learning); ``info["start_grasped"]`` says which start was used.
     * ``ctc_friction_ff`` (True): with ``controller="ctc"``, add the model's joint friction
       as a feed-forward on the reference velocity (see :mod:`envs.controllers`).
+    * ``visual_randomization`` (False): at each reset vary the lights' direction and
+      intensity, the table's, cup's and glass's colours and every camera's pose (up to
+      5 mm and 0.5 deg) with draws from the episode's seeded generator, taken after all
+      other reset draws (the layout of a seed is the same either way); see
+      :mod:`envs.visuals`. ``nominal_cameras`` keeps the MJCF's camera poses (the
+      calibration perception uses).
 
     **Version history.**
 
@@ -199,11 +216,17 @@ class ViperXPourEnv(gym.Env):
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
-        "ctc_friction_ff",
+        "ctc_friction_ff", "visual_randomization",
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
-    _ENV_NAME = "ViperXPour-v0"
+    #: The Gymnasium id this class is registered as (:mod:`envs.tasks`).
+    env_id: str = ENV_ID
+
+    @property
+    def task(self) -> str:
+        """The task name of this env ("pour" or "amount"; :data:`envs.tasks.TASKS`)."""
+        return task_of(self.env_id)
 
     def __init__(
         self,
@@ -220,15 +243,16 @@ class ViperXPourEnv(gym.Env):
         reset_noise: float = 0.02,
         start_grasped_prob: float = 0.0,
         ctc_friction_ff: bool = True,
+        visual_randomization: bool = False,
         **unknown: Any,
     ) -> None:
         if unknown:
             raise ValueError(
-                f"unknown argument(s) {sorted(unknown)} for {self._ENV_NAME}; valid ones: "
+                f"unknown argument(s) {sorted(unknown)} for {self.env_id}; valid ones: "
                 f"{', '.join(self._KWARGS)}"
             )
         _choice("obs_mode", obs_mode, OBS_MODES)
-        _choice("controller", controller, tuple(CONTROLLERS))
+        _choice("controller", controller, CONTROLLER_NAMES)
         _choice("camera", camera, CAMERAS)
         _choice("render_camera", render_camera, RENDER_CAMERAS)
         if render_mode is not None:
@@ -312,11 +336,16 @@ class ViperXPourEnv(gym.Env):
             mujoco.mjtWarning.mjWARN_BADQPOS,
             mujoco.mjtWarning.mjWARN_BADQVEL,
         )
-        self.controller = CONTROLLERS[controller](
-            m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
+        self.controller = make_controller(
+            controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
         self.liquid_observer = LiquidObserver(self)  # info["observed_liquid_ml"], joint readings only
         self._ik: ArmIK | None = None
+        self.visual_randomization = bool(visual_randomization)
+        self._visuals = VisualRandomizer(m, self.cup_id, self.glass_id)
+        #: The MJCF's camera poses in their bodies (positions (ncam, 3), quaternions (ncam, 4)):
+        #: the cameras' calibration, unchanged by visual_randomization.
+        self.nominal_cameras = self._visuals.nominal_cameras
         self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
 
@@ -356,7 +385,6 @@ class ViperXPourEnv(gym.Env):
         super().reset(seed=seed)
         m, d = self.model, self.data
         rng = self.np_random
-        mujoco.mj_resetData(m, d)
         cup_xy, glass_xy = self._sample_layout(rng)
         cup_yaw = rng.uniform(-np.pi, np.pi)
         q = np.clip(HOME + rng.uniform(-self.reset_noise, self.reset_noise, 6), self.lo, self.hi)
@@ -368,6 +396,11 @@ class ViperXPourEnv(gym.Env):
             q, cup_pos, finger = self._grasped_start(cup_pos, q)
             self.finger_cmd = -1.0
         self._task_reset(rng)
+        if self.visual_randomization:
+            self._visuals.apply(rng)  # the last draws of a reset
+        # Reset after the model's look is set: MuJoCo computes the world body's camera
+        # poses (the overview camera) at reset, not at every forward.
+        mujoco.mj_resetData(m, d)
         d.qpos[self.arm_qpos] = q
         d.qpos[self.finger_qpos] = [finger, -finger]
         cup_quat = np.array([np.cos(cup_yaw / 2), 0, 0, np.sin(cup_yaw / 2)])
@@ -386,8 +419,7 @@ class ViperXPourEnv(gym.Env):
         # first observation.
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
-        if hasattr(self.controller, "reset_stats"):
-            self.controller.reset_stats()
+        self.controller.reset_stats()
         self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
@@ -437,7 +469,7 @@ class ViperXPourEnv(gym.Env):
     # ------------------------------------------------------------------- step
     def step(self, action):
         if self._warn0 is None:
-            raise RuntimeError(f"{self._ENV_NAME}: call reset() before step()")
+            raise RuntimeError(f"{self.env_id}: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
@@ -725,6 +757,17 @@ class ViperXPourEnv(gym.Env):
         else:
             self._renderer.update_scene(self.data, camera=self.render_camera)
         return self._renderer.render().copy()
+
+    def recording_plot(self):
+        """What a recording of this env's episodes shows (a :class:`recording.EpisodePlot`): the
+        liquid fractions and success, the liquid as one point cloud, the observation's image."""
+        from recording import EpisodePlot
+
+        return EpisodePlot(
+            info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
+            obs_images={"image": self.camera} if self.obs_mode != "state" else {},
+            series_title="reward & liquid",
+        )
 
     def close(self):
         for r in (self._obs_renderer, self._renderer):

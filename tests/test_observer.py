@@ -305,7 +305,8 @@ def test_torque_expert_ignores_the_liquid_fractions():
 
 
 def test_torque_estimator_is_refused_where_it_cannot_work():
-    from envs.expert import PourExpert, main
+    from envs.expert import PourExpert
+    from training.expert_runner import main
 
     with pytest.raises(ValueError, match="liquid_source"):
         PourExpert("servo", task="amount", estimator="torque")
@@ -316,14 +317,14 @@ def test_torque_estimator_is_refused_where_it_cannot_work():
 
 
 def test_recording_plots_observed_vs_counted_liquid(tmp_path):
-    """A recorded episode carries the liquid in ml, the count at every step and the
-    observer's estimate on its valid steps, close to each other for a held cup."""
+    """A recorded episode carries the liquid in ml, the simulator's count and the observer's
+    estimate (the env's recording plot), close to each other for a held cup."""
     from recording import open_recording, read_recording, trial_logger
 
     env, u = _held_env("servo")
     path = tmp_path / "liquid.rrd"
     with open_recording(path, "observer-test") as rec:
-        log = trial_logger(rec, env)
+        log = trial_logger(rec, env, plot=u.recording_plot())
         obs, info = env.reset(seed=4)
         log.reset(obs, info)
         for _ in range(15):
@@ -340,5 +341,5 @@ def test_recording_plots_observed_vs_counted_liquid(tmp_path):
     assert count and observed
     _, v_count = rd.scalars(count[0])
     _, v_obs = rd.scalars(observed[0])
-    assert len(v_count) == 16 and 1 <= len(v_obs) <= 16
+    assert len(v_count) == 16 and len(v_obs) == 16
     assert np.all(np.abs(v_obs[-5:] - 100.0) < 15.0)
