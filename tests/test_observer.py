@@ -272,7 +272,7 @@ def _actions_with_random_fractions(estimator: str, steps: int = 230):
 
     env = gym.make("ViperXPourAmount-v0", start_grasped_prob=1.0)
     u = env.unwrapped
-    expert = expert_for(env, estimator)
+    expert = expert_for(env, estimator=estimator)
     rng = np.random.default_rng(0)
     sl = u.obs_layout["fractions"]
     obs, _ = env.reset(seed=5)

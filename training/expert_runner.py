@@ -229,7 +229,7 @@ def record_episode(
         if flight > best["flight"] or best["frame"] is None:
             best.update(flight=flight, frame=frame)
 
-    expert = expert_for(env, perception=perception, estimator=estimator)
+    expert = expert_for(env, perception=perception)
     run_episode(env, _CameraExpertRun(expert) if perception == "camera" else expert, seed, on_step=grab)
     env.close()
     if path.suffix.lower() == ".gif":
