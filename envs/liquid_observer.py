@@ -45,6 +45,7 @@ import numpy as np
 
 from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
                                estimate_payload, joint_sigma, nominal_friction)
+from dynamics.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
 
 from . import scene as sc
 
@@ -71,7 +72,7 @@ COM_HORIZON = 1.0  # s, the tracker's memory
 @dataclass(frozen=True)
 class JointSensor:
     """Robot-like joint readings instead of the simulator's exact ones (the Dynamixel-like
-    sensor model of the identification work, issue #14), applied at every physics step.
+    sensor numbers of :mod:`dynamics.robot_log`, issue #14), applied at every physics step.
 
     Attributes:
         torque_noise: σ of white torque noise, a fraction of each joint's torque limit (0.01).
@@ -81,10 +82,10 @@ class JointSensor:
         seed: seed of the noise.
     """
 
-    torque_noise: float = 0.01
-    torque_lsb: float = 0.005
-    encoder_ticks: int = 4096
-    velocity_unit: float = 0.229 * 2 * np.pi / 60
+    torque_noise: float = SensorModel.noise_frac
+    torque_lsb: float = TORQUE_LSB
+    encoder_ticks: int = ENCODER_TICKS
+    velocity_unit: float = VELOCITY_UNIT
     seed: int = 0
 
     def reader(self, limits: np.ndarray):
