@@ -90,6 +90,8 @@ class ServoController:
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
+        #: Called with ``data`` after every physics step when set (e.g. a torque observer).
+        self.substep_hook = None
 
     def reset_stats(self) -> None:
         pass  # the servos run inside MuJoCo: no reference is tracked here
@@ -111,7 +113,12 @@ class ServoController:
     ) -> None:
         data.ctrl[:6] = target
         data.ctrl[6] = finger
-        mujoco.mj_step(self.model, data, nstep=n_substeps)
+        if self.substep_hook is None:
+            mujoco.mj_step(self.model, data, nstep=n_substeps)
+            return
+        for _ in range(n_substeps):  # the same steps as nstep=n_substeps, one at a time
+            mujoco.mj_step(self.model, data)
+            self.substep_hook(data)
 
 
 class ComputedTorqueController:
@@ -161,6 +168,8 @@ class ComputedTorqueController:
         self.frictionloss = model.dof_frictionloss[self.dofs].copy()
         self.lo = model.actuator_ctrlrange[:, 0].copy()
         self.hi = model.actuator_ctrlrange[:, 1].copy()
+        #: Called with ``data`` after every physics step when set (e.g. a torque observer).
+        self.substep_hook = None
         self.reset_stats()
 
     def reset_stats(self) -> None:
@@ -205,6 +214,8 @@ class ComputedTorqueController:
             data.ctrl[6] = GRIPPER_KP * (finger - data.qpos[self.finger_qadr])
             np.clip(data.ctrl, self.lo, self.hi, out=data.ctrl)
             mujoco.mj_step(m, data)
+            if self.substep_hook is not None:
+                self.substep_hook(data)
             err = np.abs(q_ref - data.qpos[self.qadr])
             self.track_sq_sum += float(err @ err)
             self.track_count += err.size

@@ -18,7 +18,9 @@ Jacobians on a private ``MjData``):
 
 For the amount task (``task="amount"``) the tilt from 1.2 rad follows the flow instead
 (*meter*: rise while nothing runs, hold while a thin stream runs, back off when too much
-leaves), and once the target less a lead has left the cup it turns back and returns.
+leaves), and once the target less a lead has left the cup it turns back and returns. With
+``estimator="torque"`` what has left the cup is weighed by the arm's momentum observer
+(:mod:`envs.liquid_observer`) instead of read from the observation's fractions.
 
 It drives the env through the normal action: joint-target increments toward the
 waypoints, interpolated with smoothstep timing, and the gripper command. With the
@@ -35,6 +37,7 @@ Its runner, video writer and CLI live with the other runners
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
+    python -m envs.expert --env ViperXPourAmount-v0 --estimator torque --episodes 50 --seed 10000 --json out/torque.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
     python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
 """
@@ -67,6 +70,14 @@ METER_UP = 0.12  # amount task: tilt rate while nothing flows, rad/s
 METER_BACK = 0.4  # amount task: tilt back-off rate while the flow is too strong, rad/s
 METER_FLOW = 2.5  # amount task: most liquid to leave the cup in one step, ml
 METER_STOP = 1.0  # amount task: tilt rate when turning back at the target, rad/s
+WEIGH_WINDOW = 10  # torque estimator: the mean of this many env steps' readings (a dither period) ...
+FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
+FLOW_STILL = 0.6  # torque estimator: less flow than this (ml per step) counts as none
+DITHER_AMP = 0.008  # torque estimator: shoulder dither while metering, rad ...
+DITHER_PERIOD = 10  # ... over this many env steps (0.4 s)
+TORQUE_LEAD_ML = 12.0  # torque estimator: the lead (the weighed liquid lags the pour)
+#: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
+ESTIMATORS = ("privileged", "torque")
 KI = 0.1  # integral gain on the joint error, per step
 SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
@@ -105,6 +116,9 @@ class _Plan:
     locate_tries: int = 0  # overview captures so far that missed an object
     in_hand: tuple[np.ndarray, np.ndarray] | None = None  # cup bottom and axis, gripper frame
     located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
+    weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
+    full_ml: float | None = None  # torque estimator: the cup's liquid weighed during the carry, ml
+    left_hist: list = field(default_factory=list)  # torque estimator: liquid out of the cup per step, ml
 
     @property
     def phase(self) -> str:
@@ -141,6 +155,11 @@ class PourExpert:
         cameras: with ``perception="camera"``: an object whose ``locate(camera,
             objects)`` returns an :class:`envs.perception.SceneEstimate`
             (:class:`envs.perception.EnvCameras` for a made env).
+        estimator: amount task: how the liquid that left the cup is known. "privileged":
+            from the fractions in the observation (the simulator's count); "torque": from the
+            arm's momentum observer (:mod:`envs.liquid_observer`, joint readings only), read
+            through ``liquid_source()`` (a :class:`envs.liquid_observer.LiquidReading`), the
+            cup weighed during the carry and then watched as it empties (one env at a time).
     """
 
     def __init__(
@@ -154,6 +173,8 @@ class PourExpert:
         lead_ml: float | None = None,
         perception: str = "state",
         cameras: Any = None,
+        estimator: str = "privileged",
+        liquid_source: Any = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -175,7 +196,14 @@ class PourExpert:
         self.controller = controller
         self.task = task
         self.liquid_ml = float(liquid_ml)
-        self.lead_ml = float(LEAD_ML if lead_ml is None else lead_ml)
+        default_lead = TORQUE_LEAD_ML if estimator == "torque" else LEAD_ML
+        self.lead_ml = float(default_lead if lead_ml is None else lead_ml)
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {estimator!r}; valid values: {', '.join(map(repr, ESTIMATORS))}")
+        if estimator == "torque" and liquid_source is None:
+            raise ValueError("estimator='torque' needs liquid_source (e.g. expert_for(env, estimator='torque'))")
+        self.estimator = estimator
+        self.liquid_source = liquid_source
         self.obs_dim = STATE_DIM + (1 if task == "amount" else 0)
         self.ik = ArmIK()
         self.speed = speed
@@ -429,9 +457,19 @@ class PourExpert:
         target = q + _obs(obs, "target_offset")
         idx = min(plan.index, len(plan.segments) - 1)
         seg = plan.segments[idx]
+        if self.estimator == "torque" and seg.name == "carry":
+            self._weigh(plan)
         if seg.name == "meter":
             q_des, qd_des = self._meter(obs, plan)
             seg = plan.segments[min(plan.index, len(plan.segments) - 1)]
+            if self.estimator == "torque":
+                # A small shoulder dither keeps the shoulder sliding, so its dry friction is
+                # the model's and not stuck somewhere in its band (worth ±15 ml).
+                w = 2 * np.pi / DITHER_PERIOD
+                q_des = q_des.copy()
+                qd_des = qd_des.copy()
+                q_des[1] += DITHER_AMP * np.sin(w * plan.k)
+                qd_des[1] += DITHER_AMP * w / DT * np.cos(w * plan.k)
         else:
             q_from = plan.segments[idx - 1].q if idx > 0 else plan.start_q
             # Smoothstep timing: zero velocity at both ends keeps accelerations (and the
@@ -480,8 +518,17 @@ class PourExpert:
         portions. Once ``target - lead_ml`` has left, the cup turns back upright (what
         leaves while it turns is the lead) and the plan continues with "return".
         """
-        left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
-        flow = left - plan.prev_left
+        if self.estimator == "torque":
+            # The weighed liquid is a median over a few steps, and the flow its change over
+            # FLOW_SPAN steps: a per-step difference of the estimate would make the tilt chatter
+            # (and the chatter the estimate).
+            left = self._left_weighed(plan)
+            plan.left_hist.append(left)
+            past = plan.left_hist[-FLOW_SPAN - 1] if len(plan.left_hist) > FLOW_SPAN else plan.left_hist[0]
+            flow = (left - past) / FLOW_SPAN
+        else:
+            left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
+            flow = left - plan.prev_left
         plan.prev_left = left
         target = float(obs[self.obs_dim - 1])
         if left >= target - self.lead_ml:
@@ -497,10 +544,11 @@ class PourExpert:
                 ]
                 plan.k = 0
                 return here, np.zeros(6)
-        elif flow <= 1e-6:
+        elif flow <= (FLOW_STILL if self.estimator == "torque" else 1e-6):
             rate = METER_UP
-        elif flow > min(METER_FLOW, 0.2 * (target - left)):
-            # A thinner stream as the target comes near.
+        elif self.estimator != "torque" and flow > min(METER_FLOW, 0.2 * (target - left)):
+            # A thinner stream as the target comes near. (The weighed flow is too coarse and
+            # too late for this: the torque estimator holds the tilt while liquid runs.)
             rate = -METER_BACK
         else:
             rate = 0.0
@@ -509,6 +557,24 @@ class PourExpert:
         qd_des = (q_des - self._q_at(plan, plan.theta)) / DT
         plan.theta = theta
         return q_des, qd_des
+
+    def _weigh(self, plan: _Plan) -> None:
+        """Torque estimator: keep the observer's valid reading of this step, ml."""
+        r = self.liquid_source()
+        if r is not None and r.valid:
+            plan.weighed.append(float(r.liquid_ml))
+
+    def _left_weighed(self, plan: _Plan) -> float:
+        """Torque estimator: liquid out of the cup, ml: the carry's weight less the mean of
+        the last :data:`WEIGH_WINDOW` readings (one dither period: the per-step estimate
+        swings with the dither and jumps as the stream starts and stops)."""
+        if plan.full_ml is None:
+            plan.full_ml = float(np.median(plan.weighed)) if plan.weighed else self.liquid_ml
+            plan.weighed = []
+        self._weigh(plan)
+        if not plan.weighed:
+            return 0.0
+        return plan.full_ml - float(np.mean(plan.weighed[-WEIGH_WINDOW:]))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """SB3-style: ``(action, state)`` for one observation (D,) or a batch (n, D).
@@ -529,6 +595,8 @@ class PourExpert:
                 f"observation must have shape ({dim},) or (n, {dim}) for task {self.task!r}, got {obs.shape}"
             )
         n = len(batch)
+        if self.estimator == "torque" and n != 1:
+            raise ValueError("the torque estimator reads one env's observer: pass one observation at a time")
         plans = list(state) if state is not None else [None] * n
         if len(plans) != n:
             raise ValueError(f"state holds {len(plans)} plans for {n} observations")
@@ -543,18 +611,21 @@ class PourExpert:
         return (actions[0] if single else actions), out_state
 
 
-def expert_for(env: Any, perception: str = "state", cameras: Any = None) -> PourExpert:
+def expert_for(env: Any, perception: str = "state", cameras: Any = None,
+               estimator: str = "privileged") -> PourExpert:
     """The expert for a made pour env (its task, controller and liquid volume).
 
     ``perception="camera"``: the expert sees the env through ``cameras`` (made here,
-    :class:`envs.perception.EnvCameras`, when not given)."""
+    :class:`envs.perception.EnvCameras`, when not given). ``estimator="torque"``: the amount
+    task's expert weighs the liquid with this env's liquid observer."""
     u = env.unwrapped
     if perception == "camera" and cameras is None:
         from .perception import EnvCameras
 
         cameras = EnvCameras(env)
-    return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras)
-
+    source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
+    return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
+                      estimator=estimator, liquid_source=source)
 
 if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI, kept at its old name
     from training.expert_runner import main

@@ -13,6 +13,7 @@ from . import scene as sc
 from .controllers import CONTROLLER_NAMES, make_controller
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .liquid_observer import LiquidObserver
 from .tasks import ENV_ID, task_of
 from .visuals import VisualRandomizer
 
@@ -89,6 +90,8 @@ RECORDED_INFO = {
     "fraction_in_container": "liquid/fraction_in_container",
     "fraction_spilled": "liquid/fraction_spilled",
     "is_success": "is_success",
+    "cup_ml": "liquid_ml/in_cup",  # the simulator's count, ml ...
+    "observed_liquid_ml": "liquid_ml/observed",  # ... and the joint-torque observer's (envs.liquid_observer)
 }
 
 
@@ -169,7 +172,9 @@ class ViperXPourEnv(gym.Env):
     the liquid: what success counts against), while ``fraction_spilled`` is only the part
     of it below the glass rim (what the spill termination counts); ``cup_in_glass``,
     ``grasped``, ``is_success`` (False on an unstable step), ``unstable``,
-    ``termination``, ``reward_terms``. As in Gymnasium, calling ``step()`` after the
+    ``termination``, ``reward_terms``; ``observed_liquid_ml``, ``observed_liquid_valid``,
+    ``observed_mass_kg``, ``observed_com_m``, ``arm_moving``: the liquid weighed from the
+    joint readings alone (:mod:`envs.liquid_observer`). As in Gymnasium, calling ``step()`` after the
     episode has ended is not defined: call ``reset()``.
 
     **Arguments.**
@@ -334,6 +339,7 @@ class ViperXPourEnv(gym.Env):
         self.controller = make_controller(
             controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
+        self.liquid_observer = LiquidObserver(self)  # info["observed_liquid_ml"], joint readings only
         self._ik: ArmIK | None = None
         self.visual_randomization = bool(visual_randomization)
         self._visuals = VisualRandomizer(m, self.cup_id, self.glass_id)
@@ -414,6 +420,7 @@ class ViperXPourEnv(gym.Env):
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         self.controller.reset_stats()
+        self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
@@ -626,6 +633,7 @@ class ViperXPourEnv(gym.Env):
             "unstable": False,
             "termination": None,
             "reward_terms": terms,
+            **self.liquid_observer.info(),
         }
 
     def _extra_state(self) -> list[float]:

@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from envs.controllers import CONTROLLER_NAMES
-from envs.expert import PERCEPTION_MODES, expert_for
-from envs.tasks import ENV_ID, ENV_IDS, task_of
+from envs.expert import ESTIMATORS, PERCEPTION_MODES, expert_for
+from envs.tasks import ENV_ID, ENV_IDS, TASK_ENV_IDS, task_of
 from outputs import VIDEO_SUFFIXES
 from training.rollout import EpisodeResult, run_episode, summarize
 
@@ -94,8 +94,14 @@ def run_episodes(
     env_kwargs: dict | None = None,
     env_id: str = ENV_ID,
     perception: str = "state",
+    estimator: str = "privileged",
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
+
+    ``estimator``: amount task: "privileged" (the observation's fractions) or "torque" (the
+    env's joint-torque liquid observer; see :class:`envs.expert.PourExpert`). The summary
+    always adds ``observer_error_ml``: the observer's |estimate − the simulator's cup_ml|
+    over every step it is valid.
 
     ``perception="camera"``: the expert locates the objects with the env's cameras
     (:mod:`envs.perception`; noise seeded per episode) and is shown observations with every
@@ -124,9 +130,9 @@ def run_episodes(
         kwargs["n_particles"] = n_particles
     env = _make_env(env_id, **kwargs)
     camera = perception == "camera"
-    expert = expert_for(env, perception=perception)
+    expert = expert_for(env, perception=perception, estimator=estimator)
     policy = _CameraExpertRun(expert) if camera else expert
-    results, located = [], []
+    results, located, observer_err = [], [], []
     seeds = range(seed, seed + episodes)
     if progress:
         from tqdm import tqdm
@@ -145,6 +151,8 @@ def run_episodes(
                                  cup_on_table=not info.get("start_grasped", False))
                 else:
                     log.step(obs, action, reward, info)
+                    if info.get("observed_liquid_valid"):
+                        observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
 
             results.append(_with_tracking(run_episode(env, policy, s, on_step=on_step), env))
             if camera:
@@ -155,8 +163,11 @@ def run_episodes(
         expert.cameras.close()
     summary = summarize(results, meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
                                        "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml,
-                                       "perception": perception},
+                                       "perception": perception, "estimator": estimator},
                         provenance_at_start=started)
+    from outputs import error_stats
+
+    summary["observer_error_ml"] = error_stats(observer_err)
     if camera:
         from envs.perception import error_stats_with_misses
 
@@ -246,6 +257,9 @@ def summary_line(summary: dict) -> str:
     if "tracking_rms_rad" in summary:
         line += (f" tracking_rms={summary['tracking_rms_rad']['mean']:.4f} rad"
                  f" max={summary['tracking_max_rad']:.4f} rad")
+    if summary.get("observer_error_ml", {}).get("n"):
+        e = summary["observer_error_ml"]
+        line += f" observer |error| median={e['median']:.1f} p90={e['p90']:.1f} ml"
     if "localisation_error_mm" in summary:
         e = summary["localisation_error_mm"]
         line += (f" localisation median={e['median']:.2f} p95={e['p95']:.2f} mm"
@@ -268,6 +282,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
                    help="where the expert learns the cup and glass poses: the state, or the cameras "
                         "(envs.perception; the pour task only)")
+    p.add_argument("--estimator", default="privileged", choices=list(ESTIMATORS),
+                   help="amount task: stop the pour on the simulator's fractions (privileged) or on the "
+                        "joint-torque liquid observer (torque)")
     p.add_argument("--visual-randomization", action="store_true",
                    help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied per episode")
     p.add_argument(
@@ -284,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.still is not None and args.video is None:
         p.error("--still needs --video")
+    if args.estimator == "torque" and task_of(args.env) != "amount":
+        p.error(f"--estimator torque is for the amount task ({TASK_ENV_IDS['amount']}), not {args.env}")
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])
@@ -292,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
             env_kwargs={**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
                         **({"visual_randomization": True} if args.visual_randomization else {})} or None,
-            env_id=args.env, perception=args.perception,
+            env_id=args.env, perception=args.perception, estimator=args.estimator,
         )
     except ValueError as exc:  # e.g. a particle count the cup cannot hold
         p.error(str(exc))
