@@ -221,12 +221,21 @@ class LiquidObserver:
         self.reading = None
         self._stale = True
         self._was_valid = False
+        self._restart = False
         self.tracker.reset()
 
     def _fold(self) -> None:
         """Run the observer over the buffered physics steps."""
         n = self._nbuf
-        if n:
+        if n and self._restart:
+            # Nothing was held until now, so the external torque was ~0 and the residual with
+            # it: starting the observer afresh (r = 0) at the first buffered reading is what the
+            # running observer would have held, and spares integrating it while nothing is held.
+            self.observer.reset(self._q[0], self._qd[0])
+            self._restart = False
+            if n > 1:
+                self.observer.step_many(self._q[1:n], self._qd[1:n], self._tau[1:n], self.dt)
+        elif n:
             self.observer.step_many(self._q[:n], self._qd[:n], self._tau[:n], self.dt)
             self._q_last, self._qd_last = self._q[n - 1].copy(), self._qd[n - 1].copy()
             self._stale = True
@@ -235,11 +244,28 @@ class LiquidObserver:
     # --------------------------------------------------------------- estimate
     def update(self) -> LiquidReading:
         """Fold in the steps since the last call and fit the payload (once per env step)."""
+        d = self.env.data
+        fingers = d.qpos[self.finger_qpos].copy()
+        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
+        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
+                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
+        if not holding:  # nothing held: nothing to weigh, and no observer or fit to pay for
+            if self._nbuf:
+                last = self._nbuf - 1
+                self._q_last, self._qd_last = self._q[last].copy(), self._qd[last].copy()
+            self._nbuf = 0
+            self._restart = True
+            self._was_valid = False
+            self.reading = LiquidReading(liquid_ml=0.0, valid=False, mass_kg=0.0, com_m=np.zeros(3),
+                                         moving=bool(np.any(np.abs(self._qd_last) >= V_STICK)))
+            self._stale = False
+            return self.reading
+        if self._restart:  # the site-rate filter starts again too
+            self._v_prev, self._w_prev = self.payload.site_rates(self._q[0], self._qd[0], fingers)
+            self._acc, self._alpha = np.zeros(3), np.zeros(3)
         self._fold()
         if not self._stale and self.reading is not None:
             return self.reading
-        d = self.env.data
-        fingers = d.qpos[self.finger_qpos].copy()
         q, qd = self._q_last, self._qd_last
         # The site's acceleration by a backward difference over the env step, low-passed like
         # the residual (the observer's first-order response), so both lag alike.
@@ -251,16 +277,7 @@ class LiquidObserver:
         self._v_prev, self._w_prev = v, w
         moving = bool(np.any(np.abs(qd) >= V_STICK))
         pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]  # FK of the measured q
-        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
-        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
-                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
-        valid = holding and pinch_z > self.lift_z
-        if not holding:  # nothing held: nothing to weigh (and no fit to pay for)
-            self._was_valid = False
-            self.reading = LiquidReading(liquid_ml=0.0, valid=False, mass_kg=0.0, com_m=np.zeros(3),
-                                         moving=moving)
-            self._stale = False
-            return self.reading
+        valid = pinch_z > self.lift_z
         if self.inertial:
             A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
         else:
