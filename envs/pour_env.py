@@ -95,6 +95,10 @@ RECORDED_INFO = {
 }
 
 
+def _geom_names(m: mujoco.MjModel) -> set[str]:
+    return {m.geom(i).name for i in range(m.ngeom)}
+
+
 class ViperXPourEnv(gym.Env):
     """Pour a cup of "liquid" (rigid spheres) into a glass with the ViperX 300 S.
 
@@ -209,6 +213,8 @@ class ViperXPourEnv(gym.Env):
       of 2 % each by default, settled at rest at reset); MuJoCo sleeping on (a resting
       cup of liquid costs almost nothing to simulate); ``info["termination"]``; the time
       limit raised from 300 to 400 steps (16 s: pouring 100 ml takes the expert 250-280).
+      Observation images (``rgb``, ``state+rgb``) leave the floor out (the clear colour shows
+      beyond the table's far edge), which makes an 84x84 render about a third cheaper.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -317,6 +323,11 @@ class ViperXPourEnv(gym.Env):
         self.cup_geoms = np.flatnonzero(m.geom_bodyid == self.cup_id)
         self._particle_geoms = np.array([m.geom(f"liquid_{i}").id for i in range(self.n_particles)])
         self._obs_cam_id = m.camera(camera).id
+        #: Geoms left out of every observation image: the floor, seen only beyond the table's
+        #: far edge, cost a third of an 84x84 render on llvmpipe (a textured, lit plane
+        #: behind everything); there the image shows the clear colour instead, as it does for
+        #: the sky (skybox off).
+        self._obs_static_hidden = np.array([m.geom("floor").id]) if "floor" in _geom_names(m) else np.zeros(0, int)
         #: Leave the particles that the observation camera cannot see out of its render
         #: (the image is the same; see _hidden_liquid_geoms).
         self.cull_hidden_liquid = True
@@ -707,6 +718,7 @@ class ViperXPourEnv(gym.Env):
             flags[mujoco.mjtRndFlag.mjRND_HAZE] = 0
         m = self.model
         hidden = self._hidden_liquid_geoms() if self.cull_hidden_liquid else np.zeros(0, dtype=int)
+        hidden = np.concatenate([hidden, self._obs_static_hidden]).astype(int)
         alpha = m.geom_rgba[hidden, 3].copy()
         m.geom_rgba[hidden, 3] = 0.0  # update_scene leaves out geoms of alpha 0
         try:
