@@ -73,8 +73,8 @@ _DERIVE = """
 import json, time
 t0 = time.perf_counter()
 import assets
-from dynamics.chain import extract_chain
-from dynamics.symbolic import derive_symbolic, DeriveOptions
+from dynamics.eom.chain import extract_chain
+from dynamics.eom.symbolic import derive_symbolic, DeriveOptions
 t1 = time.perf_counter(); c1 = time.process_time()
 chain = extract_chain(assets.model_path("arm_torque"), {joints!r})
 sym = derive_symbolic(chain, DeriveOptions(**{opts!r}))
@@ -364,7 +364,7 @@ def _pinocchio_model():
     """Pinocchio model of the same arm with the fingers welded at qpos0 (MJCF written by MjSpec)."""
     import pinocchio as pin
 
-    from dynamics.trials import trial_spec
+    from dynamics.identification.trials import trial_spec
 
     spec, _ = trial_spec()  # the same fingers-welded edit the EOM comparisons use
     with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as fh:
@@ -399,7 +399,7 @@ def bench_eval(repeat: int, N: int, log) -> dict:
 
     import assets
     from dynamics import derive_eom
-    from dynamics.check import compare, random_states
+    from dynamics.eom.check import compare, random_states
 
     with tempfile.TemporaryDirectory(prefix="bench-eom-eval-") as tmp:
         eom = derive_eom(cache_root=tmp, backend="compiled")

@@ -33,10 +33,10 @@ def run(methods: list[str], models: list[str], model_path: str | None = None,
         progress: bool = False) -> dict:
     import numpy as np
 
-    from dynamics.friction import get_model
-    from dynamics.friction_experiment import compare_to_truth, heldout_errors, setup
-    from dynamics.identify import fit
-    from dynamics.trials import excitation_trial
+    from dynamics.identification.friction import get_model
+    from dynamics.identification.friction_experiment import compare_to_truth, heldout_errors, setup
+    from dynamics.identification.identify import fit
+    from dynamics.identification.trials import excitation_trial
 
     exp = setup(model_path, progress=progress)
     t0 = time.perf_counter()

@@ -47,11 +47,11 @@ def run_seed(seed: int, *, duration: float, heldout: float, rate: float, delay: 
              reg, plot_dir: Path | None = None) -> dict:
     import numpy as np
 
-    from dynamics.cli_identify import truth_paths
-    from dynamics.identified_model import open_loop_error
-    from dynamics.identify_pipeline import run_identification
-    from dynamics.inertial_id import _columns
-    from dynamics.robot_log import SensorModel, make_log
+    from dynamics.identification.cli_identify import truth_paths
+    from dynamics.identification.identified_model import open_loop_error
+    from dynamics.identification.identify_pipeline import run_identification
+    from dynamics.identification.inertial_id import _columns
+    from dynamics.identification.robot_log import SensorModel, make_log
     from outputs import write_json
 
     logs = {}
@@ -164,7 +164,7 @@ def main(argv=None) -> int:
     check_cli_outputs(ap, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     if args.plots is not None:
         check_output_dir(args.plots, what="--plots")
-    from dynamics.identify_pipeline import nominal_regressor
+    from dynamics.identification.identify_pipeline import nominal_regressor
 
     _, reg = nominal_regressor(None)
     seeds = _seeds(args.seeds)

@@ -33,8 +33,8 @@ def sysid_fit(fit_log: dict, reg, delay: float, cutoff: float, *, windows: int, 
     import numpy as np
     from mujoco import sysid
 
-    from dynamics.inertial_id import _columns
-    from dynamics.trials import trial_spec
+    from dynamics.identification.inertial_id import _columns
+    from dynamics.identification.trials import trial_spec
 
     spec, _ = trial_spec(None, dt=0.001)
     names = reg.joint_names
@@ -123,14 +123,14 @@ def main(argv=None) -> int:
     import numpy as np
 
     from bench.bench_identify import _seeds
-    from dynamics.identified_model import open_loop_error
-    from dynamics.identify_pipeline import nominal_regressor, run_identification
-    from dynamics.inertial_id import Identified, _columns, predict
-    from dynamics.friction import get_model
-    from dynamics.regressor import Regressor
-    from dynamics.chain import extract_chain
-    from dynamics.robot_log import SensorModel, make_log
-    from dynamics.trials import trial_model
+    from dynamics.identification.identified_model import open_loop_error
+    from dynamics.identification.identify_pipeline import nominal_regressor, run_identification
+    from dynamics.identification.inertial_id import Identified, _columns, predict
+    from dynamics.identification.friction import get_model
+    from dynamics.identification.regressor import Regressor
+    from dynamics.eom.chain import extract_chain
+    from dynamics.identification.robot_log import SensorModel, make_log
+    from dynamics.identification.trials import trial_model
 
     _, reg = nominal_regressor(None)
     names = reg.joint_names

@@ -56,8 +56,8 @@ def masses(example: dict, truth_path: Path) -> str:
     the names ``make-log`` writes)."""
     import mujoco
 
-    from dynamics.chain import extract_chain
-    from dynamics.trials import trial_model
+    from dynamics.eom.chain import extract_chain
+    from dynamics.identification.trials import trial_model
 
     xml = truth_path.with_name(truth_path.name.replace(".truth.json", ".robot.xml"))
     robot = extract_chain(trial_model(xml)) if xml.is_file() else None

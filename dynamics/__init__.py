@@ -14,6 +14,6 @@ Every numeric function takes one state (shape ``(n,)``) or a batch (``(N, n)``).
 
 from __future__ import annotations
 
-from dynamics.eom import EOM, EOMError, derive_eom
+from dynamics.eom.derive import EOM, EOMError, derive_eom
 
 __all__ = ["EOM", "EOMError", "derive_eom"]

@@ -1,6 +1,7 @@
 """Command-line entry point with pluggable subcommands.
 
-Any module ``dynamics/cli_<name>.py`` that defines ``add_parser(subparsers)`` is picked up
+Any module ``cli_<name>.py`` in ``dynamics/`` or one of its subpackages (``eom/``,
+``identification/``) that defines ``add_parser(subparsers)`` is picked up
 automatically: ``add_parser`` adds its subcommand(s) with ``subparsers.add_parser(...)`` and
 sets ``func=<handler>`` via ``set_defaults``; the handler takes the parsed ``argparse.Namespace``
 and returns an exit code (``int``). So a new subcommand needs no edit to this file.
@@ -12,17 +13,20 @@ import argparse
 import importlib
 import pkgutil
 import sys
+from pathlib import Path
 
 import dynamics
 
 
 def subcommand_modules() -> list[str]:
-    """Names of the ``dynamics.cli_*`` modules, sorted (deterministic ``--help``)."""
-    return sorted(
-        f"dynamics.{m.name}"
-        for m in pkgutil.iter_modules(dynamics.__path__)
-        if m.name.startswith("cli_")
-    )
+    """Names of the ``cli_*`` modules of ``dynamics`` and its subpackages, sorted (deterministic ``--help``)."""
+    found = []
+    for prefix, path in [("dynamics", dynamics.__path__)] + [
+        (f"dynamics.{p.name}", [str(Path(dynamics.__path__[0]) / p.name)])
+        for p in pkgutil.iter_modules(dynamics.__path__) if p.ispkg
+    ]:
+        found += [f"{prefix}.{m.name}" for m in pkgutil.iter_modules(path) if m.name.startswith("cli_")]
+    return sorted(found, key=lambda name: name.rsplit(".", 1)[1])
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,7 +2,7 @@
 
 MuJoCo's ``mj_fullM`` (armature included) and ``qfrc_bias`` are the reference; joints outside
 the chain sit at the EOM's frozen values with zero velocity, and only the chain's rows/columns
-are compared, which makes the comparison exact (see dynamics/check.py for the argument).
+are compared, which makes the comparison exact (see dynamics/eom/check.py for the argument).
 Norm: the largest absolute entry over all states (max-abs), in N·m or kg·m².
 """
 
@@ -16,7 +16,7 @@ import pytest
 
 import assets
 from dynamics import EOMError, derive_eom
-from dynamics.eom import VX300S_ARM_JOINTS
+from dynamics.eom.derive import VX300S_ARM_JOINTS
 
 MODELS = Path(__file__).parent / "models"
 SKEW = MODELS / "skew_chain.xml"
@@ -272,7 +272,7 @@ def test_inputs_other_than_float_arrays(arm):
 def test_forward_dynamics_matches_mujoco_welded_model(arm):
     # MuJoCo model with the finger joints removed (bodies welded at the same opening), no
     # passive forces or constraints: qacc = M⁻¹ (τ − qfrc_bias).
-    from dynamics.trials import trial_model
+    from dynamics.identification.trials import trial_model
 
     m = trial_model(slide_positions=arm.chain.fixed)  # fingers welded where the EOM freezes them
     m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_DAMPER
@@ -382,7 +382,7 @@ def test_no_compiler_falls_back_to_numpy(tmp_path, monkeypatch):
 
 
 def test_ctypes_path_without_python_headers(tmp_path, monkeypatch, skew):
-    from dynamics import backends
+    from dynamics.eom import backends
 
     monkeypatch.setattr(backends, "python_headers", lambda: None)
     eom = derive_eom(SKEW, cache_root=tmp_path, background=False)
@@ -415,8 +415,8 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     """The regrouped C equals Σ_i c_ijk q̇_i built literally from the ∂D/∂q array, and the
     derivation switches measured by the benchmark do not change the result (a 3-joint chain,
     evaluated by plain substitution, independent of the generated code)."""
-    from dynamics.chain import extract_chain
-    from dynamics.symbolic import DeriveOptions, derive_symbolic
+    from dynamics.eom.chain import extract_chain
+    from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
 
     chain = extract_chain(SKEW, ["j0", "j1", "j2"])
     q, qd = np.array([0.3, -0.7, 1.1]), np.array([1.5, -2.0, 0.8])
@@ -457,7 +457,7 @@ def test_kernel_C_is_the_christoffel_matrix(skew):
     ∂D/∂q): it must be the Christoffel matrix Σ_i c_ijk q̇_i itself, not just any C with the
     right C q̇. Reference: the literal Christoffel sum from the symbolic ∂D/∂q array, evaluated
     by plain substitution (independent of the generated code), on the 4-joint skew chain."""
-    from dynamics.symbolic import derive_symbolic
+    from dynamics.eom.symbolic import derive_symbolic
 
     sym = derive_symbolic(skew.chain)  # with the Christoffel symbols (the default options)
     c = sym.christoffel()

@@ -17,7 +17,7 @@ import pytest
 
 import assets
 from dynamics import EOMError, derive_eom
-from dynamics import backends as bk
+from dynamics.eom import backends as bk
 
 MODELS = Path(__file__).parent / "models"
 SLIDE = MODELS / "bad_slide.xml"  # two hinges: the quickest chain to derive
@@ -182,7 +182,7 @@ def test_fixed_outside_the_range_is_refused(tmp_path, fixed, match):
 
 
 def test_default_freezes_the_fingers_inside_their_range():
-    from dynamics.chain import extract_chain
+    from dynamics.eom.chain import extract_chain
 
     m = assets.load_model("arm_torque")
     chain = extract_chain(m, ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"])
@@ -200,7 +200,7 @@ ARM7 = ROOT / "bench" / "models" / "arm7_oblique.xml"
 
 
 def test_kernels_split_into_many_segments_give_the_same_numbers(tmp_path, monkeypatch):
-    from dynamics import codegen
+    from dynamics.eom import codegen
 
     monkeypatch.setattr(codegen, "SEGMENT_CHARS", 1500)  # every kernel in several files
     eom = derive_eom(SKEW, backend="compiled", cache_root=tmp_path)
@@ -241,7 +241,7 @@ def test_background_build_without_a_compiler_stays_on_numpy(tmp_path, monkeypatc
 
 def test_seven_joint_bench_model_matches_mujoco(tmp_path):
     """The cold-start benchmark's 7-joint arm (oblique axes, full inertia tensors) is a valid EOM case."""
-    from dynamics.check import compare
+    from dynamics.eom.check import compare
 
     m = mujoco.MjModel.from_xml_path(str(ARM7))
     assert m.njnt == 7 and np.abs(m.body_iquat[1:] - [1, 0, 0, 0]).max() > 0.1  # principal axes rotated

@@ -11,11 +11,11 @@ import pytest
 from assets import model_path
 from dynamics import derive_eom
 from dynamics.cli import main as cli_main
-from dynamics.friction import MODELS, get_model, stable_width
-from dynamics.friction_experiment import compare_to_truth
-from dynamics.identify import ShootingProblem, fit_lsq, fit_nelder_mead, fit_pso, friction_residual
-from dynamics.simulate import min_inertia, simulate_fixed
-from dynamics.trials import (
+from dynamics.identification.friction import MODELS, get_model, stable_width
+from dynamics.identification.friction_experiment import compare_to_truth
+from dynamics.identification.identify import ShootingProblem, fit_lsq, fit_nelder_mead, fit_pso, friction_residual
+from dynamics.identification.simulate import min_inertia, simulate_fixed
+from dynamics.identification.trials import (
     Trial,
     TrialError,
     excitation_trial,
@@ -293,7 +293,7 @@ def test_cli_fits_a_recorded_log(tmp_path, excitation, model):
     with np.load(log) as z:
         np.savez(tmp_path / "noacc.npz", **{k: z[k] for k in ("t", "q", "qd", "tau", "joint_names")})
     no_acc = Trial.load(tmp_path / "noacc.npz")
-    from dynamics.identify import fit_lsq as _fit
+    from dynamics.identification.identify import fit_lsq as _fit
     res = _fit(no_acc, derive_eom(model), get_model("coulomb-viscous"))
     np.testing.assert_allclose(res.params[:, 0], model.dof_damping, rtol=0.05)
     with pytest.raises(TrialError, match="missing arrays"):

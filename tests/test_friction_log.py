@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from dynamics.trials import Trial, TrialError
+from dynamics.identification.trials import Trial, TrialError
 
 N, J = 400, 6
 

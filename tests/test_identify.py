@@ -16,15 +16,15 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from dynamics.chain import extract_chain  # noqa: E402
-from dynamics.friction import get_model  # noqa: E402
-from dynamics.inertial_id import (_from_pseudo, _pseudo, base_parameters, identify,  # noqa: E402
+from dynamics.eom.chain import extract_chain  # noqa: E402
+from dynamics.identification.friction import get_model  # noqa: E402
+from dynamics.identification.inertial_id import (_from_pseudo, _pseudo, base_parameters, identify,  # noqa: E402
                                   predict)
-from dynamics.log_filter import choose_cutoff, filter_log  # noqa: E402
-from dynamics.regressor import Regressor, link_params, params_to_inertial  # noqa: E402
-from dynamics.robot_log import (ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel,  # noqa: E402
+from dynamics.identification.log_filter import choose_cutoff, filter_log  # noqa: E402
+from dynamics.identification.regressor import Regressor, link_params, params_to_inertial  # noqa: E402
+from dynamics.identification.robot_log import (ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel,  # noqa: E402
                                 make_log)
-from dynamics.trials import Trial, TrialError, trial_model  # noqa: E402
+from dynamics.identification.trials import Trial, TrialError, trial_model  # noqa: E402
 
 DELAY = 0.01
 
@@ -165,7 +165,7 @@ def test_identify_inertial_recovers_friction_and_delay(logs, nominal, ident):
     # in 30 s (the shoulder's, ~0.05 N·m against σ = 0.57 N·m of torque noise, is not).
     assert np.all(np.abs(fe[[0, 2, 3]]) < 0.1), fe
     # Within 4 ms: MuJoCo's soft dry friction reverses ~1/105 s ahead of the velocity (see
-    # dynamics/identify.py), which on a 30 s log pulls the estimate ~2-3 ms low.
+    # dynamics/identification/identify.py), which on a 30 s log pulls the estimate ~2-3 ms low.
     assert abs(ident.delay - DELAY) < 0.004
     assert all(e >= -1e-12 for e in ident.info["physical"]["min_pseudo_inertia_eig"])
     ho = logs["heldout"].log

@@ -87,7 +87,7 @@ def test_derive_json_checked_before_deriving(tmp_path, monkeypatch, capsys):
     (["--out", "{tmp}/missing/plots"], "--out: parent folder does not exist"),
 ])
 def test_fit_friction_outputs_checked_before_any_work(tmp_path, monkeypatch, capsys, extra, match):
-    from dynamics import friction_experiment
+    from dynamics.identification import friction_experiment
     from dynamics.cli import main
 
     (tmp_path / "dir.json").mkdir()
@@ -104,7 +104,7 @@ def test_fit_friction_outputs_checked_before_any_work(tmp_path, monkeypatch, cap
 
 def test_fit_friction_json_inside_a_new_out_folder(tmp_path, monkeypatch):
     """What the tour does: --json inside the --out folder that the run creates."""
-    from dynamics import cli_friction
+    from dynamics.identification import cli_friction
 
     seen = {}
 
@@ -129,7 +129,7 @@ def _fit_args(out, json_path):
 
 
 def test_simulate_outputs_checked_before_any_work(tmp_path, monkeypatch, capsys):
-    from dynamics import trials
+    from dynamics.identification import trials
     from dynamics.cli import main
 
     _forbid(monkeypatch, trials, "trial_model")

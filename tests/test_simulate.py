@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from dynamics import derive_eom
-from dynamics.friction import get_model
-from dynamics.simulate import (SimulationError, min_inertia, resolve_width, simulate_fixed,
+from dynamics.identification.friction import get_model
+from dynamics.identification.simulate import (SimulationError, min_inertia, resolve_width, simulate_fixed,
                                simulate_ivp)
-from dynamics.trials import excitation_trial, torque_limits, torque_trial, trial_model
+from dynamics.identification.trials import excitation_trial, torque_limits, torque_trial, trial_model
 
 N_JOINTS = 6
 

@@ -88,7 +88,7 @@ def test_imports_run_one_way():
 def test_the_layering_check_sees_a_violation(tmp_path):
     """The walker finds imports at any depth, absolute and inside functions."""
     f = tmp_path / "m.py"
-    f.write_text("import numpy\n\ndef g():\n    from dynamics.trials import trial_model\n    import envs.scene\n"
+    f.write_text("import numpy\n\ndef g():\n    from dynamics.identification.trials import trial_model\n    import envs.scene\n"
                  "\nif __name__ == '__main__':\n    import training\n")
     assert sorted(p for _, p in imported_packages(f, "recording")) == ["dynamics", "envs", "numpy"]
 
@@ -105,7 +105,7 @@ def test_arm_joints_are_the_mjcf_hinges():
     assert ARM_JOINTS == hinges
 
 
-@pytest.mark.parametrize("name", ["dynamics.eom", "envs.kinematics"])
+@pytest.mark.parametrize("name", ["dynamics.eom.derive", "envs.kinematics"])
 def test_arm_joints_have_one_home(name):
     import importlib
 

@@ -98,8 +98,8 @@ def stage_eom(out: Path) -> dict:
     from dataclasses import asdict
 
     from dynamics import derive_eom
-    from dynamics.check import compare
-    from dynamics.cli_eom import print_check, print_derive
+    from dynamics.eom.check import compare
+    from dynamics.eom.cli_eom import print_check, print_derive
 
     start = time.perf_counter()
     eom = derive_eom(progress=True)

@@ -4,11 +4,11 @@ The model is linear in its parameters,
 
     τ − armature ⊙ q̈ = Y(q, q̇, q̈) π + Φ(q̇) φ,
 
-with ``Y`` the rigid-body regressor of :mod:`dynamics.regressor` (10 inertial parameters per
-link) and ``Φ`` the friction regressor of a :mod:`dynamics.friction` model (per joint, the
+with ``Y`` the rigid-body regressor of :mod:`dynamics.identification.regressor` (10 inertial parameters per
+link) and ``Φ`` the friction regressor of a :mod:`dynamics.identification.friction` model (per joint, the
 exact sign). Steps (:func:`identify`):
 
-1. **Filtering** (:mod:`dynamics.log_filter`): q̇, q̈ from positions; τ, Y and Φ filtered by
+1. **Filtering** (:mod:`dynamics.identification.log_filter`): q̇, q̈ from positions; τ, Y and Φ filtered by
    the same zero-phase low-pass (parallel filtering). Rows of joint i with
    ``|q̇_i| < v_band`` are left out (MuJoCo's soft dry friction, and any real servo's
    stiction, is no function of q̇ there).
@@ -482,7 +482,7 @@ def excitation_score(m, torque_fraction: float = 0.9) -> "callable":
     regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``;
     ``inf`` when the reference needs more than ``torque_fraction`` of a joint's torque limit
     (rigid body + the model's damping and frictionloss)."""
-    from .chain import extract_chain
+    from dynamics.eom.chain import extract_chain
     from .trials import torque_limits
 
     reg = Regressor(extract_chain(m))

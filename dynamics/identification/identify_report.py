@@ -11,8 +11,8 @@ __all__ = ["plot_validation"]
 def plot_validation(pred: dict, ol: dict, names: list[str], path: str | Path, title: str = "") -> Path:
     """Held-out torque (measured vs predicted) and open-loop positions per joint, one PNG.
 
-    ``pred`` from :func:`dynamics.inertial_id.predict`, ``ol`` from
-    :func:`dynamics.identified_model.open_loop_error`.
+    ``pred`` from :func:`dynamics.identification.inertial_id.predict`, ``ol`` from
+    :func:`dynamics.identification.identified_model.open_loop_error`.
     """
     import matplotlib
 

@@ -2,7 +2,7 @@
 
 :func:`run_identification` is what ``python -m dynamics identify`` runs (the CLI only parses
 and checks paths); it returns the JSON document. The fit itself is
-:func:`dynamics.inertial_id.identify`; the model file :func:`dynamics.identified_model.write_model`.
+:func:`dynamics.identification.inertial_id.identify`; the model file :func:`dynamics.identification.identified_model.write_model`.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def load_log(path: str | Path, joint_names: list[str]) -> Trial:
 
 def nominal_regressor(model: str | Path | None):
     """(trial model, regressor) of the nominal MJCF (fingers welded as in the trials)."""
-    from .chain import extract_chain
+    from dynamics.eom.chain import extract_chain
     from .regressor import Regressor
 
     m = trial_model(model)

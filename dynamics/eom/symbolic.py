@@ -40,7 +40,7 @@ from typing import Callable
 import numpy as np
 import sympy as sp
 
-from dynamics.chain import Chain
+from dynamics.eom.chain import Chain
 
 __all__ = ["DeriveOptions", "SymbolicEOM", "Tape", "derive_symbolic"]
 

@@ -1,6 +1,6 @@
 """Friction identification from recorded trials: least squares, Nelder–Mead, particle swarm.
 
-Input is a :class:`dynamics.trials.Trial` (q, q̇, q̈, τ arrays — a MuJoCo trial or a real
+Input is a :class:`dynamics.identification.trials.Trial` (q, q̇, q̈, τ arrays — a MuJoCo trial or a real
 robot log) and an EOM (``inverse_dynamics`` / ``forward_dynamics``, batched).
 
 * :func:`fit_lsq` — linear least squares on the inverse-dynamics residual

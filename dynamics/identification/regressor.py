@@ -1,6 +1,6 @@
 """Inverse-dynamics regressor, linear in every link's inertial parameters, from the SymPy tape.
 
-For a serial hinge chain (a :class:`dynamics.chain.Chain`) the joint torques are
+For a serial hinge chain (a :class:`dynamics.eom.chain.Chain`) the joint torques are
 
     τ(q, q̇, q̈) = Y(q, q̇, q̈) π + armature ⊙ q̈
 
@@ -10,16 +10,16 @@ link-frame origin):
     m, m·c_x, m·c_y, m·c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz
 
 (mass kg, first moments kg·m, inertia kg·m² about the origin, not the COM). The derivation is
-Newton–Euler on the project's :class:`dynamics.symbolic.Tape` (hash-consed straight-line
+Newton–Euler on the project's :class:`dynamics.eom.symbolic.Tape` (hash-consed straight-line
 code): world-frame kinematics, the base accelerating at ``−g`` so gravity folds into the
 link accelerations, and per link the wrench about its origin
 
     f = m a_o + α × h + ω × (ω × h),    n_o = I_o α + ω × I_o ω + h × a_o
 
 which is linear in ``(m, h, I_o)``; joint ``i`` takes ``z_i · Σ_{k ≥ i} (n_o,k + (o_k − P_i) × f_k)``.
-The columns are printed as NumPy code by :mod:`dynamics.codegen`'s printer and compiled with
+The columns are printed as NumPy code by :mod:`dynamics.eom.codegen`'s printer and compiled with
 ``compile``/``exec`` (the EOM's NumPy backend does the same with its kernels). The C backend's
-kernel set is fixed in :mod:`dynamics.c_main`, so the regressor has no C kernel (yet).
+kernel set is fixed in :mod:`dynamics.eom.c_main`, so the regressor has no C kernel (yet).
 
 Checked in tests against the EOM: ``Y π_nominal + armature q̈`` equals ``inverse_dynamics``.
 """
@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
-from .chain import Chain
-from .symbolic import Tape, _const_mat, _const_vec, _cross, _matmul, _matTvec, _matvec, _rot, _vadd
+from dynamics.eom.chain import Chain
+from dynamics.eom.symbolic import Tape, _const_mat, _const_vec, _cross, _matmul, _matTvec, _matvec, _rot, _vadd
 
 __all__ = ["PARAM_NAMES", "Regressor", "derive_regressor", "link_params", "params_to_inertial"]
 
@@ -88,7 +88,7 @@ def derive_regressor(chain: Chain) -> _Symbolic:
     qd = tp.qd
     qdd = sp.symbols(f"qdd0:{n}", real=True)
     zero = [sp.S.Zero] * 3
-    # World-frame kinematics (the same frames as dynamics.symbolic, without its link-0 frame).
+    # World-frame kinematics (the same frames as dynamics.eom.symbolic, without its link-0 frame).
     R_prev, o_prev = _const_mat(np.eye(3)), zero
     w_prev, al_prev = zero, zero
     a_prev = [-x for x in _const_vec(chain.gravity)]  # every base point accelerates at −g
@@ -140,7 +140,7 @@ def derive_regressor(chain: Chain) -> _Symbolic:
 
 def _numpy_source(sym: _Symbolic) -> str:
     """Python source of ``k_Y(s, c, qd, qdd, Y)``: straight-line code, floats or (N,) arrays."""
-    from .codegen import _Printer  # the EOM kernels' printer (same syntax, exact constants)
+    from dynamics.eom.codegen import _Printer  # the EOM kernels' printer (same syntax, exact constants)
 
     value = sym.tape.value
     outs = [(i, j, e) for i, row in enumerate(sym.Y) for j, e in enumerate(row) if e != 0]

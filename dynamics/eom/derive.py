@@ -15,10 +15,10 @@ from typing import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from dynamics import backends as bk
-from dynamics.cache import CODE_VERSION, CacheWarning, cache_dir, digest, read_entry, remove_entry, write_entry
-from dynamics.chain import Chain, extract_chain
-from dynamics.errors import EOMError
+from dynamics.eom import backends as bk
+from dynamics.eom.cache import CODE_VERSION, CacheWarning, cache_dir, digest, read_entry, remove_entry, write_entry
+from dynamics.eom.chain import Chain, extract_chain
+from dynamics.eom.errors import EOMError
 
 __all__ = ["EOM", "EOMError", "derive_eom", "VX300S_ARM_JOINTS", "BACKENDS"]
 
@@ -48,7 +48,7 @@ class EOM:
         joint_names: the chain's joints, base to tip (the order of every vector).
         backend: ``"compiled"`` or ``"numpy"`` (the one that runs now: while a background
             build runs (see ``derive_eom``'s ``background``) ``"numpy"``, then ``"compiled"``).
-        chain: the extracted :class:`~dynamics.chain.Chain` (masses, frames, armature).
+        chain: the extracted :class:`~dynamics.eom.chain.Chain` (masses, frames, armature).
         timings: seconds per stage of this call (``extract``, ``cache``, ``derive``, ...).
         from_cache: whether the kernels came from the on-disk cache.
     """
@@ -139,8 +139,8 @@ class EOM:
         return self._impl.forward_dynamics(q, qd, tau)
 
     def symbolic(self, options=None):
-        """Re-derive and return the :class:`~dynamics.symbolic.SymbolicEOM` (SymPy objects)."""
-        from dynamics.symbolic import DeriveOptions, derive_symbolic
+        """Re-derive and return the :class:`~dynamics.eom.symbolic.SymbolicEOM` (SymPy objects)."""
+        from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
 
         return derive_symbolic(self.chain, options or DeriveOptions())
 
@@ -152,8 +152,8 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     """Derive symbolically and generate the C and NumPy sources; returns ({C file: text}, py, info)."""
     t = time.perf_counter()
     # SymPy is imported only here: a cache hit never pays for it.
-    from dynamics.codegen import build_kernels, c_sources, numpy_source
-    from dynamics.symbolic import DeriveOptions, derive_symbolic
+    from dynamics.eom.codegen import build_kernels, c_sources, numpy_source
+    from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
 
     timings["import_sympy"] = time.perf_counter() - t
 
@@ -170,7 +170,7 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
 
     t = time.perf_counter()
     # No ∂D/∂q: the kernels take C from the velocity Jacobian of the momentum-form bias
-    # (dynamics.codegen.velocity_jacobian), far less code to derive, print and compile.
+    # (dynamics.eom.codegen.velocity_jacobian), far less code to derive, print and compile.
     sym = derive_symbolic(chain, DeriveOptions(christoffel=False), progress=say)
     timings["derive"] = time.perf_counter() - t
     timings.update({f"derive.{k}": v for k, v in sym.timings.items()})
@@ -198,7 +198,7 @@ def _scratch_dir(prefix: str) -> Path:
 
 
 def _source_meta_validator(n: int):
-    """A ``read_entry`` check of a source entry's own fields (see :func:`dynamics.cache.read_entry`)."""
+    """A ``read_entry`` check of a source entry's own fields (see :func:`dynamics.eom.cache.read_entry`)."""
 
     def check(meta: dict) -> None:
         for fname in ("kernels.c", "kernels_numpy.py"):
@@ -260,7 +260,7 @@ def derive_eom(
         fixed: ``{joint: qpos}`` overrides of single frozen joints, e.g.
             ``{"left_finger": 0.04, "right_finger": -0.04}`` (gripper opening, m); values
             outside a limited joint's range are refused.
-        cache: use the on-disk cache (see :mod:`dynamics.cache`).
+        cache: use the on-disk cache (see :mod:`dynamics.eom.cache`).
         cache_root: cache directory (default ``$VIPERX_POUR_CACHE`` or ``~/.cache/viperx-pour``).
         progress: show a progress bar while deriving.
         background: when the C kernels still have to be built, return as soon as the NumPy
@@ -324,7 +324,7 @@ def _start_main_build(chain: Chain, module: str, timings: dict, root: Path | Non
     """Start compiling ``kernels.c`` (which needs no derivation) in a subprocess, so that it
     overlaps the symbolic derivation; ``(folder, EarlyObject, text)``, or None without a
     compiler or when this machine's build is already cached (only the sources were missing)."""
-    from dynamics.c_main import c_main_source
+    from dynamics.eom.c_main import c_main_source
 
     t = time.perf_counter()
     try:

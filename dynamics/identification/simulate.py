@@ -1,6 +1,6 @@
 """Forward simulation of the EOM plus a friction model under a torque trajectory.
 
-``D(q) q̈ = τ − C(q, q̇) q̇ − G(q) − τ_f(q̇)``, with ``τ_f`` from :mod:`dynamics.friction`
+``D(q) q̈ = τ − C(q, q̇) q̇ − G(q) − τ_f(q̇)``, with ``τ_f`` from :mod:`dynamics.identification.friction`
 (or none). Two integrators:
 
 * :func:`simulate_fixed` — classical fixed-step RK4 with the torque held constant over
@@ -125,7 +125,7 @@ def simulate_fixed(
         friction, params: friction model and its (n, k) or (B, n, k) parameters.
         feedback: optional torque law ``feedback(k, q, qd) -> (…, n)`` added to ``tau[k]``
             from the state at the start of step k and held over the step (a digital
-            controller; the same law in :func:`dynamics.trials.torque_trial` makes the
+            controller; the same law in :func:`dynamics.identification.trials.torque_trial` makes the
             two simulations closed-loop, which keeps an unstable pose from amplifying
             round-off).
         torque_limits: optional (n, 2) clamp of the total torque (the motors' range).

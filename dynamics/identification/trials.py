@@ -626,7 +626,7 @@ def torque_trial(
         tau: (N, n) joint torques, N·m; sample k acts over ``[k dt, (k+1) dt)``.
         q0, qd0: (n,) initial state.
         feedback: optional ``feedback(k, q, qd) -> (n,)`` added to ``tau[k]`` (the same
-            digital-controller convention as :func:`dynamics.simulate.simulate_fixed`);
+            digital-controller convention as :func:`dynamics.identification.simulate.simulate_fixed`);
             None = open loop.
     """
     tau = np.asarray(tau, dtype=float)

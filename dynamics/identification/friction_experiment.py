@@ -34,7 +34,7 @@ __all__ = ["Experiment", "eom_for", "setup", "heldout_errors", "compare_to_truth
 
 def eom_for(m: mujoco.MjModel, backend: str = "auto"):
     """EOM derived from the compiled trial model (same bodies, fingers welded the same way)."""
-    from . import derive_eom
+    from dynamics import derive_eom
 
     return derive_eom(m, backend=backend)
 
@@ -121,7 +121,7 @@ def heldout_errors(exp: Experiment, model: FrictionModel | None, params: np.ndar
     """Simulate the EOM + friction open-loop under the held-out torques (RK4 at the trial dt).
 
     ``v_eps``: smooth-sign width for the simulation, ``"auto"`` (per joint, see
-    :func:`dynamics.friction.stable_width`) or rad/s.
+    :func:`dynamics.identification.friction.stable_width`) or rad/s.
 
     Returns:
         (simulation or None if it diverged, {"max_abs_q": (n,) rad, "max_abs_qd": (n,) rad/s}).
@@ -181,7 +181,7 @@ class FitSettings:
     progress: bool = False
 
     def method_kwargs(self, method: str) -> dict:
-        """The keyword arguments of :func:`dynamics.identify.fit` for ``method``."""
+        """The keyword arguments of :func:`dynamics.identification.identify.fit` for ``method``."""
         if method == "lsq":
             return {"v_band": self.v_band}
         if method == "nelder-mead":

@@ -49,7 +49,7 @@ __all__ = [
 # (see run_batch in the generated C). -pipe: no temporary files (none left if a build is killed).
 CFLAGS = ["-pipe", "-march=native", "-fPIC", "-std=gnu99", "-fno-math-errno", "-ffp-contract=fast",
           "-fvisibility=hidden", "-pthread"]
-# Optimisation level per file: dynamics.c_main.BUILD_PLAN (per kernel) and MAIN_OPT (kernels.c).
+# Optimisation level per file: dynamics.eom.c_main.BUILD_PLAN (per kernel) and MAIN_OPT (kernels.c).
 LDFLAGS = ["-shared", "-pthread"]
 
 
@@ -111,7 +111,7 @@ def build_key(compiler: str, pyext: bool) -> str:
                                  timeout=30).stdout.splitlines()[:1]
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"cannot run {compiler}: {exc}") from None
-    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+    from dynamics.eom.c_main import BUILD_PLAN, MAIN_OPT
 
     parts = [compiler, *version, *CFLAGS, repr(sorted(BUILD_PLAN.items())), MAIN_OPT, *LDFLAGS, str(pyext), sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
              np.__version__, sys.platform, _cpu_id()]
@@ -155,7 +155,7 @@ def _run_parallel(cmds: list[list[str]], jobs: int) -> list[subprocess.Completed
 
 
 def _opt_level(src: Path, main: bool) -> str:
-    from dynamics.c_main import BUILD_PLAN, MAIN_OPT
+    from dynamics.eom.c_main import BUILD_PLAN, MAIN_OPT
 
     if main:
         return MAIN_OPT
@@ -271,7 +271,7 @@ def compile_c(source_path: Path | Sequence[Path], out_path: Path, module: str, p
         if _compiler_works(cmds[failed], src, objs[failed]):
             raise GeneratedCodeRejected(
                 f"the C compiler works but rejected the generated EOM code (a bug in "
-                f"dynamics.codegen; please report it with this message): {detail}"
+                f"dynamics.eom.codegen; please report it with this message): {detail}"
             )
         raise CompilerUnavailable(detail)
 

@@ -6,7 +6,7 @@
   scaled by ``U(1 − 0.15, 1 + 0.15)`` (its rotational inertia with it), its centre of mass
   moved by ``U(−1, 1)`` cm per axis, a payload of ``U(0, 0.3)`` kg at the gripper's pinch
   point, and each joint's damping and frictionloss scaled by ``U(0.7, 1.3)``. Fingers
-  welded, contacts off (as :func:`dynamics.trials.trial_model`).
+  welded, contacts off (as :func:`dynamics.identification.trials.trial_model`).
 * **The excitation** (:func:`fourier_excitation`): band-limited Fourier series (Swevers),
   harmonics ``1..H`` of ``f0`` Hz, kept inside a box around the home pose within the joint
   limits, under a speed limit, within 90 % of the torque limits (nominal model), clear of the
@@ -320,5 +320,5 @@ def make_log(*, robot_seed: int, model: str | Path | None = None, excitation_see
     doc = {"robot": truth.to_json(), "sensor": sensor_truth, "excitation_seed": int(exc_seed),
            "excitation": exc_info, "duration_s": duration,
            "nominal_model": str(model or "arm_torque"),
-           "note": "simulated robot (MuJoCo); noise and quantisation as documented in dynamics/robot_log.py"}
+           "note": "simulated robot (MuJoCo); noise and quantisation as documented in dynamics/identification/robot_log.py"}
     return LogResult(log, doc, arrays, spec.to_xml(), {"wall_s": time.perf_counter() - t0})

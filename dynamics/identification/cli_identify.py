@@ -77,7 +77,7 @@ def add_parser(sub) -> None:
 def _errors():
     from outputs import OutputPathError
 
-    from .eom import EOMError
+    from dynamics.eom import EOMError
     from .trials import TrialError
 
     return (OutputPathError, TrialError, EOMError, ValueError, FileNotFoundError)

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .eom import BACKENDS
+from dynamics.eom.derive import BACKENDS
 
 if TYPE_CHECKING:  # annotations only: the CLI imports the heavy modules when it runs
     import mujoco
@@ -150,7 +150,7 @@ def add_parser(sub) -> None:
 def _errors():
     from outputs import OutputPathError
 
-    from .eom import EOMError
+    from dynamics.eom import EOMError
     from .simulate import SimulationError
     from .trials import TrialError
 

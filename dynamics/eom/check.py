@@ -1,4 +1,4 @@
-"""Compare an :class:`~dynamics.eom.EOM` with MuJoCo over random states.
+"""Compare an :class:`~dynamics.eom.derive.EOM` with MuJoCo over random states.
 
 MuJoCo is the independent truth: its mass matrix (``mj_fullM``, armature included) and its
 ``qfrc_bias`` (Coriolis, centrifugal and gravity forces). Joints outside the chain are held at
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from dynamics.chain import load_mjmodel
+from dynamics.eom.chain import load_mjmodel
 
 __all__ = ["random_states", "mujoco_reference", "compare", "CheckResult"]
 

@@ -20,7 +20,7 @@ from typing import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from dynamics.errors import EOMError
+from dynamics.eom.errors import EOMError
 
 __all__ = ["Link", "Chain", "ChainError", "extract_chain", "load_mjmodel"]
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from dynamics.eom import BACKENDS
+from dynamics.eom.derive import BACKENDS
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _fixed(items: list[str]) -> dict[str, float]:
-    from dynamics.errors import EOMError
+    from dynamics.eom.errors import EOMError
 
     out = {}
     for item in items:
@@ -92,11 +92,11 @@ def run_derive(args) -> int:
 def run_check(args) -> int:
     import assets
     from dynamics import derive_eom
-    from dynamics.check import compare
+    from dynamics.eom.check import compare
 
     model = args.model or assets.model_path("arm_torque")
     if args.states < 1:
-        from dynamics.errors import EOMError
+        from dynamics.eom.errors import EOMError
 
         raise EOMError(f"--states must be at least 1, got {args.states}")
     eom = derive_eom(args.model, args.joints, backend=args.backend, fixed=_fixed(args.fixed),
@@ -106,7 +106,7 @@ def run_check(args) -> int:
     return 0 if print_check(res, eom.backend, args.vmax, args.tol) else 1
 
 
-#: How :func:`print_check` labels each field of a :class:`dynamics.check.CheckResult`.
+#: How :func:`print_check` labels each field of a :class:`dynamics.eom.check.CheckResult`.
 CHECK_LABELS = {
     "d_vs_mujoco": "D vs mj_fullM",
     "bias_vs_mujoco": "C qd + G vs qfrc_bias",
@@ -119,7 +119,7 @@ CHECK_LABELS = {
 
 
 def print_check(res, backend: str, vmax: float, tol: float = 1e-9) -> bool:
-    """Print a :class:`dynamics.check.CheckResult` as a table and a PASS/FAIL line; returns the verdict."""
+    """Print a :class:`dynamics.eom.check.CheckResult` as a table and a PASS/FAIL line; returns the verdict."""
     from rich.console import Console
     from rich.table import Table
 
