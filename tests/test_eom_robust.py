@@ -349,3 +349,31 @@ def test_fork_waits_for_the_background_build(tmp_path, gated_cc):
 def _report_backend(eom, conn) -> None:
     conn.send(eom.backend)
     conn.close()
+
+
+# ---------------------------------------------------------------- hand-written C: package data, cache key
+def test_hand_written_c_is_shipped_and_in_the_cache_key(tmp_path, monkeypatch):
+    """Every hand-written C file is package data, and editing one changes the cache key (so an
+    edited runtime is built afresh instead of meeting a stale cached build)."""
+    import fnmatch
+    import tomllib
+
+    from dynamics.eom import c_main
+    from dynamics.eom.chain import extract_chain
+    from dynamics.eom.derive import VX300S_ARM_JOINTS, cache_key
+
+    repo = Path(__file__).resolve().parents[1]
+    globs = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["dynamics.eom"]
+    for name in c_main.C_SOURCES:
+        assert any(fnmatch.fnmatch(f"csrc/{name}", g) for g in globs), f"csrc/{name} is not package data"
+        assert (repo / "dynamics" / "eom" / "csrc" / name).is_file()
+
+    chain = extract_chain(assets.model_path("arm_torque"), VX300S_ARM_JOINTS)
+    key = cache_key(chain)
+    copy = tmp_path / "csrc"
+    shutil.copytree(repo / "dynamics" / "eom" / "csrc", copy)
+    monkeypatch.setattr(c_main, "_csrc", lambda: copy)
+    assert cache_key(chain) == key  # same bytes, same key
+    runtime = copy / "runtime.c"
+    runtime.write_text(runtime.read_text().replace("VXP_MIN_PER_THREAD 2048", "VXP_MIN_PER_THREAD 1024"))
+    assert cache_key(chain) != key

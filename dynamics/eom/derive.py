@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from dynamics.eom import backends as bk
+from dynamics.eom.c_main import c_sources_digest
 from dynamics.eom.cache import CODE_VERSION, CacheWarning, cache_dir, digest, read_entry, remove_entry, write_entry
 from dynamics.eom.chain import Chain, extract_chain
 from dynamics.eom.errors import EOMError
@@ -296,7 +297,7 @@ def derive_eom(
     chain = extract_chain(model, joints, qpos_ref=qpos_ref, fixed=fixed)
     timings["extract"] = time.perf_counter() - t0
 
-    key = digest({"chain": chain.fingerprint(), "version": CODE_VERSION})[:24]
+    key = cache_key(chain)
     module = f"_eom_{key[:16]}"
     root = cache_dir(cache_root)
     t = time.perf_counter()
@@ -313,6 +314,12 @@ def derive_eom(
     finally:
         if early is not None and not handed_over:  # else the background build cleans up
             _discard_early(early)
+
+
+def cache_key(chain: Chain) -> str:
+    """The cache entry name of ``chain``'s kernels: its fingerprint, :data:`CODE_VERSION` and the
+    bytes of the hand-written C (:func:`~dynamics.eom.c_main.c_sources_digest`)."""
+    return digest({"chain": chain.fingerprint(), "version": CODE_VERSION, "c_sources": c_sources_digest()})[:24]
 
 
 def _discard_early(early) -> None:
