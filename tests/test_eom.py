@@ -393,6 +393,14 @@ def test_ctypes_path_without_python_headers(tmp_path, monkeypatch, skew):
     for x, y in zip(eom.dbias(q, qd), skew.dbias(q, qd)):
         np.testing.assert_allclose(x, y, atol=1e-13)
         np.testing.assert_allclose(getattr(eom, fn)(*(a[0] for a in args)), getattr(skew, fn)(*(a[0] for a in args)), atol=1e-13)
+    from dynamics.eom.c_main import FUNCTIONS
+
+    states = {"q": q, "qd": qd, "qdd": qd[::-1], "tau": q[::-1]}
+    for fn, (_, _, inputs, _) in FUNCTIONS.items():  # every function, batch and single state
+        for pick in (lambda a: a, lambda a: a[3]):
+            got, want = (getattr(e, fn)(*(pick(states[i]) for i in inputs)) for e in (eom, skew))
+            for x, y in zip(*((g,) if isinstance(g, np.ndarray) else g for g in (got, want))):
+                np.testing.assert_allclose(x, y, atol=1e-12)
 
 
 # ---------------------------------------------------------------- CLI

@@ -377,3 +377,19 @@ def test_hand_written_c_is_shipped_and_in_the_cache_key(tmp_path, monkeypatch):
     runtime = copy / "runtime.c"
     runtime.write_text(runtime.read_text().replace("VXP_MIN_PER_THREAD 2048", "VXP_MIN_PER_THREAD 1024"))
     assert cache_key(chain) != key
+
+
+def test_the_c_runtime_follows_the_function_table():
+    """runtime.c exports ``vxp_<c name>`` with one pointer per input and output, and its CPython
+    method table names the same functions, in the order of ``c_main.FUNCTIONS``."""
+    import re
+
+    from dynamics.eom import c_main
+
+    text = c_main.c_file("runtime.c")
+    exports = {m.group(1): m.group(2).count("double *") for m in re.finditer(r"EXPORT void vxp_(\w+)\(([^)]*)\)", text)}
+    methods = re.findall(r'\{"(\w+)", py_\w+, METH_VARARGS', text)
+    assert methods == list(c_main.FUNCTIONS)
+    for cname, kernel, inputs, outputs in c_main.FUNCTIONS.values():
+        assert kernel in c_main.KERNELS
+        assert exports.get(cname) == len(inputs) + len(outputs), cname

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dynamics.eom.c_main import FUNCTIONS, KERNELS
+
 __all__ = [
     "BuildFailed",
     "CompilerUnavailable",
@@ -296,6 +298,18 @@ def _compiler_works(cmd: list[str], source_path: Path, out_path: Path) -> bool:
                 pass
 
 
+def library_name(module: str, pyext: bool) -> str:
+    """File name of the built kernels: a CPython extension (this interpreter's suffix) or a plain
+    shared library for ctypes."""
+    return f"{module}{sysconfig.get_config_var('EXT_SUFFIX')}" if pyext else f"lib{module}.so"
+
+
+def forget_extension(module: str) -> None:
+    """Drop ``module`` from the process's loaded extensions, so that the next
+    :func:`load_extension` loads a rebuilt file (a corrupt entry was replaced)."""
+    sys.modules.pop(module, None)
+
+
 def load_extension(path: Path, module: str):
     """Import the compiled CPython extension ``module`` from ``path`` (once per process)."""
     if module in sys.modules:
@@ -361,7 +375,7 @@ class NumpyBackend:
         # States per chunk, per kernel: its local variables (tape entries) plus the sin, cos
         # and velocity columns, plus the solve's D and right-hand side (dynamics), in float64.
         self._chunk = {}
-        for name in ("D", "G", "dcg", "dbias"):
+        for name in KERNELS:
             per_state = 8 * (ns[f"k_{name}"].__code__.co_nlocals + 8 * self.n + 2 * self.n * self.n)
             self._chunk[name] = max(self._MIN_CHUNK, self.WORK_BYTES // per_state)
 
@@ -470,18 +484,17 @@ class NumpyBackend:
 
 
 class CtypesBackend:
-    """The compiled kernels through ``ctypes`` (when Python's headers are not installed)."""
+    """The compiled kernels through ``ctypes`` (when Python's headers are not installed). Its
+    methods, one per :data:`~dynamics.eom.c_main.FUNCTIONS` entry, call ``vxp_<name>``."""
 
     name = "compiled"
 
     def __init__(self, path: Path):
         lib = ctypes.CDLL(str(path))
         P, L = ctypes.c_void_p, ctypes.c_long
-        sig = {"vxp_D": 2, "vxp_G": 2, "vxp_C": 3, "vxp_bias": 3, "vxp_dcg": 5, "vxp_dbias": 4,
-               "vxp_inverse": 4, "vxp_forward": 4}
-        for fn, nptr in sig.items():
-            f = getattr(lib, fn)
-            f.argtypes = [P] * nptr + [L]
+        for cname, _, inputs, outputs in FUNCTIONS.values():
+            f = getattr(lib, f"vxp_{cname}")
+            f.argtypes = [P] * (len(inputs) + len(outputs)) + [L]
             f.restype = None
         lib.vxp_n.restype = ctypes.c_int
         lib.vxp_get_threads.restype = ctypes.c_int
@@ -489,6 +502,8 @@ class CtypesBackend:
         lib.vxp_set_threads.restype = None
         self._lib = lib
         self.n = int(lib.vxp_n())
+        for fn, (cname, _, inputs, outputs) in FUNCTIONS.items():
+            setattr(self, fn, self._function(fn, getattr(lib, f"vxp_{cname}"), inputs, outputs))
 
     @property
     def threads(self) -> int:
@@ -501,18 +516,6 @@ class CtypesBackend:
         n = self.n
         return np.empty(((N,) if batched else ()) + ((n, n) if mat else (n,)))
 
-    def D(self, q):
-        q, b = as_states(q, "q", self.n)
-        out = self._out(b, len(q), True)
-        self._lib.vxp_D(q.ctypes.data, out.ctypes.data, len(q) if b else 1)
-        return out
-
-    def G(self, q):
-        q, b = as_states(q, "q", self.n)
-        out = self._out(b, len(q), False)
-        self._lib.vxp_G(q.ctypes.data, out.ctypes.data, len(q) if b else 1)
-        return out
-
     def _args(self, names, arrays):
         conv = [as_states(a, nm, self.n) for nm, a in zip(names, arrays)]
         _same(names[0], conv[0][0], [(nm, c[0]) for nm, c in zip(names[1:], conv[1:])])
@@ -520,41 +523,18 @@ class CtypesBackend:
         b = conv[0][1]
         return [c[0] for c in conv], b, (len(q) if b else 1)
 
-    def C(self, q, qd):
-        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
-        out = self._out(b, N, True)
-        self._lib.vxp_C(q.ctypes.data, qd.ctypes.data, out.ctypes.data, N)
-        return out
+    def _function(self, fn: str, cfunc, inputs: tuple[str, ...], outputs: tuple[tuple[str, str], ...]):
+        """``fn(*inputs)`` -> its output array (or a tuple of them) through ``cfunc``."""
+        def call(*arrays):
+            if len(arrays) != len(inputs):
+                raise TypeError(f"{fn}() takes {len(inputs)} arguments ({', '.join(inputs)}), got {len(arrays)}")
+            ins, b, N = self._args(inputs, arrays)
+            outs = [self._out(b, N, kind == "mat") for _, kind in outputs]
+            cfunc(*(a.ctypes.data for a in ins), *(o.ctypes.data for o in outs), N)
+            return outs[0] if len(outs) == 1 else tuple(outs)
 
-    def bias(self, q, qd):
-        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
-        out = self._out(b, N, False)
-        self._lib.vxp_bias(q.ctypes.data, qd.ctypes.data, out.ctypes.data, N)
-        return out
-
-    def dcg(self, q, qd):
-        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
-        D, C, G = self._out(b, N, True), self._out(b, N, True), self._out(b, N, False)
-        self._lib.vxp_dcg(q.ctypes.data, qd.ctypes.data, D.ctypes.data, C.ctypes.data, G.ctypes.data, N)
-        return D, C, G
-
-    def dbias(self, q, qd):
-        (q, qd), b, N = self._args(("q", "qd"), (q, qd))
-        D, h = self._out(b, N, True), self._out(b, N, False)
-        self._lib.vxp_dbias(q.ctypes.data, qd.ctypes.data, D.ctypes.data, h.ctypes.data, N)
-        return D, h
-
-    def inverse_dynamics(self, q, qd, qdd):
-        (q, qd, qdd), b, N = self._args(("q", "qd", "qdd"), (q, qd, qdd))
-        out = self._out(b, N, False)
-        self._lib.vxp_inverse(q.ctypes.data, qd.ctypes.data, qdd.ctypes.data, out.ctypes.data, N)
-        return out
-
-    def forward_dynamics(self, q, qd, tau):
-        (q, qd, tau), b, N = self._args(("q", "qd", "tau"), (q, qd, tau))
-        out = self._out(b, N, False)
-        self._lib.vxp_forward(q.ctypes.data, qd.ctypes.data, tau.ctypes.data, out.ctypes.data, N)
-        return out
+        call.__name__ = fn
+        return call
 
 
 class ExtensionBackend:
@@ -565,7 +545,7 @@ class ExtensionBackend:
     def __init__(self, module):
         self.module = module
         self.n = None
-        for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
+        for fn in FUNCTIONS:
             setattr(self, fn, getattr(module, fn))
 
     @property

@@ -9,7 +9,7 @@ import hashlib
 from functools import lru_cache
 from importlib import resources
 
-__all__ = ["BUILD_PLAN", "C_SOURCES", "KERNELS", "MAIN_OPT", "c_file", "c_main_source", "c_prelude",
+__all__ = ["BUILD_PLAN", "C_SOURCES", "FUNCTIONS", "KERNELS", "MAIN_OPT", "c_file", "c_main_source", "c_prelude",
            "c_sources_digest", "kernel_loops"]
 
 #: The hand-written C (package data under ``dynamics/eom/csrc/``): ``runtime.c`` (the rest of
@@ -49,6 +49,21 @@ KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
     "dbias": (("q", "qd"), (("D", "mat"), ("bias", "vec"))),
 }
 
+
+#: The numeric functions every backend offers (the EOM's methods), on top of :data:`KERNELS`:
+#: Python name -> (C name: ``vxp_<name>`` in kernels.c, the kernel it runs on, inputs, outputs).
+#: The backends and :class:`~dynamics.eom.derive.EOM` take their function list from here; the C
+#: entry points and CPython wrappers in ``csrc/runtime.c`` follow the same order and signatures.
+FUNCTIONS: dict[str, tuple[str, str, tuple[str, ...], tuple[tuple[str, str], ...]]] = {
+    "D": ("D", "D", ("q",), (("D", "mat"),)),
+    "C": ("C", "dcg", ("q", "qd"), (("C", "mat"),)),
+    "G": ("G", "G", ("q",), (("G", "vec"),)),
+    "bias": ("bias", "dbias", ("q", "qd"), (("bias", "vec"),)),
+    "dcg": ("dcg", "dcg", ("q", "qd"), (("D", "mat"), ("C", "mat"), ("G", "vec"))),
+    "dbias": ("dbias", "dbias", ("q", "qd"), (("D", "mat"), ("bias", "vec"))),
+    "inverse_dynamics": ("inverse", "dbias", ("q", "qd", "qdd"), (("tau", "vec"),)),
+    "forward_dynamics": ("forward", "dbias", ("q", "qd", "tau"), (("qdd", "vec"),)),
+}
 
 #: How each kernel is built: (printed characters per segment file, optimisation level). Measured
 #: (docs/eom.md, "Cold start"): -O3 makes D, G and dbias 10-20 % faster than -O2 and they stay

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from dynamics.eom import backends as bk
-from dynamics.eom.c_main import c_sources_digest
+from dynamics.eom.c_main import FUNCTIONS, c_sources_digest
 from dynamics.eom.cache import CODE_VERSION, CacheWarning, cache_dir, digest, read_entry, remove_entry, write_entry
 from dynamics.eom.chain import Chain, extract_chain
 from dynamics.eom.errors import EOMError
@@ -73,7 +73,7 @@ class EOM:
 
     def _bind(self, impl, backend: str) -> None:
         self._impl = impl
-        for fn in ("D", "C", "G", "bias", "dcg", "dbias", "inverse_dynamics", "forward_dynamics"):
+        for fn in FUNCTIONS:
             setattr(self, fn, getattr(impl, fn))
         self.backend = backend
 
@@ -537,7 +537,7 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str, timings: d
     bkey = bk.build_key(compiler, pyext)
     name = f"{key}-build-{bkey}"
     module = meta["module"]
-    libname = f"{module}{bk.sysconfig.get_config_var('EXT_SUFFIX')}" if pyext else f"lib{module}.so"
+    libname = bk.library_name(module, pyext)
 
     def load(path: Path):
         impl = bk.ExtensionBackend(bk.load_extension(path, module)) if pyext else bk.CtypesBackend(path)
@@ -579,6 +579,6 @@ def _compiled(src_dir: Path, meta: dict, root: Path | None, key: str, timings: d
         if root is None or attempt == 1:
             raise EOMError(f"compiled kernels in {lib_dir} fail their self-test: {problem}")
         warnings.warn(f"EOM cache entry {lib_dir} is corrupt ({problem}); rebuilding", CacheWarning, stacklevel=4)
-        bk.sys.modules.pop(module, None)
+        bk.forget_extension(module)
         remove_entry(root, name)
     raise AssertionError("unreachable")

@@ -151,6 +151,11 @@ class Tape:
             return None
         return S.One if sym == self.q[k] else None
 
+    def seed_derivative(self, expr: sp.Expr, k: int, value: sp.Expr) -> None:
+        """Record ``value`` (put on the tape) as ``∂expr/∂q_k``, so :meth:`d` returns it instead of
+        differentiating ``expr`` (used for derivatives known in closed form)."""
+        self._dmemo[(expr, k)] = self.put(value)
+
     def d(self, expr: sp.Expr, k: int, memo: bool = True) -> sp.Expr:
         """Total derivative ``∂expr/∂q_k`` (a tape symbol, an expression or 0)."""
         if expr.is_Number or k not in self.deps(expr):
@@ -336,7 +341,7 @@ def _seed_joint_derivatives(tp: Tape, R, o, z, P, com) -> None:
 
     def seed(expr, i, value):
         if expr in tp.value and i in tp.deps(expr):
-            tp._dmemo[(expr, i)] = tp.put(value)
+            tp.seed_derivative(expr, i, value)
 
     for i in range(1, n):
         zi, Pi = z[i], P[i]
