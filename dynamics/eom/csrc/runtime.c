@@ -146,88 +146,41 @@ static int get_states(PyObject *args, int count, const char **names, PyArrayObje
 #define NOGIL_BEGIN(b) { PyThreadState *_save = NULL; if ((b) >= 64) _save = PyEval_SaveThread();
 #define NOGIL_END if (_save) PyEval_RestoreThread(_save); }
 
-static PyObject *py_D(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q"};
-  PyArrayObject *a[1]; npy_intp b;
-  if (get_states(args, 1, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 1);
-  if (o) { NOGIL_BEGIN(b) vxp_D(DATA(a[0]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]);
-  return o;
-}
-static PyObject *py_G(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q"};
-  PyArrayObject *a[1]; npy_intp b;
-  if (get_states(args, 1, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 0);
-  if (o) { NOGIL_BEGIN(b) vxp_G(DATA(a[0]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]);
-  return o;
-}
-static PyObject *py_C(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd"};
-  PyArrayObject *a[2]; npy_intp b;
-  if (get_states(args, 2, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 1);
-  if (o) { NOGIL_BEGIN(b) vxp_C(DATA(a[0]), DATA(a[1]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]); Py_DECREF(a[1]);
-  return o;
-}
-static PyObject *py_bias(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd"};
-  PyArrayObject *a[2]; npy_intp b;
-  if (get_states(args, 2, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 0);
-  if (o) { NOGIL_BEGIN(b) vxp_bias(DATA(a[0]), DATA(a[1]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]); Py_DECREF(a[1]);
-  return o;
-}
-static PyObject *py_dcg(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd"};
-  PyArrayObject *a[2]; npy_intp b;
-  if (get_states(args, 2, names, a, &b)) return NULL;
-  PyObject *D = new_out(b, 1), *C = new_out(b, 1), *G = new_out(b, 0);
-  PyObject *res = NULL;
-  if (D && C && G) {
-    NOGIL_BEGIN(b) vxp_dcg(DATA(a[0]), DATA(a[1]), ODATA(D), ODATA(C), ODATA(G), COUNT(b)); NOGIL_END
-    res = PyTuple_Pack(3, D, C, G);
+/* One wrapper for every function: parse nin states, allocate nout outputs (mats[k]: n×n, else n),
+   run the batch loop fn, return the output (nout == 1) or a tuple of them. */
+static PyObject *call_function(PyObject *args, int nin, const char **names, int nout, const int *mats,
+                               range_fn fn) {
+  PyArrayObject *a[3]; npy_intp b;
+  if (get_states(args, nin, names, a, &b)) return NULL;
+  PyObject *o[3] = {NULL, NULL, NULL}, *res = NULL;
+  int ok = 1;
+  for (int k = 0; k < nout; ++k) ok = (o[k] = new_out(b, mats[k])) != NULL && ok;
+  if (ok) {
+    const double *in[3]; double *out[3];
+    for (int k = 0; k < nin; ++k) in[k] = DATA(a[k]);
+    for (int k = 0; k < nout; ++k) out[k] = ODATA(o[k]);
+    NOGIL_BEGIN(b) run_batch(fn, in, out, COUNT(b)); NOGIL_END
+    if (nout == 1) { res = o[0]; o[0] = NULL; }
+    else res = nout == 2 ? PyTuple_Pack(2, o[0], o[1]) : PyTuple_Pack(3, o[0], o[1], o[2]);
   }
-  Py_XDECREF(D); Py_XDECREF(C); Py_XDECREF(G);
-  Py_DECREF(a[0]); Py_DECREF(a[1]);
+  for (int k = 0; k < nout; ++k) Py_XDECREF(o[k]);
+  for (int k = 0; k < nin; ++k) Py_DECREF(a[k]);
   return res;
 }
-static PyObject *py_dbias(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd"};
-  PyArrayObject *a[2]; npy_intp b;
-  if (get_states(args, 2, names, a, &b)) return NULL;
-  PyObject *D = new_out(b, 1), *h = new_out(b, 0);
-  PyObject *res = NULL;
-  if (D && h) {
-    NOGIL_BEGIN(b) vxp_dbias(DATA(a[0]), DATA(a[1]), ODATA(D), ODATA(h), COUNT(b)); NOGIL_END
-    res = PyTuple_Pack(2, D, h);
-  }
-  Py_XDECREF(D); Py_XDECREF(h);
-  Py_DECREF(a[0]); Py_DECREF(a[1]);
-  return res;
-}
-static PyObject *py_inverse(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd", "qdd"};
-  PyArrayObject *a[3]; npy_intp b;
-  if (get_states(args, 3, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 0);
-  if (o) { NOGIL_BEGIN(b) vxp_inverse(DATA(a[0]), DATA(a[1]), DATA(a[2]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]); Py_DECREF(a[1]); Py_DECREF(a[2]);
-  return o;
-}
-static PyObject *py_forward(PyObject *self, PyObject *args) {
-  static const char *names[] = {"q", "qd", "tau"};
-  PyArrayObject *a[3]; npy_intp b;
-  if (get_states(args, 3, names, a, &b)) return NULL;
-  PyObject *o = new_out(b, 0);
-  if (o) { NOGIL_BEGIN(b) vxp_forward(DATA(a[0]), DATA(a[1]), DATA(a[2]), ODATA(o), COUNT(b)); NOGIL_END }
-  Py_DECREF(a[0]); Py_DECREF(a[1]); Py_DECREF(a[2]);
-  return o;
-}
+
+/* Argument names and output shapes (1: n×n, 0: n) of the functions in c_main.FUNCTIONS. */
+static const char *A_Q[] = {"q"}, *A_QQD[] = {"q", "qd"}, *A_INV[] = {"q", "qd", "qdd"}, *A_FWD[] = {"q", "qd", "tau"};
+static const int O_M[] = {1}, O_V[] = {0}, O_MMV[] = {1, 1, 0}, O_MV[] = {1, 0};
+#define VXP_PY(f, nin, names, nout, mats) \
+  static PyObject *py_##f(PyObject *self, PyObject *args) { return call_function(args, nin, names, nout, mats, vxp_r_##f); }
+VXP_PY(D, 1, A_Q, 1, O_M)
+VXP_PY(G, 1, A_Q, 1, O_V)
+VXP_PY(C, 2, A_QQD, 1, O_M)
+VXP_PY(bias, 2, A_QQD, 1, O_V)
+VXP_PY(dcg, 2, A_QQD, 3, O_MMV)
+VXP_PY(dbias, 2, A_QQD, 2, O_MV)
+VXP_PY(inverse, 3, A_INV, 1, O_V)
+VXP_PY(forward, 3, A_FWD, 1, O_V)
 
 static PyObject *py_set_threads(PyObject *self, PyObject *arg) {
   long t = PyLong_AsLong(arg);
