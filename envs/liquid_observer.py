@@ -1,0 +1,312 @@
+"""Weigh the liquid in the held cup from joint readings: the pour envs' ``observed_liquid_ml``.
+
+:class:`LiquidObserver` reads, after every physics step, only what the real arm provides: the
+arm's joint positions and velocities, the finger joint positions, and the torques that the
+controller applies (MuJoCo's actuator forces on the arm joints, ``qfrc_actuator``). It runs
+the momentum observer of :mod:`dynamics.observer` at the physics rate (4 ms) on the
+project's EOM with the nominal (MJCF) joint friction, and once per env step fits the held
+mass and its centre of mass at the pinch site (:func:`dynamics.observer.estimate_payload`,
+the site's acceleration included). The liquid is the held mass less the empty cup's
+(:data:`envs.scene.CUP_MASS`, the tare), in ml of water.
+
+**Validity** (``observed_liquid_valid``), from joint readings only: the gripper holds something
+(its motor squeezes with more than :data:`GRIP_FORCE_MIN` while the fingers stand still,
+between :data:`GAP_MIN` above the closed stop and :data:`GAP_OPEN_MARGIN` below the open one)
+and the pinch site, by forward kinematics of the measured angles, is at least
+:data:`LIFT_MIN` above the height at which it grasps a cup standing on the table.
+
+**Friction.** The MJCF's damping and frictionloss, with per-joint smooth-sign widths
+(:data:`dynamics.observer.SOFT_FRICTION_WIDTH`) for MuJoCo's soft dry friction. A joint
+slower than a few widths may be stuck anywhere in its dry-friction band, so it weighs less
+in the fit
+(:func:`dynamics.observer.joint_sigma`): at rest the weighing rests on the shoulder, whose
+band (0.06 N·m) is worth about 15 ml.
+
+**Centre of mass.** The per-step mass fit keeps the centre of mass within about
+:data:`COM_PRIOR_STD` of the full cup's in the task's grasp (:func:`nominal_com`, from the
+scene's design): one step's six torques, half of them stuck, cannot separate mass from lever
+arm. A :class:`dynamics.observer.PayloadTracker` pools the steps of the last second
+(:data:`COM_HORIZON`) across the orientations the cup passes through and estimates the full
+offset, the part along gravity included; that is ``observed_com_m``.
+
+Info keys added by :meth:`LiquidObserver.info`: ``observed_liquid_ml`` (ml; meaningful only
+while valid; 0 while the gripper holds nothing: no NaN, so infos compare equal),
+``observed_liquid_valid`` (bool), ``observed_mass_kg`` (kg, the whole held mass, also before
+the lift; 0 while the gripper holds nothing), ``observed_com_m`` (3,) m in the pinch site's frame (the tracker's while valid), ``arm_moving``
+(some arm joint faster than ``v_stick``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
+                               estimate_payload, joint_sigma, nominal_friction)
+from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
+
+from . import scene as sc
+
+__all__ = ["LiquidObserver", "LiquidReading", "JointSensor", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
+
+OBSERVER_GAIN = 50.0  # 1/s: the residual is τ_ext low-passed with a 20 ms time constant
+NOISY_GAIN = 3.0  # 1/s: with robot-like torque noise, a slower observer (0.3 s) averages it out
+GAP_MIN = 0.003  # m: a finger this far above its closed stop is held apart by an object ...
+GAP_OPEN_MARGIN = 0.004  # m: ... and this far below its open stop ...
+GRIP_FORCE_MIN = 2.0  # N: ... while the gripper motor squeezes at least this hard ...
+FINGER_STILL = 0.005  # m/s: ... and the fingers have stopped: they hold something
+LIFT_MIN = 0.02  # m: the pinch this far above its grasp height over the table: lifted
+#: A joint slower than this many smooth-sign widths of its dry friction
+#: (:data:`dynamics.observer.SOFT_FRICTION_WIDTH`) may be stuck.
+STICK_WIDTHS = 2.0
+#: Uncertainty of a sliding joint's dry friction, a fraction of its level (MuJoCo's soft
+#: friction sits below its level well past the width).
+SLIDING_FRICTION = 0.25
+V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
+COM_PRIOR_STD = 0.01  # m: the per-step fit keeps the centre of mass this close to its prior
+COM_HORIZON = 1.0  # s, the tracker's memory
+
+
+@dataclass(frozen=True)
+class JointSensor:
+    """Robot-like joint readings instead of the simulator's exact ones (the Dynamixel-like
+    sensor numbers of :mod:`dynamics.identification.robot_log`, issue #14), applied at every physics step.
+
+    Attributes:
+        torque_noise: σ of white torque noise, a fraction of each joint's torque limit (0.01).
+        torque_lsb: torque-from-current quantum, N·m (0.005).
+        encoder_ticks: position quantisation, ticks per revolution (4096).
+        velocity_unit: velocity quantum, rad/s (0.229 rpm).
+        seed: seed of the noise.
+    """
+
+    torque_noise: float = SensorModel.noise_frac
+    torque_lsb: float = TORQUE_LSB
+    encoder_ticks: int = ENCODER_TICKS
+    velocity_unit: float = VELOCITY_UNIT
+    seed: int = 0
+
+    def reader(self, limits: np.ndarray):
+        """A function (q, qd, tau) -> measured (q, qd, tau) for joints with torque ``limits`` (n,) N·m."""
+        rng = np.random.default_rng([int(self.seed), 15])
+        sigma = self.torque_noise * np.asarray(limits, float)
+        tick = 2 * np.pi / self.encoder_ticks
+
+        def read(q, qd, tau):
+            tau_m = tau + sigma * rng.standard_normal(tau.shape)
+            return (np.round(q / tick) * tick, np.round(qd / self.velocity_unit) * self.velocity_unit,
+                    np.round(tau_m / self.torque_lsb) * self.torque_lsb)
+
+        return read
+
+
+@dataclass(frozen=True)
+class LiquidReading:
+    """One env step's estimate.
+
+    Attributes:
+        liquid_ml: liquid in the held cup, ml: the held mass less the cup's (0 while the
+            gripper holds nothing; meaningful only while ``valid``).
+        valid: the cup is held and lifted, judged from joint readings.
+        mass_kg: the fitted held mass (cup and liquid), kg (0 while nothing is held).
+        com_m: its centre of mass in the pinch site's frame (3,), m (0 likewise).
+        moving: some arm joint moves faster than ``V_STICK``.
+    """
+
+    liquid_ml: float
+    valid: bool
+    mass_kg: float
+    com_m: np.ndarray
+    moving: bool
+
+
+def nominal_com(env: Any) -> np.ndarray:
+    """The full cup's centre of mass in the pinch frame for the task's side grasp (3,), m.
+
+    From the scene's design only: the empty cup's centre of mass and the settled liquid's
+    (at reset), relative to the grasp point ``GRASP_HEIGHT`` up the cup's axis (the pinch
+    frame's z axis is the cup's axis in a level side grasp).
+    """
+    from .pour_env import GRASP_HEIGHT
+
+    cup = env.model.body("cup").id
+    m_cup = float(env.model.body_mass[cup])
+    m_liq = env.params.particle_mass * env.n_particles
+    z = (m_cup * env.model.body_ipos[cup][2] + m_liq * float(np.mean(env._settled[:, 2]))) / (m_cup + m_liq)
+    return np.array([0.0, 0.0, z - GRASP_HEIGHT])
+
+
+class LiquidObserver:
+    """The env-side observer: attach to a pour env's controller, read joint signals only.
+
+    Args:
+        env: the (unwrapped) pour env; its ``controller.substep_hook`` is taken.
+        gain: observer gain, 1/s.
+        friction: ``(FrictionModel, params)``, or ``None`` for the MJCF's nominal friction.
+    """
+
+    def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
+                 com_prior_std: float = COM_PRIOR_STD, com_track: bool = False,
+                 com_horizon: float = COM_HORIZON, inertial: bool = True,
+                 sensor: JointSensor | None = None, sliding: float = SLIDING_FRICTION) -> None:
+        from dynamics import derive_eom
+
+        from .kinematics import ARM_JOINTS
+        from .pour_env import FINGER_CLOSED, FINGER_OPEN, GRASP_HEIGHT
+
+        m = env.model
+        self.env = env
+        self.com_prior_std, self.com_track, self.inertial = float(com_prior_std), bool(com_track), bool(inertial)
+        self.sliding = float(sliding)
+        self.dt = float(m.opt.timestep)
+        self.arm_qpos = np.asarray(env.arm_qpos)
+        self.arm_dofs = np.asarray(env.arm_dofs)
+        self.finger_qpos = np.asarray(env.finger_qpos)
+        self.finger_dof = m.joint("left_finger").dofadr[0]
+        self.finger_lo = FINGER_CLOSED + GAP_MIN
+        self.finger_hi = FINGER_OPEN - GAP_OPEN_MARGIN
+        self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
+        if friction is None:
+            fm, fp = nominal_friction(joints=ARM_JOINTS)
+            friction = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
+        self.friction = friction
+        self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
+        self.coulomb = self.friction[0].coulomb_level(self.friction[1])
+        self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction)
+        self.sensor = sensor
+        if sensor is not None:
+            lim = m.actuator_forcerange[:6, 1] if m.actuator_forcelimited[0] else m.actuator_ctrlrange[:6, 1]
+            self._read = sensor.reader(lim)
+        self.payload = PayloadModel()
+        self.tare_kg = sc.CUP_MASS
+        self.ml_per_kg = 1e6 / sc.WATER_DENSITY
+        self.com_nominal = nominal_com(env)
+        full_kg = self.tare_kg + env.params.particle_mass * env.n_particles
+        self.tracker = PayloadTracker(horizon=com_horizon, com_prior=self.com_nominal, mass_prior=full_kg)
+        cap = 8 * env.frame_skip
+        self._q = np.zeros((cap, 6))
+        self._qd = np.zeros((cap, 6))
+        self._tau = np.zeros((cap, 6))
+        self._nbuf = 0
+        self.reading: LiquidReading | None = None
+        env.controller.substep_hook = self._on_substep
+
+    # ---------------------------------------------------------------- signals
+    def _on_substep(self, data) -> None:
+        k = self._nbuf
+        if k == len(self._q):  # a long stretch without an update: fold it in now
+            self._fold()
+            k = 0
+        q, qd = data.qpos[self.arm_qpos], data.qvel[self.arm_dofs]
+        tau = data.qfrc_actuator[self.arm_dofs]  # applied during the step just taken
+        if self.sensor is not None:
+            q, qd, tau = self._read(q, qd, tau)
+        self._q[k], self._qd[k], self._tau[k] = q, qd, tau
+        self._nbuf = k + 1
+
+    def reset(self) -> None:
+        """Start afresh at the env's current state (after its reset)."""
+        d = self.env.data
+        q, qd = d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_dofs].copy()
+        if self.sensor is not None:
+            q, qd, _ = self._read(q, qd, np.zeros(6))
+        self.observer.reset(q, qd)
+        self._nbuf = 0
+        self._v_prev, self._w_prev = self.payload.site_rates(q, qd, d.qpos[self.finger_qpos])
+        self._acc, self._alpha = np.zeros(3), np.zeros(3)
+        self._com = self.com_nominal.copy()
+        self._q_last, self._qd_last = q, qd
+        self.reading = None
+        self._stale = True
+        self._was_valid = False
+        self._restart = False
+        self.tracker.reset()
+
+    def _fold(self) -> None:
+        """Run the observer over the buffered physics steps."""
+        n = self._nbuf
+        if n and self._restart:
+            # Nothing was held until now, so the external torque was ~0 and the residual with
+            # it: starting the observer afresh (r = 0) at the first buffered reading is what the
+            # running observer would have held, and spares integrating it while nothing is held.
+            self.observer.reset(self._q[0], self._qd[0])
+            self._restart = False
+            if n > 1:
+                self.observer.step_many(self._q[1:n], self._qd[1:n], self._tau[1:n], self.dt)
+        elif n:
+            self.observer.step_many(self._q[:n], self._qd[:n], self._tau[:n], self.dt)
+            self._q_last, self._qd_last = self._q[n - 1].copy(), self._qd[n - 1].copy()
+            self._stale = True
+        self._nbuf = 0
+
+    # --------------------------------------------------------------- estimate
+    def update(self) -> LiquidReading:
+        """Fold in the steps since the last call and fit the payload (once per env step)."""
+        d = self.env.data
+        fingers = d.qpos[self.finger_qpos].copy()
+        squeeze = -float(d.qfrc_actuator[self.finger_dof])  # the gripper motor's closing force, N
+        holding = bool(self.finger_lo < fingers[0] < self.finger_hi and squeeze > GRIP_FORCE_MIN
+                       and abs(d.qvel[self.finger_dof]) < FINGER_STILL)
+        if not holding:  # nothing held: nothing to weigh, and no observer or fit to pay for
+            if self._nbuf:
+                last = self._nbuf - 1
+                self._q_last, self._qd_last = self._q[last].copy(), self._qd[last].copy()
+            self._nbuf = 0
+            self._restart = True
+            self._was_valid = False
+            self.reading = LiquidReading(liquid_ml=0.0, valid=False, mass_kg=0.0, com_m=np.zeros(3),
+                                         moving=bool(np.any(np.abs(self._qd_last) >= V_STICK)))
+            self._stale = False
+            return self.reading
+        if self._restart:  # the site-rate filter starts again too
+            self._v_prev, self._w_prev = self.payload.site_rates(self._q[0], self._qd[0], fingers)
+            self._acc, self._alpha = np.zeros(3), np.zeros(3)
+        self._fold()
+        if not self._stale and self.reading is not None:
+            return self.reading
+        q, qd = self._q_last, self._qd_last
+        # The site's acceleration by a backward difference over the env step, low-passed like
+        # the residual (the observer's first-order response), so both lag alike.
+        v, w = self.payload.site_rates(q, qd, fingers)
+        period = self.env.frame_skip * self.dt
+        alpha = 1.0 - np.exp(-self.observer.gain[0] * period)
+        self._acc += alpha * ((v - self._v_prev) / period - self._acc)
+        self._alpha += alpha * ((w - self._w_prev) / period - self._alpha)
+        self._v_prev, self._w_prev = v, w
+        moving = bool(np.any(np.abs(qd) >= V_STICK))
+        pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]  # FK of the measured q
+        valid = pinch_z > self.lift_z
+        if self.inertial:
+            A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
+        else:
+            A = self.payload.regressor(q, fingers=fingers)
+        sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding)
+        est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
+                               com_prior_std=self.com_prior_std)
+        com = est.com
+        if valid:
+            if not self._was_valid:
+                self.tracker.reset()
+            self.tracker.add(A, self.observer.r, sigma, period)
+            com = self.tracker.estimate().com
+            if self.com_track:
+                self._com = com.copy()
+        self._was_valid = valid
+        liquid = (est.mass - self.tare_kg) * self.ml_per_kg
+        self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=est.mass,
+                                     com_m=com, moving=moving)
+        self._stale = False
+        return self.reading
+
+    def info(self) -> dict[str, Any]:
+        """The info keys of this step (see the module docstring)."""
+        r = self.update()
+        return {
+            "observed_liquid_ml": r.liquid_ml,
+            "observed_liquid_valid": r.valid,
+            "observed_mass_kg": r.mass_kg,
+            "observed_com_m": np.array(r.com_m, copy=True),
+            "arm_moving": r.moving,
+        }
