@@ -39,7 +39,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from dynamics.friction import CoulombViscous, FrictionModel
+from dynamics.identification.friction import CoulombViscous, FrictionModel
 
 __all__ = [
     "GRAVITY",
@@ -75,7 +75,7 @@ def nominal_friction(model: mujoco.MjModel | None = None,
 
         model = mujoco.MjModel.from_xml_path(str(assets.model_path("arm_torque")))
     if joints is None:
-        from dynamics.eom import VX300S_ARM_JOINTS as joints  # noqa: N811
+        from dynamics.eom.derive import VX300S_ARM_JOINTS as joints  # noqa: N811
     dofs = [model.joint(j).dofadr[0] for j in joints]
     fm = CoulombViscous()
     return fm, fm.from_truth(model.dof_damping[dofs], model.dof_frictionloss[dofs])
@@ -235,7 +235,7 @@ class PayloadModel:
 
             model = mujoco.MjModel.from_xml_path(str(assets.model_path("arm_torque")))
         if joints is None:
-            from dynamics.eom import VX300S_ARM_JOINTS as joints  # noqa: N811
+            from dynamics.eom.derive import VX300S_ARM_JOINTS as joints  # noqa: N811
         self.model = model
         self.data = mujoco.MjData(model)
         self.site_id = model.site(site).id

@@ -45,7 +45,7 @@ import numpy as np
 
 from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
                                estimate_payload, joint_sigma, nominal_friction)
-from dynamics.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
+from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
 
 from . import scene as sc
 
@@ -72,7 +72,7 @@ COM_HORIZON = 1.0  # s, the tracker's memory
 @dataclass(frozen=True)
 class JointSensor:
     """Robot-like joint readings instead of the simulator's exact ones (the Dynamixel-like
-    sensor numbers of :mod:`dynamics.robot_log`, issue #14), applied at every physics step.
+    sensor numbers of :mod:`dynamics.identification.robot_log`, issue #14), applied at every physics step.
 
     Attributes:
         torque_noise: σ of white torque noise, a fraction of each joint's torque limit (0.01).

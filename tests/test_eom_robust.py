@@ -17,7 +17,7 @@ import pytest
 
 import assets
 from dynamics import EOMError, derive_eom
-from dynamics import backends as bk
+from dynamics.eom import backends as bk
 
 MODELS = Path(__file__).parent / "models"
 SLIDE = MODELS / "bad_slide.xml"  # two hinges: the quickest chain to derive
@@ -182,7 +182,7 @@ def test_fixed_outside_the_range_is_refused(tmp_path, fixed, match):
 
 
 def test_default_freezes_the_fingers_inside_their_range():
-    from dynamics.chain import extract_chain
+    from dynamics.eom.chain import extract_chain
 
     m = assets.load_model("arm_torque")
     chain = extract_chain(m, ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"])
@@ -200,7 +200,7 @@ ARM7 = ROOT / "bench" / "models" / "arm7_oblique.xml"
 
 
 def test_kernels_split_into_many_segments_give_the_same_numbers(tmp_path, monkeypatch):
-    from dynamics import codegen
+    from dynamics.eom import codegen
 
     monkeypatch.setattr(codegen, "SEGMENT_CHARS", 1500)  # every kernel in several files
     eom = derive_eom(SKEW, backend="compiled", cache_root=tmp_path)
@@ -241,7 +241,7 @@ def test_background_build_without_a_compiler_stays_on_numpy(tmp_path, monkeypatc
 
 def test_seven_joint_bench_model_matches_mujoco(tmp_path):
     """The cold-start benchmark's 7-joint arm (oblique axes, full inertia tensors) is a valid EOM case."""
-    from dynamics.check import compare
+    from dynamics.eom.check import compare
 
     m = mujoco.MjModel.from_xml_path(str(ARM7))
     assert m.njnt == 7 and np.abs(m.body_iquat[1:] - [1, 0, 0, 0]).max() > 0.1  # principal axes rotated
@@ -349,3 +349,47 @@ def test_fork_waits_for_the_background_build(tmp_path, gated_cc):
 def _report_backend(eom, conn) -> None:
     conn.send(eom.backend)
     conn.close()
+
+
+# ---------------------------------------------------------------- hand-written C: package data, cache key
+def test_hand_written_c_is_shipped_and_in_the_cache_key(tmp_path, monkeypatch):
+    """Every hand-written C file is package data, and editing one changes the cache key (so an
+    edited runtime is built afresh instead of meeting a stale cached build)."""
+    import fnmatch
+    import tomllib
+
+    from dynamics.eom import c_main
+    from dynamics.eom.chain import extract_chain
+    from dynamics.eom.derive import VX300S_ARM_JOINTS, cache_key
+
+    repo = Path(__file__).resolve().parents[1]
+    globs = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["dynamics.eom"]
+    for name in c_main.C_SOURCES:
+        assert any(fnmatch.fnmatch(f"csrc/{name}", g) for g in globs), f"csrc/{name} is not package data"
+        assert (repo / "dynamics" / "eom" / "csrc" / name).is_file()
+
+    chain = extract_chain(assets.model_path("arm_torque"), VX300S_ARM_JOINTS)
+    key = cache_key(chain)
+    copy = tmp_path / "csrc"
+    shutil.copytree(repo / "dynamics" / "eom" / "csrc", copy)
+    monkeypatch.setattr(c_main, "_csrc", lambda: copy)
+    assert cache_key(chain) == key  # same bytes, same key
+    runtime = copy / "runtime.c"
+    runtime.write_text(runtime.read_text().replace("VXP_MIN_PER_THREAD 2048", "VXP_MIN_PER_THREAD 1024"))
+    assert cache_key(chain) != key
+
+
+def test_the_c_runtime_follows_the_function_table():
+    """runtime.c exports ``vxp_<c name>`` with one pointer per input and output, and its CPython
+    method table names the same functions, in the order of ``c_main.FUNCTIONS``."""
+    import re
+
+    from dynamics.eom import c_main
+
+    text = c_main.c_file("runtime.c")
+    exports = {m.group(1): m.group(2).count("double *") for m in re.finditer(r"EXPORT void vxp_(\w+)\(([^)]*)\)", text)}
+    methods = re.findall(r'\{"(\w+)", py_\w+, METH_VARARGS', text)
+    assert methods == list(c_main.FUNCTIONS)
+    for cname, kernel, inputs, outputs in c_main.FUNCTIONS.values():
+        assert kernel in c_main.KERNELS
+        assert exports.get(cname) == len(inputs) + len(outputs), cname

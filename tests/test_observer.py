@@ -11,7 +11,7 @@ import pytest
 
 import envs  # noqa: F401  (registers the envs)
 from dynamics import derive_eom
-from dynamics.friction import CoulombViscous
+from dynamics.identification.friction import CoulombViscous
 from dynamics.observer import MomentumObserver, PayloadModel, estimate_payload, nominal_friction
 from dynamics.observer_trial import HOLD_POSE, payload_model, payload_trial
 
