@@ -227,6 +227,34 @@ def test_observed_liquid_invalid_before_the_lift():
     env.close()
 
 
+def test_observed_liquid_invalid_while_the_held_cup_is_still_on_the_table():
+    """Gripper closed on the cup but not yet lifted: held (a mass is fitted) yet invalid; valid
+    once the expert has lifted it. The cup's height comes from the simulator, as the truth."""
+    from envs.expert import expert_for
+
+    env = gym.make("ViperXPourAmount-v0")
+    u = env.unwrapped
+    obs, info = env.reset(seed=1)
+    expert = expert_for(env)
+    z0 = float(u.data.xpos[u.cup_id][2])
+    held_on_table = valid_lifted = 0
+    state, start = None, True
+    for _ in range(250):
+        action, state = expert.predict(obs, state, episode_start=start)
+        start = False
+        obs, _, term, trunc, info = env.step(action)
+        on_table = float(u.data.xpos[u.cup_id][2]) - z0 < 0.005
+        if info["observed_mass_kg"] != 0.0 and on_table:
+            held_on_table += 1
+            assert not info["observed_liquid_valid"]
+        if info["observed_liquid_valid"] and not on_table:
+            valid_lifted += 1
+        if term or trunc:
+            break
+    env.close()
+    assert held_on_table > 0 and valid_lifted > 0
+
+
 def test_substep_hook_leaves_the_servo_physics_unchanged():
     """The observer's per-step hook runs the servo's steps one at a time: bit-identical states."""
     states = []

@@ -140,18 +140,10 @@ def derive_regressor(chain: Chain) -> _Symbolic:
 
 def _numpy_source(sym: _Symbolic) -> str:
     """Python source of ``k_Y(s, c, qd, qdd, Y)``: straight-line code, floats or (N,) arrays."""
-    from dynamics.eom.codegen import _Printer  # the EOM kernels' printer (same syntax, exact constants)
+    # The EOM kernels' printer (same syntax, exact constants) and their tape closure.
+    from dynamics.eom.codegen import _closure_of, _Printer
 
-    value = sym.tape.value
     outs = [(i, j, e) for i, row in enumerate(sym.Y) for j, e in enumerate(row) if e != 0]
-    need: set = set()
-    stack = [s for _, _, e in outs for s in e.free_symbols if s in value]
-    while stack:
-        s = stack.pop()
-        if s in need:
-            continue
-        need.add(s)
-        stack.extend(t for t in value[s].free_symbols if t in value and t not in need)
     pr = _Printer()
     n = sym.n
     comma = "," if n == 1 else ""
@@ -160,9 +152,8 @@ def _numpy_source(sym: _Symbolic) -> str:
              f"    {', '.join(f'c{k}' for k in range(n))}{comma} = c",
              f"    {', '.join(f'qd{k}' for k in range(n))}{comma} = qd",
              f"    {', '.join(f'qdd{k}' for k in range(n))}{comma} = qdd"]
-    for s, e in sym.tape.defs:
-        if s in need:
-            lines.append(f"    {s} = {pr(e)}")
+    for s, e in _closure_of(sym.tape, [e for _, _, e in outs]):
+        lines.append(f"    {s} = {pr(e)}")
     for i, j, e in outs:
         lines.append(f"    Y[..., {i}, {j}] = {pr(e)}")
     return "\n".join(lines) + "\n"
