@@ -92,7 +92,8 @@ ExpertFactory = Callable[[], Any]
 
 
 def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=None, beta: float = 0.0,
-            noise_std: float = 0.0, seed: int = 0, desc: str = "expert demos") -> Transitions:
+            noise_std: float = 0.0, seed: int = 0, desc: str = "expert demos",
+            replay: bool = True) -> Transitions:
     """Roll out ``learner`` (or the expert when None) until ``episodes`` episodes have finished,
     labelling every observation with the expert's action.
 
@@ -108,6 +109,9 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
     ``venv`` must be the raw env (not the ``VecNormalize`` wrapper): raw observations are what the
     expert needs and what SB3 stores in replay buffers. ``learner`` acts on raw observations
     (e.g. :class:`training.policy_io.LoadedPolicy`, which normalises internally).
+
+    ``replay=False`` keeps only what cloning needs (observations, executed and expert actions),
+    not next observations, rewards, dones and infos: half the memory for image observations.
     """
     n = venv.num_envs
     experts = [expert_factory() for _ in range(n)]
@@ -147,12 +151,13 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
                 bar.update(1)
                 bar.set_postfix(success=f"{out.successes / out.episodes:.2f}")
         out.obs.append(_obs_copy(obs))
-        out.next_obs.append(next_obs)
         out.actions.append(act.copy())
         out.expert_actions.append(expert_act)
-        out.rewards.append(np.asarray(rewards, dtype=np.float32).copy())
-        out.dones.append(np.asarray(dones, dtype=bool).copy())
-        out.infos.append([dict(x) for x in infos])
+        if replay:
+            out.next_obs.append(next_obs)
+            out.rewards.append(np.asarray(rewards, dtype=np.float32).copy())
+            out.dones.append(np.asarray(dones, dtype=bool).copy())
+            out.infos.append([dict(x) for x in infos])
         starts = np.asarray(dones, dtype=bool)
         obs = new_obs
     bar.close()

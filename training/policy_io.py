@@ -187,6 +187,23 @@ def read_vecnormalize(path: Path) -> VecNormalize:
     return obj
 
 
+def _channel_first(space):
+    """``space`` as an SB3 policy stores it: channel-last images transposed to (C, H, W), as SB3's
+    ``VecTransposeImage`` (and ``predict``) transpose the env's images for a CNN."""
+    from gymnasium import spaces
+    from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    def one(sp):
+        if is_image_space(sp) and not is_image_space_channels_first(sp):
+            return VecTransposeImage.transpose_space(sp)
+        return sp
+
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict({k: one(v) for k, v in space.spaces.items()})
+    return one(space)
+
+
 def check_policy_matches_env(policy: LoadedPolicy, env_kwargs: dict, observation_space) -> None:
     """Refuse to run a policy on an env whose observation mode/space it was not trained for."""
     trained_mode = policy.meta.get("env_kwargs", {}).get("obs_mode")
@@ -194,6 +211,7 @@ def check_policy_matches_env(policy: LoadedPolicy, env_kwargs: dict, observation
     if trained_mode is not None and mode is not None and trained_mode != mode:
         raise ValueError(f"observation mode mismatch: the policy was trained with obs_mode={trained_mode!r}"
                          f" but the env uses obs_mode={mode!r}")
-    want, got = obs_space_signature(policy.observation_space), obs_space_signature(observation_space)
+    want = obs_space_signature(policy.observation_space)
+    got = obs_space_signature(_channel_first(observation_space))
     if want != got:
         raise ValueError(f"observation space mismatch: the policy expects {want} but the env gives {got}")

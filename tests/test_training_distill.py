@@ -1,0 +1,207 @@
+"""The image student (training.image_policy, training.distill): what it sees, how it is built,
+that its estimator can localise, and that a run's policy loads where the state policy does."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from envs.pour_env import OBS_LAYOUT, STATE_DIM
+from training import distill
+from training.image_policy import POUR_STATE_INDEX, SpatialSoftArgmax, StateEstimator, student_obs
+from training.policy_io import POLICY_DIR, load_policy
+from training.vec import make_env
+
+th.set_num_threads(1)
+ENV_ID = "envs:ViperXPour-v0"
+
+
+def test_student_obs_is_exactly_the_rgb_observation():
+    """The student is trained on observations cut from "state+rgb" rollouts; they must be the
+    very arrays the "rgb" env gives the policy at run time (same seed, same actions)."""
+    kw = {"controller": "servo", "image_size": 48, "time_feature": True}
+    teacher = make_env(ENV_ID, dict(kw, obs_mode="state+rgb"), monitor=False)
+    student = make_env(ENV_ID, dict(kw, obs_mode="rgb"), monitor=False)
+    try:
+        rng = np.random.default_rng(0)
+        to, _ = teacher.reset(seed=7)
+        so, _ = student.reset(seed=7)
+        for step in range(6):
+            cut = student_obs(to)
+            assert set(cut) == set(so) == {"image", "proprio", "time"}
+            np.testing.assert_array_equal(cut["image"], so["image"])
+            np.testing.assert_array_equal(cut["proprio"], so["proprio"])
+            np.testing.assert_array_equal(cut["time"], so["time"])
+            a = rng.uniform(-1, 1, 7).astype(np.float32)
+            to, *_ = teacher.step(a)
+            so, *_ = student.step(a)
+        assert step == 5
+    finally:
+        teacher.close()
+        student.close()
+
+
+def test_state_index_splits_the_state_into_measured_and_estimated():
+    idx = POUR_STATE_INDEX
+    assert idx.dim == STATE_DIM + 1 and idx.time == STATE_DIM
+    assert sorted(idx.proprio + idx.estimated) == list(range(STATE_DIM))
+    # Object poses and liquid fractions are never inputs: they are what must be estimated.
+    for name in ("cup_pos", "glass_pos", "cup_quat", "fractions", "pinch_to_grasp", "cup_mouth_to_glass"):
+        assert set(range(OBS_LAYOUT[name].start, OBS_LAYOUT[name].stop)) <= set(idx.estimated)
+    for name in ("qpos", "qvel", "gripper_gap", "target_offset", "gripper_cmd"):
+        assert set(range(OBS_LAYOUT[name].start, OBS_LAYOUT[name].stop)) <= set(idx.proprio)
+
+
+def test_spatial_soft_argmax_finds_a_peak():
+    """A single hot pixel's expected position is that pixel's coordinate in [-1, 1]."""
+    ssa = SpatialSoftArgmax(9, 11, 1)
+    maps = th.full((1, 1, 9, 11), -50.0)
+    maps[0, 0, 6, 2] = 50.0
+    x, y = ssa(maps)[0].tolist()
+    assert x == pytest.approx(-1 + 2 * 2 / 10, abs=1e-4) and y == pytest.approx(-1 + 2 * 6 / 8, abs=1e-4)
+
+
+def _estimator(image_size: int = 32) -> StateEstimator:
+    env = make_env(ENV_ID, {"obs_mode": "rgb", "image_size": image_size, "time_feature": True}, monitor=False)
+    try:
+        space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8),
+                                 "proprio": env.observation_space["proprio"], "time": env.observation_space["time"]})
+    finally:
+        env.close()
+    idx = POUR_STATE_INDEX
+    rng = np.random.default_rng(1)
+    return StateEstimator(space, state_mean=list(rng.normal(size=idx.dim)), state_var=list(rng.uniform(0.5, 2, idx.dim)),
+                          proprio=list(idx.proprio), time=idx.time, estimated=list(idx.estimated), keypoints=8)
+
+
+def test_assemble_puts_each_entry_where_the_state_policy_reads_it():
+    ext = _estimator()
+    idx = POUR_STATE_INDEX
+    rng = np.random.default_rng(2)
+    teacher = rng.normal(size=(5, idx.dim)).astype(np.float32)
+    obs = {"image": th.zeros(5, 3, 32, 32), "proprio": th.as_tensor(teacher[:, list(idx.proprio)]),
+           "time": th.as_tensor(teacher[:, [idx.time]])}
+    z_true = (th.as_tensor(teacher) - ext.mean) / ext.std
+    # Fed the true privileged entries, the features are the normalised teacher vector exactly.
+    feats = ext.assemble(obs, z_true[:, list(idx.estimated)])
+    np.testing.assert_allclose(feats.numpy(), th.clamp(z_true, -10, 10).numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_the_head_on_true_estimates_acts_as_the_state_policy():
+    """--head-init copies the shipped state policy's actor: given the true privileged entries, the
+    student's action equals the state policy's on the same (state-mode) observation."""
+    shipped = POLICY_DIR / "sac_state_servo.zip"
+    req = distill.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
+    state_policy = load_policy(shipped)
+    model = distill._build_model(req, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim), POUR_STATE_INDEX)
+    mean, var = distill._head_from_state_policy(model, shipped)
+    ext = model.actor.features_extractor
+    ext.mean.copy_(th.as_tensor(mean, dtype=th.float32))
+    ext.std.copy_(th.as_tensor(np.sqrt(var + 1e-8), dtype=th.float32))
+    env = make_env(ENV_ID, {"obs_mode": "state", "controller": "servo", "time_feature": True}, monitor=False)
+    try:
+        obs, _ = env.reset(seed=3)
+        for _ in range(3):
+            obs, *_ = env.step(env.action_space.sample())
+    finally:
+        env.close()
+    want, _ = state_policy.predict(obs, deterministic=True)
+    idx = POUR_STATE_INDEX
+    o = {"image": th.zeros(1, 3, 32, 32), "proprio": th.as_tensor(obs[None, list(idx.proprio)]),
+         "time": th.as_tensor(obs[None, [idx.time]])}
+    z = (th.as_tensor(obs[None]) - ext.mean) / ext.std
+    with th.no_grad():
+        feats = ext.assemble(o, z[:, list(idx.estimated)])
+        got = th.tanh(model.actor.mu(model.actor.latent_pi(feats)))[0].numpy()
+    # SB3 rescales tanh outputs to the action bounds, which are [-1, 1] here.
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_the_estimator_learns_to_localise_a_bright_spot():
+    """Fit on synthetic images of one bright square at a known place: the estimate of a position
+    entry must follow the square (an untrained estimator does not). Turns red if the keypoint
+    path or the fit is broken (e.g. gradients not reaching the CNN)."""
+    ext = _estimator(32)
+    idx = POUR_STATE_INDEX
+    rng = np.random.default_rng(3)
+    n = 600
+    pos = rng.uniform(0.2, 0.8, size=(n, 2))
+    images = np.zeros((n, 32, 32, 3), dtype=np.uint8)
+    for k, (u, v) in enumerate(pos):
+        r, c = int(v * 32), int(u * 32)
+        images[k, max(r - 2, 0):r + 2, max(c - 2, 0):c + 2] = 255
+    teacher = np.zeros((n, idx.dim), dtype=np.float32)
+    cup = OBS_LAYOUT["cup_pos"]
+    # The "cup" position (normalised units) is the square's image position.
+    teacher[:, cup.start] = (pos[:, 0] - 0.5) * 4 * ext.std[cup.start].item() + ext.mean[cup.start].item()
+    teacher[:, cup.start + 1] = (pos[:, 1] - 0.5) * 4 * ext.std[cup.start + 1].item() + ext.mean[cup.start + 1].item()
+    ds = distill.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
+                         episode=np.arange(n) // 10)
+    col = [list(idx.estimated).index(cup.start), list(idx.estimated).index(cup.start + 1)]
+
+    def error() -> float:
+        _, est = distill.estimated_features(ext, ds, np.arange(500, 600), idx)
+        z = distill._normalised(ext, teacher[500:600])[:, list(idx.estimated)]
+        return float((est[:, col] - z[:, col]).abs().mean())
+
+    before = error()
+    distill.fit_estimator(ext, ds, np.arange(500), epochs=25, batch_size=50, lr=3e-3, index=idx, progress=False)
+    after = error()
+    assert before > 0.5 and after < 0.25 * before, (before, after)
+
+
+def test_dataset_episode_ids_follow_the_time_feature_resets():
+    t = distill.demos.Transitions()
+    times = [1.0, 0.75, 0.5, 1.0, 0.75]  # env 0 restarts at step 3
+    for k, tm in enumerate(times):
+        t.obs.append({"image": np.zeros((2, 4, 4, 3), np.uint8), "state": np.full((2, STATE_DIM), k, np.float32),
+                      "time": np.array([[tm], [1.0 - 0.25 * k]], np.float32)})
+        t.expert_actions.append(np.zeros((2, 7), np.float32))
+    ds = distill._dataset(t)
+    ep = ds.episode.reshape(5, 2)
+    assert list(ep[:, 0]) == [0, 0, 0, 2, 2] and list(ep[:, 1]) == [1] * 5
+    assert ds.teacher.shape == (10, STATE_DIM + 1) and ds.teacher[6, -1] == 1.0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--camera", "ceiling"], "--camera 'ceiling'"),
+    (["--episodes", "0"], "--episodes must be >= 1"),
+    (["--image-size", "8"], "--image-size must be >= 16"),
+    (["--dagger-beta", "1.5"], "--dagger-beta must be in"),
+    (["--head-init", "training/policies/README.md"], "--head-init"),
+])
+def test_bad_options_are_refused_before_work(tmp_path, capsys, argv, message):
+    assert distill.main(["--out", str(tmp_path / "run")] + argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()  # nothing was started
+
+
+def test_a_finished_run_is_never_overwritten(tmp_path, capsys):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "policy.zip").write_bytes(b"mine")
+    assert distill.main(["--out", str(tmp_path / "run")]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert (tmp_path / "run" / "policy.zip").read_bytes() == b"mine"
+
+
+def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
+    out = tmp_path / "run"
+    assert distill.main(["--out", str(out), "--episodes", "2", "--image-size", "32", "--estimator-epochs", "1",
+                         "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1",
+                         "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["dataset_steps"] >= 2 * 400 and summary["expert_success"] >= 0.5
+    for name in distill.POSITION_FIELDS:
+        assert np.isfinite(summary["estimator_val_mm"][name]["median"])
+    policy = load_policy(out / "policy.zip")
+    assert policy.meta["env_kwargs"]["obs_mode"] == "rgb" and policy.meta["train_command"].startswith(
+        "python -m training.distill")
+    from training import evaluate
+
+    res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)
+    assert res["n_episodes"] == 1

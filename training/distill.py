@@ -1,0 +1,527 @@
+"""Distil the privileged expert into an image policy (camera image + proprioception only).
+
+    python -m training.distill --out runs/bc_rgb --episodes 300 --image-size 64 --camera overview
+
+1. **Data.** The env runs in ``obs_mode="state+rgb"`` with the time feature and, by default,
+   ``visual_randomization`` (lights, colours, camera pose within calibration error). The scripted
+   expert acts from the state with DART noise (Laskey et al. 2017: executed actions perturbed,
+   labels clean); every step keeps the image, the state (the privileged label) and the expert's
+   action.
+2. **Estimator.** :class:`training.image_policy.StateEstimator` learns the privileged state
+   entries (object poses, liquid fractions, relative vectors) from image + proprioception,
+   by regression in the state's normalised units. Episodes are split 90/10 for a held-out error.
+3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
+   (behaviour cloning), so it learns to act on the estimator's errors; ``--head-init`` starts it
+   from a state policy's actor instead of from scratch.
+4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
+   probability beta), the expert labels what it visits, and both stages are refitted.
+5. **Evaluation** on ``--eval-episodes`` tuning seeds in the plain ``"rgb"`` env, and the policy
+   (an SB3 SAC ``MultiInputPolicy`` zip) is written to ``OUT/policy.zip`` with its metadata
+   (command, wall time, data and fit statistics). ``python -m training.evaluate --policy
+   OUT/policy.zip`` loads it like the state policy.
+
+The student never reads the state at run time: the policy's observation space is the ``"rgb"``
+observation (``image``, ``proprio``) plus the time feature.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import SAC
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from tqdm.auto import tqdm
+
+from envs.controllers import CONTROLLER_NAMES
+from envs.pour_env import CAMERAS, OBS_LAYOUT
+from outputs import OutputPathError, check_output_path, provenance
+from training import POUR_ENV_ID, demos
+from training.experts import expert_factory_for
+from training.image_policy import POUR_STATE_INDEX, StateEstimator, StateIndex, student_obs
+from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, save_policy
+from training.rollout import evaluate_episodes
+from training.vec import close_vec_env, make_env, make_vec_env
+
+__all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student_env_kwargs", "main"]
+
+#: The fields whose estimation error is reported in millimetres.
+POSITION_FIELDS = ("cup_pos", "glass_pos", "pinch_to_grasp", "cup_mouth_to_glass")
+
+
+@dataclass(frozen=True)
+class DistillRequest:
+    """What to distil (the ``python -m training.distill`` options as keywords).
+
+    Sizes in pixels, noise in action units (the env's [-1, 1] actions), seeds are episode seeds.
+    """
+
+    out: Path
+    controller: str = "servo"
+    camera: str = "overview"
+    image_size: int = 64
+    episodes: int = 300
+    noise_std: float = 0.2
+    visual_randomization: bool = True
+    estimator_epochs: int = 15
+    head_epochs: int = 150
+    batch_size: int = 128
+    learning_rate: float = 1e-3
+    keypoints: int = 32
+    head_init: Path | None = None
+    dagger_iterations: int = 0
+    dagger_episodes: int = 60
+    dagger_beta: float = 0.5
+    dagger_epochs: int = 5
+    n_envs: int = 2
+    seed: int = 0
+    eval_episodes: int = 20
+    eval_seed: int = 6000
+    progress: bool = True
+    command: str | None = None
+
+
+@dataclass
+class Dataset:
+    """Aggregated steps: images (N, H, W, 3) uint8, teacher vectors (N, D) float32 (state + time
+    feature), expert actions (N, 7) in [-1, 1], and each step's episode id (N,) for splits."""
+
+    images: np.ndarray
+    teacher: np.ndarray
+    actions: np.ndarray
+    episode: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    def student(self, idx: np.ndarray, index: StateIndex) -> dict[str, np.ndarray]:
+        return {"image": self.images[idx], "proprio": self.teacher[idx][:, list(index.proprio)],
+                "time": self.teacher[idx][:, [index.time]]}
+
+    @staticmethod
+    def concat(parts: list["Dataset"]) -> "Dataset":
+        offset, eps = 0, []
+        for p in parts:
+            eps.append(p.episode + offset)
+            offset += int(p.episode.max()) + 1 if len(p.episode) else 0
+        return Dataset(np.concatenate([p.images for p in parts]), np.concatenate([p.teacher for p in parts]),
+                       np.concatenate([p.actions for p in parts]), np.concatenate(eps))
+
+
+@dataclass
+class DistillResult:
+    """What a run produced: the policy path, timings (s), the data, the fits and the evaluation."""
+
+    policy: Path
+    wall_time_s: float
+    collect_time_s: float
+    fit_time_s: float
+    dataset_steps: int
+    expert_success: float
+    estimator_val_mm: dict[str, dict[str, float]]
+    head_mse: float
+    eval: dict[str, Any] = field(default_factory=dict)
+    stages: list[dict[str, Any]] = field(default_factory=list)
+
+
+def student_env_kwargs(req: DistillRequest) -> dict[str, Any]:
+    """The env the student acts in (and is evaluated in): the plain ``"rgb"`` observation."""
+    return {"obs_mode": "rgb", "controller": req.controller, "camera": req.camera,
+            "image_size": req.image_size, "time_feature": True}
+
+
+def _teacher_env_kwargs(req: DistillRequest) -> dict[str, Any]:
+    return dict(student_env_kwargs(req), obs_mode="state+rgb", visual_randomization=req.visual_randomization)
+
+
+class _ExpertOnState:
+    """The scripted expert on ``"state+rgb"`` observations: it reads the ``state`` key only."""
+
+    def __init__(self, expert):
+        self.expert = expert
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.expert.predict(obs["state"], state=state, episode_start=episode_start,
+                                   deterministic=deterministic)
+
+
+class _StudentOnTeacherObs:
+    """The student acting in the teacher's env (DAgger): it is shown the ``"rgb"`` part only."""
+
+    def __init__(self, model: SAC):
+        self.model = model
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.model.predict(student_obs(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def _dataset(t: demos.Transitions) -> Dataset:
+    obs = t.flat_obs()
+    n_envs = t.obs[0]["state"].shape[0]
+    # Episode ids per env: a new episode starts after each executed step whose env finished.
+    steps = len(t.obs)
+    ep = np.zeros((steps, n_envs), dtype=np.int64)
+    # The teacher's episode ends are not kept (replay=False); the time feature resets to 1 at each
+    # start, which marks them.
+    times = np.stack([o["time"][:, 0] for o in t.obs])
+    counter = np.arange(n_envs)
+    for s in range(steps):
+        if s > 0:
+            new = times[s] > times[s - 1]
+            counter = np.where(new, counter + n_envs, counter)
+        ep[s] = counter
+    teacher = np.concatenate([obs["state"], obs["time"]], axis=1).astype(np.float32)
+    return Dataset(images=obs["image"], teacher=teacher, actions=t.flat_expert_actions().astype(np.float32),
+                   episode=ep.reshape(-1))
+
+
+def _image_tensor(images: np.ndarray) -> th.Tensor:
+    """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], as SB3 feeds the extractor."""
+    return th.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def _obs_tensor(ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, th.Tensor]:
+    s = ds.student(idx, index)
+    return {"image": _image_tensor(s["image"]), "proprio": th.from_numpy(np.ascontiguousarray(s["proprio"])),
+            "time": th.from_numpy(np.ascontiguousarray(s["time"]))}
+
+
+def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
+    z = (th.from_numpy(teacher) - ext.mean) / ext.std
+    return th.clamp(z, -ext.clip, ext.clip)
+
+
+def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
+                  lr: float, index: StateIndex, seed: int = 0, progress: bool = True) -> float:
+    """Regress the privileged entries (normalised units); returns the last epoch's mean MSE."""
+    opt = th.optim.Adam(ext.parameters(), lr=lr)
+    total = epochs * int(np.ceil(len(train_idx) / batch_size))
+    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
+    rng = np.random.default_rng(seed)
+    est_idx = list(index.estimated)
+    ext.train()
+    loss_epoch = float("nan")
+    for epoch in tqdm(range(epochs), desc="estimator", unit="epoch", disable=not progress):
+        perm = rng.permutation(train_idx)
+        tot, cnt = 0.0, 0
+        for s in range(0, len(perm), batch_size):
+            idx = np.sort(perm[s:s + batch_size])
+            target = _normalised(ext, ds.teacher[idx])[:, est_idx]
+            loss = F.mse_loss(ext.estimate(_obs_tensor(ds, idx, index)), target)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += loss.item() * len(idx)
+            cnt += len(idx)
+        loss_epoch = tot / max(cnt, 1)
+        if not progress:
+            print(f"estimator epoch {epoch + 1}/{epochs}: train MSE {loss_epoch:.4f}", flush=True)
+    ext.eval()
+    return loss_epoch
+
+
+@th.no_grad()
+def estimated_features(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: StateIndex,
+                       batch: int = 512) -> tuple[th.Tensor, th.Tensor]:
+    """(features the head reads, the estimates) for the steps ``idx``, estimator in eval mode."""
+    ext.eval()
+    feats, ests = [], []
+    for s in range(0, len(idx), batch):
+        obs = _obs_tensor(ds, idx[s:s + batch], index)
+        est = ext.estimate(obs)
+        feats.append(ext.assemble(obs, est))
+        ests.append(est)
+    return th.cat(feats), th.cat(ests)
+
+
+def estimator_errors(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, dict[str, float]]:
+    """Held-out error of each position field's estimate: median and p95 of the 3-D error, mm."""
+    _, est = estimated_features(ext, ds, idx, index)
+    est_idx = list(index.estimated)
+    mean, std = ext.mean.numpy()[est_idx], ext.std.numpy()[est_idx]
+    value = est.numpy() * std + mean  # back to metres (clipping never binds for positions)
+    out = {}
+    for name in POSITION_FIELDS:
+        cols = [est_idx.index(i) for i in range(OBS_LAYOUT[name].start, OBS_LAYOUT[name].stop)]
+        err = np.linalg.norm(value[:, cols] - ds.teacher[idx][:, OBS_LAYOUT[name]], axis=1) * 1000.0
+        out[name] = {"median": float(np.median(err)), "p95": float(np.percentile(err, 95))}
+    return out
+
+
+def fit_head(model: SAC, features: th.Tensor, actions: np.ndarray, epochs: int, batch_size: int, lr: float,
+             seed: int = 0, progress: bool = True) -> float:
+    """Behaviour cloning of SAC's actor MLP (``latent_pi`` + ``mu``) on fixed features; returns
+    the last epoch's mean squared error of the deterministic action tanh(mu)."""
+    actor = model.actor
+    params = list(actor.latent_pi.parameters()) + list(actor.mu.parameters())
+    opt = th.optim.Adam(params, lr=lr)
+    batch_size = max(batch_size, 256)  # an MLP on vectors: larger batches cost nothing here
+    total = epochs * int(np.ceil(len(features) / batch_size))
+    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
+    target_all = th.as_tensor(np.clip(actions, -1.0, 1.0))
+    rng = np.random.default_rng(seed)
+    actor.train()
+    mse_epoch = float("nan")
+    for _ in tqdm(range(epochs), desc="head", unit="epoch", disable=not progress):
+        perm = th.as_tensor(rng.permutation(len(features)))
+        tot, cnt = 0.0, 0
+        for s in range(0, len(perm), batch_size):
+            idx = perm[s:s + batch_size]
+            pred = th.tanh(actor.mu(actor.latent_pi(features[idx])))
+            mse = F.mse_loss(pred, target_all[idx])
+            opt.zero_grad()
+            mse.backward()
+            opt.step()
+            sched.step()
+            tot += mse.item() * len(idx)
+            cnt += len(idx)
+        mse_epoch = tot / max(cnt, 1)
+    actor.eval()
+    return mse_epoch
+
+
+def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rms = RunningMeanStd(shape=(teacher.shape[1],))
+    rms.update(teacher.astype(np.float64))
+    return rms.mean, rms.var
+
+
+def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: StateIndex) -> SAC:
+    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    try:
+        kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
+                  "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
+                  "keypoints": req.keypoints}
+        return SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
+                   policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
+                                  "net_arch": [256, 256, 256]})
+    finally:
+        env.close()
+
+
+def _head_from_state_policy(model: SAC, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Copy a state policy's actor MLP into ``model``; returns its normalisation (mean, var)."""
+    teacher = load_policy(path)
+    if teacher.vecnorm is None:
+        raise ValueError(f"--head-init {path}: the state policy has no observation statistics")
+    src, dst = teacher.model.actor, model.actor
+    dst.latent_pi.load_state_dict(src.latent_pi.state_dict())
+    dst.mu.load_state_dict(src.mu.state_dict())
+    dst.log_std.load_state_dict(src.log_std.state_dict())
+    return teacher.vecnorm.obs_rms.mean, teacher.vecnorm.obs_rms.var
+
+
+def _check_head_init(path: Path | None) -> None:
+    if path is None:
+        return
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    obs_mode = meta.get("env_kwargs", {}).get("obs_mode")
+    if not path.is_file() or obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
+        raise ValueError(f"--head-init {path}: need a state policy with the time feature "
+                         f"(obs_mode 'state', time_feature true in {meta_path}), got obs_mode {obs_mode!r}")
+
+
+def check_request(req: DistillRequest) -> None:
+    """Refuse bad settings before any env starts (messages name the option and the value)."""
+    if req.controller not in CONTROLLER_NAMES:
+        raise ValueError(f"--controller {req.controller!r}: choose one of {', '.join(CONTROLLER_NAMES)}")
+    if req.camera not in CAMERAS:
+        raise ValueError(f"--camera {req.camera!r}: choose one of {', '.join(CAMERAS)}")
+    for name in ("episodes", "image_size", "batch_size", "n_envs", "keypoints"):
+        if getattr(req, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(req, name)}")
+    if req.image_size < 16:
+        raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
+    for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs"):
+        if getattr(req, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
+    if not 0.0 <= req.dagger_beta <= 1.0:
+        raise ValueError(f"--dagger-beta must be in [0, 1], got {req.dagger_beta}")
+    if req.noise_std < 0 or req.learning_rate <= 0:
+        raise ValueError(f"--noise-std must be >= 0 and --learning-rate > 0, got {req.noise_std}, {req.learning_rate}")
+    _check_head_init(req.head_init)
+    policy = Path(req.out) / "policy.zip"
+    if policy.exists():
+        raise FileExistsError(f"{policy} exists: choose a new --out (a finished run is never overwritten)")
+    if Path(req.out).exists() and not Path(req.out).is_dir():
+        raise ValueError(f"--out {req.out} is a file, not a run folder")
+
+
+def _check_run_folder(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_path(out / "summary.json")
+    except OutputPathError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def run_distill(req: DistillRequest) -> DistillResult:
+    """Collect, fit, (DAgger), evaluate and save; see the module docstring."""
+    check_request(req)
+    out = Path(req.out)
+    _check_run_folder(out)
+    # One thread: on a shared 2-core machine a second torch thread spins against the env workers
+    # and made every batch several times slower (measured), never faster.
+    th.set_num_threads(1)
+    th.manual_seed(req.seed)
+    index = POUR_STATE_INDEX
+    t0 = time.monotonic()
+    venv = make_vec_env(POUR_ENV_ID, _teacher_env_kwargs(req), req.n_envs, req.seed)
+    stages: list[dict[str, Any]] = []
+    collect_s = fit_s = 0.0
+    try:
+        expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
+        factory = lambda: _ExpertOnState(expert())  # noqa: E731
+        tc = time.monotonic()
+        raw = demos.collect(venv, factory, req.episodes, noise_std=req.noise_std, seed=req.seed,
+                            desc=f"expert demos (noise {req.noise_std})", replay=False)
+        collect_s += time.monotonic() - tc
+        expert_success = raw.successes / max(raw.episodes, 1)
+        ds = _dataset(raw)
+        del raw
+        stages.append({"stage": "expert", "episodes": req.episodes, "steps": ds.steps,
+                       "expert_success": expert_success})
+
+        model = _build_model(req, *_statistics(ds.teacher), index)
+        ext: StateEstimator = model.actor.features_extractor
+        if req.head_init is not None:
+            mean, var = _head_from_state_policy(model, Path(req.head_init))
+            ext.mean.copy_(th.as_tensor(np.asarray(mean, np.float32)))
+            ext.std.copy_(th.as_tensor(np.sqrt(np.asarray(var, np.float32) + 1e-8)))
+        # Held-out episodes (10 %, at least one) measure the estimator on scenes it never saw.
+        episodes = np.unique(ds.episode)
+        val_eps = np.random.default_rng(req.seed).choice(episodes, max(1, len(episodes) // 10), replace=False)
+        val = np.isin(ds.episode, val_eps)
+
+        def fit(est_epochs: int, head_epochs: int, label: str) -> dict[str, Any]:
+            nonlocal fit_s
+            tf = time.monotonic()
+            train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
+            est_loss = fit_estimator(ext, ds, train_idx, est_epochs, req.batch_size, req.learning_rate, index,
+                                     seed=req.seed, progress=req.progress)
+            errors = estimator_errors(ext, ds, val_idx, index)
+            feats, _ = estimated_features(ext, ds, np.arange(ds.steps), index)
+            mse = fit_head(model, feats, ds.actions, head_epochs, req.batch_size, req.learning_rate,
+                           seed=req.seed, progress=req.progress)
+            fit_s += time.monotonic() - tf
+            row = {"stage": label, "steps": ds.steps, "estimator_train_mse": est_loss,
+                   "estimator_val_mm": errors, "head_mse": mse, "wall_time_s": time.monotonic() - t0}
+            print(json.dumps(row), flush=True)
+            return row
+
+        stages.append(fit(req.estimator_epochs, req.head_epochs, "bc"))
+        for it in range(1, req.dagger_iterations + 1):
+            beta = req.dagger_beta ** it
+            tc = time.monotonic()
+            new = demos.collect(venv, factory, req.dagger_episodes, learner=_StudentOnTeacherObs(model), beta=beta,
+                                seed=req.seed + it, desc=f"DAgger {it} (beta {beta:.2f})", replay=False)
+            collect_s += time.monotonic() - tc
+            part = _dataset(new)
+            ds = Dataset.concat([ds, part])
+            val = np.concatenate([val, np.zeros(part.steps, dtype=bool)])
+            row = fit(req.dagger_epochs, max(1, req.head_epochs // 3), f"dagger{it}")
+            row["learner_success"] = new.successes / max(new.episodes, 1)
+            stages.append(row)
+    finally:
+        close_vec_env(venv)
+
+    meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
+            "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
+            "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
+            "stages": stages}
+    result_eval: dict[str, Any] = {}
+    if req.eval_episodes > 0:
+        env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+        try:
+            summary = evaluate_episodes(env, LoadedPolicy(model, None, meta),
+                                        range(req.eval_seed, req.eval_seed + req.eval_episodes),
+                                        progress=req.progress, desc="student")
+        finally:
+            env.close()
+        result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
+                       "success_rate": summary["success_rate"]}
+    wall = time.monotonic() - t0
+    meta.update(wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s, eval=result_eval,
+                provenance=provenance())
+    policy = out / "policy.zip"
+    save_policy(model, policy, None, meta)
+    last = stages[-1]
+    res = DistillResult(policy=policy, wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s,
+                        dataset_steps=ds.steps, expert_success=expert_success,
+                        estimator_val_mm=last["estimator_val_mm"], head_mse=last["head_mse"], eval=result_eval,
+                        stages=stages)
+    atomic_write_json(out / "summary.json", {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(res).items()})
+    return res
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = DistillRequest(out=Path("."))
+    ap = argparse.ArgumentParser(prog="python -m training.distill", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, required=True, help="run folder (OUT/policy.zip, OUT/summary.json)")
+    ap.add_argument("--controller", default=d.controller, help=f"{', '.join(CONTROLLER_NAMES)}")
+    ap.add_argument("--camera", default=d.camera, help=f"observation camera: {', '.join(CAMERAS)}")
+    ap.add_argument("--image-size", type=int, default=d.image_size, help="square image side, px")
+    ap.add_argument("--episodes", type=int, default=d.episodes, help="expert (DART) episodes")
+    ap.add_argument("--noise-std", type=float, default=d.noise_std, help="DART action noise (action units)")
+    ap.add_argument("--no-visual-randomization", action="store_true",
+                    help="collect without visual_randomization (on by default)")
+    ap.add_argument("--estimator-epochs", type=int, default=d.estimator_epochs)
+    ap.add_argument("--head-epochs", type=int, default=d.head_epochs)
+    ap.add_argument("--batch-size", type=int, default=d.batch_size)
+    ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    ap.add_argument("--keypoints", type=int, default=d.keypoints, help="CNN keypoint channels")
+    ap.add_argument("--head-init", type=Path, default=None, help="start the head from this state policy zip")
+    ap.add_argument("--dagger-iterations", type=int, default=d.dagger_iterations)
+    ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
+    ap.add_argument("--dagger-beta", type=float, default=d.dagger_beta)
+    ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="estimator epochs per DAgger fit")
+    ap.add_argument("--n-envs", type=int, default=d.n_envs)
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="tuning-seed episodes at the end")
+    ap.add_argument("--eval-seed", type=int, default=d.eval_seed)
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def parse_args(argv: list[str] | None = None) -> DistillRequest:
+    ns = build_parser().parse_args(argv)
+    command = "python -m training.distill " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    return DistillRequest(out=ns.out, controller=ns.controller, camera=ns.camera, image_size=ns.image_size,
+                          episodes=ns.episodes, noise_std=ns.noise_std,
+                          visual_randomization=not ns.no_visual_randomization, estimator_epochs=ns.estimator_epochs,
+                          head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
+                          keypoints=ns.keypoints, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
+                          dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
+                          dagger_epochs=ns.dagger_epochs, n_envs=ns.n_envs, seed=ns.seed,
+                          eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,
+                          command=command)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        req = parse_args(argv)
+        res = run_distill(req)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"policy": str(res.policy), "wall_time_s": res.wall_time_s, "eval": res.eval,
+                      "estimator_val_mm": res.estimator_val_mm}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
