@@ -73,6 +73,7 @@ class DistillRequest:
     noise_std: float = 0.2
     visual_randomization: bool = True
     estimator_epochs: int = 15
+    estimator_fraction: float = 1.0
     head_epochs: int = 150
     batch_size: int = 128
     learning_rate: float = 1e-3
@@ -203,17 +204,22 @@ def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
 
 
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
-                  lr: float, index: StateIndex, seed: int = 0, progress: bool = True) -> float:
-    """Regress the privileged entries (normalised units); returns the last epoch's mean MSE."""
+                  lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
+                  fraction: float = 1.0) -> float:
+    """Regress the privileged entries (normalised units); returns the last epoch's mean MSE.
+
+    Each epoch visits a fresh random ``fraction`` of ``train_idx``: neighbouring frames of an
+    episode are near-duplicates, so scenes (episodes), not frames, limit what the CNN learns and
+    a fraction of the frames per epoch buys more epochs for the same time."""
     opt = th.optim.Adam(ext.parameters(), lr=lr)
-    total = epochs * int(np.ceil(len(train_idx) / batch_size))
+    total = epochs * int(np.ceil(max(1, int(round(fraction * len(train_idx)))) / batch_size))
     sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
     rng = np.random.default_rng(seed)
     est_idx = list(index.estimated)
     ext.train()
     loss_epoch = float("nan")
     for epoch in tqdm(range(epochs), desc="estimator", unit="epoch", disable=not progress):
-        perm = rng.permutation(train_idx)
+        perm = rng.permutation(train_idx)[:max(1, int(round(fraction * len(train_idx))))]
         tot, cnt = 0.0, 0
         for s in range(0, len(perm), batch_size):
             idx = np.sort(perm[s:s + batch_size])
@@ -348,6 +354,8 @@ def check_request(req: DistillRequest) -> None:
     for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs"):
         if getattr(req, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
+    if not 0.0 < req.estimator_fraction <= 1.0:
+        raise ValueError(f"--estimator-fraction must be in (0, 1], got {req.estimator_fraction}")
     if not 0.0 <= req.dagger_beta <= 1.0:
         raise ValueError(f"--dagger-beta must be in [0, 1], got {req.dagger_beta}")
     if req.noise_std < 0 or req.learning_rate <= 0:
@@ -411,7 +419,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
             tf = time.monotonic()
             train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
             est_loss = fit_estimator(ext, ds, train_idx, est_epochs, req.batch_size, req.learning_rate, index,
-                                     seed=req.seed, progress=req.progress)
+                                     seed=req.seed, progress=req.progress, fraction=req.estimator_fraction)
             errors = estimator_errors(ext, ds, val_idx, index)
             feats, _ = estimated_features(ext, ds, np.arange(ds.steps), index)
             mse = fit_head(model, feats, ds.actions, head_epochs, req.batch_size, req.learning_rate,
@@ -480,6 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-visual-randomization", action="store_true",
                     help="collect without visual_randomization (on by default)")
     ap.add_argument("--estimator-epochs", type=int, default=d.estimator_epochs)
+    ap.add_argument("--estimator-fraction", type=float, default=d.estimator_fraction,
+                    help="share of the training frames each estimator epoch visits (0, 1]")
     ap.add_argument("--head-epochs", type=int, default=d.head_epochs)
     ap.add_argument("--batch-size", type=int, default=d.batch_size)
     ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
@@ -503,6 +513,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
     return DistillRequest(out=ns.out, controller=ns.controller, camera=ns.camera, image_size=ns.image_size,
                           episodes=ns.episodes, noise_std=ns.noise_std,
                           visual_randomization=not ns.no_visual_randomization, estimator_epochs=ns.estimator_epochs,
+                          estimator_fraction=ns.estimator_fraction,
                           head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
                           keypoints=ns.keypoints, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
