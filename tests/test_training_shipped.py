@@ -51,3 +51,15 @@ def test_evaluate_policy_file_api_for_the_tour():
     with pytest.raises(ValueError, match="observation mode mismatch"):
         evaluate.evaluate_policy_file(SHIPPED, episodes=1, seed=0, obs="rgb")
     assert np.isfinite(res["episode_return"]["mean"])
+
+
+def test_another_policy_runs_beside_on_the_same_seeds(tmp_path):
+    """``--compare`` takes a saved policy too: the state policy beside itself gives the same
+    episodes (same seeds, deterministic), and a missing one is refused before any episode."""
+    report = evaluate.run_evaluation(policy=SHIPPED, episodes=1, seed=10000, compare=("sac_state_servo",),
+                                     progress=False, env_extra={"visual_randomization": True})
+    a, b = report["results"]["trained"], report["results"]["sac_state_servo"]
+    assert a["per_episode"] == b["per_episode"]
+    assert report["env_extra"] == {"visual_randomization": True}
+    with pytest.raises(FileNotFoundError, match="no_such_policy"):
+        evaluate.run_evaluation(policy=SHIPPED, episodes=1, seed=0, compare=("no_such_policy",))

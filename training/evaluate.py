@@ -23,15 +23,17 @@ from outputs import VIDEO_SUFFIXES, OutputPathError, check_output_path, write_js
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
 from training.experts import expert_factory_for
-from training.policy_io import check_policy_matches_env, load_policy
+from training.policy_io import check_policy_matches_env, load_policy, resolve_policy_path
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
 from training.vec import env_kwargs_for, episode_plot, is_pour_env, make_env
 
 WHO = ("trained", "random", "expert")
+BASELINES = ("random", "expert")
 DEFAULT_SEED = 1000  # the first evaluation seed: unseen in training
 
 
-def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False):
+def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False,
+             env_extra: dict[str, Any] | None = None):
     env_id = meta.get("env_id", POUR_ENV_ID)
     kwargs = dict(meta.get("env_kwargs", {}))
     if is_pour_env(env_id):
@@ -39,6 +41,7 @@ def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool =
             kwargs["obs_mode"] = obs
         if controller is not None:
             kwargs["controller"] = controller
+        kwargs.update(env_extra or {})
     env = make_env(env_id, kwargs, monitor=False, render_mode="rgb_array" if render else None)
     return env, env_id, kwargs
 
@@ -53,13 +56,14 @@ def _check_obs_mode(meta: dict, obs: str | None) -> None:
 
 def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000, obs: str | None = None,
                          controller: str | None = None, on_step: StepHook | None = None,
-                         progress: bool = False) -> dict[str, Any]:
+                         progress: bool = False, env_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Evaluate the policy at ``path`` for ``episodes`` episodes (seeds ``seed..``) in the env it was
-    trained for (``obs``/``controller`` override the env kwargs; a mismatched observation mode is
-    refused). Returns the summary dict of :func:`training.rollout.summarize`."""
+    trained for (``obs``/``controller`` override the env kwargs, ``env_extra`` adds env kwargs such
+    as ``visual_randomization``; a mismatched observation mode is refused). Returns the summary
+    dict of :func:`training.rollout.summarize`."""
     policy = load_policy(path)
     _check_obs_mode(policy.meta, obs)
-    env, _, kwargs = _env_for(policy.meta, obs, controller)
+    env, _, kwargs = _env_for(policy.meta, obs, controller, env_extra=env_extra)
     try:
         check_policy_matches_env(policy, kwargs, env.observation_space)
         return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress,
@@ -69,15 +73,20 @@ def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000,
 
 
 def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str | None = None,
-                      controller: str | None = None, progress: bool = False) -> dict[str, Any]:
+                      controller: str | None = None, progress: bool = False,
+                      env_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """The random policy or the scripted expert on the same env and seeds."""
-    env, env_id, kwargs = _env_for(meta, obs, controller)
+    env, env_id, kwargs = _env_for(meta, obs, controller, env_extra=env_extra)
     try:
         if who == "random":
             policy = RandomPolicy(env.action_space)
         elif who == "expert":
             if not is_pour_env(env_id):
                 raise ValueError(f"env {env_id!r} has no expert")
+            # The expert reads the state: on an image policy's env it runs in "state" mode, same scenes.
+            if kwargs.get("obs_mode", "state") != "state":
+                env.close()
+                env, env_id, kwargs = _env_for(meta, "state", controller, env_extra=env_extra)
             policy = expert_factory_for(kwargs, env_id)()
         else:
             raise ValueError(f"unknown baseline {who!r}; choose random or expert")
@@ -120,31 +129,42 @@ def _fmt(stat: dict[str, Any] | None, digits: int = 1) -> str:
 
 def format_table(results: dict[str, dict]) -> str:
     """The printed table: success rate, poured and spilled ml (mean, p90), return."""
-    lines = [f"{'policy':<10} {'success':>8} {'poured ml':>20} {'spilled ml':>20} {'return':>20}"]
+    lines = [f"{'policy':<16} {'success':>8} {'poured ml':>20} {'spilled ml':>20} {'return':>20}"]
     for who, r in results.items():
-        lines.append(f"{who:<10} {r['success_rate']:>8.2f} {_fmt(r.get('poured_ml')):>20} "
+        lines.append(f"{who:<16} {r['success_rate']:>8.2f} {_fmt(r.get('poured_ml')):>20} "
                      f"{_fmt(r.get('spilled_ml')):>20} {_fmt(r.get('episode_return')):>20}")
     return "\n".join(lines)
 
 
 def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | None = None,
                    controller: str | None = None, compare: tuple[str, ...] = (), rerun=None,
-                   progress: bool = True) -> dict[str, Any]:
-    """The trained policy at ``policy`` and the ``compare`` baselines ("random", "expert") on
-    the seeds ``seed..seed+episodes-1``; the trained policy's episodes recorded to ``rerun``
-    (a ``.rrd`` path, an open recorder or None). Returns the document ``--json`` writes:
-    ``policy``, ``n_episodes``, ``seeds``, ``results`` (who -> runner summary), ``provenance``."""
+                   progress: bool = True, env_extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The trained policy at ``policy`` and the ``compare`` entries on the seeds
+    ``seed..seed+episodes-1``: "random", "expert" or another saved policy (a path or a shipped
+    name, each in the env it was trained for: e.g. the state policy beside an image policy). The
+    trained policy's episodes are recorded to ``rerun`` (a ``.rrd`` path, an open recorder or
+    None); ``env_extra`` adds env kwargs to every env (``{"visual_randomization": True}``).
+    Returns the document ``--json`` writes: ``policy``, ``n_episodes``, ``seeds``, ``results``
+    (who -> runner summary), ``env_extra``, ``provenance``."""
     from outputs import provenance
 
+    others = [w for w in compare if w not in BASELINES]
+    for w in others:  # a missing file is refused before any episode runs
+        resolve_policy_path(w)
     with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
         results = {"trained": evaluate_policy_file(policy, episodes, seed, obs, controller,
                                                    on_step=step_hook(rec, plot_for=episode_plot),
-                                                   progress=progress)}
+                                                   progress=progress, env_extra=env_extra)}
     meta = load_policy(policy).meta
     for who in compare:
-        results[who] = evaluate_baseline(who, meta, episodes, seed, obs, controller, progress=progress)
+        if who in BASELINES:
+            results[who] = evaluate_baseline(who, meta, episodes, seed, obs, controller, progress=progress,
+                                             env_extra=env_extra)
+        else:
+            results[resolve_policy_path(who).stem] = evaluate_policy_file(
+                who, episodes, seed, None, controller, progress=progress, env_extra=env_extra)
     return {"policy": str(policy), "n_episodes": episodes, "seeds": list(range(seed, seed + episodes)),
-            "results": results, "provenance": provenance()}
+            "results": results, "env_extra": dict(env_extra or {}), "provenance": provenance()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obs", default=None, help="observation mode (default: the policy's)")
     ap.add_argument("--controller", default=None, help=f"{' or '.join(CONTROLLER_NAMES)} (default: the policy's)")
     ap.add_argument("--compare", default="random,expert",
-                    help="comma list of baselines to run on the same seeds (random, expert; '' for none)")
+                    help="comma list to run on the same seeds: random, expert, or another policy (a path or a "
+                         "shipped name such as sac_state_servo); '' for none")
+    ap.add_argument("--visual-randomization", action="store_true",
+                    help="evaluate every policy with the env's visual_randomization on")
     ap.add_argument("--json", type=Path, default=None, help="write the results here (.json; its folder must exist)")
     ap.add_argument("--video", type=Path, default=None,
                     help="write the first episode as MP4/GIF (.mp4 or .gif; its folder must exist)")
@@ -177,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         report = run_evaluation(policy=a.policy, episodes=a.episodes, seed=a.seed, obs=a.obs,
                                 controller=a.controller, rerun=a.rerun,
-                                compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()))
+                                compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()),
+                                env_extra={"visual_randomization": True} if a.visual_randomization else None)
         if a.video is not None:
             print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
     except (ValueError, FileNotFoundError) as exc:
