@@ -9,12 +9,14 @@ Stages (``--only`` picks some):
   eom       derive the Lagrangian EOM (or load it from the cache), check it against MuJoCo
   friction  fit joint friction by least squares, print truth vs fitted, plot the held-out trial
   expert    the model-based expert pours once: video, still, rerun recording
-  policy    the shipped SB3 policy pours once: video, rerun recording
+  policy    the shipped SB3 state policy pours once: video, rerun recording
+  image_policy  the shipped image policy (camera + proprioception only) pours once
 
 Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
 ``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``,
 ``expert_amount.json``;
-``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``summary.json``. Open a recording
+``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``image_policy_pour.mp4``,
+``image_policy.json``, ``image_policy.rrd``; ``summary.json``. Open a recording
 with ``rerun out/expert.rrd``.
 
 The folder is marked as the tour's (``.viperx-pour-tour.json``), so running the tour again
@@ -144,31 +146,41 @@ def stage_expert(out: Path) -> dict:
                        "json": str(out / "expert_amount.json")}}
 
 
-def shipped_policy() -> Path:
-    """The policy shipped in ``training/policies/`` (the first zip, by name)."""
-    from training.policy_io import POLICY_DIR
+def shipped_policy(kind: str = "state") -> Path:
+    """The shipped policy from the state vector (``kind="state"``) or from the camera (``"image"``)."""
+    from training.policy_io import IMAGE_POLICY, STATE_POLICY
 
-    policies = sorted(POLICY_DIR.glob("*.zip"))
-    if not policies:
-        raise SystemExit("tour: no shipped policy in training/policies/")
-    return policies[0]
+    path = {"state": STATE_POLICY, "image": IMAGE_POLICY}[kind]
+    if not path.is_file():
+        raise SystemExit(f"tour: the shipped {kind} policy {path} is missing")
+    return path
 
 
-def stage_policy(out: Path) -> dict:
-    """The shipped trained policy on one unseen-seed episode."""
+def _policy_pour(out: Path, kind: str, name: str) -> dict:
+    """One unseen-seed episode of a shipped policy: table, JSON, video and rerun recording."""
     import torch
 
     from outputs import write_json
     from training.evaluate import DEFAULT_SEED, format_table, run_evaluation, write_video
 
     torch.set_num_threads(1)
-    policy = shipped_policy()
-    report = run_evaluation(policy=policy, episodes=1, seed=DEFAULT_SEED, rerun=out / "policy.rrd")
+    policy = shipped_policy(kind)
+    report = run_evaluation(policy=policy, episodes=1, seed=DEFAULT_SEED, rerun=out / f"{name}.rrd")
     console.print(format_table(report["results"]))
-    write_json(out / "policy.json", report)
-    video = write_video(out / "policy_pour.mp4", policy, DEFAULT_SEED)
-    console.print(f"wrote {out / 'policy.json'}, {video} and {out / 'policy.rrd'}")
-    return {"policy": str(policy), "results": report, "video": str(video), "rerun": str(out / "policy.rrd")}
+    write_json(out / f"{name}.json", report)
+    video = write_video(out / f"{name}_pour.mp4", policy, DEFAULT_SEED)
+    console.print(f"wrote {out / f'{name}.json'}, {video} and {out / f'{name}.rrd'}")
+    return {"policy": str(policy), "results": report, "video": str(video), "rerun": str(out / f"{name}.rrd")}
+
+
+def stage_policy(out: Path) -> dict:
+    """The shipped state policy on one unseen-seed episode."""
+    return _policy_pour(out, "state", "policy")
+
+
+def stage_image_policy(out: Path) -> dict:
+    """The shipped image policy (camera image + proprioception, no object state) on one episode."""
+    return _policy_pour(out, "image", "image_policy")
 
 
 #: The file that marks a folder as the tour's output (a later tour may write there again).
@@ -190,7 +202,7 @@ def foreign_contents(out: Path) -> str | None:
 
 
 STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
-          "expert": stage_expert, "policy": stage_policy}
+          "expert": stage_expert, "policy": stage_policy, "image_policy": stage_image_policy}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,6 +24,9 @@ from training.vec import obs_space_signature
 
 ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "ppo": PPO, "td3": TD3}
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
+#: The shipped policies: from the state vector, and from the camera image + proprioception.
+STATE_POLICY = POLICY_DIR / "sac_state_servo.zip"
+IMAGE_POLICY = POLICY_DIR / "bc_rgb_servo.zip"
 
 
 def sibling(path: Path, suffix: str) -> Path:
