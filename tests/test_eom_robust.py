@@ -376,20 +376,41 @@ def test_hand_written_c_is_shipped_and_in_the_cache_key(tmp_path, monkeypatch):
     assert cache_key(chain) == key  # same bytes, same key
     runtime = copy / "runtime.c"
     runtime.write_text(runtime.read_text().replace("VXP_MIN_PER_THREAD 2048", "VXP_MIN_PER_THREAD 1024"))
-    assert cache_key(chain) != key
+    edited = cache_key(chain)
+    assert edited != key
+    # The function table is written into kernels.c (functions.h), so it is part of the key too.
+    monkeypatch.setattr(c_main, "FUNCTIONS", dict(reversed(list(c_main.FUNCTIONS.items()))))
+    assert cache_key(chain) != edited
 
 
-def test_the_c_runtime_follows_the_function_table():
-    """runtime.c exports ``vxp_<c name>`` with one pointer per input and output, and its CPython
-    method table names the same functions, in the order of ``c_main.FUNCTIONS``."""
+def test_the_c_runtime_follows_the_function_table(tmp_path):
+    """The generated kernels.c, as the compiler sees it, exports ``vxp_<c name>`` with one
+    pointer per input and output, and its CPython method table names the same functions, in the
+    order of ``c_main.FUNCTIONS``; the hand-written runtime.c names none of them (the table, written
+    into kernels.c as an X-macro, drives it)."""
     import re
 
     from dynamics.eom import c_main
 
-    text = c_main.c_file("runtime.c")
-    exports = {m.group(1): m.group(2).count("double *") for m in re.finditer(r"EXPORT void vxp_(\w+)\(([^)]*)\)", text)}
+    try:
+        compiler = bk.find_compiler()
+    except bk.BuildFailed as exc:
+        pytest.skip(str(exc))
+    # Preprocess only (cc -E), with empty stand-ins for Python.h and NumPy's header so that the
+    # CPython part expands too and METH_VARARGS stays readable.
+    (tmp_path / "numpy").mkdir()
+    (tmp_path / "Python.h").write_text("")
+    (tmp_path / "numpy" / "arrayobject.h").write_text("")
+    src = tmp_path / "kernels.c"
+    src.write_text(c_main.c_main_source(3, "_eom_probe", ["a", "b", "c"]))
+    text = subprocess.run([compiler, "-E", "-P", "-DVXP_PYEXT", f"-I{tmp_path}", str(src)], capture_output=True,
+                          text=True, check=True).stdout
+    exports = {m.group(1): m.group(2).count("double *") for m in re.finditer(r"void vxp_(\w+)\(([^)]*)\)", text)
+               if "visibility" in text[max(0, m.start() - 60):m.start()]}
     methods = re.findall(r'\{"(\w+)", py_\w+, METH_VARARGS', text)
     assert methods == list(c_main.FUNCTIONS)
+    runtime = c_main.c_file("runtime.c")
     for cname, kernel, inputs, outputs in c_main.FUNCTIONS.values():
         assert kernel in c_main.KERNELS
         assert exports.get(cname) == len(inputs) + len(outputs), cname
+        assert f"vxp_{cname}(" not in runtime and f"py_{cname}" not in runtime, cname

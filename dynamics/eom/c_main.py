@@ -1,4 +1,4 @@
-"""The fixed part of the generated C: ``kernels.c`` (thread split of a batch, the exported
+"""The fixed part of the generated C: ``kernels.c`` (the function table as an X-macro, thread split of a batch, the exported
 ``vxp_*`` entry points, CPython wrappers) and the batch loops that the segment files define beside
 their kernel. ``kernels.c`` needs no SymPy and no derivation, only the joint count and the module
 name, so :func:`dynamics.eom.derive.derive_eom` compiles it while the symbolic derivation runs."""
@@ -9,8 +9,8 @@ import hashlib
 from functools import lru_cache
 from importlib import resources
 
-__all__ = ["BUILD_PLAN", "C_SOURCES", "FUNCTIONS", "KERNELS", "MAIN_OPT", "c_file", "c_main_source", "c_prelude",
-           "c_sources_digest", "kernel_loops"]
+__all__ = ["BUILD_PLAN", "C_SOURCES", "FUNCTIONS", "KERNELS", "MAIN_OPT", "c_file", "c_functions_header",
+           "c_main_source", "c_prelude", "c_sources_digest", "kernel_loops"]
 
 #: The hand-written C (package data under ``dynamics/eom/csrc/``): ``runtime.c`` (the rest of
 #: kernels.c), ``vsincos.h`` (vector sin/cos of every kernel's prologue), ``loops_<kernel>.c``
@@ -30,11 +30,13 @@ def c_file(name: str) -> str:
 
 def c_sources_digest(folder=None) -> str:
     """SHA-256 (hex) over the names and bytes of :data:`C_SOURCES` in ``folder`` (default: the
-    package's ``csrc/``), so that an edited runtime gets a new cache key, never a stale build."""
+    package's ``csrc/``) and of the generated :func:`c_functions_header`, so that an edited
+    runtime or function table gets a new cache key, never a stale build."""
     root = _csrc() if folder is None else folder
     h = hashlib.sha256()
-    for name in C_SOURCES:
-        data = (root / name).read_bytes()
+    parts = [(name, (root / name).read_bytes()) for name in C_SOURCES]
+    parts.append(("functions.h", c_functions_header().encode()))
+    for name, data in parts:
         h.update(f"{name}\0{len(data)}\0".encode())
         h.update(data)
     return h.hexdigest()
@@ -52,8 +54,10 @@ KERNELS: dict[str, tuple[tuple[str, ...], tuple[tuple[str, str], ...]]] = {
 
 #: The numeric functions every backend offers (the EOM's methods), on top of :data:`KERNELS`:
 #: Python name -> (C name: ``vxp_<name>`` in kernels.c, the kernel it runs on, inputs, outputs).
-#: The backends and :class:`~dynamics.eom.derive.EOM` take their function list from here; the C
-#: entry points and CPython wrappers in ``csrc/runtime.c`` follow the same order and signatures.
+#: The backends and :class:`~dynamics.eom.derive.EOM` take their function list from here, and so
+#: does the C: :func:`c_functions_header` writes this table as an X-macro that ``csrc/runtime.c``
+#: expands into the entry points, CPython wrappers and method table. Adding a function means a row
+#: here and its batch loop ``vxp_r_<C name>`` in ``csrc/loops_<kernel>.c``; nothing else.
 FUNCTIONS: dict[str, tuple[str, str, tuple[str, ...], tuple[tuple[str, str], ...]]] = {
     "D": ("D", "D", ("q",), (("D", "mat"),)),
     "C": ("C", "dcg", ("q", "qd"), (("C", "mat"),)),
@@ -88,6 +92,41 @@ def _kernel_args(name: str) -> list[str]:
     return args + [f"double *restrict {o}" for o, _ in outputs]
 
 
+#: At most this many inputs and outputs per function (runtime.c's call_function keeps them in
+#: arrays of this size).
+_MAX_ARGS = 3
+
+
+def c_functions_header() -> str:
+    """C text of ``functions.h``: :data:`FUNCTIONS` as the X-macro ``VXP_FUNCTIONS(X)``, one row
+    ``X(python name, C name, (parameters), (inputs), (outputs), (input names), (output is n×n), doc)``
+    per function, in table order. It is written by the build into ``kernels.c`` (before
+    ``runtime.c``) and hashed into the cache key (:func:`c_sources_digest`)."""
+    shape = {"mat": "(n, n)", "vec": "(n,)"}
+    rows = []
+    for fn, (cname, kernel, inputs, outputs) in FUNCTIONS.items():
+        if kernel not in KERNELS:
+            raise ValueError(f"FUNCTIONS[{fn!r}] runs on kernel {kernel!r}, which is not in KERNELS")
+        if not 1 <= len(inputs) <= _MAX_ARGS or not 1 <= len(outputs) <= _MAX_ARGS:
+            raise ValueError(f"FUNCTIONS[{fn!r}] has {len(inputs)} inputs and {len(outputs)} outputs; "
+                             f"runtime.c takes 1 to {_MAX_ARGS} of each")
+        params = [f"const double *{i}" for i in inputs] + [f"double *{o}" for o, _ in outputs]
+        result = ", ".join(f"{o} {shape[kind]}" for o, kind in outputs)
+        doc = (f"{fn}({', '.join(inputs)}) -> {result if len(outputs) == 1 else f'({result})'}; "
+               f"inputs (N, n) give every output a leading N")
+        rows.append(f"  X({fn}, {cname}, ({', '.join(params)}), ({', '.join(inputs)}), "
+                    f"({', '.join(o for o, _ in outputs)}), ({', '.join(f'{chr(34)}{i}{chr(34)}' for i in inputs)}), "
+                    f"({', '.join('1' if kind == 'mat' else '0' for _, kind in outputs)}), \"{doc}\")")
+    return "\n".join([
+        "/* functions.h: dynamics.eom.c_main.FUNCTIONS as an X-macro (written by c_main.c_functions_header;",
+        "   do not edit). Row: X(python name, C name, (parameters), (inputs), (outputs), (input names),",
+        "   (1 where an output is n x n, 0 where it is a vector), doc). */",
+        "#define VXP_FUNCTIONS(X) \\",
+        " \\\n".join(rows),
+        "",
+    ])
+
+
 def c_prelude(n: int, module: str, joint_names, header: str = "") -> list[str]:
     """The lines every generated C file starts with (kernels.c and the segment files)."""
     return [
@@ -112,6 +151,7 @@ def c_main_source(n: int, module: str, joint_names, header: str = "") -> str:
     It depends only on the joint count and the module name, so it can be compiled while the
     symbolic derivation still runs (see :func:`dynamics.eom.derive.derive_eom`)."""
     out = c_prelude(n, module, joint_names, header)
+    out.append(c_functions_header())
     out.append(c_file("runtime.c"))
     return "\n".join(out)
 

@@ -1,4 +1,5 @@
-/* kernels.c after its prelude (c_main.c_prelude: VXP_N, VXP_W, NN, VXP_MODULE): batch entry points, CPython wrappers. */
+/* kernels.c after its prelude (c_main.c_prelude: VXP_N, VXP_W, NN, VXP_MODULE) and functions.h
+   (c_main.c_functions_header: VXP_FUNCTIONS): batch entry points, CPython wrappers. */
 /* Exported batch entry points (also used through ctypes when no Python headers exist).
    States are processed VXP_W at a time by the lane kernels; a batch of at least
    2 * VXP_MIN_PER_THREAD states is split over up to vxp_threads POSIX threads (created per call
@@ -36,41 +37,22 @@ static void run_batch(range_fn fn, const double *const *in, double *const *out, 
   }
 }
 
-/* The batch loops over the lane kernels, vxp_r_<function>, are defined beside their kernel in
-   the segment files (so that a kernel used by one loop can be inlined into it). */
-void vxp_r_D(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_G(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_dcg(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_C(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_bias(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_dbias(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_inverse(const double *const *in, double *const *out, long lo, long hi);
-void vxp_r_forward(const double *const *in, double *const *out, long lo, long hi);
+/* Every function of dynamics.eom.c_main.FUNCTIONS comes from the X-macro VXP_FUNCTIONS that the
+   build writes before this file (c_main.c_functions_header); nothing below names one by hand. */
+#define VXP_UNPAREN(...) __VA_ARGS__
 
-EXPORT void vxp_D(const double *q, double *D, long N) {
-  const double *in[] = {q}; double *out[] = {D}; run_batch(vxp_r_D, in, out, N);
-}
-EXPORT void vxp_G(const double *q, double *G, long N) {
-  const double *in[] = {q}; double *out[] = {G}; run_batch(vxp_r_G, in, out, N);
-}
-EXPORT void vxp_dcg(const double *q, const double *qd, double *D, double *C, double *G, long N) {
-  const double *in[] = {q, qd}; double *out[] = {D, C, G}; run_batch(vxp_r_dcg, in, out, N);
-}
-EXPORT void vxp_C(const double *q, const double *qd, double *C, long N) {
-  const double *in[] = {q, qd}; double *out[] = {C}; run_batch(vxp_r_C, in, out, N);
-}
-EXPORT void vxp_bias(const double *q, const double *qd, double *b, long N) {
-  const double *in[] = {q, qd}; double *out[] = {b}; run_batch(vxp_r_bias, in, out, N);
-}
-EXPORT void vxp_dbias(const double *q, const double *qd, double *D, double *b, long N) {
-  const double *in[] = {q, qd}; double *out[] = {D, b}; run_batch(vxp_r_dbias, in, out, N);
-}
-EXPORT void vxp_inverse(const double *q, const double *qd, const double *qdd, double *tau, long N) {
-  const double *in[] = {q, qd, qdd}; double *out[] = {tau}; run_batch(vxp_r_inverse, in, out, N);
-}
-EXPORT void vxp_forward(const double *q, const double *qd, const double *tau, double *qdd, long N) {
-  const double *in[] = {q, qd, tau}; double *out[] = {qdd}; run_batch(vxp_r_forward, in, out, N);
-}
+/* The batch loops over the lane kernels, vxp_r_<C name>, are defined beside their kernel in
+   the segment files (so that a kernel used by one loop can be inlined into it). */
+#define VXP_DECLARE_LOOP(py, c, params, ins, outs, names, mats, doc) \
+  void vxp_r_##c(const double *const *in, double *const *out, long lo, long hi);
+VXP_FUNCTIONS(VXP_DECLARE_LOOP)
+
+/* vxp_<C name>(inputs..., outputs..., N): N states through the thread split. */
+#define VXP_ENTRY(py, c, params, ins, outs, names, mats, doc) \
+  EXPORT void vxp_##c(VXP_UNPAREN params, long N) { \
+    const double *in[] = {VXP_UNPAREN ins}; double *out[] = {VXP_UNPAREN outs}; run_batch(vxp_r_##c, in, out, N); \
+  }
+VXP_FUNCTIONS(VXP_ENTRY)
 
 #ifdef VXP_PYEXT
 /* CPython wrappers: one call from Python per evaluation, no ctypes marshalling. */
@@ -168,19 +150,15 @@ static PyObject *call_function(PyObject *args, int nin, const char **names, int 
   return res;
 }
 
-/* Argument names and output shapes (1: n×n, 0: n) of the functions in c_main.FUNCTIONS. */
-static const char *A_Q[] = {"q"}, *A_QQD[] = {"q", "qd"}, *A_INV[] = {"q", "qd", "qdd"}, *A_FWD[] = {"q", "qd", "tau"};
-static const int O_M[] = {1}, O_V[] = {0}, O_MMV[] = {1, 1, 0}, O_MV[] = {1, 0};
-#define VXP_PY(f, nin, names, nout, mats) \
-  static PyObject *py_##f(PyObject *self, PyObject *args) { return call_function(args, nin, names, nout, mats, vxp_r_##f); }
-VXP_PY(D, 1, A_Q, 1, O_M)
-VXP_PY(G, 1, A_Q, 1, O_V)
-VXP_PY(C, 2, A_QQD, 1, O_M)
-VXP_PY(bias, 2, A_QQD, 1, O_V)
-VXP_PY(dcg, 2, A_QQD, 3, O_MMV)
-VXP_PY(dbias, 2, A_QQD, 2, O_MV)
-VXP_PY(inverse, 3, A_INV, 1, O_V)
-VXP_PY(forward, 3, A_FWD, 1, O_V)
+/* py_<C name>: the wrapper of one function (its argument names and output shapes, 1: n×n, 0: n). */
+#define VXP_PY(py, c, params, ins, outs, names, mats, doc) \
+  static PyObject *py_##c(PyObject *self, PyObject *args) { \
+    static const char *argn[] = {VXP_UNPAREN names}; \
+    static const int shape[] = {VXP_UNPAREN mats}; \
+    return call_function(args, (int)(sizeof argn / sizeof *argn), argn, (int)(sizeof shape / sizeof *shape), shape, \
+                         vxp_r_##c); \
+  }
+VXP_FUNCTIONS(VXP_PY)
 
 static PyObject *py_set_threads(PyObject *self, PyObject *arg) {
   long t = PyLong_AsLong(arg);
@@ -191,17 +169,11 @@ static PyObject *py_set_threads(PyObject *self, PyObject *arg) {
 }
 static PyObject *py_get_threads(PyObject *self, PyObject *unused) { return PyLong_FromLong(vxp_get_threads()); }
 
+#define VXP_METHOD(py, c, params, ins, outs, names, mats, doc) {#py, py_##c, METH_VARARGS, doc},
 static PyMethodDef methods[] = {
   {"set_threads", py_set_threads, METH_O, "set_threads(n): threads for batches of >= 4096 states"},
   {"get_threads", py_get_threads, METH_NOARGS, "get_threads() -> threads used for large batches"},
-  {"D", py_D, METH_VARARGS, "D(q) -> mass matrix (n, n) or (N, n, n)"},
-  {"C", py_C, METH_VARARGS, "C(q, qd) -> Coriolis matrix (n, n) or (N, n, n)"},
-  {"G", py_G, METH_VARARGS, "G(q) -> gravity vector (n,) or (N, n)"},
-  {"bias", py_bias, METH_VARARGS, "bias(q, qd) -> C(q, qd) qd + G(q)"},
-  {"dcg", py_dcg, METH_VARARGS, "dcg(q, qd) -> (D, C, G)"},
-  {"dbias", py_dbias, METH_VARARGS, "dbias(q, qd) -> (D, C qd + G)"},
-  {"inverse_dynamics", py_inverse, METH_VARARGS, "inverse_dynamics(q, qd, qdd) -> tau"},
-  {"forward_dynamics", py_forward, METH_VARARGS, "forward_dynamics(q, qd, tau) -> qdd"},
+  VXP_FUNCTIONS(VXP_METHOD)
   {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, VXP_MODULE, NULL, -1, methods};
