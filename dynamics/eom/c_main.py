@@ -1,7 +1,8 @@
-"""The fixed part of the generated C: ``kernels.c`` (the function table as an X-macro, thread split of a batch, the exported
-``vxp_*`` entry points, CPython wrappers) and the batch loops that the segment files define beside
-their kernel. ``kernels.c`` needs no SymPy and no derivation, only the joint count and the module
-name, so :func:`dynamics.eom.derive.derive_eom` compiles it while the symbolic derivation runs."""
+"""The fixed part of the generated C: ``kernels.c`` (the function table as an X-macro, thread
+split of a batch, the exported ``vxp_*`` entry points, CPython wrappers) and the batch loops that
+the segment files define beside their kernel. ``kernels.c`` needs no SymPy and no derivation, only
+the joint count and the module name, so :func:`dynamics.eom.derive.derive_eom` compiles it while
+the symbolic derivation runs."""
 
 from __future__ import annotations
 
