@@ -168,3 +168,35 @@ def test_rgb_observations_train_a_cnn_policy(tmp_path):
     action, _ = policy.predict(obs)
     assert action.shape == (7,)
     env.close()
+
+
+def test_run_episode_reseeds_a_seeded_policy():
+    """A policy with its own randomness (training.rollout.SeededPolicy) is reseeded with the
+    episode's seed, so the same seed repeats its actions and another seed does not."""
+    import gymnasium as gym
+
+    from training.rollout import RandomPolicy, SeededPolicy, run_episode
+
+    class Still(gym.Env):  # three steps of nothing: only the policy's actions vary
+        observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+        action_space = gym.spaces.Box(-1.0, 1.0, (4,))
+
+        def reset(self, *, seed=None, options=None):
+            self.t = 0
+            return np.zeros(1, np.float32), {}
+
+        def step(self, action):
+            self.t += 1
+            return np.zeros(1, np.float32), 0.0, self.t >= 3, False, {}
+
+    env = Still()
+    seen: list[np.ndarray] = []
+    policy = RandomPolicy(env.action_space)
+    assert isinstance(policy, SeededPolicy)
+    actions = {}
+    for label, seed in (("a", 5), ("b", 5), ("c", 6)):
+        seen.clear()
+        run_episode(env, policy, seed, on_step=lambda e, o, a, r, i, t: seen.append(a) if a is not None else None)
+        actions[label] = np.array(seen)
+    np.testing.assert_array_equal(actions["a"], actions["b"])
+    assert not np.array_equal(actions["a"], actions["c"])

@@ -46,7 +46,7 @@ def _with_tracking(result: EpisodeResult, env: Any) -> EpisodeResult:
     return dataclasses.replace(result, tracking_rms_rad=tracking.rms_rad, tracking_max_rad=tracking.max_rad)
 
 
-class _CameraExpertRun:
+class _CameraExpertRun:  # a training.rollout.SeededPolicy
     """The camera expert as the runner drives it: it is shown observations with every object
     and liquid entry set to NaN (:func:`envs.perception.without_object_state`), its camera
     noise is reseeded per episode, and its last plan is kept (for its estimates)."""

@@ -11,18 +11,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Iterable, Protocol
+from typing import Any, Callable, Iterable, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
 
 class Policy(Protocol):
+    """What drives :func:`run_episode`: stable-baselines3's ``predict`` signature."""
+
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True) -> tuple[Any, Any]: ...
 
 
+@runtime_checkable
+class SeededPolicy(Policy, Protocol):
+    """A policy with randomness of its own (random actions, noisy cameras) that must repeat with the
+    episode: :func:`run_episode` calls ``reseed(seed)`` with the episode's seed before
+    ``env.reset(seed=seed)``. Policies without it (a trained SB3 model) are deterministic given
+    the observation (or seeded by SB3) and are not reseeded."""
+
+    def reseed(self, seed: int) -> None: ...
+
+
 class RandomPolicy:
-    """Uniform random actions from the env's action space (re-seeded per episode by ``reseed``)."""
+    """Uniform random actions from the env's action space (a :class:`SeededPolicy`: re-seeded per
+    episode by ``reseed``)."""
 
     def __init__(self, action_space: gym.Space):
         self.action_space = action_space
@@ -70,8 +83,9 @@ def _info_float(info: dict, key: str) -> float:
 
 def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = True,
                 on_step: StepHook | None = None, max_steps: int | None = None) -> EpisodeResult:
-    """Run one episode from ``env.reset(seed=seed)`` until termination/truncation (or ``max_steps``)."""
-    if hasattr(policy, "reseed"):
+    """Run one episode from ``env.reset(seed=seed)`` until termination/truncation (or ``max_steps``);
+    a :class:`SeededPolicy` is reseeded with ``seed`` first."""
+    if isinstance(policy, SeededPolicy):
         policy.reseed(seed)
     obs, info = env.reset(seed=seed)
     if on_step is not None:
