@@ -9,6 +9,7 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 * :func:`provenance`: CPU model, library versions and git commit of the machine that ran.
 * :func:`error_stats`: the one error-statistic schema ``{mean, median, p90, p95, max, n}``.
 * :func:`episode_summary`: the one runner summary (success_rate, n_episodes, seeds, statistics).
+* :func:`write_video`: the one video writer (MP4 or GIF by suffix).
 """
 
 from .jsonio import to_jsonable, write_json
@@ -16,6 +17,7 @@ from .paths import VIDEO_SUFFIXES, OutputPathError, check_cli_outputs, check_out
 from .provenance import provenance
 from .stats import ERROR_STAT_KEYS, error_stats
 from .summary import episode_summary
+from .video import write_video
 
 __all__ = [
     "check_cli_outputs",
@@ -29,4 +31,5 @@ __all__ = [
     "to_jsonable",
     "VIDEO_SUFFIXES",
     "write_json",
+    "write_video",
 ]

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from outputs import OutputPathError, check_output_dir, write_json
@@ -212,3 +213,23 @@ def test_tour_force_and_rerun_touch_no_foreign_file(tmp_path, capsys):
     assert tour.main(["--out", str(out), "--only", "model"]) == 0
     assert (out / "notes.txt").read_text() == "mine"
     capsys.readouterr()
+
+
+def test_the_one_video_writer(tmp_path):
+    """outputs.write_video: an MP4 keeps every frame and the size; a GIF every GIF_STRIDE-th
+    frame, each shown GIF_STRIDE frame periods (Pillow counts milliseconds), looping."""
+    import imageio.v3 as iio
+    from PIL import Image
+
+    from outputs import write_video
+    from outputs.video import GIF_STRIDE
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (72, 96, 3), dtype=np.uint8) for _ in range(10)]
+    mp4 = write_video(tmp_path / "v.mp4", frames, fps=25)
+    assert iio.imread(mp4).shape == (10, 72, 96, 3)
+    gif = Image.open(write_video(tmp_path / "v.gif", frames, fps=25))
+    assert gif.n_frames == 10 // GIF_STRIDE
+    assert gif.info["duration"] == 1000 * GIF_STRIDE / 25 and gif.info["loop"] == 0
+    with pytest.raises(ValueError, match="no frames"):
+        write_video(tmp_path / "e.mp4", [], fps=25)

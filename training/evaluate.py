@@ -90,8 +90,9 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
                 controller: str | None = None, fps: int = 25) -> Path:
     """Render the trained policy's episode with ``seed`` to an MP4 (or GIF by extension).
 
-    The path is checked before the episode runs: suffix ``.mp4``/``.gif``, existing folder."""
-    import imageio.v2 as imageio
+    The path is checked before the episode runs: suffix ``.mp4``/``.gif``, existing folder; the
+    frames go through the one writer, :func:`outputs.write_video`."""
+    from outputs import write_video
 
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     policy = load_policy(policy_path)
@@ -107,9 +108,7 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
         run_episode(env, policy, seed, on_step=grab)
     finally:
         env.close()
-    imageio.mimsave(path, frames, fps=fps) if path.suffix != ".mp4" else imageio.mimsave(path, frames, fps=fps,
-                                                                                        macro_block_size=1)
-    return path
+    return write_video(path, frames, fps=fps)
 
 
 def _fmt(stat: dict[str, Any] | None, digits: int = 1) -> str:

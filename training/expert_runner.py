@@ -206,7 +206,7 @@ def record_episode(
     """
     import imageio.v2 as imageio
 
-    from outputs import check_output_path
+    from outputs import check_output_path, write_video
 
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     if still is not None:
@@ -232,10 +232,7 @@ def record_episode(
     expert = expert_for(env, perception=perception)
     run_episode(env, _CameraExpertRun(expert) if perception == "camera" else expert, seed, on_step=grab)
     env.close()
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
+    write_video(path, frames, fps=fps)
     out = {k: v for k, v in last.items() if k != "reward_terms"}
     out.update(frames=len(frames), video=str(path))
     if still is not None:
