@@ -213,17 +213,14 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--steps must be >= 10 and --repeats >= 1")
     if default not in particles:
         particles = sorted(set(particles) | {default})
-    from outputs import check_cli_outputs, write_json
+    from outputs import check_cli_outputs
+
+    from bench.report import publish
 
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     print(_pin_one_core(), file=sys.stderr)
     res = run(particles, args.steps, args.repeats, default)
-    text = markdown(res)
-    print(text)
-    if args.json:
-        write_json(args.json, res)
-    if args.markdown:
-        args.markdown.write_text(text + "\n")
+    publish(markdown(res), res, markdown=args.markdown, json=args.json)
     return 0
 
 

@@ -644,7 +644,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=31, help="interleaved rounds of the kernel speed comparison")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from outputs import check_cli_outputs, provenance, write_json
+    from outputs import check_cli_outputs, provenance
+
+    from bench.report import publish
 
     check_cli_outputs(p, [("--markdown", args.markdown, (".md",)), ("--json", args.json, (".json",)),
                           ("--plot", args.plot, (".png",))])
@@ -655,24 +657,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.kernel_speed:
         ks = bench_kernel_speed(args.ref or list(KERNEL_REFS), args.N if args.N != 100_000 else 20_000,
                                 args.rounds, log)
-        text = render_kernel_speed(ks)
-        print(text)
-        if args.markdown:
-            Path(args.markdown).write_text(text + "\n")
-        if args.json:
-            write_json(args.json, {"kernel_speed": ks, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
-                                   "load_avg": os.getloadavg(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                                   "provenance": provenance()})
+        publish(render_kernel_speed(ks),
+                {"kernel_speed": ks, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
+                 "load_avg": os.getloadavg(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                 "provenance": provenance()}, markdown=args.markdown, json=args.json)
         return 0
     cold = bench_cold_start(args.cold_runs, log)
     if args.cold_only:
-        text = render_cold(cold)
-        print(text)
-        if args.markdown:
-            Path(args.markdown).write_text(text + "\n")
-        if args.json:
-            write_json(args.json, {"cold_start": cold, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
-                                   "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "provenance": provenance()})
+        publish(render_cold(cold),
+                {"cold_start": cold, "command": " ".join(["python -m bench.bench_eom", *(argv or sys.argv[1:])]),
+                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "provenance": provenance()},
+                markdown=args.markdown, json=args.json)
         return 0
     der = bench_derivation(args.cap, not args.no_ablations, log)
     ev = bench_eval(args.repeat, args.N, log)

@@ -117,16 +117,13 @@ def main(argv: list[str] | None = None) -> int:
 
     check_cli_outputs(ap, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     res = run(args.methods.split(","), args.models.split(","), args.model)
-    md = markdown(res)
-    print()
-    print(md)
-    if args.markdown:
-        args.markdown.write_text(md + "\n")
-    if args.json:
-        from outputs import provenance, write_json
+    from outputs import provenance
 
-        write_json(args.json, {**res, "provenance": provenance()} if isinstance(res, dict)
-                   else {"results": res, "provenance": provenance()})
+    from bench.report import publish
+
+    print()
+    publish(markdown(res), {**res, "provenance": provenance()} if isinstance(res, dict)
+            else {"results": res, "provenance": provenance()}, markdown=args.markdown, json=args.json)
     return 0
 
 

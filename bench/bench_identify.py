@@ -159,7 +159,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plots", type=Path, default=None, help="folder for the held-out plots")
     ap.add_argument("--sysid", action="store_true", help="also run mujoco.sysid (optional dependency)")
     args = ap.parse_args(argv)
-    from outputs import check_cli_outputs, check_output_dir, provenance, write_json
+    from outputs import check_cli_outputs, check_output_dir, provenance
+
+    from bench.report import publish
 
     check_cli_outputs(ap, [("--json", args.json, (".json",)), ("--markdown", args.markdown, (".md",))])
     if args.plots is not None:
@@ -181,7 +183,6 @@ def main(argv=None) -> int:
             print(table([r], reg.joint_names).splitlines()[-1])
             sys.stdout.flush()
     md = table(results, reg.joint_names)
-    print(md)
     doc = {"command": "python -m bench.bench_identify " + " ".join(argv if argv is not None else sys.argv[1:]),
            "settings": {"duration_s": args.duration, "heldout_s": args.heldout, "rate_hz": args.rate,
                         "delay_s": args.delay, "jitter": 0.05, "torque_noise": "1 % of the limit",
@@ -190,10 +191,7 @@ def main(argv=None) -> int:
            "all_met": {mode: {k: all(r["modes"][mode]["met"][k] for r in results)
                               for k in results[0]["modes"][mode]["met"]} for mode in results[0]["modes"]},
            "wall_s": time.perf_counter() - t0, "provenance": provenance()}
-    if args.json:
-        write_json(args.json, doc)
-    if args.markdown:
-        args.markdown.write_text(md + "\n")
+    publish(md, doc, markdown=args.markdown, json=args.json)
     return 0
 
 

@@ -276,3 +276,28 @@ def test_loader_accepts_positions_only_log(tmp_path, logs):
     np.savez(tmp_path / "bad.npz", t=lg["t"], q=lg["q"])
     with pytest.raises(TrialError, match="missing arrays"):
         Trial.load(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["identify", "--data", "x.npz", "--delay", "soon"], "--delay must be 'auto' or a number (s), got 'soon'"),
+    (["identify", "--data", "x.npz", "--delay", "0.3"], "--delay must be within 0..0.2 s, got 0.3"),
+    (["identify", "--data", "x.npz", "--delay", "nan"], "--delay must be within 0..0.2 s, got nan"),
+    (["fit-friction", "--v-eps", "wide"], "--v-eps must be 'auto' or a number (rad/s), got 'wide'"),
+    (["fit-friction", "--v-eps", "-0.1"], "--v-eps must be at least 0 rad/s, got -0.1"),
+    (["fit-friction", "--v-eps", "inf"], "--v-eps must be at least 0 rad/s, got inf"),
+])
+def test_cli_auto_or_number_options_refuse_bad_values(argv, message, capsys):
+    """--delay and --v-eps take 'auto' or a number in range (one argparse type for both)."""
+    from dynamics.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_auto_or_number_accepts_auto_and_numbers_in_range():
+    from dynamics.identification.argtypes import auto_or_number
+
+    delay = auto_or_number("--delay", "s", high=0.2)
+    assert delay("auto") == "auto" and delay("0") == 0.0 and delay("0.2") == 0.2
+    assert auto_or_number("--v-eps", "rad/s")("1e3") == 1000.0

@@ -233,3 +233,15 @@ def test_the_one_video_writer(tmp_path):
     assert gif.info["duration"] == 1000 * GIF_STRIDE / 25 and gif.info["loop"] == 0
     with pytest.raises(ValueError, match="no frames"):
         write_video(tmp_path / "e.mp4", [], fps=25)
+
+
+def test_a_benchmark_publishes_its_table_and_json(tmp_path, capsys):
+    """bench.report.publish: the table to stdout and --markdown, the document NaN-free to --json."""
+    from bench.report import publish
+
+    publish("| a |\n|---|\n| 1 |", {"x": float("nan"), "y": 2}, markdown=tmp_path / "t.md", json=tmp_path / "t.json")
+    assert capsys.readouterr().out == "| a |\n|---|\n| 1 |\n"
+    assert (tmp_path / "t.md").read_text() == "| a |\n|---|\n| 1 |\n"
+    assert json.loads((tmp_path / "t.json").read_text()) == {"x": None, "y": 2}
+    publish("only stdout", {"x": 1})
+    assert capsys.readouterr().out == "only stdout\n" and sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.md"]

@@ -24,6 +24,8 @@ import numpy as np
 
 from dynamics.eom.derive import BACKENDS
 
+from .argtypes import auto_or_number
+
 if TYPE_CHECKING:  # annotations only: the CLI imports the heavy modules when it runs
     import mujoco
 
@@ -43,7 +45,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                         "the vx300s wrist)")
     p.add_argument("--backend", default="auto", choices=list(BACKENDS),
                    help="EOM backend")
-    p.add_argument("--v-eps", type=_width, default="auto",
+    p.add_argument("--v-eps", type=auto_or_number("--v-eps", "rad/s"), default="auto",
                    help="smooth-sign width of the friction models in simulation: 'auto' "
                         "(per joint, F·dt/min D_ii: as sharp as RK4 at dt resolves) or rad/s")
     p.add_argument("--out", type=Path, default=None,
@@ -81,18 +83,6 @@ def check_outputs(args, save: bool = False) -> None:
         args.json = checked["--json"]
     if "--save" in checked:
         args.save = checked["--save"]
-
-
-def _width(text: str):
-    if text == "auto":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--v-eps must be 'auto' or a number (rad/s), got {text!r}")
-    if not (v >= 0 and np.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"--v-eps must be non-negative, got {v}")
-    return v
 
 
 def add_parser(sub) -> None:

@@ -17,6 +17,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .argtypes import auto_or_number
+
 __all__ = ["add_parser", "truth_paths"]
 
 
@@ -25,18 +27,6 @@ def truth_paths(out: Path) -> dict[str, Path]:
     stem = out.with_suffix("")
     return {"json": Path(f"{stem}.truth.json"), "npz": Path(f"{stem}.truth.npz"),
             "xml": Path(f"{stem}.robot.xml")}
-
-
-def _delay(text: str):
-    if text == "auto":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--delay must be 'auto' or seconds, got {text!r}") from None
-    if not 0 <= v <= 0.2:
-        raise argparse.ArgumentTypeError(f"--delay must be within 0..0.2 s, got {v}")
-    return v
 
 
 def add_parser(sub) -> None:
@@ -68,7 +58,7 @@ def add_parser(sub) -> None:
     f.add_argument("--write-model", type=Path, default=None, help="the identified MJCF, .xml")
     f.add_argument("--validate", type=Path, default=None, help="held-out log, .npz")
     f.add_argument("--plot", type=Path, default=None, help="held-out plot, .png (with --validate)")
-    f.add_argument("--delay", type=_delay, default="auto", help="torque delay, s, or 'auto' (estimated)")
+    f.add_argument("--delay", type=auto_or_number("--delay", "s", high=0.2), default="auto", help="torque delay, s, or 'auto' (estimated)")
     f.add_argument("--cutoff", type=float, default=None, help="filter cutoff, Hz (default: the documented rule)")
     f.add_argument("--v-band", type=float, default=None, help="leave out |q̇| below this, rad/s (default 0.2)")
     f.set_defaults(func=_identify_cmd, parser=f)
