@@ -40,6 +40,12 @@ Its runner, video writer and CLI live with the other runners
     python -m envs.expert --env ViperXPourAmount-v0 --estimator torque --episodes 50 --seed 10000 --json out/torque.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
     python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
+
+The ``if __name__ == "__main__":`` block at the end is the one place where ``envs`` imports
+``training``: the entry point keeps its published name ``envs.expert``, which can only be a file
+here, while the runner it starts sits above ``envs`` in the layering. It runs only when this file
+is run as a program, so importing the expert never imports ``training``;
+``tests/test_structure.py`` (``SCRIPT_EXCEPTIONS``) allows exactly this block and nothing else.
 """
 
 from __future__ import annotations
@@ -627,7 +633,7 @@ def expert_for(env: Any, perception: str = "state", cameras: Any = None,
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
                       estimator=estimator, liquid_source=source)
 
-if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI, kept at its old name
+if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI at its old name (see the docstring)
     from training.expert_runner import main
 
     sys.exit(main())

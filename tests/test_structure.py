@@ -2,10 +2,14 @@
 
 Imports run one way: assets -> dynamics -> envs -> training, with recording below everything it
 draws (it is handed what to draw). The check walks every module's AST, so an import inside a
-function counts as much as one at the top. The one exception is a module-level
-``if __name__ == "__main__":`` block: it runs only when the file is run as a program (the
-``python -m envs.expert`` entry point hands over to the runner in ``training``), so no library
-code depends on it.
+function counts as much as one at the top.
+
+The one allowed exception is :data:`SCRIPT_EXCEPTIONS`: the module-level
+``if __name__ == "__main__":`` block of ``envs/expert.py``. ``python -m envs.expert`` is a
+published entry point, but the runner and CLI it starts live in ``training`` (above ``envs``),
+and an entry point named ``envs.expert`` can only be a file under ``envs``. The block runs only
+when the file is run as a program, so no library code depends on it. Every other
+``__main__`` block is held to the layering like the rest of its file.
 """
 
 from __future__ import annotations
@@ -33,6 +37,12 @@ FORBIDDEN = {
 }
 
 
+#: file -> (package its ``__main__`` block may import although the layering forbids it, why).
+SCRIPT_EXCEPTIONS = {
+    "envs/expert.py": ("training", "python -m envs.expert runs training.expert_runner.main (the entry point's old name)"),
+}
+
+
 def _package_of(module: str) -> str:
     return module.split(".", 1)[0]
 
@@ -52,6 +62,21 @@ def imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
                 out.append((node.lineno, package))
             elif node.module:
                 out.append((node.lineno, _package_of(node.module)))
+    return out
+
+
+def script_imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
+    """(line, top-level package) of every import inside the file's module-level ``__main__`` block."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out = []
+    for block in tree.body:
+        if not _is_main_block(block):
+            continue
+        for node in ast.walk(block):
+            if isinstance(node, ast.Import):
+                out += [(node.lineno, _package_of(a.name)) for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                out.append((node.lineno, package if node.level else _package_of(node.module or "")))
     return out
 
 
@@ -75,9 +100,14 @@ def layering_violations() -> list[str]:
     bad = []
     for package, forbidden in FORBIDDEN.items():
         for path in _modules(package):
+            rel = path.relative_to(REPO).as_posix()
+            allowed = SCRIPT_EXCEPTIONS.get(rel, (None,))[0]
             for line, imported in imported_packages(path, package):
                 if imported in forbidden:
-                    bad.append(f"{path.relative_to(REPO)}:{line} imports {imported}")
+                    bad.append(f"{rel}:{line} imports {imported}")
+            for line, imported in script_imported_packages(path, package):
+                if imported in forbidden and imported != allowed:
+                    bad.append(f"{rel}:{line} imports {imported} (in its __main__ block)")
     return bad
 
 
@@ -91,6 +121,16 @@ def test_the_layering_check_sees_a_violation(tmp_path):
     f.write_text("import numpy\n\ndef g():\n    from dynamics.identification.trials import trial_model\n    import envs.scene\n"
                  "\nif __name__ == '__main__':\n    import training\n")
     assert sorted(p for _, p in imported_packages(f, "recording")) == ["dynamics", "envs", "numpy"]
+
+
+def test_the_one_script_exception_is_still_needed():
+    """envs/expert.py is the only file whose ``__main__`` block may import upward, and it does
+    (so the exception is dropped once the entry point no longer needs it)."""
+    assert list(SCRIPT_EXCEPTIONS) == ["envs/expert.py"]
+    for rel, (allowed, _why) in SCRIPT_EXCEPTIONS.items():
+        package = rel.split("/", 1)[0]
+        assert allowed in {p for _, p in script_imported_packages(REPO / rel, package)}, rel
+        assert allowed in FORBIDDEN[package], rel
 
 
 def test_every_package_is_checked():
