@@ -315,3 +315,19 @@ def test_excitation_is_seeded_inside_limits_and_rich(model, excitation):
         for sign in (1, -1):
             hits = [np.mean((sign * v > a) & (sign * v <= b)) for a, b in zip(bins[:-1], bins[1:])]
             assert min(hits) > 0.02, (name, sign, hits)  # ≥ 2 % of samples in each speed band
+
+
+def test_run_fit_is_a_library_call_with_a_typed_result(model):
+    """run_fit takes keyword arguments and returns a FitRun: the experiment and one outcome per
+    (friction model, method), models outer, in the order asked for, each reported to on_fit."""
+    from dynamics.identification.cli_friction import FitRun, run_fit
+
+    seen = []
+    run = run_fit(frictions=("coulomb-viscous", "asymmetric"), methods=("lsq",), duration=6.0,
+                  heldout_duration=1.0, on_setup=lambda exp, s: seen.append(("setup", s)),
+                  on_fit=lambda out: seen.append((out.fit.model.name, out.fit.method)))
+    assert isinstance(run, FitRun) and run.setup_s > 0
+    assert seen[1:] == [("coulomb-viscous", "lsq"), ("asymmetric", "lsq")] and seen[0][0] == "setup"
+    assert [o.fit.model.name for o in run.outcomes] == ["coulomb-viscous", "asymmetric"]
+    # The shipped arm's MJCF damping, recovered from noise-free simulated data.
+    np.testing.assert_allclose(run.outcomes[0].fit.params[:, 0], model.dof_damping, rtol=0.05)

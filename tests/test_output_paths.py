@@ -109,11 +109,11 @@ def test_fit_friction_json_inside_a_new_out_folder(tmp_path, monkeypatch):
 
     seen = {}
 
-    def fake_run_fit(args, recorder=None):
+    def fake_fit(args, recorder=None):
         seen.update(out=args.out, json=args.json)
         return 0
 
-    monkeypatch.setattr(cli_friction, "run_fit", fake_run_fit)
+    monkeypatch.setattr(cli_friction, "_fit", fake_fit)
     out = tmp_path / "friction"
     assert cli_friction._fit_cmd(_fit_args(out, out / "fit.json")) == 0
     assert seen == {"out": out, "json": out / "fit.json"} and out.is_dir()

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -30,10 +30,11 @@ if TYPE_CHECKING:  # annotations only: the CLI imports the heavy modules when it
     import mujoco
 
     from .friction import FrictionModel
+    from .friction_experiment import Experiment, FitOutcome, FitSettings
     from .simulate import SimResult
     from .trials import Trial
 
-__all__ = ["add_parser", "run_simulate", "run_fit", "SimulateResult"]
+__all__ = ["add_parser", "run_simulate", "run_fit", "SimulateResult", "FitRun"]
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -180,7 +181,7 @@ def _fit_cmd(args) -> int:
     if _guard(check_outputs, args):
         return 2
     with open_recording(args.rerun, "viperx-pour-friction") as rec:
-        return _guard(lambda a: run_fit(a, recorder=rec), args)
+        return _guard(lambda a: _fit(a, rec), args)
 
 
 def _load_params(spec: str, model, method: str, truth: dict, n: int) -> np.ndarray:
@@ -332,60 +333,128 @@ def _print_simulate(res: SimulateResult, args, plot: Path | None) -> int:
     return 0
 
 
-def run_fit(args, recorder=None) -> int:
-    """The fit-friction command: fits, tables, plots, JSON, each held-out comparison logged
-    into ``recorder`` (default: none). Returns the exit code."""
+@dataclass
+class FitRun:
+    """What :func:`run_fit` did.
+
+    Attributes:
+        experiment: the trial model, EOM, truth, fitting and held-out trials.
+        outcomes: one :class:`~dynamics.identification.friction_experiment.FitOutcome` per
+            (friction model, method), models outer, methods inner, in the order asked for.
+        setup_s: wall time of the setup (model, EOM, trials), s.
+    """
+
+    experiment: Experiment
+    outcomes: list[FitOutcome]
+    setup_s: float
+
+
+def run_fit(
+    *,
+    model: str | Path | None = None,
+    dt: float = 0.001,
+    backend: str = "auto",
+    frictions: Sequence[str] = ("coulomb-viscous",),
+    methods: Sequence[str] = ("lsq",),
+    seed: int = 0,
+    duration: float = 10.0,
+    heldout_seed: int = 1,
+    heldout_duration: float = 5.0,
+    data: str | Path | None = None,
+    settings: FitSettings | None = None,
+    progress: bool = False,
+    on_setup: Callable[[Experiment, float], None] | None = None,
+    on_fit: Callable[[FitOutcome], None] | None = None,
+) -> FitRun:
+    """Set up the friction experiment (fitting trial of ``duration`` s from ``seed``, or the log
+    ``data``; held-out trial from ``heldout_seed``) and fit every friction model of ``frictions``
+    by every method of ``methods``, each scored against the MJCF truth and on the held-out trial.
+
+    ``settings`` (default: ``FitSettings(seed=seed, progress=progress)``) says how the methods
+    fit. ``on_setup(experiment, setup_s)`` is called once the trials exist and ``on_fit(outcome)``
+    after each fit, so that a caller can report as the work goes. Arguments as the
+    ``fit-friction`` command's options."""
+    from .friction_experiment import FitSettings, fit_and_score, setup
+
+    settings = FitSettings(seed=seed, progress=progress) if settings is None else settings
+    t0 = time.perf_counter()
+    exp = setup(model, seed=seed, duration=duration, heldout_seed=heldout_seed,
+                heldout_duration=heldout_duration, dt=dt, data=data, backend=backend, progress=progress)
+    setup_s = time.perf_counter() - t0
+    if on_setup is not None:
+        on_setup(exp, setup_s)
+    outcomes = []
+    for friction in frictions:
+        for method in methods:
+            outcomes.append(fit_and_score(exp, friction, method, settings))
+            if on_fit is not None:
+                on_fit(outcomes[-1])
+    return FitRun(experiment=exp, outcomes=outcomes, setup_s=setup_s)
+
+
+def _fit(args, recorder) -> int:
+    """The fit-friction command: :func:`run_fit` with the options, then its tables and plots as
+    each fit ends, each held-out comparison logged into ``recorder``, and the JSON."""
     from rich.console import Console
 
-    check_outputs(args)  # again if the CLI did (cheap, idempotent): run_fit may be called directly
-
     from .friction import MODELS
-    from .friction_experiment import FitSettings, fit_and_score, setup
+    from .friction_experiment import FitSettings
     from .friction_report import plot_friction_curves, plot_heldout, print_table, result_entry, results_json
     from .identify import METHODS, friction_residual
 
     con = Console()
-    t0 = time.perf_counter()
-    exp = setup(args.model, seed=args.seed, duration=args.duration,
-                heldout_seed=args.heldout_seed, heldout_duration=args.heldout_duration,
-                dt=args.dt, data=args.data, backend=args.backend, progress=not args.quiet)
-    con.print(f"model {exp.model_path}  joints {', '.join(exp.joint_names)}; "
-              f"fitting trial {len(exp.fit_trial) * exp.fit_trial.dt:.1f} s, held-out "
-              f"{len(exp.heldout) * exp.heldout.dt:.1f} s open-loop (setup {time.perf_counter() - t0:.1f} s)")
+    models = list(MODELS) if args.friction == "all" else [args.friction]
+    methods = list(METHODS) if args.method == "all" else [args.method]
     settings = FitSettings(v_band=args.v_band, maxfev=args.maxfev, particles=args.particles, iters=args.iters,
                            windows=args.windows, window=args.window, v_eps=args.v_eps, seed=args.seed,
                            progress=not args.quiet)
-    models = list(MODELS) if args.friction == "all" else [args.friction]
-    methods = list(METHODS) if args.method == "all" else [args.method]
-    residual = friction_residual(exp.fit_trial, exp.eom) if not args.no_plots else None
-    entries = []
-    for mname in models:
-        fits = []
-        for method in methods:
-            out = fit_and_score(exp, mname, method, settings)
-            res, rows, sim, err = out.fit, out.rows, out.heldout, out.errors
-            print_table(rows, err, exp.joint_names,
-                        title=f"{mname} / {method}: fit {res.wall_time:.2f} s, residual "
-                              f"{res.residual:.3g}")
-            con.print(f"  worst viscous error {out.worst_viscous_pct:.2f} % (target 5 %), worst Coulomb error "
-                      f"{out.worst_coulomb_pct:.2f} % (target 10 %), held-out max |Δq| "
-                      f"{np.max(err['max_abs_q']):.2e} rad (target 0.01), wall {res.wall_time:.2f} s")
-            entry = result_entry(res, rows, err)
-            if not args.no_plots and sim is not None:
-                p = plot_heldout(exp.heldout, sim, args.out / f"heldout_{mname}_{method}.png",
-                                 title=f"held-out open-loop trial: MuJoCo vs EOM + {mname} ({method})")
-                entry["heldout_plot"] = str(p)
-                con.print(f"  plot: {p}")
-            entries.append(entry)
-            fits.append(res)
-            if sim is not None and recorder is not None:
-                log_result(recorder, mujoco_trial=exp.heldout, sim=sim, model=exp.mj, errors=err,
-                           meta={"model": str(exp.model_path), "friction": mname}, name=f"heldout/{mname}/{method}")
+    # Filled in as the run goes: the experiment and its fitting trial's friction residual (for
+    # the curve plots), the JSON entries, the fits of the current friction model.
+    state: dict = {"exp": None, "residual": None}
+    entries: list[dict] = []
+    fits: list = []
+
+    def on_setup(exp: Experiment, setup_s: float) -> None:
+        state["exp"] = exp
+        con.print(f"model {exp.model_path}  joints {', '.join(exp.joint_names)}; "
+                  f"fitting trial {len(exp.fit_trial) * exp.fit_trial.dt:.1f} s, held-out "
+                  f"{len(exp.heldout) * exp.heldout.dt:.1f} s open-loop (setup {setup_s:.1f} s)")
         if not args.no_plots:
-            p = plot_friction_curves(exp.fit_trial, residual, fits, exp.truth,
-                                     args.out / f"friction_curves_{mname}.png", v_band=args.v_band)
-            con.print(f"plot: {p}")
+            state["residual"] = friction_residual(exp.fit_trial, exp.eom)
+
+    def on_fit(out: FitOutcome) -> None:
+        exp = state["exp"]
+        res, rows, sim, err = out.fit, out.rows, out.heldout, out.errors
+        mname, method = res.model.name, res.method
+        print_table(rows, err, exp.joint_names,
+                    title=f"{mname} / {method}: fit {res.wall_time:.2f} s, residual {res.residual:.3g}")
+        con.print(f"  worst viscous error {out.worst_viscous_pct:.2f} % (target 5 %), worst Coulomb error "
+                  f"{out.worst_coulomb_pct:.2f} % (target 10 %), held-out max |Δq| "
+                  f"{np.max(err['max_abs_q']):.2e} rad (target 0.01), wall {res.wall_time:.2f} s")
+        entry = result_entry(res, rows, err)
+        if not args.no_plots and sim is not None:
+            p = plot_heldout(exp.heldout, sim, args.out / f"heldout_{mname}_{method}.png",
+                             title=f"held-out open-loop trial: MuJoCo vs EOM + {mname} ({method})")
+            entry["heldout_plot"] = str(p)
+            con.print(f"  plot: {p}")
+        entries.append(entry)
+        fits.append(res)
+        if sim is not None and recorder is not None:
+            log_result(recorder, mujoco_trial=exp.heldout, sim=sim, model=exp.mj, errors=err,
+                       meta={"model": str(exp.model_path), "friction": mname}, name=f"heldout/{mname}/{method}")
+        if len(fits) == len(methods):  # this friction model's last method: its curves
+            if not args.no_plots:
+                p = plot_friction_curves(exp.fit_trial, state["residual"], fits, exp.truth,
+                                         args.out / f"friction_curves_{mname}.png", v_band=args.v_band)
+                con.print(f"plot: {p}")
+            fits.clear()
+
+    run = run_fit(model=args.model, dt=args.dt, backend=args.backend, frictions=models, methods=methods,
+                  seed=args.seed, duration=args.duration, heldout_seed=args.heldout_seed,
+                  heldout_duration=args.heldout_duration, data=args.data, settings=settings,
+                  progress=not args.quiet, on_setup=on_setup, on_fit=on_fit)
     if args.json:
+        exp = run.experiment
         p = results_json(args.json, model_path=str(exp.model_path), settings=exp.settings,
                          names=exp.joint_names, truth=exp.truth, results=entries)
         con.print(f"json: {p}")
