@@ -74,10 +74,10 @@ import json, time
 t0 = time.perf_counter()
 import assets
 from dynamics.eom.chain import extract_chain
-from dynamics.eom.symbolic import derive_symbolic, DeriveOptions
+from bench.naive_derive import DeriveOptions, derive_variant
 t1 = time.perf_counter(); c1 = time.process_time()
 chain = extract_chain(assets.model_path("arm_torque"), {joints!r})
-sym = derive_symbolic(chain, DeriveOptions(**{opts!r}))
+sym = derive_variant(chain, DeriveOptions(**{opts!r}))
 t2 = time.perf_counter(); c2 = time.process_time()
 print(json.dumps({{"import": t1 - t0, "derive": t2 - t1, "derive_cpu": c2 - c1, "stages": sym.timings}}))
 """

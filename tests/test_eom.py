@@ -424,7 +424,8 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     derivation switches measured by the benchmark do not change the result (a 3-joint chain,
     evaluated by plain substitution, independent of the generated code)."""
     from dynamics.eom.chain import extract_chain
-    from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
+    from bench.naive_derive import DeriveOptions, derive_variant
+    from dynamics.eom.symbolic import derive_symbolic
 
     chain = extract_chain(SKEW, ["j0", "j1", "j2"])
     q, qd = np.array([0.3, -0.7, 1.1]), np.array([1.5, -2.0, 0.8])
@@ -438,10 +439,12 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     np.testing.assert_allclose(sym.evaluate(sym.Cqd, q, qd), C @ qd, atol=1e-12)
     # ... and so is the Euler–Lagrange momentum form that the bias kernels print (no ∂D/∂q)
     np.testing.assert_allclose(sym.evaluate(sym.bias, q, qd), C @ qd + sym.evaluate(sym.G, q), atol=1e-12)
-    assert not derive_symbolic(chain, DeriveOptions(momentum_bias=False)).bias
+    assert not derive_variant(chain, DeriveOptions(momentum_bias=False)).bias
+    # with the default switches the benchmark's variant is the production derivation, step by step
+    assert derive_variant(chain).tape.defs == sym.tape.defs
     # ∂D/∂q through the stored joint derivatives ([z_i]× R, z_i × (x − P_i)) equals the plain
     # chain rule through the rotation-matrix products, entry by entry, on all three joints
-    plain = derive_symbolic(chain, DeriveOptions(lie_derivatives=False))
+    plain = derive_variant(chain, DeriveOptions(lie_derivatives=False))
     n3 = range(3)
     for a, b in ((sym.dD, plain.dD), (sym.G, plain.G), (sym.C, plain.C), (sym.Cqd, plain.Cqd)):
         np.testing.assert_allclose(sym.evaluate(a, q, qd), plain.evaluate(b, q, qd), atol=1e-12)
@@ -454,7 +457,7 @@ def test_C_is_the_christoffel_sum_and_options_agree():
     for opts in (DeriveOptions(sincos_symbols=False), DeriveOptions(reuse_dD=False),
                  DeriveOptions(lie_derivatives=False),
                  DeriveOptions(tape=False), DeriveOptions(tape=False, sincos_symbols=False)):
-        other = derive_symbolic(chain, opts)
+        other = derive_variant(chain, opts)
         np.testing.assert_allclose(other.evaluate(other.D, q), D, atol=1e-12, err_msg=str(opts))
         np.testing.assert_allclose(other.evaluate(other.C, q, qd), C, atol=1e-12, err_msg=str(opts))
         np.testing.assert_allclose(other.evaluate(other.G, q), G, atol=1e-12, err_msg=str(opts))

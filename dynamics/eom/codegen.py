@@ -136,7 +136,7 @@ def _outputs(sym: SymbolicEOM, kind: str) -> list[tuple[str, int, sp.Expr]]:
     n = sym.n
     if kind in ("C", "bias") and not (sym.bias or sym.C):
         raise ValueError("code generation needs the momentum-form bias or the Christoffel C: derive with "
-                         "DeriveOptions(momentum_bias=True, tape=True) or christoffel=True")
+                         "dynamics.eom.symbolic.derive_symbolic (not a benchmark variant without both)")
     if kind == "D":
         return [("D", i * n + j, sym.D[i][j]) for i in range(n) for j in range(n)]
     if kind == "C":
@@ -175,30 +175,14 @@ def _closure_of(tape, exprs: list[sp.Expr]) -> list[tuple[sp.Symbol, sp.Expr]]:
     return [(s, e) for s, e in tape.defs if s in need]
 
 
-def _leaf_names(sym: SymbolicEOM) -> dict:
-    """In function mode, replace sin/cos(q_k − q0_k) by plain symbols for printing."""
-    tp = sym.tape
-    if tp.sincos_symbols:
-        return {}
-    out = {}
-    for k in range(sym.n):
-        out[tp.s[k]] = sp.Symbol(f"s{k}", real=True)
-        out[tp.c[k]] = sp.Symbol(f"c{k}", real=True)
-    return out
-
-
 def build_kernels(sym: SymbolicEOM, cse: bool = False) -> dict[str, Kernel]:
     """Every kernel of :data:`KERNELS` as straight-line code (optionally SymPy-``cse``'d)."""
-    rename = _leaf_names(sym)
     kernels = {}
     for name, (_, outputs) in KERNELS.items():
         outs: list[tuple[str, int, sp.Expr]] = []
         for out_name, _kind in outputs:
             outs.extend(_outputs(sym, out_name))
         body = _closure(sym, [e for _, _, e in outs])
-        if rename:
-            body = [(s, e.xreplace(rename)) for s, e in body]
-            outs = [(a, i, e.xreplace(rename)) for a, i, e in outs]
         if cse:
             # SymPy's CSE over the whole straight-line program (tape entries and outputs).
             exprs = [e for _, e in body] + [e for _, _, e in outs]

@@ -139,11 +139,11 @@ class EOM:
         """Joint accelerations ``q̈`` solving ``D q̈ = τ − C q̇ − G`` (Cholesky, no inverse)."""
         return self._impl.forward_dynamics(q, qd, tau)
 
-    def symbolic(self, options=None):
+    def symbolic(self):
         """Re-derive and return the :class:`~dynamics.eom.symbolic.SymbolicEOM` (SymPy objects)."""
-        from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
+        from dynamics.eom.symbolic import derive_symbolic
 
-        return derive_symbolic(self.chain, options or DeriveOptions())
+        return derive_symbolic(self.chain)
 
     def __repr__(self) -> str:
         return f"EOM(n={self.n}, joints={list(self.joint_names)}, backend={self.backend!r})"
@@ -154,7 +154,7 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     t = time.perf_counter()
     # SymPy is imported only here: a cache hit never pays for it.
     from dynamics.eom.codegen import build_kernels, c_sources, numpy_source
-    from dynamics.eom.symbolic import DeriveOptions, derive_symbolic
+    from dynamics.eom.symbolic import derive_symbolic
 
     timings["import_sympy"] = time.perf_counter() - t
 
@@ -172,7 +172,7 @@ def _derive_sources(chain: Chain, module: str, progress: bool, timings: dict) ->
     t = time.perf_counter()
     # No ∂D/∂q: the kernels take C from the velocity Jacobian of the momentum-form bias
     # (dynamics.eom.codegen.velocity_jacobian), far less code to derive, print and compile.
-    sym = derive_symbolic(chain, DeriveOptions(christoffel=False), progress=say)
+    sym = derive_symbolic(chain, christoffel=False, progress=say)
     timings["derive"] = time.perf_counter() - t
     timings.update({f"derive.{k}": v for k, v in sym.timings.items()})
     t = time.perf_counter()

@@ -10,7 +10,8 @@ The Lagrangian route, term by term:
   ``c_ijk = ½ (∂d_kj/∂q_i + ∂d_ki/∂q_j − ∂d_ij/∂q_k)``, ``C_kj = Σ_i c_ijk q̇_i``, using
   ``∂D/∂q`` computed once into a 3-D array.
 
-How it stays fast (each is a switch in :class:`DeriveOptions`, measured by ``bench/bench_eom.py``):
+How it stays fast (each idea can be switched off in the benchmark's variant of this derivation,
+:mod:`bench.naive_derive`, whose ``DeriveOptions`` ``bench/bench_eom.py`` times one by one):
 
 * ``sincos_symbols``: each ``sin(q_k − q0_k)``/``cos(q_k − q0_k)`` is a plain symbol ``s_k``/``c_k``
   (with ``∂s_k/∂q_k = c_k``, ``∂c_k/∂q_k = −s_k``) instead of a SymPy function;
@@ -27,43 +28,29 @@ How it stays fast (each is a switch in :class:`DeriveOptions`, measured by ``ben
   rotation of everything ``d_jk`` involves; see the comment in the code) instead of being
   computed as a long expression that evaluates to zero.
 
-With ``tape=False`` the expressions are explicit trees in ``q``/``s``/``c`` (the old code's way);
-``expand=True`` and ``simplify=True`` give the naive pipeline, used only as a benchmark reference.
+This module holds only that fast path, as stages (:func:`kinematics`, :func:`mass_matrix`,
+:func:`gravity`, :func:`mass_matrix_derivatives`, :func:`coriolis`) that :func:`derive_symbolic`
+runs in order; the only switch is ``christoffel`` (code generation needs no ∂D/∂q). The slower
+variants (explicit trees, sin/cos as functions, the naive expand-then-simplify pipeline) are
+benchmark-only and live in :mod:`bench.naive_derive`, which reuses these stages.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
-from typing import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
 
 import numpy as np
 import sympy as sp
 
 from dynamics.eom.chain import Chain
 
-__all__ = ["DeriveOptions", "SymbolicEOM", "Tape", "derive_symbolic"]
+__all__ = ["Kinematics", "SymbolicEOM", "Tape", "coriolis", "derive_symbolic", "gravity", "kinematics",
+           "mass_matrix", "mass_matrix_derivatives", "seed_joint_derivatives", "stage_timer"]
 
 S = sp.S
-
-
-@dataclass(frozen=True)
-class DeriveOptions:
-    """Switches of the derivation (the defaults are the fast path)."""
-
-    sincos_symbols: bool = True
-    tape: bool = True
-    reuse_dD: bool = True
-    expand: bool = False
-    simplify: bool = False
-    lie_derivatives: bool = True
-    momentum_bias: bool = True
-    #: ∂D/∂q and C from the Christoffel symbols; off (code generation, which takes C from the
-    #: velocity Jacobian of the momentum-form bias instead), ``dD``, ``C`` and ``Cqd`` stay empty
-    christoffel: bool = True
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def num(x: float) -> sp.Expr:
@@ -86,11 +73,8 @@ class Tape:
     with respect to joint angle ``q_k``, following tape symbols through their definitions.
     """
 
-    def __init__(self, n: int, sincos_symbols: bool = True, enabled: bool = True, expand: bool = False):
+    def __init__(self, n: int):
         self.n = n
-        self.enabled = enabled
-        self.expand = expand
-        self.sincos_symbols = sincos_symbols
         self.q = sp.symbols(f"q0:{n}", real=True)
         self.qd = sp.symbols(f"qd0:{n}", real=True)
         self.defs: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -98,23 +82,12 @@ class Tape:
         self._memo: dict[sp.Expr, sp.Symbol] = {}
         self._deps: dict[sp.Symbol, frozenset[int]] = {}
         self._dmemo: dict[tuple[sp.Expr, int], sp.Expr] = {}
-        if sincos_symbols:
-            self.s = sp.symbols(f"s0:{n}", real=True)
-            self.c = sp.symbols(f"c0:{n}", real=True)
-            for k in range(n):
-                self._deps[self.s[k]] = frozenset([k])
-                self._deps[self.c[k]] = frozenset([k])
-        else:
-            self.s = [None] * n
-            self.c = [None] * n
-            for k in range(n):
-                self._deps[self.q[k]] = frozenset([k])
-
-    def set_angles(self, q0: list[float]) -> None:
-        """In function mode, ``s_k = sin(q_k − q0_k)`` as an explicit SymPy expression."""
-        if not self.sincos_symbols:
-            self.s = [sp.sin(self.q[k] - num(q0[k])) for k in range(self.n)]
-            self.c = [sp.cos(self.q[k] - num(q0[k])) for k in range(self.n)]
+        # s_k, c_k stand for sin/cos(q_k − q0_k): plain symbols, with their derivatives in _leaf_d.
+        self.s = sp.symbols(f"s0:{n}", real=True)
+        self.c = sp.symbols(f"c0:{n}", real=True)
+        for k in range(n):
+            self._deps[self.s[k]] = frozenset([k])
+            self._deps[self.c[k]] = frozenset([k])
 
     def deps(self, expr: sp.Expr) -> frozenset[int]:
         out: frozenset[int] = frozenset()
@@ -125,9 +98,7 @@ class Tape:
         return out
 
     def put(self, expr: sp.Expr) -> sp.Expr:
-        if self.expand:
-            expr = sp.expand(expr)
-        if not self.enabled or expr.is_Number or expr.is_Symbol:
+        if expr.is_Number or expr.is_Symbol:
             return expr
         hit = self._memo.get(expr)
         if hit is not None:
@@ -143,13 +114,11 @@ class Tape:
         """Derivative of a leaf symbol w.r.t. q_k, or None if ``sym`` is not a leaf."""
         # Compare with ==, never `is`: SymPy's LRU cache may hand back an equal but distinct
         # Symbol object built in an earlier derivation (this once silently dropped terms).
-        if self.sincos_symbols:
-            if sym == self.s[k]:
-                return self.c[k]
-            if sym == self.c[k]:
-                return -self.s[k]
-            return None
-        return S.One if sym == self.q[k] else None
+        if sym == self.s[k]:
+            return self.c[k]
+        if sym == self.c[k]:
+            return -self.s[k]
+        return None
 
     def seed_derivative(self, expr: sp.Expr, k: int, value: sp.Expr) -> None:
         """Record ``value`` (put on the tape) as ``∂expr/∂q_k``, so :meth:`d` returns it instead of
@@ -194,8 +163,8 @@ class Tape:
         if e.is_Pow and e.exp.is_Number:
             db = self._td(e.base, k, memo)
             return S.Zero if db is S.Zero else e.exp * e.base ** (e.exp - 1) * db
-        # anything else (sin/cos in function mode): SymPy's chain rule
-        terms = [sp.diff(e, self.q[k])] if not self.sincos_symbols else []
+        # anything else: SymPy's chain rule through the tape symbols it contains
+        terms = []
         for sym in e.free_symbols:
             if sym in self.value:
                 dsym = self.d(sym, k, memo)
@@ -230,10 +199,9 @@ class SymbolicEOM:
     #: ``C(q, q̇) q̇`` (n): the Coriolis/centrifugal torques, from the same Christoffel sum
     Cqd: list[sp.Expr] = field(default_factory=list)
     #: ``C q̇ + G`` (n) from the Euler–Lagrange equations in momentum form (see
-    #: ``_euler_lagrange_bias``); empty when that option is off (then ``Cqd + G`` is used)
+    #: ``_euler_lagrange_bias``); empty only in the benchmark's variants without it
     bias: list[sp.Expr] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
-    options: DeriveOptions = field(default_factory=DeriveOptions)
 
     def matrices(self) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
         """``D``, ``C``, ``G`` as SymPy matrices (entries still use the tape symbols)."""
@@ -254,8 +222,9 @@ class SymbolicEOM:
         for k in range(self.n):
             a = float(q[k]) - self.q0[k]
             vals[tp.q[k]] = sp.Float(float(q[k]))
-            if tp.sincos_symbols:
-                vals[tp.s[k]], vals[tp.c[k]] = sp.Float(np.sin(a)), sp.Float(np.cos(a))
+            # (a tape whose s_k, c_k are the expressions sin/cos(q_k − q0_k) gets them replaced
+            # by the same values, so this works for bench.naive_derive's variants too)
+            vals[tp.s[k]], vals[tp.c[k]] = sp.Float(np.sin(a)), sp.Float(np.cos(a))
             vals[tp.qd[k]] = sp.Float(0.0 if qd is None else float(qd[k]))
         for sym, e in tp.defs:
             vals[sym] = sp.Float(float(e.xreplace(vals).evalf()))
@@ -326,7 +295,7 @@ def _const_vec(v: np.ndarray) -> list[sp.Expr]:
     return [num(x) for x in v]
 
 
-def _seed_joint_derivatives(tp: Tape, R, o, z, P, com) -> None:
+def seed_joint_derivatives(tp: Tape, kin: "Kinematics") -> None:
     """Store the exact derivatives of the kinematic quantities w.r.t. q_i (i ≥ 1) on the tape.
 
     Turning joint i rotates everything beyond it about the axis z_i through the anchor P_i, so
@@ -337,6 +306,7 @@ def _seed_joint_derivatives(tp: Tape, R, o, z, P, com) -> None:
     with it every Christoffel symbol, is unchanged but cheaper to evaluate. Joint 0 needs
     nothing: everything here is in link 0's frame, which q_0 does not move.
     """
+    R, o, z, P, com = kin.R, kin.o, kin.z, kin.P, kin.com
     n = len(R)
 
     def seed(expr, i, value):
@@ -418,28 +388,41 @@ def _euler_lagrange_bias(tp: Tape, chain: Chain, R, z, P, com, G) -> list[sp.Exp
 
 
 # ----------------------------------------------------------------------------- derivation
-def derive_symbolic(
-    chain: Chain,
-    options: DeriveOptions = DeriveOptions(),
-    progress: Callable[[str], None] | None = None,
-) -> SymbolicEOM:
-    """Derive ``D``, ``C``, ``G`` of ``chain`` symbolically; stage timings in ``.timings`` (s)."""
-    n = chain.n
-    L = chain.links
-    tp = Tape(n, options.sincos_symbols, enabled=options.tape, expand=options.expand)
-    q0 = [lk.qpos0 for lk in L]
-    tp.set_angles(q0)
-    timings: dict[str, float] = {}
-    say = progress or (lambda msg: None)
-
-    # --- kinematics in the frame F of link 0 (so D is free of q_0)
+@contextmanager
+def stage_timer(timings: dict[str, float], key: str, say: Callable[[str], None], label: str | None = None
+                ) -> Iterator[None]:
+    """Time the block into ``timings[key]`` (s), announcing ``label`` first (if given)."""
     t = time.perf_counter()
-    say("kinematics")
-    R: list[list[list[sp.Expr]]] = []  # link k orientation in F
-    o: list[list[sp.Expr]] = []  # link k origin in F
-    z: list[list[sp.Expr]] = []  # joint k axis in F
-    P: list[list[sp.Expr]] = []  # joint k anchor in F
-    com: list[list[sp.Expr]] = []  # link k COM in F
+    if label is not None:
+        say(label)
+    yield
+    timings[key] = time.perf_counter() - t
+
+
+@dataclass
+class Kinematics:
+    """The chain's frames in the frame F of link 0 (so ``D`` is free of ``q_0``), on a tape.
+
+    ``R[k]`` (3×3) and ``o[k]`` (3): link k's orientation and origin; ``z[k]``, ``P[k]`` (3):
+    joint k's axis and anchor; ``com[k]`` (3): link k's centre of mass; ``q0``: the angle
+    offsets (``s_k = sin(q_k − q0[k])``)."""
+
+    R: list[list[list[sp.Expr]]]
+    o: list[list[sp.Expr]]
+    z: list[list[sp.Expr]]
+    P: list[list[sp.Expr]]
+    com: list[list[sp.Expr]]
+    q0: list[float]
+
+
+def kinematics(tp: Tape, chain: Chain) -> Kinematics:
+    """Every link's frame, joint axis, anchor and COM in F, link by link (on ``tp``)."""
+    L = chain.links
+    R: list[list[list[sp.Expr]]] = []
+    o: list[list[sp.Expr]] = []
+    z: list[list[sp.Expr]] = []
+    P: list[list[sp.Expr]] = []
+    com: list[list[sp.Expr]] = []
     for k, lk in enumerate(L):
         if k == 0:
             R.append(_const_mat(np.eye(3)))
@@ -457,13 +440,13 @@ def derive_symbolic(
             z.append(_matvec(tp, Rpre, _const_vec(lk.axis)))
             P.append(Pk)
         com.append(_vadd(tp, o[k], _matvec(tp, R[k], _const_vec(lk.com))))
-    if options.lie_derivatives and options.tape:
-        _seed_joint_derivatives(tp, R, o, z, P, com)
-    timings["kinematics"] = time.perf_counter() - t
+    return Kinematics(R=R, o=o, z=z, P=P, com=com, q0=[lk.qpos0 for lk in L])
 
-    # --- D from the link Jacobians
-    t = time.perf_counter()
-    say("mass matrix D")
+
+def mass_matrix(tp: Tape, chain: Chain, kin: Kinematics) -> list[list[sp.Expr]]:
+    """``D`` (n×n, symmetric) from the link Jacobians, plus each joint's armature."""
+    n, L = chain.n, chain.links
+    com, z, P, R = kin.com, kin.z, kin.P, kin.R
     D = [[S.Zero] * n for _ in range(n)]
     for k, lk in enumerate(L):
         Jv = [_cross(tp, z[j], _vadd(tp, com[k], P[j], -1)) for j in range(k + 1)]
@@ -478,11 +461,13 @@ def derive_symbolic(
         for j in range(i, n):
             D[i][j] = tp.put(D[i][j] + (num(L[i].armature) if i == j else S.Zero))
             D[j][i] = D[i][j]
-    timings["D"] = time.perf_counter() - t
+    return D
 
-    # --- G = ∂P/∂q with P = −Σ m g·c (world frame: c_w = o_F + R_F c)
-    t = time.perf_counter()
-    say("gravity G")
+
+def gravity(tp: Tape, chain: Chain, kin: Kinematics) -> list[sp.Expr]:
+    """``G = ∂P/∂q`` (n) with ``P = −Σ m g·c`` (world frame: ``c_w = o_F + R_F c``)."""
+    n, L = chain.n, chain.links
+    com = kin.com
     l0 = L[0]
     RF = _matmul(tp, _const_mat(l0.R_pre), _rot(l0.axis, tp.s[0], tp.c[0]))
     anchor0 = _const_vec(l0.anchor)
@@ -497,87 +482,74 @@ def derive_symbolic(
     mtot = num(sum(lk.mass for lk in L))
     first = [_add(*[num(lk.mass) * com[k][i] for k, lk in enumerate(L)]) for i in range(3)]
     Pot = tp.put(-_add(mtot * _dot(g, oF), _dot(gF, first)))
-    G = [tp.d(Pot, k) for k in range(n)]
-    if options.simplify:
-        G = [sp.simplify(e) for e in G]
-    timings["G"] = time.perf_counter() - t
+    return [tp.d(Pot, k) for k in range(n)]
 
-    # --- ∂D/∂q (3-D array) and C from the Christoffel symbols
-    t = time.perf_counter()
-    say("dD/dq")
+
+def mass_matrix_derivatives(tp: Tape, D: list[list[sp.Expr]]) -> list[list[list[sp.Expr]]]:
+    """``dD[i][j][k] = ∂d_jk/∂q_i`` (n×n×n), each entry differentiated once."""
+    n = len(D)
     dD = [[[S.Zero] * n for _ in range(n)] for _ in range(n)]
-    if not options.christoffel:
-        dD = []
-    elif options.reuse_dD:
-        for i in range(n):
-            for j in range(n):
-                for k in range(j, n):
-                    # d_jk is unchanged by q_i for i <= min(j, k): moving joint i turns every
-                    # body that d_jk involves rigidly about z_i (z_j, z_k and the link terms of
-                    # bodies >= max(j, k) all turn together), and d_jk is a sum of dot products
-                    # of those vectors, which a common rotation leaves alone. The tape cannot see
-                    # that cancellation, so the exact zero is set here instead of computed.
-                    if i > j:
-                        dD[i][j][k] = dD[i][k][j] = tp.d(D[j][k], i)
-    timings["dD"] = time.perf_counter() - t
+    for i in range(n):
+        for j in range(n):
+            for k in range(j, n):
+                # d_jk is unchanged by q_i for i <= min(j, k): moving joint i turns every
+                # body that d_jk involves rigidly about z_i (z_j, z_k and the link terms of
+                # bodies >= max(j, k) all turn together), and d_jk is a sum of dot products
+                # of those vectors, which a common rotation leaves alone. The tape cannot see
+                # that cancellation, so the exact zero is set here instead of computed.
+                if i > j:
+                    dD[i][j][k] = dD[i][k][j] = tp.d(D[j][k], i)
+    return dD
 
-    t = time.perf_counter()
-    say("Coriolis C")
+
+def coriolis(tp: Tape, dD: list[list[list[sp.Expr]]]) -> tuple[list[list[sp.Expr]], list[sp.Expr]]:
+    """``C`` (n×n) and ``C q̇`` (n) from the Christoffel symbols of ``dD``, regrouped."""
+    n = len(dD)
     qd = tp.qd
     C = [[S.Zero] * n for _ in range(n)]
-    if not options.christoffel:
-        C, Cqd = [], []
-    elif options.reuse_dD and options.tape:
-        # C_kj = Σ_i c_ijk q̇_i regrouped (same sum): ½ (Ḋ_kj + (∂_j D q̇)_k − (∂_k D q̇)_j)
-        Ddot = [[S.Zero] * n for _ in range(n)]
-        for k in range(n):
-            for j in range(k, n):
-                Ddot[k][j] = Ddot[j][k] = tp.put(_add(*[dD[i][k][j] * qd[i] for i in range(n)]))
-        v = [[tp.put(_add(*[dD[j][k][i] * qd[i] for i in range(n)])) for k in range(n)] for j in range(n)]
-        half = sp.Rational(1, 2)
-        for k in range(n):
-            for j in range(n):
-                C[k][j] = tp.put(half * _add(Ddot[k][j], v[j][k], -v[k][j]))
-        # C q̇ needs neither Ḋ nor C: with V_kj = v[j][k], Ḋ q̇ = V q̇ (both are
-        # Σ_ij ∂_i d_kj q̇_i q̇_j), so C q̇ = ½ (Ḋ q̇ + V q̇ − Vᵀ q̇) = V q̇ − ½ Vᵀ q̇ (the
-        # Euler–Lagrange form Ḋ q̇ − ½ ∂(q̇ᵀ D q̇)/∂q): 2n dot products instead of Ḋ and C.
-        Cqd = [tp.put(_add(*[v[j][k] * qd[j] for j in range(n)],
-                           *[-half * v[k][j] * qd[j] for j in range(n)])) for k in range(n)]
-    else:
-        Cqd = None
-    if options.christoffel and not (options.reuse_dD and options.tape):
-        for k in range(n):
-            for j in range(n):
-                terms = []
-                for i in range(n):
-                    if options.reuse_dD:
-                        a, b, c = dD[i][k][j], dD[j][k][i], dD[k][i][j]
-                    else:  # recompute every partial derivative for every symbol
-                        a = tp.d(D[k][j], i, memo=False)
-                        b = tp.d(D[k][i], j, memo=False)
-                        c = tp.d(D[i][j], k, memo=False)
-                    cijk = sp.Rational(1, 2) * _add(a, b, -c)
-                    terms.append(cijk * qd[i])
-                C[k][j] = tp.put(_add(*terms))
-        Cqd = [tp.put(_add(*[C[k][j] * qd[j] for j in range(n)])) for k in range(n)]
-    if options.simplify:
-        C = [[sp.simplify(e) for e in row] for row in C]
-        D = [[sp.simplify(e) for e in row] for row in D]
-    timings["C"] = time.perf_counter() - t
-    t = time.perf_counter()
-    bias = _euler_lagrange_bias(tp, chain, R, z, P, com, G) if options.momentum_bias and options.tape else []
-    timings["bias"] = time.perf_counter() - t
-    return SymbolicEOM(
-        n=n,
-        joint_names=chain.joint_names,
-        q0=q0,
-        tape=tp,
-        D=D,
-        C=C,
-        G=G,
-        dD=dD,
-        Cqd=Cqd,
-        bias=bias,
-        timings=timings,
-        options=options,
-    )
+    # C_kj = Σ_i c_ijk q̇_i regrouped (same sum): ½ (Ḋ_kj + (∂_j D q̇)_k − (∂_k D q̇)_j)
+    Ddot = [[S.Zero] * n for _ in range(n)]
+    for k in range(n):
+        for j in range(k, n):
+            Ddot[k][j] = Ddot[j][k] = tp.put(_add(*[dD[i][k][j] * qd[i] for i in range(n)]))
+    v = [[tp.put(_add(*[dD[j][k][i] * qd[i] for i in range(n)])) for k in range(n)] for j in range(n)]
+    half = sp.Rational(1, 2)
+    for k in range(n):
+        for j in range(n):
+            C[k][j] = tp.put(half * _add(Ddot[k][j], v[j][k], -v[k][j]))
+    # C q̇ needs neither Ḋ nor C: with V_kj = v[j][k], Ḋ q̇ = V q̇ (both are
+    # Σ_ij ∂_i d_kj q̇_i q̇_j), so C q̇ = ½ (Ḋ q̇ + V q̇ − Vᵀ q̇) = V q̇ − ½ Vᵀ q̇ (the
+    # Euler–Lagrange form Ḋ q̇ − ½ ∂(q̇ᵀ D q̇)/∂q): 2n dot products instead of Ḋ and C.
+    Cqd = [tp.put(_add(*[v[j][k] * qd[j] for j in range(n)],
+                       *[-half * v[k][j] * qd[j] for j in range(n)])) for k in range(n)]
+    return C, Cqd
+
+
+def derive_symbolic(
+    chain: Chain,
+    *,
+    christoffel: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> SymbolicEOM:
+    """Derive ``D``, ``C``, ``G`` and the bias ``C q̇ + G`` of ``chain`` symbolically; stage
+    timings in ``.timings`` (s). ``christoffel=False`` (code generation, which takes C from the
+    velocity Jacobian of the momentum-form bias instead) leaves ``dD``, ``C`` and ``Cqd`` empty.
+    ``progress(stage)`` is told each stage as it starts."""
+    tp = Tape(chain.n)
+    timings: dict[str, float] = {}
+    say = progress or (lambda msg: None)
+    with stage_timer(timings, "kinematics", say, "kinematics"):
+        kin = kinematics(tp, chain)
+        seed_joint_derivatives(tp, kin)
+    with stage_timer(timings, "D", say, "mass matrix D"):
+        D = mass_matrix(tp, chain, kin)
+    with stage_timer(timings, "G", say, "gravity G"):
+        G = gravity(tp, chain, kin)
+    with stage_timer(timings, "dD", say, "dD/dq"):
+        dD = mass_matrix_derivatives(tp, D) if christoffel else []
+    with stage_timer(timings, "C", say, "Coriolis C"):
+        C, Cqd = coriolis(tp, dD) if christoffel else ([], [])
+    with stage_timer(timings, "bias", say):
+        bias = _euler_lagrange_bias(tp, chain, kin.R, kin.z, kin.P, kin.com, G)
+    return SymbolicEOM(n=chain.n, joint_names=chain.joint_names, q0=kin.q0, tape=tp, D=D, C=C, G=G, dD=dD,
+                       Cqd=Cqd, bias=bias, timings=timings)

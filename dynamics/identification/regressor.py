@@ -84,7 +84,7 @@ def derive_regressor(chain: Chain) -> _Symbolic:
     """Symbolic regressor ``Y`` (n × 10n) of ``chain`` on a tape (see the module docstring)."""
     t0 = time.perf_counter()
     n, L = chain.n, chain.links
-    tp = Tape(n, sincos_symbols=True)
+    tp = Tape(n)
     qd = tp.qd
     qdd = sp.symbols(f"qdd0:{n}", real=True)
     zero = [sp.S.Zero] * 3
