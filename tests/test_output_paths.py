@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from outputs import OutputPathError, check_output_dir, write_json
@@ -108,11 +109,11 @@ def test_fit_friction_json_inside_a_new_out_folder(tmp_path, monkeypatch):
 
     seen = {}
 
-    def fake_run_fit(args, recorder=None):
+    def fake_fit(args, recorder=None):
         seen.update(out=args.out, json=args.json)
         return 0
 
-    monkeypatch.setattr(cli_friction, "run_fit", fake_run_fit)
+    monkeypatch.setattr(cli_friction, "_fit", fake_fit)
     out = tmp_path / "friction"
     assert cli_friction._fit_cmd(_fit_args(out, out / "fit.json")) == 0
     assert seen == {"out": out, "json": out / "fit.json"} and out.is_dir()
@@ -212,3 +213,35 @@ def test_tour_force_and_rerun_touch_no_foreign_file(tmp_path, capsys):
     assert tour.main(["--out", str(out), "--only", "model"]) == 0
     assert (out / "notes.txt").read_text() == "mine"
     capsys.readouterr()
+
+
+def test_the_one_video_writer(tmp_path):
+    """outputs.write_video: an MP4 keeps every frame and the size; a GIF every GIF_STRIDE-th
+    frame, each shown GIF_STRIDE frame periods (Pillow counts milliseconds), looping."""
+    import imageio.v3 as iio
+    from PIL import Image
+
+    from outputs import write_video
+    from outputs.video import GIF_STRIDE
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (72, 96, 3), dtype=np.uint8) for _ in range(10)]
+    mp4 = write_video(tmp_path / "v.mp4", frames, fps=25)
+    assert iio.imread(mp4).shape == (10, 72, 96, 3)
+    gif = Image.open(write_video(tmp_path / "v.gif", frames, fps=25))
+    assert gif.n_frames == 10 // GIF_STRIDE
+    assert gif.info["duration"] == 1000 * GIF_STRIDE / 25 and gif.info["loop"] == 0
+    with pytest.raises(ValueError, match="no frames"):
+        write_video(tmp_path / "e.mp4", [], fps=25)
+
+
+def test_a_benchmark_publishes_its_table_and_json(tmp_path, capsys):
+    """bench.report.publish: the table to stdout and --markdown, the document NaN-free to --json."""
+    from bench.report import publish
+
+    publish("| a |\n|---|\n| 1 |", {"x": float("nan"), "y": 2}, markdown=tmp_path / "t.md", json=tmp_path / "t.json")
+    assert capsys.readouterr().out == "| a |\n|---|\n| 1 |\n"
+    assert (tmp_path / "t.md").read_text() == "| a |\n|---|\n| 1 |\n"
+    assert json.loads((tmp_path / "t.json").read_text()) == {"x": None, "y": 2}
+    publish("only stdout", {"x": 1})
+    assert capsys.readouterr().out == "only stdout\n" and sorted(p.name for p in tmp_path.iterdir()) == ["t.json", "t.md"]

@@ -46,7 +46,7 @@ def _with_tracking(result: EpisodeResult, env: Any) -> EpisodeResult:
     return dataclasses.replace(result, tracking_rms_rad=tracking.rms_rad, tracking_max_rad=tracking.max_rad)
 
 
-class _CameraExpertRun:
+class _CameraExpertRun:  # a training.rollout.SeededPolicy
     """The camera expert as the runner drives it: it is shown observations with every object
     and liquid entry set to NaN (:func:`envs.perception.without_object_state`), its camera
     noise is reseeded per episode, and its last plan is kept (for its estimates)."""
@@ -206,7 +206,7 @@ def record_episode(
     """
     import imageio.v2 as imageio
 
-    from outputs import check_output_path
+    from outputs import check_output_path, write_video
 
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     if still is not None:
@@ -232,10 +232,7 @@ def record_episode(
     expert = expert_for(env, perception=perception)
     run_episode(env, _CameraExpertRun(expert) if perception == "camera" else expert, seed, on_step=grab)
     env.close()
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
+    write_video(path, frames, fps=fps)
     out = {k: v for k, v in last.items() if k != "reward_terms"}
     out.update(frames=len(frames), video=str(path))
     if still is not None:
