@@ -15,23 +15,35 @@ import numpy as np
 
 
 def summary(doc: dict) -> str:
-    """Per seed and mode: worst errors and validation numbers, ✓/✗ against the targets."""
+    """Per seed and mode: worst errors and validation numbers, ✓/✗ against the targets; then the
+    robot's true model on the same held-out log (the floor of the open-loop numbers); then the
+    robots run with a torque gain error (errors also against gain × truth)."""
     T = doc["targets"]
     names = doc["joint_names"]
     ok = lambda b: "✓" if b else "✗"  # noqa: E731
     lines = ["| robot | mode | worst damping err | worst frictionloss err (joint) | held-out NRMSE overall / worst joint | "
-             "open-loop max \\|Δq\\| | same, robot's true model | same, noise-free torques |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
-    for r in doc["results"]:
+             "open-loop max \\|Δq\\|, commanded τ | same, measured τ |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["results"] + doc.get("gain_error_results", []):
+        gain = r.get("gain_error_pct", 0.0)
         for mode, m in r["modes"].items():
             de, fe = np.abs(m["damping_err_pct"]), np.abs(m["frictionloss_err_pct"])
             j = int(np.argmax(fe))
+            label = mode.replace("_", "-") + (f", gain ±{gain:g} %" if gain else "")
+            extra = ""
+            if gain:
+                dg, fg = np.abs(m["damping_err_vs_gain_pct"]), np.abs(m["frictionloss_err_vs_gain_pct"])
+                extra = f" (vs gain × truth: {dg.max():.1f} % / {fg.max():.1f} %)"
             lines.append(
-                f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {mode.replace('_', '-')} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
-                f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])} | "
+                f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {label} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
+                f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])}{extra} | "
                 f"{100 * m['nrmse_overall']:.2f} / {100 * max(m['nrmse_per_joint']):.2f} % {ok(m['met']['nrmse'])} | "
-                f"{m['max_abs_dq_rad']:.3f} rad {ok(m['met']['open_loop'])} | "
-                f"{m['truth_model_noisy_torque_max_abs_dq_rad']:.3f} rad | {m['noise_free_torque_max_abs_dq_rad']:.3f} rad |")
+                f"{m['max_abs_dq_rad_tau_cmd']:.3f} rad {ok(m['max_abs_dq_rad_tau_cmd'] <= T['max_abs_dq_rad'])} | "
+                f"{m['max_abs_dq_rad_tau']:.3f} rad |")
+        if "truth_model" in r and not gain:
+            tm = r["truth_model"]
+            lines.append(f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | the true robot model | — | — | — | "
+                         f"{tm['max_abs_dq_rad_tau_cmd']:.3f} rad | {tm['max_abs_dq_rad_tau']:.3f} rad |")
     return "\n".join(lines)
 
 

@@ -54,8 +54,8 @@ def add_parser(sub) -> None:
     g.add_argument("--jitter", type=float, default=0.05, help="σ of the sample-time jitter, fraction of the period")
     g.add_argument("--delay", type=float, default=0.0, help="torque transport delay, s")
     g.add_argument("--gain-error", type=float, default=0.0, help="per-joint torque gain error up to ± this %%")
-    g.add_argument("--candidates", type=int, default=12,
-                   help="excitations drawn; the best-conditioned one is used")
+    g.add_argument("--candidates", type=int, default=24,
+                   help="excitations drawn; the one that pins the friction best is used")
     g.set_defaults(func=_make_log_cmd, parser=g)
 
     f = sub.add_parser("identify", help="identify friction (and inertia) from a log; write an MJCF",
@@ -110,7 +110,8 @@ def _make_log_cmd(args) -> int:
     tp["xml"].write_text(r.robot_xml)
     write_json(tp["json"], {**r.truth, "log": str(out), "robot_xml": str(tp["xml"])})
     print(f"log {out}: {len(r.log['t'])} samples, {args.duration:g} s at {args.rate:g} Hz; "
-          f"excitation condition number {r.truth['excitation']['cond']:.1f}; "
+          f"excitation: condition number {r.truth['excitation']['cond']:.1f}, predicted worst friction "
+          f"std {100 * max(map(max, r.truth['excitation']['predicted_rel_std'])):.1f} %; "
           f"truth {tp['json']}, {tp['npz']}, {tp['xml']} ({r.info['wall_s']:.1f} s)")
     return 0
 
@@ -161,5 +162,11 @@ def _print(doc: dict) -> None:
     con = Console()
     con.print(tab)
     if v:
+        ol = "; ".join(f"driven by {k} {r['max_abs_dq_rad']:.4f} rad" for k, r in v["open_loop"].items())
         con.print(f"held-out torque NRMSE overall {100 * v['torque_nrmse']['overall']:.2f} %, "
-                  f"open-loop {v['open_loop_s']:.0f} s max |Δq| {v['max_abs_dq_rad']:.4f} rad")
+                  f"open-loop {v['open_loop_s']:.0f} s max |Δq|: {ol}")
+    ll = doc["log_length"]
+    rec = doc["recommended_duration_s"]
+    con.print(f"log {ll['log_duration_s']:.0f} s; worst friction std {100 * max(map(max, ll['rel_std'])):.1f} % "
+              f"({ll['worst']}); recommended length for {100 * ll['goal']:.1f} %: "
+              + (f"{rec:.0f} s" if rec is not None else "unknown (a value <= 0)"))

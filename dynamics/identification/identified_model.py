@@ -11,7 +11,10 @@ and the envs like the nominal one.
 
 :func:`open_loop_error` drives the identified model in MuJoCo (RK4, 1 ms) from the held-out
 log's first filtered state with the log's filtered, delay-corrected torques, and returns
-the largest joint error over ``duration`` seconds.
+the largest joint error over ``duration`` seconds. A log that holds the commanded torque
+(``tau_cmd``) drives a second run with it: the measured torque carries the sensor's noise
+(σ = 1 % of the limit here), which integrates into a position error of its own that no model
+can remove; the command carries none (see docs/identify.md).
 """
 
 from __future__ import annotations
@@ -104,24 +107,29 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
 
 
 def open_loop_error(model_xml: str | Path, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
-                    tau: np.ndarray, duration: float = 5.0, dt: float = 0.001) -> dict:
+                    tau: np.ndarray, duration: float = 5.0, dt: float = 0.001,
+                    tau_t: np.ndarray | None = None) -> dict:
     """Open-loop MuJoCo run of ``model_xml`` (trial model: fingers welded, contacts off).
 
-    ``t`` (N,) uniform times, ``q``, ``qd``, ``tau`` (N, n) the filtered held-out log; the run
-    starts at ``q[0], qd[0]`` and applies ``tau`` (linear interpolation, held per 1 ms step).
+    ``t`` (N,) uniform times, ``q``, ``qd`` (N, n) the filtered held-out log; the run starts
+    at ``q[0], qd[0]`` at ``t[0]`` and applies ``tau`` (linear interpolation, held per 1 ms
+    step), sampled at ``tau_t`` (M,) s (default: ``t``; e.g. a log's raw times for its
+    ``tau_cmd``).
     Returns ``max_abs_dq_rad`` (overall; inf if the model is unstable), ``per_joint`` (n,), ``t``,
     ``q_sim`` (M, n), ``q``, ``diverged`` (MuJoCo's warning, or None).
     """
     m = trial_model(model_xml, dt=dt)
+    t_abs = np.asarray(t, float)
+    tt = t_abs if tau_t is None else np.asarray(tau_t, float)
     # Joint torques go in as applied forces; actuators (a servo model's position loops) are muted.
     m.actuator_gainprm[:] = 0.0
     m.actuator_biasprm[:] = 0.0
     d = mujoco.MjData(m)
-    t = np.asarray(t, float) - t[0]
+    t = t_abs - t_abs[0]
     T = min(duration, t[-1])
     steps = int(round(T / dt))
     ts = np.arange(steps + 1) * dt
-    tau_s = np.stack([np.interp(ts, t, tau[:, i]) for i in range(tau.shape[1])], 1)
+    tau_s = np.stack([np.interp(ts, tt - t_abs[0], tau[:, i]) for i in range(tau.shape[1])], 1)
     d.qpos[:], d.qvel[:] = q[0], qd[0]
     qs = np.full((steps + 1, m.nv), np.inf)
     # MuJoCo's warning (an unstable model: it would reset the state and go on, and write

@@ -9,8 +9,10 @@ robot log) and an EOM (``inverse_dynamics`` / ``forward_dynamics``, batched).
   whose force depends on the acceleration as well as the velocity (it reverses about
   ``q̈ / 105 s⁻¹`` ahead of the velocity and is proportional to it while sticking), so
   it is not a function of q̇ at all. Outside the band the residual is exactly
-  ``damping·q̇ + frictionloss·sign(q̇)``. The Stribeck model, nonlinear in ``v_s``, is fitted
-  by variable projection: linear least squares for each ``v_s`` and a bounded 1-D search.
+  ``damping·q̇ + frictionloss·sign(q̇)``. The fit is ``identify``'s friction-only least
+  squares (:func:`dynamics.identification.inertial_id.friction_fit`); the Stribeck model,
+  nonlinear in ``v_s``, by its variable projection (linear least squares for each ``v_s``,
+  a bounded 1-D search per joint).
 * :func:`fit_nelder_mead` / :func:`fit_pso` — minimise the simulation error: the EOM +
   friction model is simulated (fixed-step RK4, the trial's torques) over many short
   windows that start from the measured states (multiple shooting, all windows in one
@@ -29,9 +31,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import lsq_linear, minimize, minimize_scalar
+from scipy.optimize import minimize
 
-from .friction import FrictionModel, Stribeck
+from .friction import FrictionModel
 from .simulate import min_inertia, resolve_width
 from .trials import Trial, TrialError
 
@@ -93,67 +95,33 @@ def friction_residual(trial: Trial, eom) -> np.ndarray:
 def fit_lsq(trial: Trial, eom, model: FrictionModel, *, v_band: float = DEFAULT_V_BAND) -> FitResult:
     """Least squares on the inverse-dynamics residual, excluding ``|q̇| < v_band`` (rad/s).
 
+    The fit is :func:`dynamics.identification.inertial_id.friction_fit` (hard sign outside the
+    band; the smooth sign is for simulation only), the same code as ``identify`` without
+    ``--inertial``, Stribeck's ``v_s`` included.
+
     Raises:
         TrialError: a joint has too few samples outside the band, or moves in one
             direction only (its Coulomb levels would not be identifiable).
     """
+    from .inertial_id import friction_fit
+
     t0 = time.perf_counter()
     r = friction_residual(trial, eom)
     qd = trial.qd
-    n, k = trial.n, model.k
-    params = np.zeros((n, k))
-    sq, used = 0.0, 0
-    used_per_joint = []
-    for i in range(n):
-        mask = np.abs(qd[:, i]) >= v_band
-        name = trial.joint_names[i]
-        npos, nneg = int(np.sum(qd[mask, i] > 0)), int(np.sum(qd[mask, i] < 0))
+    k = model.k
+    mask = np.abs(qd) >= v_band
+    for i, name in enumerate(trial.joint_names):
+        npos, nneg = int(np.sum(qd[mask[:, i], i] > 0)), int(np.sum(qd[mask[:, i], i] < 0))
         if npos < k or nneg < k:
             raise TrialError(
                 f"joint {name!r}: only {npos} samples with q̇ > {v_band} rad/s and {nneg} "
                 f"with q̇ < -{v_band} rad/s; the excitation must move it both ways faster "
                 "than the excluded band")
-        v, y = qd[mask, i], r[mask, i]
-        if isinstance(model, Stribeck):
-            p, res = _stribeck_vp(model, v, y, v_band)
-        else:
-            # Hard sign outside the band (the smooth sign is for simulation only); the same
-            # least squares as `identify` without --inertial (one implementation).
-            from .inertial_id import friction_lsq
-
-            phi = model.regressor(v[:, None], v_eps=0.0)
-            p = friction_lsq(y[:, None], phi, np.ones((v.size, 1), bool))[0][0]
-            res = y - phi[:, 0, :] @ p
-        params[i] = p
-        sq += float(res @ res)
-        used += v.size
-        used_per_joint.append(int(v.size))
-    return FitResult(model, "lsq", params, float(np.sqrt(sq / used)), time.perf_counter() - t0,
-                     {"v_band": v_band, "samples_used": used_per_joint, "samples": len(trial)})
-
-
-def _stribeck_vp(model: Stribeck, v: np.ndarray, y: np.ndarray, v_band: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Variable projection for one joint: bounded LSQ in (b, F_c, F_s) for each v_s, 1-D search.
-
-    ``v_s`` is searched in ``[v_band, upper]``: below the band the exponential term is zero
-    on every sample used, and F_s would be undetermined.
-    """
-    lo, hi = model.bounds(1)
-
-    def solve(log_vs):
-        vs = np.exp(log_vs)
-        phi = model.regressor_fixed_vs(v[:, None], np.array([vs]), v_eps=0.0)[:, 0, :]
-        sol = lsq_linear(phi, y, bounds=(np.zeros(3), np.full(3, np.inf)))
-        return sol.x, y - phi @ sol.x
-
-    vs_lo = max(lo[0, 3], v_band)
-    vs_hi = max(hi[0, 3], 2 * vs_lo)
-    opt = minimize_scalar(lambda s: float(np.sum(solve(s)[1] ** 2)),
-                          bounds=(np.log(vs_lo), np.log(vs_hi)), method="bounded",
-                          options={"xatol": 1e-4})
-    p, res = solve(opt.x)
-    return np.array([p[0], p[1], p[2], np.exp(opt.x)]), res
+    params, _, sig, _ = friction_fit(r, qd, model, mask, v_band=v_band)
+    used = mask.sum(0)
+    rms = float(np.sqrt(np.sum(sig**2 * used) / used.sum()))
+    return FitResult(model, "lsq", params, rms, time.perf_counter() - t0,
+                     {"v_band": v_band, "samples_used": used.astype(int).tolist(), "samples": len(trial)})
 
 
 # --------------------------------------------------------------------------------------

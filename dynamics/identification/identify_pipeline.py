@@ -15,7 +15,7 @@ from pathlib import Path
 from .friction import get_model
 from .trials import Trial, TrialError, trial_model
 
-__all__ = ["load_log", "nominal_regressor", "run_identification", "result_doc"]
+__all__ = ["load_log", "nominal_regressor", "run_identification", "result_doc", "open_loop_runs"]
 
 
 def load_log(path: str | Path, joint_names: list[str]) -> Trial:
@@ -58,6 +58,13 @@ def result_doc(ident, reg) -> dict:
                               "order 4, filtfilt"},
            "residual_rms_per_joint": dict(zip(ident.joint_names, ident.sigma.tolist())),
            "rows_used": ident.info.get("rows"), "v_band_rad_s": ident.info.get("v_band")}
+    from .inertial_id import recommended_duration
+
+    rec = recommended_duration(ident)
+    doc["recommended_duration_s"] = rec.pop("recommended_duration_s")
+    doc["log_length"] = {**rec, "rule": "std falls as 1/sqrt(duration): the length at which every joint's "
+                                        "damping and frictionloss would have a std of at most goal x its "
+                                        "value (rel_std -1: value <= 0)"}
     if ident.inertial:
         from .regressor import NP, PARAM_NAMES, params_to_inertial
 
@@ -77,6 +84,22 @@ def result_doc(ident, reg) -> dict:
     return doc
 
 
+def open_loop_runs(model_xml, p: dict, held: Trial, *, duration: float = 5.0) -> dict:
+    """Open-loop runs of ``model_xml`` on a held-out log: ``{"tau": ..., "tau_cmd": ...}``.
+
+    ``p`` is :func:`~dynamics.identification.inertial_id.predict` on ``held`` (its filtered
+    grid, states and delay-corrected torques): ``tau`` drives the run with those; ``tau_cmd``
+    (only if the log has it) with the logged command at the log's own times.
+    """
+    from .identified_model import open_loop_error
+
+    out = {"tau": open_loop_error(model_xml, p["t"], p["q"], p["qd"], p["tau"], duration=duration)}
+    if held.tau_cmd is not None:
+        out["tau_cmd"] = open_loop_error(model_xml, p["t"], p["q"], p["qd"], held.tau_cmd, duration=duration,
+                                         tau_t=held.t)
+    return out
+
+
 def run_identification(*, model: str | Path | None, data: str | Path, friction: str = "coulomb-viscous",
                        inertial: bool = False, delay: float | str = "auto", cutoff: float | None = None,
                        v_band: float | None = None, validate: str | Path | None = None,
@@ -87,7 +110,7 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     Returns the JSON document (plain data; arrays as lists). Raises :class:`TrialError` on
     bad input (named file and field).
     """
-    from .identified_model import open_loop_error, write_model as _write
+    from .identified_model import write_model as _write
     from .inertial_id import DEFAULT_V_BAND, identify, predict
 
     t0 = time.perf_counter()
@@ -109,21 +132,30 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
             doc["model_warnings"] = minfo["warnings"]
         if held is not None:
             p = predict(ident, reg, held.t, held.q, held.tau)
-            ol = open_loop_error(out, p["t"], p["q"], p["qd"], p["tau"], duration=open_loop_s)
+            runs = open_loop_runs(out, p, held, duration=open_loop_s)
+            ol = runs["tau_cmd"] if "tau_cmd" in runs else runs["tau"]
             doc["validation"] = {
                 "data": str(validate),
                 "torque_nrmse": {"per_joint": dict(zip(reg.joint_names, p["nrmse"].tolist())),
                                  "overall": p["nrmse_overall"]},
                 "max_abs_dq_rad": ol["max_abs_dq_rad"],
                 "max_abs_dq_per_joint": dict(zip(reg.joint_names, ol["per_joint"].tolist())),
+                "open_loop_torque": "tau_cmd" if "tau_cmd" in runs else "tau",
+                "open_loop": {k: {"max_abs_dq_rad": r["max_abs_dq_rad"],
+                                  "max_abs_dq_per_joint": dict(zip(reg.joint_names, r["per_joint"].tolist())),
+                                  "diverged": r["diverged"]} for k, r in runs.items()},
                 "open_loop_s": ol["duration_s"], "open_loop_diverged": ol["diverged"],
                 "note": "torques compared after the identification's filter and delay; the open-loop "
-                        "run is driven by the held-out log's filtered torques from its first filtered state"}
+                        "runs start from the held-out log's first filtered state; 'tau': driven by its "
+                        "filtered measured torques; 'tau_cmd' (when the log holds it): by its commanded "
+                        "torques as logged. max_abs_dq_rad is the tau_cmd run when there is one (the "
+                        "measured torque's noise drifts the robot's own model as far: docs/identify.md)"}
             if plot:
                 from .identify_report import plot_validation
 
-                doc["validation"]["plot"] = str(plot_validation(p, ol, reg.joint_names, plot,
-                                                                title=f"held-out: {Path(validate).name}, "
-                                                                      f"{fm.name}{' + inertia' if inertial else ''}"))
+                doc["validation"]["plot"] = str(plot_validation(
+                    p, ol, reg.joint_names, plot, title=f"held-out: {Path(validate).name}, "
+                                                        f"{fm.name}{' + inertia' if inertial else ''}",
+                    driven_by="commanded torque" if "tau_cmd" in runs else "measured torque"))
     doc["wall_s"] = time.perf_counter() - t0
     return doc

@@ -8,7 +8,8 @@ from pathlib import Path
 __all__ = ["plot_validation"]
 
 
-def plot_validation(pred: dict, ol: dict, names: list[str], path: str | Path, title: str = "") -> Path:
+def plot_validation(pred: dict, ol: dict, names: list[str], path: str | Path, title: str = "",
+                    driven_by: str = "measured torque") -> Path:
     """Held-out torque (measured vs predicted) and open-loop positions per joint, one PNG.
 
     ``pred`` from :func:`dynamics.identification.inertial_id.predict`, ``ol`` from
@@ -30,7 +31,7 @@ def plot_validation(pred: dict, ol: dict, names: list[str], path: str | Path, ti
         a.text(0.01, 0.85, f"NRMSE {100 * pred['nrmse'][i]:.1f} %", transform=a.transAxes, fontsize=8)
         b = ax[i, 1]
         b.plot(ol["t"], ol["q"][:, i], lw=1, label="measured")
-        b.plot(ol["t"], ol["q_sim"][:, i], lw=1, ls="--", label="open-loop model")
+        b.plot(ol["t"], ol["q_sim"][:, i], lw=1, ls="--", label=f"open-loop model ({driven_by})")
         b.set_ylabel("rad", fontsize=8)
         b.text(0.01, 0.85, f"max |Δq| {ol['per_joint'][i]:.3f} rad", transform=b.transAxes, fontsize=8)
     ax[0, 0].legend(fontsize=7, loc="upper right")

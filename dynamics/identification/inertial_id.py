@@ -47,7 +47,8 @@ from .log_filter import Filtered, filter_log, lowpass
 from .regressor import NP, Regressor
 
 __all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
-           "physical_solution", "excitation_score", "friction_columns", "predict"]
+           "friction_fit", "stribeck_velocity", "recommended_duration", "REL_STD_GOAL",
+           "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict"]
 
 DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
 
@@ -260,15 +261,84 @@ def _wls(ne: _Normal, inflate: float = 1.0):
 
 def friction_lsq(y: np.ndarray, Phi: np.ndarray, mask: np.ndarray, inflate: float = 1.0):
     """The friction-only least squares: residual torques ``y`` (N, n) = ``Φ`` (N, n, k) φ on
-    the rows ``mask`` (N, n). The one implementation behind ``identify`` without
-    ``--inertial`` and ``fit-friction``'s lsq (linear models).
+    the rows ``mask`` (N, n) (OLS, then each joint's rows weighted by 1/σ_joint).
 
-    Returns (φ (n, k), std (n, k), residual RMS per joint (n,), condition number).
+    The joints' problems are independent, so each is solved on its own (one pooled solve
+    would mix weights 1/σ² that differ by orders of magnitude between joints, e.g. on
+    noise-free data, and lose the small joints to the solver's cutoff).
+
+    Returns (φ (n, k), std (n, k), residual RMS per joint (n,), condition number of the
+    weighted, column-normalised problem).
     """
     N, n, k = Phi.shape
-    ne = _normal(np.zeros((N, n, 0)), Phi, y, mask)
-    x, std, sig, cond, _ = _wls(ne, inflate)
-    return x.reshape(n, k), std.reshape(n, k), sig, cond
+    phi, std, sig, ev = np.zeros((n, k)), np.zeros((n, k)), np.zeros(n), []
+    for i in range(n):
+        ne = _normal(np.zeros((N, 1, 0)), Phi[:, i:i + 1], y[:, i:i + 1], mask[:, i:i + 1])
+        phi[i], std[i], sig[i:i + 1], _, (Gw, _, _) = _wls(ne, inflate)
+        dn = 1.0 / np.sqrt(np.maximum(np.diag(Gw), 1e-300))
+        ev.extend(np.linalg.eigvalsh(dn[:, None] * Gw * dn[None, :]))
+    cond = float(np.sqrt(max(ev) / max(min(ev), 1e-300)))
+    return phi, std, sig, cond
+
+
+def stribeck_velocity(rss, *, n: int, model: Stribeck, v_band: float, shared: bool) -> np.ndarray:
+    """The Stribeck velocities (n,) by variable projection: the one search behind every
+    Stribeck fit (``identify`` with and without ``--inertial``, ``fit-friction --method lsq``).
+
+    ``rss(vs (n,), joints)`` is the residual sum of squares of the linear fit in
+    ``(b, F_c, F_s)`` at those velocities, for the listed joints. ``shared``: one ``v_s``
+    for all joints minimising the total (the inertial fit, whose joints share the base
+    parameters); otherwise the joints' fits are independent (friction only) and each
+    joint's ``v_s`` minimises its own residual. Bounded 1-D search (scipy) in ``log v_s``
+    over ``[max(v_band, lower bound), upper bound]``: below the band the exponential term
+    is zero on every row used, and F_s would be undetermined.
+    """
+    lo_b, hi_b = model.bounds(1)
+    lo = max(float(lo_b[0, 3]), v_band)
+    bounds = (np.log(lo), np.log(max(float(hi_b[0, 3]), 2 * lo)))
+    opts = {"xatol": 1e-3}
+    if shared:
+        every = np.arange(n)
+        opt = minimize_scalar(lambda s: float(np.sum(rss(np.full(n, np.exp(s)), every))),
+                              bounds=bounds, method="bounded", options=opts)
+        return np.full(n, float(np.exp(opt.x)))
+    vs = np.full(n, np.sqrt(lo * np.exp(bounds[1])))
+    for i in range(n):
+        def one(s, i=i):
+            v = vs.copy()
+            v[i] = np.exp(s)
+            return float(np.sum(rss(v, np.array([i]))))
+
+        vs[i] = float(np.exp(minimize_scalar(one, bounds=bounds, method="bounded", options=opts).x))
+    return vs
+
+
+def friction_fit(y: np.ndarray, qd: np.ndarray, model: FrictionModel, mask: np.ndarray, *,
+                 v_band: float, columns=None, inflate: float = 1.0):
+    """Friction-only fit of residual torques ``y`` (R, n) on the rows ``mask`` (R, n): the one
+    implementation behind ``identify`` without ``--inertial`` and ``fit-friction --method lsq``.
+
+    ``qd`` (N, n) velocities the friction columns are built from (exact sign); ``columns``
+    maps those (N, n, k) columns to the R fitted rows (``identify``: its parallel filter and
+    trim; default: none, R = N). Linear models: :func:`friction_lsq`. Stribeck: per-joint
+    ``v_s`` by :func:`stribeck_velocity`, then :func:`friction_lsq` at it.
+
+    Returns (φ (n, model.k), std (n, model.k) (NaN for ``v_s``), residual RMS (n,), cond).
+    """
+    cols = columns or (lambda x: x)
+    n = y.shape[1]
+    if not isinstance(model, Stribeck):
+        return friction_lsq(y, cols(friction_columns(model, qd)), mask, inflate)
+
+    def rss(vs, joints):
+        _, _, sig, _ = friction_lsq(y[:, joints], cols(friction_columns(model, qd[:, joints], vs[joints])),
+                                    mask[:, joints])
+        return sig**2 * mask[:, joints].sum(0)
+
+    vs = stribeck_velocity(rss, n=n, model=model, v_band=v_band, shared=False)
+    phi, std, sig, cond = friction_lsq(y, cols(friction_columns(model, qd, vs)), mask, inflate)
+    return (np.concatenate([phi, vs[:, None]], 1), np.concatenate([std, np.full((n, 1), np.nan)], 1),
+            sig, cond)
 
 
 def _pseudo(p: np.ndarray) -> np.ndarray:
@@ -380,20 +450,17 @@ def physical_solution(G: np.ndarray, b: np.ndarray, reg: Regressor, x_friction: 
 
 def _fit_once(cols: _Columns, reg: Regressor, model: FrictionModel, base: BaseParams | None,
               inertial: bool, v_band: float, vs=None, physical: bool = True) -> dict:
-    n = reg.n
-    Ff = _friction_filtered(cols, model, vs)
-    k = Ff.shape[2]
     mask = np.abs(cols.qd) >= v_band
     # Residual correlation after filtering: ~2 f_c independent samples per second.
     inflate = float(np.sqrt(max(1.0, 1.0 / (2 * cols.filt.cutoff * cols.filt.dt))))
     if not inertial:
         y0 = cols.tau - np.einsum("nip,p->ni", cols.Y, reg.nominal)
-        phi, std, sig, cond = friction_lsq(y0, Ff, mask, inflate)
-        rss = float(sum(np.sum(((y0 - np.einsum("nik,ik->ni", Ff, phi))[mask[:, i], i] / sig[i]) ** 2)
-                        for i in range(n)))
-        return {"x": phi.ravel(), "std": std.ravel(), "sigma": sig, "cond": cond, "nb": 0, "k": k,
-                "rows": int(mask.sum()), "rss": rss, "std_inflation": inflate,
-                "pi": reg.nominal.copy(), "phi": phi.ravel()}
+        phi, std, sig, cond = friction_fit(y0, cols.filt.qd, model, mask, v_band=v_band,
+                                           columns=cols.filt.parallel, inflate=inflate)
+        return {"x": phi.ravel(), "std": std.ravel(), "sigma": sig, "cond": cond, "nb": 0, "k": phi.shape[1],
+                "rows": int(mask.sum()), "std_inflation": inflate, "pi": reg.nominal.copy(), "phi": phi.ravel()}
+    Ff = _friction_filtered(cols, model, vs)
+    k = Ff.shape[2]
     ne = _normal(cols.Y[..., base.ind], Ff, cols.tau, mask)
     x, std, sig, cond, (Gw, bw, yyw) = _wls(ne, inflate)
     nb = len(base.ind)
@@ -430,13 +497,12 @@ def identify(t: np.ndarray, q: np.ndarray, tau: np.ndarray, reg: Regressor, mode
     delay = float(delay)
     cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=delay, max_delay=max_delay)
     vs = None
-    if isinstance(model, Stribeck):
-        # Variable projection: the WLS residual as a function of one shared log v_s.
-        lo, hi = np.log(max(v_band, 0.02)), np.log(1.0)
-        opt = minimize_scalar(lambda s: _fit_once(cols, reg, model, base, inertial, v_band,
-                                                  np.full(reg.n, np.exp(s)), physical=False)["rss"],
-                              bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
-        vs = np.full(reg.n, float(np.exp(opt.x)))
+    if isinstance(model, Stribeck) and inertial:
+        # One v_s shared by the joints (they share the base parameters); friction only, each
+        # joint has its own (friction_fit).
+        vs = stribeck_velocity(lambda v, joints: _fit_once(cols, reg, model, base, True, v_band, v,
+                                                           physical=False)["rss"],
+                               n=reg.n, model=model, v_band=v_band, shared=True)
     fit = _fit_once(cols, reg, model, base, inertial, v_band, vs)
     n, k, nb = reg.n, fit["k"], fit["nb"]
     phi = fit["phi"].reshape(n, k)
@@ -452,8 +518,34 @@ def identify(t: np.ndarray, q: np.ndarray, tau: np.ndarray, reg: Regressor, mode
         delay=delay, cutoff_hz=cols.filt.cutoff, excitation_hz=cols.filt.excitation_hz,
         sigma=fit["sigma"], friction_std=phi_std,
         info={**info, "rows": fit["rows"], "samples": int(len(cols.t)), "v_band": v_band,
+              "duration_s": float(cols.t[-1] - cols.t[0]),
               "physical": fit.get("physical"), "wall_s": time.perf_counter() - t0})
     return res
+
+
+#: Relative standard deviation each friction parameter should reach: a 20 % tolerance at 3 σ.
+REL_STD_GOAL = 0.2 / 3
+
+
+def recommended_duration(ident: Identified, goal: float = REL_STD_GOAL) -> dict:
+    """How long a log would pin every joint's damping and frictionloss to ``goal`` (relative std).
+
+    The standard deviations fall as 1/√duration, so ``T_rec = T · max_i (std_i / |value_i| / goal)²``
+    over the viscous and Coulomb parameters. Returns ``{"recommended_duration_s": float | None
+    (None: a value ≤ 0, e.g. a Coulomb level the log cannot tell from zero), "rel_std": (n, 2)
+    [damping, frictionloss], "worst": "joint.param", "goal": goal}``.
+    """
+    cols = [ident.model.param_names.index(p) for p in (*ident.model.viscous(ident.friction),
+                                                       *ident.model.coulomb(ident.friction))]
+    val, std = ident.friction[:, cols], ident.friction_std[:, cols]
+    rel = np.where(val > 0, std / np.where(val > 0, val, 1.0), np.inf)
+    i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+    worst = float(rel[i, j])
+    T = ident.info.get("duration_s", 0.0)
+    return {"recommended_duration_s": float(T * (worst / goal) ** 2) if np.isfinite(worst) else None,
+            "rel_std": np.where(np.isfinite(rel), rel, -1.0).tolist(),
+            "worst": f"{ident.joint_names[i]}.{ident.model.param_names[cols[j]]}", "goal": goal,
+            "log_duration_s": T}
 
 
 def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarray]:
@@ -477,29 +569,73 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
             "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
 
 
-def excitation_score(m, torque_fraction: float = 0.9) -> "callable":
-    """``score(q, qd, qdd)``: condition number of the column-normalised identification
-    regressor ``[Y_base, b q̇, F sign q̇]`` of the (nominal or robot) trial model ``m``;
-    ``inf`` when the reference needs more than ``torque_fraction`` of a joint's torque limit
-    (rigid body + the model's damping and frictionloss)."""
+#: σ of the torque noise assumed when scoring an excitation, fraction of each joint's torque
+#: limit (the documented sensor model; pass a measured one for a real arm).
+DEFAULT_NOISE_FRAC = 0.01
+
+
+@dataclass
+class ExcitationScore:
+    """Score of an excitation reference ``(q, q̇, q̈)`` (N, n) sampled evenly over its period.
+
+    ``score(q, qd, qdd)`` (lower is better) is the **predicted relative standard deviation of
+    the worst-determined friction parameter** — max over joints of std(F_i)/F_i and
+    std(b_i)/b_i, F and b the nominal file's frictionloss and damping — for a 1 s log
+    sampled at ``rate`` Hz with white torque noise ``noise`` (n,) N·m, from the weighted
+    normal equations of ``[Y_base, q̇, sign q̇]`` on the rows ``|q̇_i| ≥ v_band`` (what
+    :func:`identify` fits). The std of a log of T seconds is ``score / √T``. A small Coulomb
+    level under large torque noise (the shoulder's: 0.06 N·m against σ = 0.57 N·m) is what
+    sets it; the regressor's condition number does not see it (it is scale-free), and is
+    reported beside it (:meth:`metrics`). ``inf`` when the reference needs more than
+    ``torque_fraction`` of a joint's torque limit (rigid body + the file's friction).
+    """
+
+    reg: Regressor
+    base: BaseParams
+    damping: np.ndarray
+    frictionloss: np.ndarray
+    limit: np.ndarray  # (n,) N·m, the torque the reference may use
+    noise: np.ndarray  # (n,) N·m
+    rate: float = 500.0
+    v_band: float = DEFAULT_V_BAND
+
+    def metrics(self, q, qd, qdd) -> dict:
+        """``{"rel_std_1s": (n, 2) [b, F] relative std for 1 s, "cond": float, "torque_ok": bool}``."""
+        tau = self.reg.torque(q, qd, qdd) + self.damping * qd + self.frictionloss * np.sign(qd)
+        ok = bool(np.all(np.abs(tau) <= self.limit))
+        Y = self.reg(q, qd, qdd)[..., self.base.ind]
+        N, n, P = Y.shape
+        F = np.zeros((N, n, 2))
+        F[..., 0], F[..., 1] = qd, np.sign(qd)
+        G = _normal(Y, F, np.zeros((N, n)), np.abs(qd) >= self.v_band).G
+        # The N rows span N·dt s; a 1 s log at `rate` Hz has rate/N times their information.
+        Gw = np.einsum("i,ipq->pq", 1.0 / self.noise**2, G) * (self.rate / N)
+        dn = 1.0 / np.sqrt(np.maximum(np.diag(Gw), 1e-300))
+        ev = np.linalg.eigvalsh(dn[:, None] * Gw * dn[None, :])
+        cond = float(np.sqrt(ev[-1] / max(ev[0], 1e-300)))
+        std = np.sqrt(np.maximum(np.diag(np.linalg.pinv(Gw)), 0))[P:].reshape(n, 2)
+        nominal = np.stack([self.damping, self.frictionloss], 1)
+        rel = np.where(nominal > 0, std / np.where(nominal > 0, nominal, 1.0), 0.0)
+        return {"rel_std_1s": rel, "cond": cond, "torque_ok": ok}
+
+    def __call__(self, q, qd, qdd) -> float:
+        m = self.metrics(q, qd, qdd)
+        if not m["torque_ok"]:
+            return float("inf")
+        worst = float(m["rel_std_1s"].max())
+        return worst if worst > 0 else m["cond"]  # a file without friction: fall back to cond
+
+
+def excitation_score(m, torque_fraction: float = 0.9, *, noise_frac: float = DEFAULT_NOISE_FRAC,
+                     rate: float = 500.0) -> ExcitationScore:
+    """:class:`ExcitationScore` of the (nominal) trial model ``m``: its regressor, base
+    parameters, damping and frictionloss; noise σ = ``noise_frac`` × each joint's torque
+    limit; the reference may use ``torque_fraction`` of the limits."""
     from dynamics.eom.chain import extract_chain
     from .trials import torque_limits
 
     reg = Regressor(extract_chain(m))
-    base = base_parameters(reg)
-    limit = torque_fraction * np.min(np.abs(torque_limits(m)), axis=1)
-
-    def score(q, qd, qdd):
-        tau = reg.torque(q, qd, qdd) + m.dof_damping * qd + m.dof_frictionloss * np.sign(qd)
-        if np.any(np.abs(tau) > limit):
-            return float("inf")
-        Y = reg(q, qd, qdd)[..., base.ind]
-        N, n, _ = Y.shape
-        F = np.zeros((N, n, 2 * n))
-        for i in range(n):
-            F[:, i, 2 * i] = qd[:, i]
-            F[:, i, 2 * i + 1] = np.sign(qd[:, i])
-        W = np.concatenate([Y, F], 2).reshape(N * n, -1)
-        return float(np.linalg.cond(W / np.maximum(np.linalg.norm(W, axis=0), 1e-300)))
-
-    return score
+    lim = np.min(np.abs(torque_limits(m)), axis=1)
+    return ExcitationScore(reg, base_parameters(reg), np.array(m.dof_damping, float),
+                           np.array(m.dof_frictionloss, float), torque_fraction * lim,
+                           noise_frac * np.abs(torque_limits(m)).max(1), rate=rate)

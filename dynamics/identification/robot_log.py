@@ -12,16 +12,20 @@
   limits, under a speed limit, within 90 % of the torque limits (nominal model), clear of the
   table and of the arm itself (checked with
   MuJoCo's collision detection on the shipped scene, 2 cm margin), and chosen among
-  ``candidates`` random draws for the smallest condition number of the identification
-  regressor (a random search; the cheapest optimiser that still buys a better-posed fit).
+  ``candidates`` random draws for the smallest predicted relative standard deviation of the
+  worst-determined friction parameter under the documented torque noise
+  (:class:`dynamics.identification.inertial_id.ExcitationScore`, on the nominal file: a
+  random search, the cheapest optimiser that still buys a better-posed fit).
 * **The motion**: a computed-torque PD loop on the robot's own model (it knows nothing
   of friction) tracks the reference in MuJoCo (RK4, 1 ms).
 * **The sensors** (:func:`measure`): samples at ``rate`` Hz (100–500) with Gaussian jitter
   of ``jitter`` × the period; positions quantised to 4096 ticks/rev; velocities to the
   Dynamixel's 0.229 rpm unit; torque from motor current: ``gain ⊙ τ(t − delay)`` plus white
-  noise of σ = 1 % of each joint's torque limit, quantised to 5 mN·m.
+  noise of σ = 1 % of each joint's torque limit, quantised to 5 mN·m; beside it the commanded
+  torque ``tau_cmd = gain ⊙ τ(t)`` (what a Dynamixel log holds as the goal current: no
+  current noise, no delay), quantised alike.
 
-The log (``t, q, qd, tau, joint_names``) and the truth (a JSON file and the robot's MJCF)
+The log (``t, q, qd, tau, tau_cmd, joint_names``) and the truth (a JSON file and the robot's MJCF)
 are separate files; identification reads only the log.
 """
 
@@ -42,6 +46,7 @@ ENCODER_TICKS = 4096  # per revolution
 VELOCITY_UNIT = 0.229 * 2 * np.pi / 60  # rad/s (0.229 rpm, the Dynamixel velocity unit)
 TORQUE_LSB = 0.005  # N·m, torque-from-current quantisation
 SIM_DT = 0.001  # s, MuJoCo step of the robot
+SCORE_DT = 0.02  # s, sampling of one excitation period when scoring a candidate
 #: Home pose (rad) the excitation box is centred on; half-widths of that box (rad).
 HOME = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0])
 HALF_BOX = np.array([1.2, 0.55, 0.55, 1.2, 0.9, 1.5])
@@ -135,12 +140,14 @@ class _CollisionCheck:
 
 def fourier_excitation(lower: np.ndarray, upper: np.ndarray, seed: int, *, f0: float = 0.1,
                        harmonics: int = 8, max_speed: float = 2.0, candidates: int = 12,
-                       score=None, ramp: float = 1.0) -> tuple[Excitation, dict]:
+                       score=None, ramp: float = 1.0, decay: float = 0.7) -> tuple[Excitation, dict]:
     """Seeded band-limited Fourier excitation (harmonics 1..H of ``f0`` Hz), see the module doc.
 
-    ``score(q, qd, qdd) -> float`` (lower is better; e.g. the regressor's condition number)
-    picks among ``candidates`` safe draws; without it the first safe draw is used.
-    Returns the excitation and ``{"cond": ..., "tried": ..., "rejected": ...}``.
+    ``score(q, qd, qdd) -> float`` (lower is better; e.g. an
+    :class:`~dynamics.identification.inertial_id.ExcitationScore`) picks among ``candidates``
+    safe draws; without it the first safe draw is used. Returns the excitation and
+    ``{"score": ..., "tried": ..., "rejected": ...}`` (with the score's ``metrics`` of the
+    chosen draw when it has them: ``cond``, ``rel_std_1s``).
     """
     n = len(lower)
     rng = np.random.default_rng([int(seed), 41])
@@ -148,11 +155,11 @@ def fourier_excitation(lower: np.ndarray, upper: np.ndarray, seed: int, *, f0: f
     hi = np.minimum(HOME[:n] + HALF_BOX[:n], np.where(np.isfinite(upper), upper, np.pi) - 0.15)
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     freqs = f0 * np.arange(1, harmonics + 1)
-    t = np.arange(0, 1 / f0, 0.02)
+    t = np.arange(0, 1 / f0, SCORE_DT)
     check = _CollisionCheck()
     best, best_s, tried, rejected = None, np.inf, 0, 0
     while tried < candidates and tried + rejected < 20 * candidates:
-        amps = rng.normal(size=(n, harmonics)) / np.arange(1, harmonics + 1) ** 0.7
+        amps = rng.normal(size=(n, harmonics)) / np.arange(1, harmonics + 1) ** decay
         phases = rng.uniform(0, 2 * np.pi, (n, harmonics))
         exc = Excitation(np.zeros(n), amps, freqs, phases, ramp=0.0)
         q, qd, _ = exc.reference(t)
@@ -175,7 +182,12 @@ def fourier_excitation(lower: np.ndarray, upper: np.ndarray, seed: int, *, f0: f
             break
     if best is None:
         raise TrialError(f"no collision-free excitation in {rejected} draws (seed {seed})")
-    return best, {"cond": best_s if score is not None else None, "tried": tried, "rejected": rejected,
+    extra = {}
+    if hasattr(score, "metrics"):
+        mt = score.metrics(*best.reference(t + 1.0))
+        extra = {"cond": mt["cond"], "rel_std_1s": mt["rel_std_1s"].tolist(),
+                 "score_rule": "max relative std of the friction parameters (b, F) for 1 s of log"}
+    return best, {"score": best_s if score is not None else None, **extra, "tried": tried, "rejected": rejected,
                   "f0_hz": f0, "harmonics": harmonics, "max_freq_hz": float(freqs[-1]),
                   "box_lower": lo.tolist(), "box_upper": hi.tolist(), "max_speed": max_speed}
 
@@ -271,7 +283,11 @@ def measure(dense: dict[str, np.ndarray], limits: np.ndarray, sensor: SensorMode
     tau_m = gain * tau[k] + rng.normal(size=(t.size, n)) * sigma
     tick = 2 * np.pi / ENCODER_TICKS
     log = {"t": t, "q": np.round(qs / tick) * tick, "qd": np.round(qds / VELOCITY_UNIT) * VELOCITY_UNIT,
-           "tau": np.round(tau_m / TORQUE_LSB) * TORQUE_LSB}
+           "tau": np.round(tau_m / TORQUE_LSB) * TORQUE_LSB,
+           # The command (goal current × torque constant) the controller sent for the step the
+           # sample falls in: no current noise, no transport delay; a torque-constant error
+           # scales it like the measurement.
+           "tau_cmd": np.round(gain * tau_true / TORQUE_LSB) * TORQUE_LSB}
     truth = {"gain": gain.tolist(), "delay_s": sensor.delay, "torque_sigma": sigma.tolist(),
              "rate_hz": sensor.rate, "jitter": sensor.jitter,
              "arrays": {"q": qs, "qd": qds, "tau": tau_true}}
@@ -280,7 +296,7 @@ def measure(dense: dict[str, np.ndarray], limits: np.ndarray, sensor: SensorMode
 
 @dataclass
 class LogResult:
-    log: dict[str, np.ndarray]  # t, q, qd, tau, joint_names
+    log: dict[str, np.ndarray]  # t, q, qd, tau, tau_cmd, joint_names
     truth: dict  # JSON-able: robot, sensor, excitation
     truth_arrays: dict[str, np.ndarray]  # noise-free q, qd, tau at the log times
     robot_xml: str  # the robot's MJCF (fingers welded, contacts off)
@@ -288,7 +304,7 @@ class LogResult:
 
 
 def make_log(*, robot_seed: int, model: str | Path | None = None, excitation_seed: int | None = None,
-             duration: float = 60.0, sensor: SensorModel | None = None, candidates: int = 12,
+             duration: float = 60.0, sensor: SensorModel | None = None, candidates: int = 24,
              f0: float = 0.1, harmonics: int = 8, max_speed: float = 2.0) -> LogResult:
     """One robot-like log of robot ``robot_seed`` (see the module docstring).
 
@@ -304,13 +320,16 @@ def make_log(*, robot_seed: int, model: str | Path | None = None, excitation_see
     m = spec.compile()
     names = joint_names(m)
     lower, upper = _limits(m)
-    # Score candidates by the condition number of the nominal identification problem.
+    # Score candidates on the nominal file (what a user has), not on the robot's truth.
     from .inertial_id import excitation_score
+    from .trials import trial_model
 
-    score = excitation_score(m)
+    score = excitation_score(trial_model(model), noise_frac=sensor.noise_frac, rate=sensor.rate)
     exc_seed = robot_seed if excitation_seed is None else excitation_seed
     exc, exc_info = fourier_excitation(lower, upper, exc_seed, f0=f0, harmonics=harmonics,
                                        max_speed=max_speed, candidates=candidates, score=score)
+    if "rel_std_1s" in exc_info:  # what the log should pin down: std falls as 1/√duration
+        exc_info["predicted_rel_std"] = (np.array(exc_info["rel_std_1s"]) / np.sqrt(duration)).tolist()
     dense = track(m, exc, duration)
     limits = np.abs(_actuator_matrix(m)[2]).max(1)
     sensor.seed = int(exc_seed) * 1000 + int(robot_seed)

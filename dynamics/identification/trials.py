@@ -59,6 +59,9 @@ class Trial:
         joint_names: the n joint names, in column order.
         dt: sample period, s (a loaded log's: the median step of its ``t``).
         meta: free-form provenance (model path, seed, ...), JSON-serialisable.
+        tau_cmd: optional (N, n) commanded joint torques, N·m (a servo's goal current ×
+            its torque constant), beside the measured ``tau``; validation drives the
+            open-loop run with it when present (see docs/identify.md).
     """
 
     t: np.ndarray
@@ -69,9 +72,17 @@ class Trial:
     joint_names: list[str]
     dt: float
     meta: dict = field(default_factory=dict)
+    tau_cmd: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_trial_arrays(self.t, self.q, self.qd, self.qdd, self.tau, self.joint_names)
+        if self.tau_cmd is not None:
+            c = np.asarray(self.tau_cmd)
+            if c.shape != np.shape(self.tau):
+                raise TrialError(f"tau_cmd has shape {c.shape}, tau {np.shape(self.tau)} (same samples and joints)")
+            if not np.all(np.isfinite(c)):
+                k = int(np.argwhere(~np.isfinite(c))[0][0])
+                raise TrialError(f"tau_cmd holds NaN/inf values (first at sample {k})")
 
     @property
     def n(self) -> int:
@@ -81,8 +92,11 @@ class Trial:
         return self.t.shape[0]
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The plain arrays ``t, q, qd, qdd, tau`` (for logging / saving)."""
-        return {"t": self.t, "q": self.q, "qd": self.qd, "qdd": self.qdd, "tau": self.tau}
+        """The plain arrays ``t, q, qd, qdd, tau`` (and ``tau_cmd`` if any; for logging / saving)."""
+        out = {"t": self.t, "q": self.q, "qd": self.qd, "qdd": self.qdd, "tau": self.tau}
+        if self.tau_cmd is not None:
+            out["tau_cmd"] = self.tau_cmd
+        return out
 
     def save(self, path: str | Path) -> Path:
         """Write the trial to an ``.npz`` file (arrays + joint names + dt)."""
@@ -174,15 +188,17 @@ class Trial:
             qdd = np.zeros_like(qd)  # shapes are refused below with a message
         names = ([str(s) for s in np.atleast_1d(z["joint_names"])] if "joint_names" in z
                  else [f"joint{i}" for i in range(q.shape[-1] if q.ndim == 2 else 0)])
+        tau_cmd = _numeric(z["tau_cmd"], "tau_cmd", path) if "tau_cmd" in z else None
         try:
-            return cls(t, q, qd, qdd, tau, names, dt, {"source": str(path)})
+            return cls(t, q, qd, qdd, tau, names, dt, {"source": str(path)}, tau_cmd)
         except TrialError as exc:
             raise TrialError(f"{path}: {exc}") from None
 
     def slice(self, start: int, stop: int) -> "Trial":
         s = np.s_[start:stop]
         return Trial(self.t[s], self.q[s], self.qd[s], self.qdd[s], self.tau[s],
-                     list(self.joint_names), self.dt, dict(self.meta))
+                     list(self.joint_names), self.dt, dict(self.meta),
+                     None if self.tau_cmd is None else self.tau_cmd[s])
 
 
 #: Sample periods a log may have, s: outside this it is almost surely in other units.
