@@ -103,7 +103,7 @@ def test_lsq_recovers_known_parameters_from_synthetic_data(eom, name):
         "coulomb-viscous": np.hstack(base),
         # Really asymmetric: different slopes and levels for each direction.
         "asymmetric": np.hstack([base[0], base[1], 1.3 * base[0], 0.6 * base[1]]),
-        "stribeck": np.hstack([base[0], base[1], 2.0 * base[1], np.full((N, 1), 0.5)]),
+        "stribeck": np.hstack([base[0], base[1], 2.0 * base[1], np.linspace(0.3, 0.8, N)[:, None]]),  # own v_s per joint
     }[name]
     res = fit_lsq(_synthetic(eom, mdl, p_true), eom, mdl, v_band=0.05)
     tol = 1e-3 if name == "stribeck" else 1e-8  # stribeck: a 1-D search in v_s

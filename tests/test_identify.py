@@ -55,9 +55,28 @@ def logs(tmp_path_factory):
     return out
 
 
-def test_regressor_matches_mujoco(nominal):
-    """Y(q, q̇, q̈) π + armature q̈ = M(q) q̈ + bias(q, q̇) from MuJoCo, at random states."""
-    m, reg = nominal
+@pytest.fixture(scope="module")
+def regressors(nominal):
+    """The compiled (C) and the NumPy regressor of the nominal chain."""
+    m, _ = nominal
+    chain = extract_chain(m)
+    out = {"numpy": Regressor(chain, backend="numpy")}
+    try:
+        out["c"] = Regressor(chain, backend="c")
+    except Exception as exc:  # no working C compiler here: the fallback is what runs
+        out["c_error"] = exc
+    return out
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_regressor_matches_mujoco(nominal, regressors, backend):
+    """Y(q, q̇, q̈) π + armature q̈ = M(q) q̈ + bias(q, q̇) from MuJoCo, at random states,
+    for the compiled C regressor and the NumPy one."""
+    m, _ = nominal
+    if backend not in regressors:
+        pytest.skip(f"no C build here: {regressors['c_error']}")
+    reg = regressors[backend]
+    assert reg.backend == backend
     rng = np.random.default_rng(1)
     q, qd, qdd = rng.uniform(-2, 2, (3, 20, m.nv))
     tau = reg.torque(q, qd, qdd)
@@ -68,6 +87,18 @@ def test_regressor_matches_mujoco(nominal):
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
         np.testing.assert_allclose(tau[k], M @ qdd[k] + d.qfrc_bias, atol=1e-10)
+
+
+def test_c_and_numpy_regressors_agree_column_by_column(regressors):
+    """Every column of Y (not only Y π) from the C build equals the NumPy one; one state too."""
+    if "c" not in regressors:
+        pytest.skip(f"no C build here: {regressors['c_error']}")
+    rng = np.random.default_rng(11)
+    q, qd, qdd = rng.uniform(-3, 3, (3, 5000, regressors["c"].n))
+    Yc, Yn = regressors["c"](q, qd, qdd), regressors["numpy"](q, qd, qdd)
+    assert np.abs(Yn).max() > 1.0
+    np.testing.assert_allclose(Yc, Yn, atol=1e-11)
+    np.testing.assert_allclose(regressors["c"](q[0], qd[0], qdd[0]), Yn[0], atol=1e-11)
 
 
 def test_link_params_round_trip_and_pseudo_inertia():
@@ -131,7 +162,7 @@ def test_log_looks_like_the_sensors(logs):
     noise = lg["tau"][shift + 5:] - truth_tau[5:-shift]
     sig = noise.std(0) / limits
     assert np.all((sig > 0.008) & (sig < 0.013)), sig
-    assert "damping" not in lg and set(lg) == {"t", "q", "qd", "tau", "joint_names"}
+    assert "damping" not in lg and set(lg) == {"t", "q", "qd", "tau", "tau_cmd", "joint_names"}
     # The robot differs from the nominal file (masses, friction).
     nominal = trial_model()
     assert not np.allclose(r.truth["robot"]["damping"], nominal.dof_damping)
@@ -276,3 +307,73 @@ def test_loader_accepts_positions_only_log(tmp_path, logs):
     np.savez(tmp_path / "bad.npz", t=lg["t"], q=lg["q"])
     with pytest.raises(TrialError, match="missing arrays"):
         Trial.load(tmp_path / "bad.npz")
+
+
+def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, nominal):
+    """The log's commanded torque is the applied one (gain 1 here) without noise or delay: the
+    robot's own model, driven by it open loop, stays on the held-out motion, while the measured
+    torque's noise (σ = 1 % of the limit) drifts the same model much further."""
+    from dynamics.identification.identify_pipeline import load_log, open_loop_runs
+    from dynamics.identification.inertial_id import _columns
+
+    _, reg = nominal
+    r = logs["heldout"]
+    lg = r.log
+    np.testing.assert_allclose(lg["tau_cmd"], r.truth_arrays["tau"], atol=TORQUE_LSB / 2 + 1e-12)
+    held = load_log(logs["dir"] / "heldout.npz", reg.joint_names)
+    assert held.tau_cmd is not None
+    cols = _columns(held.t, held.q, held.tau, reg, delay=DELAY)
+    k = cols.filt.keep
+    p = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+    runs = open_loop_runs(logs["dir"] / "heldout.robot.xml", p, held)
+    # (At 200 Hz the linear interpolation of the 1 ms command between samples leaves ~0.03 rad
+    # on the shoulder; 0.13 rad with the measured torque.)
+    assert runs["tau_cmd"]["max_abs_dq_rad"] < 0.05, runs["tau_cmd"]["per_joint"]
+    assert runs["tau"]["max_abs_dq_rad"] > 3 * runs["tau_cmd"]["max_abs_dq_rad"], runs
+
+
+def test_torque_gain_error_is_what_the_fit_sees(tmp_path, nominal, base):
+    """make-log --gain-error: the measured torque is gain ⊙ τ (a regression of the log on the
+    noise-free torque returns the truth's gains), and the identified damping follows gain ×
+    truth, not the truth: the log cannot tell a gain from the robot (docs/identify.md)."""
+    _, reg = nominal
+    # (excitation seed 9: its sensor draw gives four joints a gain error above 2 %)
+    r = make_log(robot_seed=5, excitation_seed=9, duration=30.0, candidates=2,
+                 sensor=SensorModel(rate=200, delay=0.0, gain_pct=5.0))
+    gain = np.array(r.truth["sensor"]["gain"])
+    assert np.abs(gain - 1).max() > 0.02 and np.abs(gain - 1).max() <= 0.05
+    tau0 = r.truth_arrays["tau"]
+    fitted = np.sum(r.log["tau"] * tau0, 0) / np.sum(tau0 * tau0, 0)
+    np.testing.assert_allclose(fitted, gain, atol=0.004)
+    np.testing.assert_allclose(r.log["tau_cmd"], gain * tau0, atol=TORQUE_LSB / 2 + 1e-12)
+    res = identify(r.log["t"], r.log["q"], r.log["tau"], reg, get_model("coulomb-viscous"),
+                   inertial=True, base=base, delay=0.0)
+    ratio = res.damping() / np.array(r.truth["robot"]["damping"])
+    # On the joints with a gain error of more than 2 %, the identified damping carries it.
+    big = np.abs(gain - 1) > 0.02
+    assert big.sum() >= 2, gain
+    assert np.all(np.abs(ratio[big] - gain[big]) < 0.4 * np.abs(gain[big] - 1)), (ratio, gain)
+    assert np.all(np.abs(ratio / gain - 1) < 0.02), (ratio, gain)
+
+
+def test_friction_std_falls_as_one_over_sqrt_duration(logs, nominal, base, ident):
+    """What the recommended log length rests on: half the log, √2 × the standard deviations
+    (all joints' damping and frictionloss, within 25 %); and the excitation score's prediction
+    (nominal file, documented noise) is the identification's own std to within a factor 1.6."""
+    from dynamics.identification.inertial_id import recommended_duration
+
+    _, reg = nominal
+    lg = logs["fit"].log
+    half = lg["t"] <= lg["t"][0] + 0.5 * (lg["t"][-1] - lg["t"][0])
+    res = identify(lg["t"][half], lg["q"][half], lg["tau"][half], reg, get_model("coulomb-viscous"),
+                   inertial=True, base=base, delay=DELAY)
+    ratio = res.friction_std / ident.friction_std
+    assert np.all(np.abs(ratio / np.sqrt(2) - 1) < 0.25), ratio
+    rec = recommended_duration(ident)
+    worst = max(max(r) for r in rec["rel_std"])
+    assert rec["recommended_duration_s"] == pytest.approx(rec["log_duration_s"] * (worst / rec["goal"]) ** 2)
+    exc = logs["fit"].truth["excitation"]
+    nominal_f = trial_model().dof_frictionloss
+    predicted = np.array(exc["predicted_rel_std"])[:, 1] * nominal_f  # at the log's 30 s
+    q = predicted / ident.friction_std[:, 1]
+    assert np.all((q > 1 / 1.6) & (q < 1.6)), q
