@@ -168,7 +168,7 @@ def main(argv=None) -> int:
                    "identify": {"wall_s": ours_s, "damping_err_pct": (100 * (ours_d / dt_ - 1)).tolist(),
                                 "frictionloss_err_pct": (100 * (ours_f / ft_ - 1)).tolist(),
                                 "nrmse_overall": doc["validation"]["torque_nrmse"]["overall"],
-                                "max_abs_dq_rad": doc["validation"]["max_abs_dq_rad"]},
+                                "max_abs_dq_rad": doc["validation"]["open_loop"]["tau"]["max_abs_dq_rad"]},
                    "sysid": {"wall_s": sy["wall_s"],
                              "damping_err_pct": (100 * (np.array(sy["damping"]) / dt_ - 1)).tolist(),
                              "frictionloss_err_pct": (100 * (np.array(sy["frictionloss"]) / ft_ - 1)).tolist(),
