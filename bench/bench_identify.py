@@ -186,6 +186,7 @@ def main(argv=None) -> int:
         check_output_dir(args.plots, what="--plots")
     from dynamics.identification.identify_pipeline import nominal_regressor
 
+    prov = provenance()  # the code as the run starts (files edited while it runs are not what ran)
     _, reg = nominal_regressor(None)
     seeds = _seeds(args.seeds)
     results = []
@@ -214,7 +215,7 @@ def main(argv=None) -> int:
            "gain_error_results": gain_results, "gain_error_pct": args.gain_error,
            "all_met": {mode: {k: all(r["modes"][mode]["met"][k] for r in results)
                               for k in results[0]["modes"][mode]["met"]} for mode in results[0]["modes"]},
-           "wall_s": time.perf_counter() - t0, "provenance": provenance()}
+           "regressor_backend": reg.backend, "wall_s": time.perf_counter() - t0, "provenance": prov}
     if args.json:
         write_json(args.json, doc)
     if args.markdown:

@@ -22,7 +22,7 @@ def summary(doc: dict) -> str:
     names = doc["joint_names"]
     ok = lambda b: "✓" if b else "✗"  # noqa: E731
     lines = ["| robot | mode | worst damping err | worst frictionloss err (joint) | held-out NRMSE overall / worst joint | "
-             "open-loop max \\|Δq\\|, commanded τ | same, measured τ |",
+             "open-loop max \\|Δq\\| (joint), commanded τ | same, measured τ |",
              "|---|---|---:|---:|---:|---:|---:|"]
     for r in doc["results"] + doc.get("gain_error_results", []):
         gain = r.get("gain_error_pct", 0.0)
@@ -38,12 +38,37 @@ def summary(doc: dict) -> str:
                 f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {label} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
                 f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])}{extra} | "
                 f"{100 * m['nrmse_overall']:.2f} / {100 * max(m['nrmse_per_joint']):.2f} % {ok(m['met']['nrmse'])} | "
-                f"{m['max_abs_dq_rad_tau_cmd']:.3f} rad {ok(m['max_abs_dq_rad_tau_cmd'] <= T['max_abs_dq_rad'])} | "
+                f"{m['max_abs_dq_rad_tau_cmd']:.3f} rad ({names[int(np.argmax(m['max_abs_dq_per_joint_tau_cmd']))]}) "
+                f"{ok(m['max_abs_dq_rad_tau_cmd'] <= T['max_abs_dq_rad'])} | "
                 f"{m['max_abs_dq_rad_tau']:.3f} rad |")
         if "truth_model" in r and not gain:
             tm = r["truth_model"]
+            worst = names[int(np.argmax(tm["max_abs_dq_per_joint_tau_cmd"]))]
             lines.append(f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | the true robot model | — | — | — | "
-                         f"{tm['max_abs_dq_rad_tau_cmd']:.3f} rad | {tm['max_abs_dq_rad_tau']:.3f} rad |")
+                         f"{tm['max_abs_dq_rad_tau_cmd']:.3f} rad ({worst}) | {tm['max_abs_dq_rad_tau']:.3f} rad |")
+    return "\n".join(lines)
+
+
+def log_length(doc: dict) -> str:
+    """Per robot: the worst-determined friction parameter, its predicted relative std (the
+    excitation score, nominal file, at 120 s and at the log's length), the std ``identify``
+    reported (relative to the robot's truth) and the length ``identify`` recommends."""
+    names = doc["joint_names"]
+    T = doc["settings"]["duration_s"]
+    lines = [f"| robot | worst parameter (prediction) | predicted std, 120 s | predicted std, {T:.0f} s | "
+             f"identify's std, {T:.0f} s | error | recommended length |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["results"]:
+        rel = np.array(r["excitation"]["rel_std_1s"])
+        i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+        m = r["modes"]["inertial"]
+        key = ("damping", "frictionloss")[j]
+        truth = np.array(r["truth"][key])
+        std = (np.array(m["frictionloss_std"]) / truth)[i] if j == 1 else float("nan")
+        err = m[f"{key}_err_pct"][i]
+        rec = m["recommended_duration_s"]
+        lines.append(f"| {r['seed']} | {names[i]} {key} | {100 * rel[i, j] / np.sqrt(120):.1f} % | "
+                     f"{100 * rel[i, j] / np.sqrt(T):.1f} % | {100 * std:.1f} % | {err:+.1f} % | "
+                     + (f"{rec:.0f} s |" if rec is not None else "— |"))
     return "\n".join(lines)
 
 
@@ -105,6 +130,8 @@ def main(argv=None) -> int:
     print(summary(doc))
     print()
     print(per_joint(doc, args.seed))
+    print()
+    print(log_length(doc))
     if args.example and args.truth:
         print()
         print(masses(json.loads(args.example.read_text()), args.truth))
