@@ -55,8 +55,9 @@ def log_length(doc: dict) -> str:
     reported (relative to the robot's truth) and the length ``identify`` recommends."""
     names = doc["joint_names"]
     T = doc["settings"]["duration_s"]
-    lines = [f"| robot | worst parameter (prediction) | predicted std, 120 s | predicted std, {T:.0f} s | "
-             f"identify's std, {T:.0f} s | error | recommended length |", "|---|---|---:|---:|---:|---:|---:|"]
+    lines = [f"| robot | worst parameter (prediction) | predicted std, 120 s (of the file's value) | "
+             f"predicted std, {T:.0f} s | identify's std, {T:.0f} s (of the robot's value) | error | "
+             "recommended length |", "|---|---|---:|---:|---:|---:|---:|"]
     for r in doc["results"]:
         rel = np.array(r["excitation"]["rel_std_1s"])
         i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
