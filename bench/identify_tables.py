@@ -100,9 +100,14 @@ def masses(example: dict, truth_path: Path) -> str:
     xml = truth_path.with_name(truth_path.name.replace(".truth.json", ".robot.xml"))
     robot = extract_chain(trial_model(xml)) if xml.is_file() else None
     lines = ["| link (joint) | nominal kg | robot kg | identified kg |", "|---|---:|---:|---:|"]
+    links = list(example["links"].values())
     for i, (n, e) in enumerate(example["links"].items()):
         rob = f"{robot.links[i].mass:.3f}" if robot else "—"
         lines.append(f"| {n} | {e['nominal_mass']:.3f} | {rob} | {e['mass']:.3f} |")
+    # The links beyond the elbow joint together (what the shoulder's gravity torque sees).
+    rob = f"{sum(lk.mass for lk in robot.links[2:]):.3f}" if robot else "—"
+    lines.append(f"| elbow … wrist_rotate together | {sum(e['nominal_mass'] for e in links[2:]):.3f} | {rob} | "
+                 f"{sum(e['mass'] for e in links[2:]):.3f} |")
     del mujoco
     return "\n".join(lines)
 
