@@ -260,6 +260,10 @@ def test_cli_make_log_identify_validate(tmp_path, logs):
     v = doc["validation"]
     assert set(v["torque_nrmse"]["per_joint"]) == set(truth["joint_names"])
     assert v["torque_nrmse"]["overall"] < 0.05 and v["max_abs_dq_rad"] > 0
+    # The log holds tau_cmd: both open-loop runs are reported, and the headline is the command's.
+    assert set(v["open_loop"]) == {"tau", "tau_cmd"} and v["open_loop_torque"] == "tau_cmd"
+    assert v["max_abs_dq_rad"] == v["open_loop"]["tau_cmd"]["max_abs_dq_rad"]
+    assert doc["recommended_duration_s"] > 0 and doc["log_length"]["worst"].endswith(".F")
     # The written model loads in MuJoCo, and its lumped links carry the identified inertials.
     m = trial_model(xml)
     reg2 = Regressor(extract_chain(m))
