@@ -15,23 +15,61 @@ import numpy as np
 
 
 def summary(doc: dict) -> str:
-    """Per seed and mode: worst errors and validation numbers, ✓/✗ against the targets."""
+    """Per seed and mode: worst errors and validation numbers, ✓/✗ against the targets; then the
+    robot's true model on the same held-out log (the floor of the open-loop numbers); then the
+    robots run with a torque gain error (errors also against gain × truth)."""
     T = doc["targets"]
     names = doc["joint_names"]
     ok = lambda b: "✓" if b else "✗"  # noqa: E731
     lines = ["| robot | mode | worst damping err | worst frictionloss err (joint) | held-out NRMSE overall / worst joint | "
-             "open-loop max \\|Δq\\| | same, robot's true model | same, noise-free torques |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
-    for r in doc["results"]:
+             "open-loop max \\|Δq\\| (joint), commanded τ | same, measured τ |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["results"] + doc.get("gain_error_results", []):
+        gain = r.get("gain_error_pct", 0.0)
         for mode, m in r["modes"].items():
             de, fe = np.abs(m["damping_err_pct"]), np.abs(m["frictionloss_err_pct"])
             j = int(np.argmax(fe))
+            label = mode.replace("_", "-") + (f", gain ±{gain:g} %" if gain else "")
+            extra = ""
+            if gain:
+                dg, fg = np.abs(m["damping_err_vs_gain_pct"]), np.abs(m["frictionloss_err_vs_gain_pct"])
+                extra = f" (vs gain × truth: {dg.max():.1f} % / {fg.max():.1f} %)"
             lines.append(
-                f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {mode.replace('_', '-')} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
-                f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])} | "
+                f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | {label} | {de.max():.1f} % {ok(de.max() <= T['damping_pct'])} | "
+                f"{fe.max():.1f} % ({names[j]}) {ok(fe.max() <= T['frictionloss_pct'])}{extra} | "
                 f"{100 * m['nrmse_overall']:.2f} / {100 * max(m['nrmse_per_joint']):.2f} % {ok(m['met']['nrmse'])} | "
-                f"{m['max_abs_dq_rad']:.3f} rad {ok(m['met']['open_loop'])} | "
-                f"{m['truth_model_noisy_torque_max_abs_dq_rad']:.3f} rad | {m['noise_free_torque_max_abs_dq_rad']:.3f} rad |")
+                f"{m['max_abs_dq_rad_tau_cmd']:.3f} rad ({names[int(np.argmax(m['max_abs_dq_per_joint_tau_cmd']))]}) "
+                f"{ok(m['max_abs_dq_rad_tau_cmd'] <= T['max_abs_dq_rad'])} | "
+                f"{m['max_abs_dq_rad_tau']:.3f} rad |")
+        if "truth_model" in r and not gain:
+            tm = r["truth_model"]
+            worst = names[int(np.argmax(tm["max_abs_dq_per_joint_tau_cmd"]))]
+            lines.append(f"| {r['seed']} ({r['payload_kg'] * 1000:.0f} g) | the true robot model | — | — | — | "
+                         f"{tm['max_abs_dq_rad_tau_cmd']:.3f} rad ({worst}) | {tm['max_abs_dq_rad_tau']:.3f} rad |")
+    return "\n".join(lines)
+
+
+def log_length(doc: dict) -> str:
+    """Per robot: the worst-determined friction parameter, its predicted relative std (the
+    excitation score, nominal file, at 120 s and at the log's length), the std ``identify``
+    reported (relative to the robot's truth) and the length ``identify`` recommends."""
+    names = doc["joint_names"]
+    T = doc["settings"]["duration_s"]
+    lines = [f"| robot | worst parameter (prediction) | predicted std, 120 s (of the file's value) | "
+             f"predicted std, {T:.0f} s | identify's std, {T:.0f} s (of the robot's value) | error | "
+             "recommended length |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in doc["results"]:
+        rel = np.array(r["excitation"]["rel_std_1s"])
+        i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+        m = r["modes"]["inertial"]
+        key = ("damping", "frictionloss")[j]
+        truth = np.array(r["truth"][key])
+        std = (np.array(m["frictionloss_std"]) / truth)[i] if j == 1 else float("nan")
+        err = m[f"{key}_err_pct"][i]
+        rec = m["recommended_duration_s"]
+        lines.append(f"| {r['seed']} | {names[i]} {key} | {100 * rel[i, j] / np.sqrt(120):.1f} % | "
+                     f"{100 * rel[i, j] / np.sqrt(T):.1f} % | {100 * std:.1f} % | {err:+.1f} % | "
+                     + (f"{rec:.0f} s |" if rec is not None else "— |"))
     return "\n".join(lines)
 
 
@@ -62,9 +100,14 @@ def masses(example: dict, truth_path: Path) -> str:
     xml = truth_path.with_name(truth_path.name.replace(".truth.json", ".robot.xml"))
     robot = extract_chain(trial_model(xml)) if xml.is_file() else None
     lines = ["| link (joint) | nominal kg | robot kg | identified kg |", "|---|---:|---:|---:|"]
+    links = list(example["links"].values())
     for i, (n, e) in enumerate(example["links"].items()):
         rob = f"{robot.links[i].mass:.3f}" if robot else "—"
         lines.append(f"| {n} | {e['nominal_mass']:.3f} | {rob} | {e['mass']:.3f} |")
+    # The links beyond the elbow joint together (what the shoulder's gravity torque sees).
+    rob = f"{sum(lk.mass for lk in robot.links[2:]):.3f}" if robot else "—"
+    lines.append(f"| elbow … wrist_rotate together | {sum(e['nominal_mass'] for e in links[2:]):.3f} | {rob} | "
+                 f"{sum(e['mass'] for e in links[2:]):.3f} |")
     del mujoco
     return "\n".join(lines)
 
@@ -93,6 +136,8 @@ def main(argv=None) -> int:
     print(summary(doc))
     print()
     print(per_joint(doc, args.seed))
+    print()
+    print(log_length(doc))
     if args.example and args.truth:
         print()
         print(masses(json.loads(args.example.read_text()), args.truth))
