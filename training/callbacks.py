@@ -22,10 +22,11 @@ EVAL_FIELDS = ("phase", "env_steps_total", "rl_timesteps", "wall_time_s", "episo
 
 class Evaluator:
     """Evaluates the current model on fixed seeds, appends a row to ``evaluations.csv`` and keeps the
-    best policy (highest success rate, ties broken by poured fraction) in ``RUN/best/``."""
+    best policy (highest success rate, ties broken by poured fraction) in ``RUN/best/``.
+    ``on_row`` (optional) is handed each row after it is written (a sweep's pruning reports)."""
 
     def __init__(self, run_dir: Path, make_eval_env: Callable[[], gym.Env], episodes: int, seed: int,
-                 meta: dict[str, Any]):
+                 meta: dict[str, Any], on_row: Callable[[dict[str, Any]], None] | None = None):
         self.run_dir = Path(run_dir)
         self.csv_path = self.run_dir / "evaluations.csv"
         self.best_path = self.run_dir / "best" / "model.zip"
@@ -34,6 +35,7 @@ class Evaluator:
         self.episodes = int(episodes)
         self.seeds = list(range(int(seed), int(seed) + self.episodes))
         self.meta = meta
+        self.on_row = on_row
         self.best_key = self._best_from_csv()
 
     def _best_from_csv(self) -> tuple[float, float]:
@@ -82,6 +84,8 @@ class Evaluator:
               f"in glass {row['fraction_in_glass']:.3f}, spilled {row['fraction_spilled']:.3f}, "
               f"return {row['episode_return']:.2f}" + ("  (new best)" if row.get("new_best") else ""),
               flush=True)
+        if self.on_row is not None:
+            self.on_row(dict(row))
         return row
 
     def close(self) -> None:

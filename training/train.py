@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -225,9 +225,12 @@ def _sigterm_to_interrupt(signum, frame):  # noqa: ARG001
     raise _Interrupt()
 
 
-def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = None) -> dict[str, Any]:
+def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = None,
+                 on_evaluation: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run (or resume) training as ``ns`` asks; returns a summary dict (``status`` is "done" or
-    "interrupted")."""
+    "interrupted"). ``extra_callbacks`` run after the trainer's own during RL (one returning False
+    ends RL early, as SB3 does); ``on_evaluation`` receives each evaluation's row (the columns of
+    ``evaluations.csv``)."""
     args = resolve_args(ns)
     run_dir: Path = ns.out
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -280,7 +283,7 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
                 "observation_space": obs_space_signature(model.observation_space),
                 "train_command": command, "config": cfg}
         evaluator = Evaluator(run_dir, lambda: make_env(env_id, env_kwargs, monitor=False),
-                              cfg["eval"]["episodes"], cfg["eval"]["seed"], meta)
+                              cfg["eval"]["episodes"], cfg["eval"]["seed"], meta, on_row=on_evaluation)
         t0 = time.monotonic()
         wall0 = float(state.get("wall_time_s", 0.0))
 

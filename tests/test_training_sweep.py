@@ -1,0 +1,155 @@
+"""Hyperparameter sweeps (issue 16, item 4): two processes join one Optuna study through a journal
+file, pruning ends a trial's RL early, the best trial becomes a loadable config, and bad input is
+refused before any trial trains. Skipped where Optuna (the ``sweep`` extra) is not installed."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+optuna = pytest.importorskip("optuna")
+
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from training.config import load_config  # noqa: E402
+from training.sweep import (SweepError, SweepRequest, _objective, check_request, main, open_storage,  # noqa: E402
+                            open_study, write_best_config)
+from training.sweep_space import SPACES, overrides_for, sample, search_space  # noqa: E402
+from training.train import _make_model  # noqa: E402
+from training.vec import make_vec_env  # noqa: E402
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[1]
+
+# Tiny trials: short episodes, a small fixed network, one tuning episode; the plumbing is under test.
+TINY_SET = ["demos.expert_episodes=0", "env_kwargs.max_episode_steps=20", "policy_kwargs.net_arch=[32, 32]",
+            "hyperparameters.learning_starts=20", "hyperparameters.batch_size=16", "checkpoint.freq=1000"]
+TINY = dict(steps=60, n_envs=1, eval_episodes=1, report_every=20, overrides=TINY_SET)
+
+
+def _cli(tmp: Path, storage: str, study: str, *extra: str) -> list[str]:
+    argv = ["--algo", "sac", "--trials", "1", "--storage", storage, "--study-name", study,
+            "--steps", "60", "--n-envs", "1", "--eval-episodes", "1", "--report-every", "20",
+            "--out", str(tmp / "runs")]
+    for s in TINY_SET:
+        argv += ["--set", s]
+    return argv + list(extra)
+
+
+def test_two_processes_join_one_study(tmp_path):
+    storage = str(tmp_path / "study.log")
+    env = dict(os.environ, MUJOCO_GL="egl", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "training.sweep"] + _cli(tmp_path, storage, "two")
+    procs = [subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    for p, out in zip(procs, outs):
+        assert p.returncode == 0, out[-3000:]
+
+    study = optuna.load_study(study_name="two", storage=open_storage(storage))
+    trials = study.get_trials()
+    assert len(trials) == 2 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    assert trials[0].params.keys() == trials[1].params.keys()
+    assert trials[0].params != trials[1].params  # each process sampled its own point
+    assert "policy_kwargs.net_arch" not in trials[0].params  # fixed with --set: not searched
+    for t in trials:
+        assert 0.0 <= t.value <= 1.0
+        assert t.user_attrs["rl_timesteps"] >= 60
+        run = Path(t.user_attrs["run_dir"])
+        assert (run / "final" / "model.zip").is_file()
+        cfg = json.loads((run / "run.json").read_text())["config"]
+        # The trial trained with the values it recorded (train_freq tied to gradient_steps).
+        assert cfg["hyperparameters"]["learning_rate"] == t.params["hyperparameters.learning_rate"]
+        assert cfg["hyperparameters"]["gradient_steps"] == t.params["hyperparameters.train_freq"]
+        assert cfg["eval"]["seed"] == 7000 and cfg["eval"]["episodes"] == 1
+    assert {Path(t.user_attrs["run_dir"]) for t in trials} == {tmp_path / "runs" / "trial_0000",
+                                                               tmp_path / "runs" / "trial_0001"}
+
+    # The best trial as a training/configs file: it loads, holds the sampled values, and the
+    # sweep's own evaluation schedule is not in it.
+    path = write_best_config(study, tmp_path / "best.json")
+    best = study.best_trial
+    cfg = load_config("sac", path)
+    assert cfg["hyperparameters"]["learning_rate"] == best.params["hyperparameters.learning_rate"]
+    assert cfg["hyperparameters"]["ent_coef"] == best.params["hyperparameters.ent_coef"]
+    assert cfg["policy_kwargs"]["net_arch"] == [32, 32] and cfg["demos"]["expert_episodes"] == 0
+    assert cfg["eval"] == load_config("sac")["eval"]
+    assert f"trial {best.number}" in cfg["about"]
+    before = path.read_text()
+    with pytest.raises(SweepError, match="never overwritten"):
+        write_best_config(study, path)
+    assert path.read_text() == before
+
+    # Joining the study with another budget would mix incomparable trials: refused, nothing trains.
+    rc = main(_cli(tmp_path, storage, "two", "--steps", "80", "--out", str(tmp_path / "runs2")))
+    assert rc == 2 and not list((tmp_path / "runs2").iterdir())
+    assert len(optuna.load_study(study_name="two", storage=open_storage(storage)).trials) == 2
+
+
+class _AlwaysPrune(optuna.pruners.BasePruner):
+    def prune(self, study, trial) -> bool:  # noqa: D102
+        return True
+
+
+def test_pruning_ends_rl_early(tmp_path):
+    req = check_request(SweepRequest(algo="sac", trials=1, storage="unused.log", study_name="p",
+                                     out=tmp_path / "runs", **dict(TINY, steps=200)))
+    study = optuna.create_study(direction="maximize", pruner=_AlwaysPrune())
+    study.optimize(_objective(req), n_trials=1)
+    t = study.trials[0]
+    assert t.state == optuna.trial.TrialState.PRUNED
+    assert list(t.intermediate_values) == [20]  # the first report, at RL step 20
+    assert t.user_attrs["rl_timesteps"] < 200  # RL stopped at the pruned report
+
+
+def test_search_space_builds_every_algorithm(tmp_path):
+    """Every searched key reaches its SB3 class (a misspelt key would fail to build the model)."""
+    venv = VecNormalize(make_vec_env("envs:ViperXPour-v0", {"obs_mode": "state", "controller": "servo"}, 1, 0,
+                                     subprocess=False))
+    try:
+        for algo in SPACES:
+            for seed in range(2):
+                study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed))
+                trial = study.ask()
+                params = sample(trial, algo)
+                assert set(params) == {p.key for p in SPACES[algo]}
+                cfg = load_config(algo, None, overrides_for(algo, params))
+                if algo != "ppo":
+                    assert cfg["hyperparameters"]["gradient_steps"] == cfg["hyperparameters"]["train_freq"]
+                if algo != "ppo":  # a small replay buffer: only the construction is under test
+                    cfg["hyperparameters"]["buffer_size"] = 1000
+                model = _make_model(algo, cfg, venv, 0, "cpu")
+                assert model.learning_rate == params["hyperparameters.learning_rate"]
+    finally:
+        venv.close()
+    fixed = search_space("sac", {"hyperparameters.gradient_steps"})
+    assert "hyperparameters.train_freq" not in {p.key for p in fixed}  # tied keys are fixed together
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--algo", "dqn"], "--algo: unknown algorithm 'dqn'"),
+    (["--trials", "0"], "--trials must be >= 1, got 0"),
+    (["--storage", "study.txt"], "--storage 'study.txt' is neither a journal file"),
+    (["--storage", "sqlite:///no/such/dir/s.db"], "folder 'no/such/dir' does not exist"),
+    (["--storage", "nosuchdb://host/db"], "--storage 'nosuchdb://host/db': cannot open the database"),
+    (["--set", "eval.seed=3"], "--set eval.seed: the sweep sets the evaluation itself"),
+    (["--set", "hyperparameters.nope"], "--config/--set: override 'hyperparameters.nope'"),
+    (["--write-best", "EXISTING"], "already exists; it is never overwritten"),
+    (["--write-best", "best.yaml"], "--write-best path must end in .json"),
+])
+def test_bad_input_is_refused_before_work(tmp_path, capsys, monkeypatch, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.json").write_text("{}")
+    argv = [str(tmp_path / "mine.json") if a == "EXISTING" else a for a in argv]
+    base = _cli(tmp_path, str(tmp_path / "s.log"), "bad")
+    rc = main(base + argv)  # later options win over the base's
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and "Traceback" not in err
+    assert (tmp_path / "mine.json").read_text() == "{}"
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
