@@ -12,7 +12,9 @@ the loop's steps/s is RL env steps over the two together. The reference, the bar
 process), is sampled during that same run: every ``--bare-every`` RL steps the trainer pauses for
 ``--bare-chunk`` bare-env steps (their time is taken out of the loop's), so a change in the
 machine's load hits the loop and its reference alike. The bare vector env (random actions, no
-policy) is measured once before, for information. Targets (reported, not asserted): the loop's
+policy) is measured once before, for information. The CPU time of the trainer and its workers
+(``/proc``) gives a second, load-independent ratio: env steps per CPU-second of the whole loop
+against the bare env's per CPU-second, i.e. what the loop costs beyond the env. Targets (reported, not asserted): the loop's
 steps/s at least 0.5 (PPO) and 0.2 (SAC) times the bare env's.
 
 Wall time on a shared 2-core machine counts other jobs too: the JSON records the load average
@@ -31,7 +33,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 TARGETS = {"ppo": 0.5, "sac": 0.2, "td3": 0.2}  # loop steps/s at least this fraction of the bare env's
-DEFAULT_STEPS = {"ppo": 8192, "sac": 3000, "td3": 3000}
+DEFAULT_STEPS = {"ppo": 6144, "sac": 3000, "td3": 3000}
 
 
 def overrides_for(algo: str, overrides: list[str]) -> list[str]:
@@ -69,27 +71,45 @@ class BareEnv:
         self.env = make_env(POUR_ENV_ID, env_kwargs, monitor=False)
         self.env.reset(seed=seed)
         self.env.action_space.seed(seed)
-        self.steps, self.seconds = 0, 0.0
+        self.steps, self.seconds, self.cpu_seconds = 0, 0.0, 0.0
 
-    def run(self, steps: int) -> float:
-        """Step ``steps`` times; returns the seconds it took."""
+    def run(self, steps: int) -> tuple[float, float]:
+        """Step ``steps`` times; returns the (wall, this process's CPU) seconds it took."""
         actions = [self.env.action_space.sample() for _ in range(steps)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for a in actions:
             _, _, term, trunc, _ = self.env.step(a)
             if term or trunc:
                 self.env.reset()
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         self.steps += steps
         self.seconds += dt
-        return dt
+        self.cpu_seconds += dc
+        return dt, dc
 
     @property
     def rate(self) -> float:
         return self.steps / self.seconds
 
+    @property
+    def cpu_rate(self) -> float:
+        return self.steps / self.cpu_seconds
+
     def close(self) -> None:
         self.env.close()
+
+
+def _worker_cpu_s(venv) -> float:
+    """CPU seconds (user + system) used so far by the ``SubprocVecEnv`` workers under ``venv``
+    (0 for an in-process ``DummyVecEnv``: its steps are in this process's CPU time)."""
+    base = venv
+    while hasattr(base, "venv"):
+        base = base.venv
+    total = 0.0
+    for proc in getattr(base, "processes", []):
+        fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    return total
 
 
 def bare_vec_rate(env_kwargs: dict, n_envs: int, steps: int, seed: int) -> float:
@@ -147,17 +167,22 @@ def _timing_callback(torch_threads: int | None, bare: BareEnv, bare_every: int, 
             m.collect_rollouts, m.train = collect, train  # instance attributes shadow the methods
             self.steps0, self.updates0 = m.num_timesteps, m._n_updates
             self._next_bare = m.num_timesteps + bare_every
-            self.t0 = time.perf_counter()
+            self.bare_cpu_s = 0.0
+            self.t0, self.c0, self.w0 = time.perf_counter(), time.process_time(), _worker_cpu_s(m.get_env())
 
         def _on_step(self) -> bool:
             if self.model.num_timesteps >= self._next_bare:  # inside collect_rollouts
                 self._next_bare += bare_every
-                self.bare_in_collect_s += bare.run(bare_chunk)
+                dt, dc = bare.run(bare_chunk)
+                self.bare_in_collect_s += dt
+                self.bare_cpu_s += dc
             return True
 
         def _on_training_end(self) -> None:
             m = self.model
             self.learn_s = time.perf_counter() - self.t0 - self.bare_in_collect_s
+            self.main_cpu_s = time.process_time() - self.c0 - self.bare_cpu_s
+            self.worker_cpu_s = _worker_cpu_s(m.get_env()) - self.w0
             self.collect_s -= self.bare_in_collect_s
             self.steps = m.num_timesteps - self.steps0
             self.updates = m._n_updates - self.updates0
@@ -198,7 +223,10 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
            "rl_steps": timing.steps, "learn_s": timing.learn_s, "collect_s": timing.collect_s,
            "update_s": timing.update_s, "loop_steps_per_s": timing.steps / loop_s,
            "collect_steps_per_s": timing.steps / timing.collect_s, "update_share": timing.update_s / loop_s,
-           "sb3_updates": timing.updates, "bare_env_steps": bare.steps, "bare_env_steps_per_s": bare.rate}
+           "sb3_updates": timing.updates, "bare_env_steps": bare.steps, "bare_env_steps_per_s": bare.rate,
+           "main_cpu_s": timing.main_cpu_s, "worker_cpu_s": timing.worker_cpu_s,
+           "loop_steps_per_cpu_s": timing.steps / (timing.main_cpu_s + timing.worker_cpu_s),
+           "bare_env_steps_per_cpu_s": bare.cpu_rate}
     if algo == "ppo":
         # SB3 counts PPO epochs as updates; the minibatch gradient steps are epochs x (rollout / batch).
         rollout = hp["n_steps"] * n_envs
@@ -209,6 +237,9 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
     row["ms_per_gradient_step"] = 1000 * timing.update_s / max(row["gradient_steps"], 1)
     row["vs_bare_env"] = row["loop_steps_per_s"] / bare.rate
     row["collect_vs_bare_env"] = row["collect_steps_per_s"] / bare.rate
+    # Load-independent view: env steps per CPU-second of all the loop's processes (trainer and
+    # workers) against the bare env's per CPU-second; what the loop costs beyond the env itself.
+    row["cpu_vs_bare_env"] = row["loop_steps_per_cpu_s"] / bare.cpu_rate
     row["target"] = f">= {TARGETS[algo]} x bare env"
     row["meets_target"] = row["vs_bare_env"] >= TARGETS[algo]
     return row
@@ -232,13 +263,14 @@ def markdown(res: dict) -> str:
              f"{res['bare_vec_env_steps_per_s']:.0f} steps/s; load average {res['loadavg_before'][0]:.1f} -> "
              f"{res['loadavg_after'][0]:.1f}", "",
              "| algo | RL steps | bare env steps/s (during the run) | loop steps/s | vs bare env | "
-             "collection steps/s | update share | gradient steps / env step | ms / gradient step | target |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "collection steps/s | update share | gradient steps / env step | ms / gradient step | "
+             "per CPU-s vs bare env | target |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in res["rows"]:
         lines.append(f"| {r['algo']} | {r['rl_steps']} | {r['bare_env_steps_per_s']:.0f} | "
                      f"{r['loop_steps_per_s']:.0f} | {r['vs_bare_env']:.2f} | {r['collect_steps_per_s']:.0f} | "
                      f"{100 * r['update_share']:.0f} % | {r['gradient_steps_per_env_step']:.3f} | "
-                     f"{r['ms_per_gradient_step']:.1f} | {r['target']}: "
+                     f"{r['ms_per_gradient_step']:.1f} | {r['cpu_vs_bare_env']:.2f} | {r['target']}: "
                      f"{'met' if r['meets_target'] else 'missed'} |")
     return "\n".join(lines)
 
