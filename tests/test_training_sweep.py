@@ -64,9 +64,9 @@ def test_two_processes_join_one_study(tmp_path):
         run = Path(t.user_attrs["run_dir"])
         assert (run / "final" / "model.zip").is_file()
         cfg = json.loads((run / "run.json").read_text())["config"]
-        # The trial trained with the values it recorded (train_freq tied to gradient_steps).
-        assert cfg["hyperparameters"]["learning_rate"] == t.params["hyperparameters.learning_rate"]
-        assert cfg["hyperparameters"]["gradient_steps"] == t.params["hyperparameters.train_freq"]
+        # The trial trained with the values it recorded.
+        for key in ("learning_rate", "train_freq", "gradient_steps", "gamma"):
+            assert cfg["hyperparameters"][key] == t.params[f"hyperparameters.{key}"], key
         assert cfg["eval"]["seed"] == 7000 and cfg["eval"]["episodes"] == 1
     assert {Path(t.user_attrs["run_dir"]) for t in trials} == {tmp_path / "runs" / "trial_0000",
                                                                tmp_path / "runs" / "trial_0001"}
@@ -120,16 +120,19 @@ def test_search_space_builds_every_algorithm(tmp_path):
                 params = sample(trial, algo)
                 assert set(params) == {p.key for p in SPACES[algo]}
                 cfg = load_config(algo, None, overrides_for(algo, params))
-                if algo != "ppo":
-                    assert cfg["hyperparameters"]["gradient_steps"] == cfg["hyperparameters"]["train_freq"]
+                for key, value in params.items():  # every sampled value lands where SB3 reads it
+                    section, name = key.split(".", 1) if "." in key else (None, key)
+                    got = cfg[section][name] if section else cfg[name]
+                    spec = {q.key: q for q in SPACES[algo]}[key]
+                    assert got == (spec.presets[value] if spec.presets else value), key
                 if algo != "ppo":  # a small replay buffer: only the construction is under test
                     cfg["hyperparameters"]["buffer_size"] = 1000
                 model = _make_model(algo, cfg, venv, 0, "cpu")
                 assert model.learning_rate == params["hyperparameters.learning_rate"]
     finally:
         venv.close()
-    fixed = search_space("sac", {"hyperparameters.gradient_steps"})
-    assert "hyperparameters.train_freq" not in {p.key for p in fixed}  # tied keys are fixed together
+    fixed = {p.key for p in search_space("sac", {"hyperparameters.gradient_steps"})}
+    assert "hyperparameters.gradient_steps" not in fixed and "hyperparameters.train_freq" in fixed
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -27,8 +27,6 @@ class Param:
     ``kind``: ``"log"`` (log-uniform float in ``[low, high]``), ``"float"`` (uniform) or ``"choice"``
     (one of ``choices``). ``presets`` maps a choice's name to the JSON value written to the config
     (Optuna's categorical values must be plain scalars, so a network is stored by its name).
-    ``also``: further keys that take the same value (SAC/TD3's ``gradient_steps`` = ``train_freq``,
-    as in the RL Zoo).
     """
 
     key: str
@@ -37,7 +35,6 @@ class Param:
     high: float | None = None
     choices: tuple = ()
     presets: dict[str, Any] | None = None
-    also: tuple[str, ...] = ()
 
 
 _OFF_POLICY_NETS = {"small": [64, 64], "medium": [256, 256], "large": [256, 256, 256]}
@@ -48,7 +45,10 @@ _OFF_POLICY_COMMON = (
     Param("hyperparameters.batch_size", "choice", choices=(64, 128, 256, 512)),
     Param("hyperparameters.gamma", "choice", choices=(0.95, 0.98, 0.99, 0.995)),
     Param("hyperparameters.tau", "choice", choices=(0.005, 0.01, 0.02)),
-    Param("hyperparameters.train_freq", "choice", choices=(1, 4, 8, 16), also=("hyperparameters.gradient_steps",)),
+    # Vector-env steps per update round and gradient steps per round: 1/32 to 1/2 gradient steps
+    # per env step with 2 envs (one gradient step costs 50-90 env steps of CPU: docs/training.md).
+    Param("hyperparameters.train_freq", "choice", choices=(4, 8, 16)),
+    Param("hyperparameters.gradient_steps", "choice", choices=(1, 2, 4)),
     Param("policy_kwargs.net_arch", "choice", choices=tuple(_OFF_POLICY_NETS), presets=_OFF_POLICY_NETS),
 )
 
@@ -80,9 +80,9 @@ def override_keys(overrides: list[str]) -> set[str]:
 
 
 def search_space(algo: str, fixed: set[str] | None = None) -> tuple[Param, ...]:
-    """The parameters searched for ``algo``, less those whose key (or a tied key) is in ``fixed``."""
+    """The parameters searched for ``algo``, less those whose key is in ``fixed``."""
     fixed = fixed or set()
-    return tuple(p for p in SPACES[check_algo(algo)] if not ({p.key, *p.also} & fixed))
+    return tuple(p for p in SPACES[check_algo(algo)] if p.key not in fixed)
 
 
 def sample(trial, algo: str, fixed: set[str] | None = None) -> dict[str, Any]:
@@ -102,8 +102,8 @@ def sample(trial, algo: str, fixed: set[str] | None = None) -> dict[str, Any]:
 
 
 def overrides_for(algo: str, params: dict[str, Any]) -> list[str]:
-    """``KEY=VALUE`` config overrides (``--set`` syntax) for sampled ``params``: presets expanded,
-    tied keys (``also``) set too. A key that is not in the search space is refused."""
+    """``KEY=VALUE`` config overrides (``--set`` syntax) for sampled ``params``, presets expanded.
+    A key that is not in the search space is refused."""
     by_key = {p.key: p for p in SPACES[check_algo(algo)]}
     out = []
     for key, value in params.items():
@@ -115,6 +115,5 @@ def overrides_for(algo: str, params: dict[str, Any]) -> list[str]:
             if value not in p.presets:
                 raise ValueError(f"parameter {key}: unknown preset {value!r}; choose one of {', '.join(p.presets)}")
             value = p.presets[value]
-        for k in (p.key, *p.also):
-            out.append(f"{k}={json.dumps(value)}")
+        out.append(f"{key}={json.dumps(value)}")
     return out
