@@ -1,6 +1,6 @@
 """Run every benchmark in turn (``make bench``); each prints its own table.
 
-    python -m bench.all                 # eom, env, recording, friction (friction takes ~10 min)
+    python -m bench.all                 # eom, env, recording, friction (~10 min), train (~3 min)
     python -m bench.all --only eom env
 """
 
@@ -15,6 +15,7 @@ BENCHES = {
     "env": "bench.bench_env",  # ViperXPour-v0 steps/s vs Pusher-v5
     "recording": "bench.bench_recording",  # rerun logging overhead
     "friction": "bench.bench_friction",  # identification methods × friction models
+    "train": "bench.bench_train_throughput",  # SB3 training loop (PPO, SAC) steps/s vs the bare env
 }
 
 
