@@ -156,3 +156,16 @@ def test_bad_input_is_refused_before_work(tmp_path, capsys, monkeypatch, argv, n
     assert rc == 2 and needle in err and "Traceback" not in err
     assert (tmp_path / "mine.json").read_text() == "{}"
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+
+
+def test_sqlite_url_and_journal_file_open_shared_studies(tmp_path, monkeypatch):
+    """Both local storages hold a study that a second opening sees (what another process gets)."""
+    monkeypatch.chdir(tmp_path)
+    for url in (f"sqlite:///{tmp_path / 'a.db'}", "sqlite:///rel.db", str(tmp_path / "j.log")):
+        req = check_request(SweepRequest(algo="td3", trials=1, storage=url, study_name="s", out=tmp_path / "r",
+                                         **TINY))
+        study = open_study(req, open_storage(url))
+        study.enqueue_trial({"hyperparameters.learning_rate": 1e-4})
+        again = optuna.load_study(study_name="s", storage=open_storage(url))
+        assert again.user_attrs["sweep"]["algo"] == "td3" and len(again.trials) == 1, url
+    assert (tmp_path / "a.db").is_file() and (tmp_path / "rel.db").is_file() and (tmp_path / "j.log").is_file()
