@@ -42,7 +42,7 @@ def _cli(tmp: Path, storage: str, study: str, *extra: str) -> list[str]:
     return argv + list(extra)
 
 
-def test_two_processes_join_one_study(tmp_path):
+def test_two_processes_join_one_study(tmp_path, capsys):
     storage = str(tmp_path / "study.log")
     env = dict(os.environ, MUJOCO_GL="egl", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "training.sweep"] + _cli(tmp_path, storage, "two")
@@ -87,9 +87,15 @@ def test_two_processes_join_one_study(tmp_path):
     assert path.read_text() == before
 
     # Joining the study with another budget would mix incomparable trials: refused, nothing trains.
+    capsys.readouterr()
     rc = main(_cli(tmp_path, storage, "two", "--steps", "80", "--out", str(tmp_path / "runs2")))
     assert rc == 2 and not list((tmp_path / "runs2").iterdir())
+    assert "was started with steps=60, this process has steps=80" in capsys.readouterr().err
     assert len(optuna.load_study(study_name="two", storage=open_storage(storage)).trials) == 2
+    # A new study writing into the same --out would collide with trial_0000: refused before training.
+    rc = main(_cli(tmp_path, storage, "other"))
+    assert "holds trial_0000, which is not a trial of study 'other'" in capsys.readouterr().err
+    assert rc == 2 and len(optuna.load_study(study_name="other", storage=open_storage(storage)).trials) == 0
 
 
 class _AlwaysPrune(optuna.pruners.BasePruner):

@@ -316,6 +316,16 @@ def write_best_config(study, path: Path) -> Path:
     return Path(path)
 
 
+def _check_trial_folders(study, out: Path) -> None:
+    """Refuse an ``--out`` that holds trial folders this study does not know (another study's):
+    trial numbers restart in every study, so its trials would collide with them mid-sweep."""
+    known = {t.user_attrs.get("run_dir") for t in study.get_trials(deepcopy=False)}
+    foreign = sorted(p.name for p in out.glob("trial_*") if str(p) not in known)
+    if foreign:
+        raise SweepError(f"--out {str(out)!r} holds {foreign[0]}, which is not a trial of study "
+                         f"{study.study_name!r} (another study's run?); choose another --out")
+
+
 def run_sweep(req: SweepRequest) -> SweepResult:
     """Check ``req``, join (or create) the study and run ``req.trials`` trials in this process."""
     try:
@@ -324,6 +334,7 @@ def run_sweep(req: SweepRequest) -> SweepResult:
         raise SweepError(f"the sweep needs Optuna, which is not installed: {INSTALL_HINT}") from None
     req = check_request(req)
     study = open_study(req, open_storage(req.storage))
+    _check_trial_folders(study, Path(req.out))
     before = len(study.trials)
     study.optimize(_objective(req), n_trials=req.trials, gc_after_trial=True)
     trials = study.get_trials(deepcopy=False)
