@@ -46,7 +46,7 @@ _OFF_POLICY_COMMON = (
     Param("hyperparameters.gamma", "choice", choices=(0.95, 0.98, 0.99, 0.995)),
     Param("hyperparameters.tau", "choice", choices=(0.005, 0.01, 0.02)),
     # Vector-env steps per update round and gradient steps per round: 1/32 to 1/2 gradient steps
-    # per env step with 2 envs (one gradient step costs 50-90 env steps of CPU: docs/training.md).
+    # per env step with 2 envs (one gradient step costs about 55 env steps: docs/training.md).
     Param("hyperparameters.train_freq", "choice", choices=(4, 8, 16)),
     Param("hyperparameters.gradient_steps", "choice", choices=(1, 2, 4)),
     Param("policy_kwargs.net_arch", "choice", choices=tuple(_OFF_POLICY_NETS), presets=_OFF_POLICY_NETS),
