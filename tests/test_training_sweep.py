@@ -175,3 +175,11 @@ def test_sqlite_url_and_journal_file_open_shared_studies(tmp_path, monkeypatch):
         again = optuna.load_study(study_name="s", storage=open_storage(url))
         assert again.user_attrs["sweep"]["algo"] == "td3" and len(again.trials) == 1, url
     assert (tmp_path / "a.db").is_file() and (tmp_path / "rel.db").is_file() and (tmp_path / "j.log").is_file()
+
+
+def test_without_optuna_the_sweep_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "optuna", None)  # `import optuna` now raises ImportError
+    rc = main(_cli(tmp_path, str(tmp_path / "s.log"), "x"))
+    err = capsys.readouterr().err
+    assert rc == 2 and "pip install -e '.[sweep]'" in err and "Traceback" not in err
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "s.log").exists()  # nothing made
