@@ -1,6 +1,6 @@
 """Run every benchmark in turn (``make bench``); each prints its own table.
 
-    python -m bench.all                 # every benchmark below (friction takes ~10 min)
+    python -m bench.all                 # every benchmark below (friction takes ~10 min, train ~3 min)
     python -m bench.all --only eom env
 """
 
@@ -17,6 +17,7 @@ BENCHES = {
     "friction": "bench.bench_friction",  # identification methods × friction models
     "identify": "bench.bench_identify",  # inertial + friction identification from robot-like logs
     "perception": "bench.bench_perception",  # cup/glass localisation from the RGB-D cameras
+    "train": "bench.bench_train_throughput",  # SB3 training loop (PPO, SAC) steps/s vs the bare env
 }
 
 
