@@ -121,7 +121,9 @@ class Dataset:
 
 @dataclass
 class DistillResult:
-    """What a run produced: the policy path, timings (s), the data, the fits and the evaluation."""
+    """What a run produced: the policy path, timings (s; ``wall_time_s`` is the training, data
+    collection included, up to the saved policy, without the closing evaluation), the data, the
+    fits and the evaluation."""
 
     policy: Path
     wall_time_s: float
@@ -387,6 +389,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
     th.manual_seed(req.seed)
     index = POUR_STATE_INDEX
     t0 = time.monotonic()
+    prov = provenance()  # the code as the run starts
     venv = make_vec_env(POUR_ENV_ID, _teacher_env_kwargs(req), req.n_envs, req.seed)
     stages: list[dict[str, Any]] = []
     collect_s = fit_s = 0.0
@@ -450,6 +453,11 @@ def run_distill(req: DistillRequest) -> DistillResult:
             "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
             "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
             "stages": stages}
+    # Saved before the evaluation, so that nothing after the fit can lose it.
+    policy = out / "policy.zip"
+    train_wall = time.monotonic() - t0
+    meta.update(wall_time_s=train_wall, collect_time_s=collect_s, fit_time_s=fit_s, provenance=prov)
+    save_policy(model, policy, None, meta)
     result_eval: dict[str, Any] = {}
     if req.eval_episodes > 0:
         env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
@@ -461,11 +469,9 @@ def run_distill(req: DistillRequest) -> DistillResult:
             env.close()
         result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
                        "success_rate": summary["success_rate"]}
-    wall = time.monotonic() - t0
-    meta.update(wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s, eval=result_eval,
-                provenance=provenance())
-    policy = out / "policy.zip"
-    save_policy(model, policy, None, meta)
+        meta["eval"] = result_eval
+        save_policy(model, policy, None, meta)
+    wall = train_wall
     last = stages[-1]
     res = DistillResult(policy=policy, wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s,
                         dataset_steps=ds.steps, expert_success=expert_success,
