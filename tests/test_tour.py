@@ -21,9 +21,15 @@ def test_model_stage_writes_summary_and_picture(tmp_path, capsys):
     assert capsys.readouterr().out.strip().endswith(str(tmp_path))
 
 
-def test_shipped_policy_exists():
-    path = tour.shipped_policy()
-    assert path.suffix == ".zip" and path.stat().st_size > 0
+def test_shipped_policies_exist():
+    from training.policy_io import IMAGE_POLICY
+
+    kinds = (("state", "state"), ("image", "rgb")) if IMAGE_POLICY.is_file() else (("state", "state"),)
+    for kind, mode in kinds:
+        path = tour.shipped_policy(kind)
+        assert path.suffix == ".zip" and path.stat().st_size > 0
+        meta = json.loads(path.with_suffix(".json").read_text())
+        assert meta["env_kwargs"]["obs_mode"] == mode
 
 
 def test_output_path_that_is_a_file_is_refused(tmp_path, capsys):

@@ -179,7 +179,13 @@ def stage_policy(out: Path) -> dict:
 
 
 def stage_image_policy(out: Path) -> dict:
-    """The shipped image policy (camera image + proprioception, no object state) on one episode."""
+    """The shipped image policy (camera image + proprioception, no object state) on one episode;
+    said and skipped while none is shipped (``python -m training.distill`` trains one)."""
+    from training.policy_io import IMAGE_POLICY
+
+    if not IMAGE_POLICY.is_file():
+        console.print(f"no image policy shipped yet ({IMAGE_POLICY.name}); skipped")
+        return {"skipped": f"{IMAGE_POLICY} is not shipped"}
     return _policy_pour(out, "image", "image_policy")
 
 
