@@ -92,7 +92,11 @@ RECORDED_INFO = {
     "is_success": "is_success",
     "cup_ml": "liquid_ml/in_cup",  # the simulator's count, ml ...
     "observed_liquid_ml": "liquid_ml/observed",  # ... and the joint-torque observer's (envs.liquid_observer)
+    "observed_liquid_valid": "liquid_ml/observed_valid",  # 0/1: the observer's estimate counts
 }
+#: The recording's tab for the observer: its estimate, the simulator's count and its validity.
+OBSERVER_TAB = "liquid observer (ml; valid 0/1)"
+RECORDED_TABS = {RECORDED_INFO[k]: OBSERVER_TAB for k in ("cup_ml", "observed_liquid_ml", "observed_liquid_valid")}
 
 
 def _geom_names(m: mujoco.MjModel) -> set[str]:
@@ -772,13 +776,15 @@ class ViperXPourEnv(gym.Env):
 
     def recording_plot(self):
         """What a recording of this env's episodes shows (a :class:`recording.EpisodePlot`): the
-        liquid fractions and success, the liquid as one point cloud, the observation's image."""
+        liquid fractions and success, the liquid as one point cloud, the observation's image; the
+        observer's estimate of the liquid in ml against the simulator's count, and its validity,
+        on a tab of their own."""
         from recording import EpisodePlot
 
         return EpisodePlot(
             info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
             obs_images={"image": self.camera} if self.obs_mode != "state" else {},
-            series_title="reward & liquid",
+            series_title="reward & liquid", series_tabs=RECORDED_TABS,
         )
 
     def close(self):

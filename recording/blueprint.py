@@ -26,12 +26,14 @@ class EpisodeContents:
         compare: dict[str, Sequence[str]] | None = None,
         scenes: Sequence[str] = (),
         scalars_title: str = "reward & info",
+        scalar_tabs: dict[str, str] | None = None,
     ) -> None:
         self.name = name
         self.joints = list(joints)
         self.cameras = list(cameras)
         self.scalars = list(scalars)  # entity paths of reward / info series
-        self.scalars_title = scalars_title  # the tab they are plotted in
+        self.scalars_title = scalars_title  # the tab they are plotted in ...
+        self.scalar_tabs = dict(scalar_tabs or {})  # ... unless an entity path here names another
         self.compare = dict(compare or {})  # quantity -> joints with "<name>/compare/<qty>/<joint>"
         self.scenes = list(scenes)  # scene roots
 
@@ -65,8 +67,12 @@ def default_blueprint(episodes: Sequence[EpisodeContents]) -> rrb.Blueprint:
     paths = [f"{e.name}/joints/{j}/{q}" for e in joint_eps for j in e.joints for q in ("tau_cmd", "tau_applied")]
     if paths:
         tabs.append(_series("torque cmd / applied", paths))
-    for title in dict.fromkeys(e.scalars_title for e in episodes if e.scalars):
-        tabs.append(_series(title, [p for e in episodes if e.scalars_title == title for p in e.scalars]))
+    by_tab: dict[str, list[str]] = {}  # tab title -> series, in order of first appearance
+    for e in episodes:
+        for p in e.scalars:
+            by_tab.setdefault(e.scalar_tabs.get(p, e.scalars_title), []).append(p)
+    for title, paths in by_tab.items():
+        tabs.append(_series(title, paths))
     for e in episodes:
         for qty, joints in e.compare.items():
             tabs.append(

@@ -294,6 +294,7 @@ class Episode:
                 cameras=[rr.escape_entity_path_part(c) for c in self._image_shape],
                 scalars=list(self._plotted),
                 scalars_title=self.plot.series_title,
+                scalar_tabs={f"{self.name}/{k}": v for k, v in self.plot.series_tabs.items()},
                 scenes=[self.scene.root],
             )
         )

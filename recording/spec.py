@@ -22,6 +22,8 @@ class EpisodePlot:
         obs_images: observation-dict key -> camera name: an image the observation already
             carries is logged as ``camera/<name>`` instead of rendering one.
         series_title: the layout's tab for the reward and the ``info`` series.
+        series_tabs: series path (a value of ``info_series``) -> the tab it is plotted in
+            instead of ``series_title``, e.g. an estimate and its truth on a tab of their own.
     """
 
     info_series: Mapping[str, str] = field(default_factory=dict)
@@ -29,3 +31,9 @@ class EpisodePlot:
     particle_entity: str = "particles"
     obs_images: Mapping[str, str] = field(default_factory=dict)
     series_title: str = "reward & info"
+    series_tabs: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.series_tabs) - set(self.info_series.values()))
+        if unknown:
+            raise ValueError(f"EpisodePlot.series_tabs names series that info_series does not log: {unknown}")

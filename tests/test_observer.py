@@ -371,3 +371,19 @@ def test_recording_plots_observed_vs_counted_liquid(tmp_path):
     _, v_obs = rd.scalars(observed[0])
     assert len(v_count) == 16 and len(v_obs) == 16
     assert np.all(np.abs(v_obs[-5:] - 100.0) < 15.0)
+    valid = [p for p in paths if p.endswith("/liquid_ml/observed_valid")]
+    assert valid and set(rd.scalars(valid[0])[1]) <= {0.0, 1.0}
+    # The observer has a tab of its own: estimate, count and validity, and nothing else.
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    queries = []
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        rb = chunk.to_record_batch()
+        if "ViewContents:query" in rb.schema.names:
+            queries += [q for q in rb.column("ViewContents:query").to_pylist() if q]
+    ep = count[0].rsplit("/liquid_ml/", 1)[0]
+    mine = {f"+ {ep}/liquid_ml/{k}" for k in ("in_cup", "observed", "observed_valid")}
+    assert any(set(q) == mine for q in queries)
+    shared = next(q for q in queries if f"+ {ep}/liquid/fraction_in_glass" in q)
+    assert not mine & set(shared)

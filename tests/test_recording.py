@@ -601,3 +601,22 @@ def test_one_file_can_collect_several_runs(tmp_path):
     assert back.entities["/expert_000/reward"].time_range["step"] == (0, 2)
     assert back.entities["/policy_000/reward"].time_range["step"] == (3, 5)
     assert back.entities["/comparison_000/compare/q/waist/mujoco"].time_range["step"] == (6, 9)
+
+
+def test_series_tabs_put_named_series_on_a_tab_of_their_own(tmp_path):
+    """A task can move some of its info series off the shared tab: the layout then has a view
+    holding exactly those, and the shared view no longer lists them."""
+    model = scene_with_particles()
+    path = tmp_path / "tabs.rrd"
+    glass = "liquid/fraction_in_glass"
+    plot = EpisodePlot(info_series=PLOT.info_series, series_tabs={glass: "glass only"})
+    with open_recording(path, "viperx-pour-test") as rec:
+        with rec.episode(model, plot=plot) as ep:
+            run_episode(ep, model, home(model), steps=3)
+    queries = _blueprint_queries(path)
+    assert [f"+ /episode_000/{glass}"] in queries
+    shared = next(q for q in queries if "+ /episode_000/reward" in q)
+    assert f"+ /episode_000/{glass}" not in shared
+    assert "+ /episode_000/is_success" in shared
+    with pytest.raises(ValueError, match="nope"):
+        EpisodePlot(info_series={"a": "a"}, series_tabs={"nope": "tab"})
