@@ -45,6 +45,8 @@ __all__ = [
     "GRAVITY",
     "SOFT_FRICTION_WIDTH",
     "nominal_friction",
+    "identified_friction",
+    "FrictionFileError",
     "MomentumObserver",
     "ObserverTrace",
     "run_observer",
@@ -79,6 +81,47 @@ def nominal_friction(model: mujoco.MjModel | None = None,
     dofs = [model.joint(j).dofadr[0] for j in joints]
     fm = CoulombViscous()
     return fm, fm.from_truth(model.dof_damping[dofs], model.dof_frictionloss[dofs])
+
+
+class FrictionFileError(ValueError):
+    """An identification result that cannot give the observer its friction (names file and field)."""
+
+
+def identified_friction(path, joints: Sequence[str] | None = None) -> tuple[FrictionModel, np.ndarray]:
+    """The friction identified by ``python -m dynamics identify --json PATH`` as a
+    (model, params (n, 2)) Coulomb-viscous pair, like :func:`nominal_friction`.
+
+    Reads each joint's ``damping`` (viscous slope, N·m·s/rad) and ``frictionloss`` (Coulomb
+    level, N·m) under ``joints`` in the JSON: what the identified MJCF gets for any friction
+    model the fit used (a Stribeck fit's F_c, an asymmetric fit's mean level).
+
+    Raises:
+        FrictionFileError: the file is missing or not JSON, or a joint or value is missing,
+            not finite or negative.
+    """
+    import json
+    import math
+    from pathlib import Path
+
+    if joints is None:
+        from dynamics.eom.derive import VX300S_ARM_JOINTS as joints  # noqa: N811
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise FrictionFileError(f"{p}: cannot read the identification JSON ({exc})") from None
+    table = doc.get("joints") if isinstance(doc, dict) else None
+    if not isinstance(table, dict):
+        raise FrictionFileError(f"{p}: no 'joints' table (is it the --json of `python -m dynamics identify`?)")
+    vals = np.zeros((len(joints), 2))
+    for i, j in enumerate(joints):
+        for k, key in enumerate(("damping", "frictionloss")):
+            v = table.get(j, {}).get(key) if isinstance(table.get(j), dict) else None
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise FrictionFileError(f"{p}: joints.{j}.{key} must be a finite number >= 0, got {v!r}")
+            vals[i, k] = v
+    fm = CoulombViscous()
+    return fm, fm.from_truth(vals[:, 0], vals[:, 1])
 
 
 class MomentumObserver:

@@ -51,7 +51,7 @@ def true_payload(env: Any) -> tuple[float, np.ndarray]:
 
 def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str | None = None,
              observer_kwargs: dict | None = None, trace_episode: int | None = 0,
-             progress: bool = False) -> dict:
+             progress: bool = False, friction_source: str | None = None) -> dict:
     """Run the expert for ``episodes`` seeds from ``seed`` and score the observer.
 
     Returns a dict with ``error_moving_ml`` / ``error_still_ml`` / ``error_all_ml`` (the
@@ -59,6 +59,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     (``{"min", "mean"}`` over episodes), ``com_error_m`` (the tracker's centre of mass vs the
     truth, valid moving steps), ``success_rate``, ``per_episode`` rows and ``trace`` (the
     time series of episode ``trace_episode``: ``t`` s, ``true_ml``, ``observed_ml``, ``valid``).
+    ``friction_source`` says in the result where ``observer_kwargs["friction"]`` came from.
     """
     import gymnasium as gym
 
@@ -126,8 +127,8 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
         "torques": ("exact (the simulator's actuator forces on the arm joints, noise-free)" if sensor is None
                     else "robot-like: JointSensor (white torque noise, quantised torque, encoder, velocity)"),
         "sensor": None if sensor is None else asdict(sensor),
-        "friction": "nominal (MJCF damping and frictionloss)",
-        "observer_kwargs": {k: v for k, v in (observer_kwargs or {}).items() if k != "sensor"},
+        "friction": _friction_doc(observer_kwargs, friction_source),
+        "observer_kwargs": {k: v for k, v in (observer_kwargs or {}).items() if k not in ("sensor", "friction")},
         "n_episodes": episodes, "seeds": [seed, seed + episodes - 1],
         "success_rate": float(np.mean([r["is_success"] for r in rows])),
         "coverage": {"min": float(min(cov)) if cov else None, "mean": float(np.mean(cov)) if cov else None},
@@ -139,6 +140,19 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
         "trace": trace,
         "provenance": started,
     }
+
+
+def _friction_doc(observer_kwargs: dict | None, source: str | None) -> str | dict:
+    """The result's ``friction`` entry: the nominal one, or the identified values and their file."""
+    fr = (observer_kwargs or {}).get("friction")
+    if fr is None:
+        return "nominal (MJCF damping and frictionloss)"
+    fm, params = fr
+    from dynamics.eom.derive import VX300S_ARM_JOINTS
+
+    return {"source": source or "given", "model": fm.name,
+            "damping": dict(zip(VX300S_ARM_JOINTS, np.max(np.stack(list(fm.viscous(params).values()), -1), -1).tolist())),
+            "frictionloss": dict(zip(VX300S_ARM_JOINTS, fm.coulomb_level(params).tolist()))}
 
 
 def plot_trace(trace: dict, path: str | Path, title: str = "") -> Path:
@@ -197,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="exact joint readings, or robot-like ones (envs.liquid_observer.JointSensor)")
     p.add_argument("--gain", type=float, default=None,
                    help=f"observer gain, 1/s (default {OBSERVER_GAIN} exact, {NOISY_GAIN} noisy)")
+    p.add_argument("--friction", type=Path, default=None,
+                   help="the observer's joint friction from `python -m dynamics identify --json` "
+                        "(default: the MJCF's, nominal)")
     p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of estimate vs truth over the first episode")
     args = p.parse_args(argv)
@@ -210,7 +227,18 @@ def main(argv: list[str] | None = None) -> int:
         kw = {"gain": args.gain}
     if "gain" in kw and not 0 < kw["gain"] <= 200:
         p.error(f"--gain must be in (0, 200] 1/s, got {kw['gain']}")
-    s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, observer_kwargs=kw, progress=True)
+    source = None
+    if args.friction is not None:
+        from dynamics.observer import SOFT_FRICTION_WIDTH, FrictionFileError, identified_friction
+
+        try:
+            fm, fp = identified_friction(args.friction)
+        except FrictionFileError as exc:
+            p.error(f"--friction: {exc}")
+        kw["friction"] = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
+        source = f"identified: python -m dynamics identify --json {args.friction}"
+    s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, observer_kwargs=kw, progress=True,
+                 friction_source=source)
     print(_line(s))
     if args.json is not None:
         write_json(args.json, s)

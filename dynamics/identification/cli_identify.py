@@ -46,6 +46,8 @@ def add_parser(sub) -> None:
     g.add_argument("--gain-error", type=float, default=0.0, help="per-joint torque gain error up to ± this %%")
     g.add_argument("--candidates", type=int, default=24,
                    help="excitations drawn; the one that pins the friction best is used")
+    g.add_argument("--unperturbed", action="store_true",
+                   help="log the model file's own arm (no mass, COM, payload or friction change; same sensors)")
     g.set_defaults(func=_make_log_cmd, parser=g)
 
     f = sub.add_parser("identify", help="identify friction (and inertia) from a log; write an MJCF",
@@ -91,7 +93,8 @@ def _make_log_cmd(args) -> int:
         sensor = SensorModel(rate=args.rate, jitter=args.jitter, delay=args.delay, gain_pct=args.gain_error)
         sensor.check()
         r = make_log(robot_seed=args.robot_seed, model=args.model, excitation_seed=args.excitation_seed,
-                     duration=args.duration, sensor=sensor, candidates=args.candidates)
+                     duration=args.duration, sensor=sensor, candidates=args.candidates,
+                     unperturbed=args.unperturbed)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

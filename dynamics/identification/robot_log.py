@@ -305,18 +305,22 @@ class LogResult:
 
 def make_log(*, robot_seed: int, model: str | Path | None = None, excitation_seed: int | None = None,
              duration: float = 60.0, sensor: SensorModel | None = None, candidates: int = 24,
-             f0: float = 0.1, harmonics: int = 8, max_speed: float = 2.0) -> LogResult:
+             f0: float = 0.1, harmonics: int = 8, max_speed: float = 2.0,
+             unperturbed: bool = False) -> LogResult:
     """One robot-like log of robot ``robot_seed`` (see the module docstring).
 
     ``excitation_seed`` (default: ``robot_seed``) picks the excitation, so a held-out log of
-    the same robot is ``make_log(robot_seed=R, excitation_seed=other)``.
+    the same robot is ``make_log(robot_seed=R, excitation_seed=other)``. ``unperturbed``: the
+    robot is the model file's own arm (no mass, centre-of-mass, payload or friction change),
+    measured by the same sensors: a log of the arm the pour envs simulate.
     """
     import time
 
     t0 = time.perf_counter()
     sensor = sensor or SensorModel()
     sensor.check()
-    spec, truth = perturbed_robot(model, robot_seed)
+    spec, truth = (perturbed_robot(model, robot_seed, mass_pct=0.0, com_cm=0.0, payload_kg=(0.0, 0.0),
+                                   friction_pct=0.0) if unperturbed else perturbed_robot(model, robot_seed))
     m = spec.compile()
     names = joint_names(m)
     lower, upper = _limits(m)
@@ -336,7 +340,7 @@ def make_log(*, robot_seed: int, model: str | Path | None = None, excitation_see
     log, sensor_truth = measure(dense, limits, sensor)
     arrays = sensor_truth.pop("arrays")
     log["joint_names"] = np.array(names)
-    doc = {"robot": truth.to_json(), "sensor": sensor_truth, "excitation_seed": int(exc_seed),
+    doc = {"robot": truth.to_json(), "unperturbed": bool(unperturbed), "sensor": sensor_truth, "excitation_seed": int(exc_seed),
            "excitation": exc_info, "duration_s": duration,
            "nominal_model": str(model or "arm_torque"),
            "note": "simulated robot (MuJoCo); noise and quantisation as documented in dynamics/identification/robot_log.py"}
