@@ -133,13 +133,19 @@ class MomentumObserver:
             stability of the discrete update keep ``K dt < 1``.
         friction: ``(FrictionModel, params)`` for ``τ_f(q̇)``; ``None``: the MJCF's nominal
             friction (:func:`nominal_friction`); ``False``: no friction term.
+        viscous_from_positions: integrate the viscous friction ``b q̇`` as ``b Δq`` from the
+            positions instead of from the velocities. With coarsely quantised velocities (a
+            Dynamixel's 0.229 rpm) the velocity's error is slow and does not average out (the
+            shoulder's ``b`` makes it ~0.04 N·m), while the encoder's error does not accumulate
+            in Δq. Needs a friction model with one viscous slope per joint.
 
     Shapes: ``q``, ``qd``, ``tau`` are (n,) or (B, n); :meth:`step` returns ``r`` of the
     same shape, N·m.
     """
 
     def __init__(self, eom, *, gain: float | np.ndarray = 50.0,
-                 friction: tuple[FrictionModel, np.ndarray] | None | bool = None) -> None:
+                 friction: tuple[FrictionModel, np.ndarray] | None | bool = None,
+                 viscous_from_positions: bool = False) -> None:
         self.eom = eom
         self.n = eom.n
         self.gain = np.broadcast_to(np.asarray(gain, float), (self.n,)).copy()
@@ -148,6 +154,13 @@ class MomentumObserver:
         if friction is None:
             friction = nominal_friction(joints=eom.joint_names)
         self.friction = friction if friction is not False else None
+        self._b: np.ndarray | None = None  # viscous slopes integrated from positions, N·m·s/rad
+        if viscous_from_positions and self.friction is not None:
+            slopes = self.friction[0].viscous(self.friction[1])
+            if len(slopes) != 1:
+                raise ValueError(f"viscous_from_positions needs one viscous slope per joint; the "
+                                 f"{self.friction[0].name} model has {', '.join(slopes)}")
+            self._b = np.asarray(next(iter(slopes.values())), float)
         self.r: np.ndarray | None = None
 
     def friction_torque(self, qd: np.ndarray) -> np.ndarray:
@@ -161,7 +174,10 @@ class MomentumObserver:
         """The state part of ṗ: Cᵀq̇ − G − τ_f, (…, n)."""
         c = self.eom.C(q, qd)
         ctq = np.einsum("...ji,...j->...i", c, qd)
-        return ctq - self.eom.G(q) - self.friction_torque(qd)
+        tau_f = self.friction_torque(qd)
+        if self._b is not None:  # the viscous part is integrated from the positions instead
+            tau_f = tau_f - self._b * qd
+        return ctq - self.eom.G(q) - tau_f
 
     def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """p = D(q) q̇, (…, n), kg·m²/s."""
@@ -173,6 +189,7 @@ class MomentumObserver:
         qd = np.asarray(qd, float)
         self._p_prev = self.momentum(q, qd)
         self._beta_prev = self._beta(q, qd)
+        self._q_prev = q.copy()
         self.r = np.zeros_like(q) if r0 is None else np.array(r0, float, copy=True)
         return self.r
 
@@ -200,11 +217,16 @@ class MomentumObserver:
         beta = self._beta(flat_q, flat_qd).reshape(shape)
         tau = np.asarray(tau, float)
         r, p_prev, b_prev, K = self.r, self._p_prev, self._beta_prev, self.gain
+        q_prev, visc = self._q_prev, self._b
         for k in range(shape[0]):
             # Incremental form of r = K (p - p0 - ∫(τ + β + r)): no running integral is kept,
-            # so long runs lose no precision. r_new = r + K (Δp - dt (τ + β̄ + r)).
+            # so long runs lose no precision. r_new = r + K (Δp - dt (τ + β̄ + r)); with the
+            # viscous friction from positions, - ∫ -b q̇ dt = + b Δq joins it.
             r = r + K * (p[k] - p_prev - dt * (tau[k] + 0.5 * (beta[k] + b_prev) + r))
-            p_prev, b_prev = p[k], beta[k]
+            if visc is not None:
+                r = r + K * visc * (q[k] - q_prev)
+            p_prev, b_prev, q_prev = p[k], beta[k], q[k]
+        self._q_prev = np.array(q_prev, copy=True)
         self.r, self._p_prev, self._beta_prev = r, p_prev, b_prev
         return self.r
 

@@ -174,11 +174,21 @@ class LiquidObserver:
         self.friction = friction
         self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
         self.coulomb = self.friction[0].coulomb_level(self.friction[1])
-        self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction)
+        # With robot-like readings the viscous friction is integrated from the encoder's
+        # positions: the coarse velocity unit's error would not average out (see MomentumObserver).
+        self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction,
+                                         viscous_from_positions=sensor is not None)
         self.sensor = sensor
         if sensor is not None:
             lim = m.actuator_forcerange[:6, 1] if m.actuator_forcelimited[0] else m.actuator_ctrlrange[:6, 1]
             self._read = sensor.reader(lim)
+            # White torque noise σ passes the observer's discrete first-order filter
+            # (r ← (1 − K dt) r − K dt τ_noise + ...) with variance σ² K dt / (2 − K dt): the
+            # fit weighs each joint by it too, so the noisiest joints count least.
+            a = self.observer.gain * self.dt
+            self.noise_sigma = sensor.torque_noise * np.asarray(lim, float) * np.sqrt(a / (2.0 - a))
+        else:
+            self.noise_sigma = np.zeros(6)
         self.payload = PayloadModel()
         self.tare_kg = sc.CUP_MASS
         self.ml_per_kg = 1e6 / sc.WATER_DENSITY
@@ -282,7 +292,8 @@ class LiquidObserver:
             A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
         else:
             A = self.payload.regressor(q, fingers=fingers)
-        sigma = joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding)
+        sigma = np.hypot(joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding),
+                         self.noise_sigma)
         est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
                                com_prior_std=self.com_prior_std)
         com = est.com

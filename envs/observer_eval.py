@@ -125,7 +125,10 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     return {
         "runner": "envs.observer_eval", "env_id": env_id, "controller": controller,
         "torques": ("exact (the simulator's actuator forces on the arm joints, noise-free)" if sensor is None
-                    else "robot-like: JointSensor (white torque noise, quantised torque, encoder, velocity)"),
+                    else "robot-like: JointSensor (white torque noise, quantised torque, encoder, velocity)"
+                    if sensor.torque_noise > 0 else
+                    "robot-like, commanded torque: JointSensor without torque noise (the torque the "
+                    "controller commands, quantised; encoder, velocity)"),
         "sensor": None if sensor is None else asdict(sensor),
         "friction": _friction_doc(observer_kwargs, friction_source),
         "observer_kwargs": {k: v for k, v in (observer_kwargs or {}).items() if k not in ("sensor", "friction")},
@@ -209,6 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="first seed (tune below 10000, report from 10000 on)")
     p.add_argument("--sensor", default="exact", choices=["exact", "noisy"],
                    help="exact joint readings, or robot-like ones (envs.liquid_observer.JointSensor)")
+    p.add_argument("--torque", default="measured", choices=["measured", "command"],
+                   help="with --sensor noisy: the torque read from the motor current (noisy), or the "
+                        "torque the controller commands (no current noise; only for ctc, whose motors "
+                        "take a torque command)")
     p.add_argument("--gain", type=float, default=None,
                    help=f"observer gain, 1/s (default {OBSERVER_GAIN} exact, {NOISY_GAIN} noisy)")
     p.add_argument("--friction", type=Path, default=None,
@@ -221,8 +228,13 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--plot", args.plot, (".png",))])
     kw: dict = {}
+    if args.torque == "command" and (args.sensor != "noisy" or args.controller != "ctc"):
+        p.error("--torque command needs --sensor noisy and --controller ctc (the servos compute their torque "
+                f"inside the motor: only the measured current is there), got --sensor {args.sensor} "
+                f"--controller {args.controller}")
     if args.sensor == "noisy":
-        kw = {"sensor": JointSensor(seed=args.seed), "gain": NOISY_GAIN if args.gain is None else args.gain}
+        sensor = JointSensor(seed=args.seed) if args.torque == "measured" else JointSensor(seed=args.seed, torque_noise=0.0)
+        kw = {"sensor": sensor, "gain": NOISY_GAIN if args.gain is None else args.gain}
     elif args.gain is not None:
         kw = {"gain": args.gain}
     if "gain" in kw and not 0 < kw["gain"] <= 200:

@@ -135,6 +135,47 @@ def test_observer_stays_quiet_on_the_bare_arm(eom):
     assert np.max(rs[n0:]) < 0.05, np.max(rs[n0:], axis=0)
 
 
+def test_viscous_friction_from_positions_beats_a_coarse_velocity(eom):
+    """On the bare, damped arm in a slow swing the residual should be zero. Read exactly, both
+    ways of integrating the viscous friction stay quiet (a wrong sign of b Δq would not); read
+    through the Dynamixel's 0.229 rpm velocity unit and 4096-tick encoder, integrating ``b q̇``
+    from the velocities leaves a slow error (the joints move at about the velocity unit, so
+    its rounding hardly changes) that integrating ``b Δq`` from the positions does not."""
+    from dynamics.identification.robot_log import ENCODER_TICKS, VELOCITY_UNIT
+
+    bare = payload_model(0.0, frictionloss=False)
+    fm = CoulombViscous()
+    dofs = [bare.joint(j).dofadr[0] for j in eom.joint_names]
+    friction = (fm, fm.from_truth(bare.dof_damping[dofs], np.zeros(6)))
+    tick = 2 * np.pi / ENCODER_TICKS
+    rms = {}
+    for read in ("exact", "coarse"):
+        for from_q in (False, True):
+            obs = MomentumObserver(eom, gain=3.0, friction=friction, viscous_from_positions=from_q)
+            rs = []
+            for i, (q, qd, tau, _) in enumerate(_swing(bare, eom, 4.0, amp=0.03)):
+                if read == "coarse":
+                    q, qd = np.round(q / tick) * tick, np.round(qd / VELOCITY_UNIT) * VELOCITY_UNIT
+                if i == 0:
+                    obs.reset(q, qd)
+                    continue
+                rs.append(obs.step(q, qd, tau, bare.opt.timestep))
+            # The slow part of the error (0.5 s means), which no later averaging removes: the
+            # encoder's step-to-step error (K b tick / √12, white) is averaged out of it.
+            rs = np.array(rs[int(1.0 / bare.opt.timestep):])
+            w = int(0.5 / bare.opt.timestep)
+            rms[read, from_q] = np.sqrt(np.mean(np.square(rs[: len(rs) // w * w].reshape(-1, w, 6).mean(1)), axis=0))
+    assert np.all(rms["exact", False] < 0.01) and np.all(rms["exact", True] < 0.01), rms
+    # The shoulder and elbow (the largest b) gain most; no joint gets worse beyond noise.
+    assert np.all(rms["coarse", True][1:3] < 0.5 * rms["coarse", False][1:3]), rms
+    assert np.all(rms["coarse", True] < rms["coarse", False] + 0.003), rms
+    with pytest.raises(ValueError, match="one viscous slope"):
+        from dynamics.identification.friction import get_model
+
+        am = get_model("asymmetric")
+        MomentumObserver(eom, friction=(am, am.from_truth(np.ones(6), np.ones(6))), viscous_from_positions=True)
+
+
 def test_payload_regressor_matches_mujoco_gravity():
     """A(q) (m, m c) equals the gravity torque of a welded sphere (MuJoCo's qfrc_bias with
     and without it) at random poses: the moment arm's sign and frame are MuJoCo's."""
@@ -173,6 +214,120 @@ def test_nominal_friction_is_the_mjcf():
     fm, p = nominal_friction()
     np.testing.assert_allclose(p[:, 1], [0.5, 0.06, 1.74, 0.3, 0.2, 0.1])  # frictionloss
     np.testing.assert_allclose(p[:, 0], [2.86, 6.25, 8.15, 3.07, 1.18, 0.78])  # damping
+
+
+def _identify_doc(damping, frictionloss) -> dict:
+    """The joints table of `python -m dynamics identify --json` (coulomb-viscous)."""
+    from dynamics.eom.derive import VX300S_ARM_JOINTS
+
+    return {"friction_model": "coulomb-viscous",
+            "joints": {j: {"damping": float(b), "frictionloss": float(f), "b": float(b), "F": float(f)}
+                       for j, b, f in zip(VX300S_ARM_JOINTS, damping, frictionloss)}}
+
+
+def test_identified_friction_reads_identify_json(tmp_path):
+    """identify's per-joint damping and frictionloss become the observer's friction: the MJCF's
+    own values (read from MuJoCo) give the nominal friction, changed ones change its torque."""
+    import json
+
+    import assets
+    from dynamics.eom.derive import VX300S_ARM_JOINTS
+    from dynamics.observer import FrictionFileError, identified_friction
+
+    m = mujoco.MjModel.from_xml_path(str(assets.model_path("arm_torque")))
+    dofs = [m.joint(j).dofadr[0] for j in VX300S_ARM_JOINTS]
+    path = tmp_path / "id.json"
+    path.write_text(json.dumps(_identify_doc(m.dof_damping[dofs], m.dof_frictionloss[dofs])))
+    fm, p = identified_friction(path)
+    np.testing.assert_allclose(p, nominal_friction()[1])
+    shoulder_f = m.dof_frictionloss[dofs].copy()
+    shoulder_f[1] *= 2.0
+    path.write_text(json.dumps(_identify_doc(m.dof_damping[dofs], shoulder_f)))
+    fm, p = identified_friction(path)
+    qd = np.full(6, 1.0)  # well past every smooth-sign width: friction = b qd + F
+    np.testing.assert_allclose(fm.torque(qd, p), m.dof_damping[dofs] + shoulder_f, rtol=1e-3)
+    bad = _identify_doc(m.dof_damping[dofs], m.dof_frictionloss[dofs])
+    bad["joints"]["elbow"]["frictionloss"] = -0.1
+    path.write_text(json.dumps(bad))
+    with pytest.raises(FrictionFileError, match="joints.elbow.frictionloss"):
+        identified_friction(path)
+    del bad["joints"]["elbow"]
+    path.write_text(json.dumps(bad))
+    with pytest.raises(FrictionFileError, match="joints.elbow.damping"):
+        identified_friction(path)
+    path.write_text("not json")
+    with pytest.raises(FrictionFileError, match=str(path)):
+        identified_friction(path)
+
+
+def test_observer_eval_refuses_a_bad_friction_file_before_work(tmp_path, capsys):
+    from envs.observer_eval import main
+
+    bad = tmp_path / "id.json"
+    bad.write_text('{"joints": {}}')
+    out = tmp_path / "r.json"
+    with pytest.raises(SystemExit) as err:
+        main(["--episodes", "1", "--friction", str(bad), "--json", str(out)])
+    assert err.value.code == 2
+    assert "joints.waist.damping" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_fit_weighs_joints_by_the_torque_noise_the_observer_leaves(eom):
+    """With robot-like readings the env observer adds, per joint, the torque noise that passes
+    its filter to the fit's σ: the std of the residual of an observer fed that white noise on
+    an arm at rest (torque = gravity + noise)."""
+    from envs.liquid_observer import JointSensor, LiquidObserver
+
+    env = gym.make("ViperXPourAmount-v0", controller="ctc")
+    lo = LiquidObserver(env.unwrapped, sensor=JointSensor(), gain=3.0)
+    env.close()
+    lim = env.unwrapped.model.actuator_ctrlrange[:6, 1]  # the ctc's motors: torque commands, N·m
+    rng = np.random.default_rng(1)
+    obs = MomentumObserver(eom, gain=3.0, friction=False)
+    q, qd = np.array(HOLD_POSE, float), np.zeros(6)
+    n = 20000
+    tau = eom.G(q) + 0.01 * lim * rng.standard_normal((n, 6))
+    r = np.empty((n, 6))
+    obs.reset(q, qd)
+    for k in range(n):
+        r[k] = obs.step(q, qd, tau[k], lo.dt)
+    np.testing.assert_allclose(r[2000:].std(0), lo.noise_sigma, rtol=0.1)
+    assert np.all(LiquidObserver(env.unwrapped).noise_sigma == 0)  # exact readings: no noise term
+
+
+@pytest.mark.parametrize("argv", [["--torque", "command"], ["--torque", "command", "--sensor", "noisy"],
+                                  ["--torque", "command", "--controller", "ctc"]])
+def test_observer_eval_refuses_commanded_torque_where_there_is_none(argv, tmp_path, capsys):
+    """Only the ctc's motors take a torque command (and only robot-like readings have a
+    measured torque to replace): anything else is refused before work."""
+    from envs.observer_eval import main
+
+    out = tmp_path / "r.json"
+    with pytest.raises(SystemExit) as err:
+        main(["--episodes", "1", "--json", str(out), *argv])
+    assert err.value.code == 2 and "--torque command needs" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_unperturbed_log_is_the_model_files_own_arm():
+    """make-log --unperturbed: the logged robot's masses, centres of mass and joint friction are
+    the model file's (compiled by MuJoCo), where a seeded robot's differ."""
+    from dynamics.identification.robot_log import make_log
+    from dynamics.identification.trials import trial_model
+
+    nominal = trial_model()
+    for unperturbed in (True, False):
+        r = make_log(robot_seed=3, duration=10.0, candidates=1, unperturbed=unperturbed)
+        robot = mujoco.MjModel.from_xml_string(r.robot_xml)
+        nb = nominal.nbody  # a seeded robot may carry a payload body after these
+        same = [np.allclose(robot.body_mass[:nb], nominal.body_mass),
+                np.allclose(robot.body_ipos[:nb], nominal.body_ipos),
+                np.allclose(robot.dof_damping, nominal.dof_damping),
+                np.allclose(robot.dof_frictionloss, nominal.dof_frictionloss)]
+        assert robot.nbody == nominal.nbody or not unperturbed  # no payload body on the own arm
+        assert all(same) if unperturbed else not any(same), same
+        assert r.truth["unperturbed"] is unperturbed
 
 
 # ----------------------------------------------------------------- the pour envs
