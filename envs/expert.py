@@ -629,6 +629,9 @@ def expert_for(env: Any, perception: str = "state", cameras: Any = None,
         from .perception import EnvCameras
 
         cameras = EnvCameras(env)
+    if estimator == "torque" and getattr(u, "liquid_observer", None) is None:
+        raise ValueError("estimator='torque' weighs the liquid with the env's liquid observer, which this "
+                         "env was made without (liquid_observer=False)")
     source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
                       estimator=estimator, liquid_source=source)

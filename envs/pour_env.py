@@ -204,6 +204,10 @@ class ViperXPourEnv(gym.Env):
       other reset draws (the layout of a seed is the same either way); see
       :mod:`envs.visuals`. ``nominal_cameras`` keeps the MJCF's camera poses (the
       calibration perception uses).
+    * ``liquid_observer`` (True): weigh the liquid from the joint readings
+      (:mod:`envs.liquid_observer`). False builds no observer (no EOM derived for it, no
+      work per step) and leaves its info keys (``observed_*``, ``arm_moving``) out;
+      observations, rewards and the physics are the same either way (the observer only reads).
 
     **Version history.**
 
@@ -219,6 +223,8 @@ class ViperXPourEnv(gym.Env):
       limit raised from 300 to 400 steps (16 s: pouring 100 ml takes the expert 250-280).
       Observation images (``rgb``, ``state+rgb``) leave the floor out (the clear colour shows
       beyond the table's far edge), which makes an 84x84 render about a third cheaper.
+      The liquid observer's info keys (``observed_liquid_ml`` ...; the observer only reads
+      the physics), and the ``liquid_observer`` argument to leave it out.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -226,7 +232,7 @@ class ViperXPourEnv(gym.Env):
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
-        "ctc_friction_ff", "visual_randomization",
+        "ctc_friction_ff", "visual_randomization", "liquid_observer",
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
@@ -254,6 +260,7 @@ class ViperXPourEnv(gym.Env):
         start_grasped_prob: float = 0.0,
         ctc_friction_ff: bool = True,
         visual_randomization: bool = False,
+        liquid_observer: bool = True,
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -354,7 +361,9 @@ class ViperXPourEnv(gym.Env):
         self.controller = make_controller(
             controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
         )
-        self.liquid_observer = LiquidObserver(self)  # info["observed_liquid_ml"], joint readings only
+        # info["observed_liquid_ml"], from joint readings only; it reads the physics and
+        # changes none of it, so leaving it out changes no observation, reward or step.
+        self.liquid_observer = LiquidObserver(self) if liquid_observer else None
         self._ik: ArmIK | None = None
         self.visual_randomization = bool(visual_randomization)
         self._visuals = VisualRandomizer(m, self.cup_id, self.glass_id)
@@ -435,7 +444,8 @@ class ViperXPourEnv(gym.Env):
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         self.controller.reset_stats()
-        self.liquid_observer.reset()
+        if self.liquid_observer is not None:
+            self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
@@ -648,7 +658,7 @@ class ViperXPourEnv(gym.Env):
             "unstable": False,
             "termination": None,
             "reward_terms": terms,
-            **self.liquid_observer.info(),
+            **(self.liquid_observer.info() if self.liquid_observer is not None else {}),
         }
 
     def _extra_state(self) -> list[float]:

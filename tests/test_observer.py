@@ -542,3 +542,39 @@ def test_recording_plots_observed_vs_counted_liquid(tmp_path):
     assert any(set(q) == mine for q in queries)
     shared = next(q for q in queries if f"+ {ep}/liquid/fraction_in_glass" in q)
     assert not mine & set(shared)
+
+
+def test_env_without_the_observer_steps_the_same():
+    """liquid_observer=False: no observer, its info keys left out, and the same observations,
+    rewards and remaining info as with it (it only reads the physics), step for step, on a
+    held cup (where the observer works at every step) with the torque controller."""
+    from envs.expert import expert_for
+
+    keys = {"observed_liquid_ml", "observed_liquid_valid", "observed_mass_kg", "observed_com_m", "arm_moving"}
+    runs = {}
+    for with_obs in (True, False):
+        env = gym.make("ViperXPourAmount-v0", controller="ctc", start_grasped_prob=1.0, liquid_observer=with_obs)
+        assert (env.unwrapped.liquid_observer is not None) is with_obs
+        obs, info = env.reset(seed=4)
+        rows = [(obs, 0.0, info)]
+        for k in range(12):
+            a = np.zeros(7, np.float32)
+            a[6] = -1.0
+            a[1] = -0.2 * np.sin(2 * np.pi * k / 12)
+            obs, r, _, _, info = env.step(a)
+            rows.append((obs, r, info))
+        if not with_obs:
+            with pytest.raises(ValueError, match="liquid_observer=False"):
+                expert_for(env, estimator="torque")
+        env.close()
+        runs[with_obs] = rows
+    assert runs[True][-1][2]["observed_liquid_valid"]  # the observer did work
+    for (o1, r1, i1), (o0, r0, i0) in zip(runs[True], runs[False]):
+        np.testing.assert_array_equal(o1, o0)
+        assert r1 == r0
+        assert keys <= set(i1) and not keys & set(i0)
+        assert set(i1) - keys == set(i0)
+        for k in i0:
+            if k not in ("reward_terms",):
+                np.testing.assert_array_equal(np.asarray(i1[k], dtype=object), np.asarray(i0[k], dtype=object), err_msg=k)
+        assert i1["reward_terms"] == i0["reward_terms"]
