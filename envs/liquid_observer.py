@@ -22,6 +22,11 @@ in the fit
 (:func:`dynamics.observer.joint_sigma`): at rest the weighing rests on the shoulder, whose
 band (0.06 N·m) is worth about 15 ml.
 
+**Robot-like readings** (``sensor``, a :class:`JointSensor`). The viscous friction is then
+integrated from the encoder's positions (``b Δq``) rather than from the coarse velocity
+unit, whose rounding error at slow speeds does not average out, and each joint's σ in the
+fit also holds the torque noise that passes the observer's filter (:attr:`LiquidObserver.noise_sigma`).
+
 **Centre of mass.** The per-step mass fit keeps the centre of mass within about
 :data:`COM_PRIOR_STD` of the full cup's in the task's grasp (:func:`nominal_com`, from the
 scene's design): one step's six torques, half of them stuck, cannot separate mass from lever
