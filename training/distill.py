@@ -33,7 +33,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch as th
@@ -48,7 +48,7 @@ from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
 from training.image_policy import POUR_STATE_INDEX, StateEstimator, StateIndex, student_obs
-from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, save_policy
+from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
 
@@ -205,6 +205,37 @@ def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
     return th.clamp(z, -ext.clip, ext.clip)
 
 
+def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Callable[[np.ndarray], th.Tensor], *,
+                   epochs: int, batch_size: int, lr: float, fraction: float = 1.0, seed: int = 0,
+                   desc: str, progress: bool, log_epochs: bool = False) -> float:
+    """Adam with a cosine decay to 5 % of ``lr`` over minibatches of ``pool`` (step indices,
+    sorted within a batch for cache-friendly gathers); each epoch draws a fresh random
+    ``fraction`` of the pool. ``loss_of(idx)`` is a batch's mean loss. Returns the last epoch's
+    mean loss."""
+    per_epoch = max(1, int(round(fraction * len(pool))))
+    opt = th.optim.Adam(params, lr=lr)
+    total = epochs * int(np.ceil(per_epoch / batch_size))
+    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
+    rng = np.random.default_rng(seed)
+    loss_epoch = float("nan")
+    for epoch in tqdm(range(epochs), desc=desc, unit="epoch", disable=not progress):
+        perm = rng.permutation(pool)[:per_epoch]
+        tot, cnt = 0.0, 0
+        for s in range(0, len(perm), batch_size):
+            idx = np.sort(perm[s:s + batch_size])
+            loss = loss_of(idx)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += loss.item() * len(idx)
+            cnt += len(idx)
+        loss_epoch = tot / max(cnt, 1)
+        if log_epochs:
+            print(f"{desc} epoch {epoch + 1}/{epochs}: train MSE {loss_epoch:.4f}", flush=True)
+    return loss_epoch
+
+
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
                   lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
                   fraction: float = 1.0) -> float:
@@ -213,31 +244,18 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
     Each epoch visits a fresh random ``fraction`` of ``train_idx``: neighbouring frames of an
     episode are near-duplicates, so scenes (episodes), not frames, limit what the CNN learns and
     a fraction of the frames per epoch buys more epochs for the same time."""
-    opt = th.optim.Adam(ext.parameters(), lr=lr)
-    total = epochs * int(np.ceil(max(1, int(round(fraction * len(train_idx)))) / batch_size))
-    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
-    rng = np.random.default_rng(seed)
     est_idx = list(index.estimated)
+
+    def loss_of(idx: np.ndarray) -> th.Tensor:
+        target = _normalised(ext, ds.teacher[idx])[:, est_idx]
+        return F.mse_loss(ext.estimate(_obs_tensor(ds, idx, index)), target)
+
     ext.train()
-    loss_epoch = float("nan")
-    for epoch in tqdm(range(epochs), desc="estimator", unit="epoch", disable=not progress):
-        perm = rng.permutation(train_idx)[:max(1, int(round(fraction * len(train_idx))))]
-        tot, cnt = 0.0, 0
-        for s in range(0, len(perm), batch_size):
-            idx = np.sort(perm[s:s + batch_size])
-            target = _normalised(ext, ds.teacher[idx])[:, est_idx]
-            loss = F.mse_loss(ext.estimate(_obs_tensor(ds, idx, index)), target)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            tot += loss.item() * len(idx)
-            cnt += len(idx)
-        loss_epoch = tot / max(cnt, 1)
-        if not progress:
-            print(f"estimator epoch {epoch + 1}/{epochs}: train MSE {loss_epoch:.4f}", flush=True)
+    loss = _minibatch_fit(list(ext.parameters()), train_idx, loss_of, epochs=epochs, batch_size=batch_size, lr=lr,
+                          fraction=fraction, seed=seed, desc="estimator", progress=progress,
+                          log_epochs=not progress)
     ext.eval()
-    return loss_epoch
+    return loss
 
 
 @th.no_grad()
@@ -273,31 +291,19 @@ def fit_head(model: SAC, features: th.Tensor, actions: np.ndarray, epochs: int, 
     """Behaviour cloning of SAC's actor MLP (``latent_pi`` + ``mu``) on fixed features; returns
     the last epoch's mean squared error of the deterministic action tanh(mu)."""
     actor = model.actor
-    params = list(actor.latent_pi.parameters()) + list(actor.mu.parameters())
-    opt = th.optim.Adam(params, lr=lr)
-    batch_size = max(batch_size, 256)  # an MLP on vectors: larger batches cost nothing here
-    total = epochs * int(np.ceil(len(features) / batch_size))
-    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
     target_all = th.as_tensor(np.clip(actions, -1.0, 1.0))
-    rng = np.random.default_rng(seed)
+
+    def loss_of(idx: np.ndarray) -> th.Tensor:
+        i = th.as_tensor(idx)
+        return F.mse_loss(th.tanh(actor.mu(actor.latent_pi(features[i]))), target_all[i])
+
     actor.train()
-    mse_epoch = float("nan")
-    for _ in tqdm(range(epochs), desc="head", unit="epoch", disable=not progress):
-        perm = th.as_tensor(rng.permutation(len(features)))
-        tot, cnt = 0.0, 0
-        for s in range(0, len(perm), batch_size):
-            idx = perm[s:s + batch_size]
-            pred = th.tanh(actor.mu(actor.latent_pi(features[idx])))
-            mse = F.mse_loss(pred, target_all[idx])
-            opt.zero_grad()
-            mse.backward()
-            opt.step()
-            sched.step()
-            tot += mse.item() * len(idx)
-            cnt += len(idx)
-        mse_epoch = tot / max(cnt, 1)
+    # An MLP on vectors: larger batches cost nothing here.
+    mse = _minibatch_fit(list(actor.latent_pi.parameters()) + list(actor.mu.parameters()), np.arange(len(features)),
+                         loss_of, epochs=epochs, batch_size=max(batch_size, 256), lr=lr, seed=seed, desc="head",
+                         progress=progress)
     actor.eval()
-    return mse_epoch
+    return mse
 
 
 def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -334,12 +340,11 @@ def _head_from_state_policy(model: SAC, path: Path) -> tuple[np.ndarray, np.ndar
 def _check_head_init(path: Path | None) -> None:
     if path is None:
         return
-    meta_path = path.with_suffix(".json")
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    meta = read_meta(path) if path.is_file() else {}
     obs_mode = meta.get("env_kwargs", {}).get("obs_mode")
-    if not path.is_file() or obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
+    if obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
         raise ValueError(f"--head-init {path}: need a state policy with the time feature "
-                         f"(obs_mode 'state', time_feature true in {meta_path}), got obs_mode {obs_mode!r}")
+                         f"(obs_mode 'state', time_feature true in {sibling(path, '.json')}), got obs_mode {obs_mode!r}")
 
 
 def check_request(req: DistillRequest) -> None:
