@@ -165,6 +165,13 @@ def test_dataset_episode_ids_follow_the_time_feature_resets():
     ep = ds.episode.reshape(5, 2)
     assert list(ep[:, 0]) == [0, 0, 0, 2, 2] and list(ep[:, 1]) == [1] * 5
     assert ds.teacher.shape == (10, STATE_DIM + 1) and ds.teacher[6, -1] == 1.0
+    # A one-step episode: a reset right after a start (1.0 then 1.0 again) is a new episode too.
+    t2 = distill.demos.Transitions()
+    for tm in (1.0, 1.0, 0.75):
+        t2.obs.append({"image": np.zeros((1, 4, 4, 3), np.uint8), "state": np.zeros((1, STATE_DIM), np.float32),
+                       "time": np.array([[tm]], np.float32)})
+        t2.expert_actions.append(np.zeros((1, 7), np.float32))
+    assert list(distill._dataset(t2).episode) == [0, 1, 1]
 
 
 @pytest.mark.parametrize("argv, message", [

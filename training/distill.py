@@ -181,7 +181,7 @@ def _dataset(t: demos.Transitions) -> Dataset:
     counter = np.arange(n_envs)
     for s in range(steps):
         if s > 0:
-            new = times[s] > times[s - 1]
+            new = times[s] >= times[s - 1]  # strictly falling within an episode; a reset returns to 1
             counter = np.where(new, counter + n_envs, counter)
         ep[s] = counter
     teacher = np.concatenate([obs["state"], obs["time"]], axis=1).astype(np.float32)
