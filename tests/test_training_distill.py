@@ -6,13 +6,15 @@ from __future__ import annotations
 import json
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 import torch as th
 
-from envs.pour_env import OBS_LAYOUT, STATE_DIM
+from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, STATE_DIM
+from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from training import distill
-from training.image_policy import POUR_STATE_INDEX, SpatialSoftArgmax, StateEstimator, student_obs
+from training.image_policy import POUR_STATE_INDEX, PinchKinematics, SpatialSoftArgmax, StateEstimator, student_obs
 from training.policy_io import POLICY_DIR, load_policy
 from training.vec import make_env
 
@@ -70,12 +72,14 @@ def _estimator(image_size: int = 32) -> StateEstimator:
     try:
         space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8),
                                  "proprio": env.observation_space["proprio"], "time": env.observation_space["time"]})
+        chain = distill.student_arm_chain(env)
     finally:
         env.close()
     idx = POUR_STATE_INDEX
     rng = np.random.default_rng(1)
     return StateEstimator(space, state_mean=list(rng.normal(size=idx.dim)), state_var=list(rng.uniform(0.5, 2, idx.dim)),
-                          proprio=list(idx.proprio), time=idx.time, estimated=list(idx.estimated), keypoints=8)
+                          proprio=list(idx.proprio), time=idx.time, estimated=list(idx.estimated), arm_chain=chain,
+                          keypoints=8)
 
 
 def test_assemble_puts_each_entry_where_the_state_policy_reads_it():
@@ -139,6 +143,15 @@ def test_the_estimator_learns_to_localise_a_bright_spot():
     # The "cup" position (normalised units) is the square's image position.
     teacher[:, cup.start] = (pos[:, 0] - 0.5) * 4 * ext.std[cup.start].item() + ext.mean[cup.start].item()
     teacher[:, cup.start + 1] = (pos[:, 1] - 0.5) * 4 * ext.std[cup.start + 1].item() + ext.mean[cup.start + 1].item()
+    # The rest as the env defines it (upright cup, its pinch the arm's at zero angles).
+    teacher[:, OBS_LAYOUT["cup_quat"].start] = 1.0
+    with th.no_grad():
+        pinch = ext.fk(th.zeros(1, len(idx.proprio)))[0].numpy()
+    teacher[:, OBS_LAYOUT["pinch_pos"]] = pinch
+    up = np.array([0.0, 0.0, 1.0])
+    teacher[:, OBS_LAYOUT["pinch_to_grasp"]] = teacher[:, cup] + GRASP_HEIGHT * up - pinch
+    teacher[:, OBS_LAYOUT["cup_mouth_to_glass"]] = (teacher[:, OBS_LAYOUT["glass_pos"]] + GLASS_HEIGHT * up
+                                                    - teacher[:, cup] - CUP_HEIGHT * up)
     ds = distill.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
                          episode=np.arange(n) // 10)
     col = [list(idx.estimated).index(cup.start), list(idx.estimated).index(cup.start + 1)]
@@ -212,3 +225,54 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
 
     res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)
     assert res["n_episodes"] == 1
+
+
+def test_the_pinch_kinematics_match_mujoco_on_a_stepped_arm():
+    """The student's own forward kinematics against MuJoCo's pinch site on a physically driven arm
+    (random actions): the same position to float precision. Turns red with a wrong chain, axis,
+    anchor or proprio column."""
+    env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True}, monitor=False)
+    try:
+        chain = distill.student_arm_chain(env)
+        fk = PinchKinematics(chain)
+        env.action_space.seed(4)
+        obs, _ = env.reset(seed=4)
+        u = env.unwrapped
+        scratch = mujoco.MjData(u.model)
+        rows, pinch = [], []
+        for _ in range(25):
+            obs, *_ = env.step(env.action_space.sample())
+            rows.append(student_obs(obs)["proprio"])
+            # MuJoCo's kinematics at the observed joint angles (the state's pinch_pos is one physics
+            # step older: mj_step computes positions before it integrates).
+            scratch.qpos[:] = u.data.qpos
+            scratch.qpos[u.arm_qpos] = obs["state"][OBS_LAYOUT["qpos"]]
+            mujoco.mj_kinematics(u.model, scratch)
+            pinch.append(scratch.site_xpos[u.pinch_id].copy())
+    finally:
+        env.close()
+    got = fk(th.as_tensor(np.stack(rows), dtype=th.float32)).numpy()
+    assert np.ptp(np.stack(pinch), axis=0).max() > 0.05  # the arm did move
+    np.testing.assert_allclose(got, np.stack(pinch), atol=1e-5)  # float32
+
+
+def test_the_object_estimate_reads_the_image_only():
+    """The cup's and glass's estimates do not change when the proprioception does (no path for the
+    arm's pose, which follows the cup in the expert's data, to stand in for the image), while the
+    pinch and the relative vectors follow the joints."""
+    ext = _estimator()
+    idx = POUR_STATE_INDEX
+    rng = np.random.default_rng(5)
+    image = th.rand(1, 3, 32, 32)
+    est = []
+    for _ in range(2):
+        prop = th.as_tensor(rng.normal(size=(1, len(idx.proprio))), dtype=th.float32)
+        with th.no_grad():
+            est.append(ext.estimate({"image": image, "proprio": prop, "time": th.rand(1, 1)})[0].numpy())
+    slot = {i: k for k, i in enumerate(idx.estimated)}
+    for field in ("cup_pos", "glass_pos", "cup_quat", "fractions"):
+        cols = [slot[i] for i in range(OBS_LAYOUT[field].start, OBS_LAYOUT[field].stop)]
+        np.testing.assert_array_equal(est[0][cols], est[1][cols])
+    for field in ("pinch_pos", "pinch_to_grasp"):
+        cols = [slot[i] for i in range(OBS_LAYOUT[field].start, OBS_LAYOUT[field].stop)]
+        assert np.abs(est[0][cols] - est[1][cols]).max() > 1e-3

@@ -47,7 +47,7 @@ from envs.pour_env import CAMERAS, OBS_LAYOUT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
-from training.image_policy import POUR_STATE_INDEX, StateEstimator, StateIndex, student_obs
+from training.image_policy import POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, student_obs
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
@@ -317,12 +317,22 @@ def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: 
     try:
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
-                  "keypoints": req.keypoints}
+                  "arm_chain": student_arm_chain(env), "keypoints": req.keypoints}
         return SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
                    policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
                                   "net_arch": [256, 256, 256]})
     finally:
         env.close()
+
+
+def student_arm_chain(env) -> list[list[float]]:
+    """The pinch site's chain (:func:`training.image_policy.arm_chain_of`) of a made pour env, its
+    hinges mapped to their columns in the ``"rgb"`` observation's proprio vector."""
+    u = env.unwrapped
+    qpos = OBS_LAYOUT["qpos"]
+    proprio = list(POUR_STATE_INDEX.proprio)
+    cols = {int(adr): proprio.index(qpos.start + k) for k, adr in enumerate(u.arm_qpos)}
+    return arm_chain_of(u.model, cols)
 
 
 def _head_from_state_policy(model: SAC, path: Path) -> tuple[np.ndarray, np.ndarray]:

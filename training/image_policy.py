@@ -28,14 +28,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from envs.pour_env import OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
+from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
+from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 
-__all__ = ["SpatialSoftArgmax", "StateEstimator", "StateIndex", "POUR_STATE_INDEX", "student_obs"]
+__all__ = ["PinchKinematics", "SpatialSoftArgmax", "StateEstimator", "StateIndex", "POUR_STATE_INDEX", "arm_chain_of",
+           "student_obs"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,103 @@ def student_obs(teacher_obs: dict[str, np.ndarray], index: StateIndex = POUR_STA
             "time": np.asarray(teacher_obs["time"], dtype=np.float32)}
 
 
+#: The privileged entries the student estimates; of them, the ones read from the image alone.
+ESTIMATED_FIELDS = ("pinch_pos", "cup_pos", "cup_quat", "glass_pos", "fractions", "pinch_to_grasp",
+                    "cup_mouth_to_glass")
+OBJECT_FIELDS = ("cup_pos", "cup_quat", "glass_pos", "fractions")
+
+
+def arm_chain_of(model: mujoco.MjModel, qpos_to_proprio: dict[int, int], site: str = "pinch") -> list[list[float]]:
+    """The kinematic chain from the world to ``site`` as rows for :class:`PinchKinematics`.
+
+    One row per body from the world's child down to the site's body, and a last row for the site:
+    ``[px, py, pz, qw, qx, qy, qz, ax, ay, az, jx, jy, jz, col]`` -- the body's position and
+    orientation in its parent (m), its hinge's axis and anchor in the body (zeros and ``col = -1``
+    for a body without a joint) and the hinge's column in the proprio vector
+    (``qpos_to_proprio[qposadr]``). Raises ``ValueError`` for any joint but a hinge in the chain.
+    """
+    sid = model.site(site).id
+    bodies = []
+    b = int(model.site_bodyid[sid])
+    while b != 0:
+        bodies.append(b)
+        b = int(model.body_parentid[b])
+    rows = []
+    for b in reversed(bodies):
+        row = [*model.body_pos[b], *model.body_quat[b], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
+        n = int(model.body_jntnum[b])
+        if n > 1:
+            raise ValueError(f"body {model.body(b).name!r} on the chain to site {site!r} has {n} joints")
+        if n == 1:
+            j = int(model.body_jntadr[b])
+            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+                raise ValueError(f"joint {model.joint(j).name!r} on the chain to site {site!r} is not a hinge")
+            adr = int(model.jnt_qposadr[j])
+            if adr not in qpos_to_proprio:
+                raise ValueError(f"joint {model.joint(j).name!r} (qpos {adr}) is not in the proprio vector")
+            row[7:14] = [*model.jnt_axis[j], *model.jnt_pos[j], float(qpos_to_proprio[adr])]
+        rows.append([float(v) for v in row])
+    rows.append([float(v) for v in (*model.site_pos[sid], *model.site_quat[sid])] + [0.0] * 6 + [-1.0])
+    return rows
+
+
+def _quat_matrix(q: th.Tensor) -> th.Tensor:
+    """(..., 4) quaternions (w, x, y, z; normalised here) -> (..., 3, 3) rotation matrices."""
+    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    w, x, y, z = q.unbind(-1)
+    return th.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
+def _quat_z_axis(q: th.Tensor) -> th.Tensor:
+    """(B, 4) quaternions -> (B, 3): the rotated body's z axis in the world."""
+    return _quat_matrix(q)[..., :, 2]
+
+
+def _axis_rotation(axis: th.Tensor, angle: th.Tensor) -> th.Tensor:
+    """Rotation by ``angle`` (B,) about the unit ``axis`` (3,): (B, 3, 3), Rodrigues' formula."""
+    k = th.tensor([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]],
+                  dtype=angle.dtype)
+    s, c = th.sin(angle)[:, None, None], th.cos(angle)[:, None, None]
+    return th.eye(3, dtype=angle.dtype) + s * k + (1 - c) * (k @ k)
+
+
+class PinchKinematics(nn.Module):
+    """Forward kinematics of the pinch site from the proprio vector: (B, P) -> (B, 3), world, m.
+
+    Exact (MuJoCo's body and joint frames, from :func:`arm_chain_of`), so the student knows where its
+    own gripper is without learning it, and nothing about the objects can leak in through it."""
+
+    def __init__(self, chain: list[list[float]]):
+        super().__init__()
+        rows = np.asarray(chain, dtype=np.float32)
+        if rows.ndim != 2 or rows.shape[1] != 14 or len(rows) < 2:
+            raise ValueError(f"arm_chain must be rows of 14 numbers (arm_chain_of), got shape {rows.shape}")
+        self.register_buffer("pos", th.as_tensor(rows[:, 0:3]))
+        self.register_buffer("rot", _quat_matrix(th.as_tensor(rows[:, 3:7])))
+        self.register_buffer("axis", th.as_tensor(rows[:, 7:10]))
+        self.register_buffer("anchor", th.as_tensor(rows[:, 10:13]))
+        self.cols = [int(c) for c in rows[:, 13]]
+
+    def forward(self, proprio: th.Tensor) -> th.Tensor:
+        b = proprio.shape[0]
+        rot = th.eye(3, dtype=proprio.dtype).expand(b, 3, 3)
+        pos = th.zeros(b, 3, dtype=proprio.dtype)
+        for k, col in enumerate(self.cols):
+            pos = pos + rot @ self.pos[k]
+            rot = rot @ self.rot[k]
+            if col >= 0:  # a hinge about an axis through its anchor: the anchor stays where it is
+                r = _axis_rotation(self.axis[k], proprio[:, col])
+                anchor = rot @ self.anchor[k]
+                pos = pos + anchor - (rot @ r) @ self.anchor[k]
+                rot = rot @ r
+        return pos
+
+
+
 class SpatialSoftArgmax(nn.Module):
     """(B, C, H, W) feature maps -> (B, 2C) expected (x, y) of each channel's softmax, in [-1, 1].
 
@@ -95,12 +195,13 @@ class StateEstimator(BaseFeaturesExtractor):
 
     ``state_mean``/``state_var`` (length ``index.dim``): the normalisation of the teacher vector
     (VecNormalize's statistics: ``(x - mean) / sqrt(var + 1e-8)``, clipped to ``±clip``);
-    ``keypoints``: CNN keypoint channels; ``hidden``: the estimator MLP's width.
+    ``arm_chain``: the pinch site's kinematic chain (:func:`arm_chain_of`), for its exact forward
+    kinematics; ``keypoints``: CNN keypoint channels; ``hidden``: the estimator MLP's width.
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, state_mean: list[float], state_var: list[float],
-                 proprio: list[int], time: int, estimated: list[int], keypoints: int = 32,
-                 hidden: int = 256, clip: float = 10.0):
+                 proprio: list[int], time: int, estimated: list[int], arm_chain: list[list[float]],
+                 keypoints: int = 32, hidden: int = 256, clip: float = 10.0):
         dim = len(state_mean)
         super().__init__(observation_space, features_dim=dim)
         c, h, w = observation_space["image"].shape
@@ -108,6 +209,10 @@ class StateEstimator(BaseFeaturesExtractor):
             raise ValueError(f"StateEstimator needs channel-first RGB images, got shape {(c, h, w)}")
         if len(proprio) != observation_space["proprio"].shape[0]:
             raise ValueError(f"proprio has {observation_space['proprio'].shape[0]} entries, index lists {len(proprio)}")
+        want = sorted(i for f in ESTIMATED_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop))
+        if sorted(estimated) != want:
+            raise ValueError(f"StateEstimator estimates the fields {', '.join(ESTIMATED_FIELDS)} (state indices "
+                             f"{want}); got estimated={sorted(estimated)}")
         # Two stride-2 convolutions: (H, W) -> (H/4, W/4) maps, cheap enough to train on a CPU.
         self.cnn = nn.Sequential(
             nn.Conv2d(3, 32, 5, stride=2, padding=2), nn.ReLU(),
@@ -117,15 +222,21 @@ class StateEstimator(BaseFeaturesExtractor):
         with th.no_grad():
             mh, mw = self.cnn(th.zeros(1, 3, h, w)).shape[2:]
         self.keypoints = SpatialSoftArgmax(int(mh), int(mw), keypoints)
-        n_in = 2 * keypoints + len(proprio) + 1
-        self.mlp = nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                                 nn.Linear(hidden, len(estimated)))
+        # The objects come from the image alone: no proprioception in this MLP (see the module docstring).
+        self.object_idx_list = [i for f in OBJECT_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)]
+        self.mlp = nn.Sequential(nn.Linear(2 * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, len(self.object_idx_list)))
+        self.fk = PinchKinematics(arm_chain)
         self.register_buffer("mean", th.as_tensor(np.asarray(state_mean, np.float32)))
         self.register_buffer("std", th.as_tensor(np.sqrt(np.asarray(state_var, np.float32) + 1e-8)))
         self.register_buffer("proprio_idx", th.as_tensor(list(proprio), dtype=th.long))
         self.register_buffer("estimated_idx", th.as_tensor(list(estimated), dtype=th.long))
+        self.register_buffer("object_idx", th.as_tensor(self.object_idx_list, dtype=th.long))
         self.time_idx = int(time)
         self.clip = float(clip)
+        # Where each field sits in the estimated vector.
+        pos = {s: k for k, s in enumerate(estimated)}
+        self._slot = {f: [pos[i] for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)] for f in ESTIMATED_FIELDS}
 
     def _inputs(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
         proprio = (obs["proprio"] - self.mean[self.proprio_idx]) / self.std[self.proprio_idx]
@@ -133,10 +244,28 @@ class StateEstimator(BaseFeaturesExtractor):
         return th.clamp(proprio, -self.clip, self.clip), th.clamp(time, -self.clip, self.clip)
 
     def estimate(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """(B, len(estimated)): the privileged entries, in normalised units."""
-        proprio, time = self._inputs(obs)
+        """(B, len(estimated)): the privileged entries, in normalised units.
+
+        The cup's and glass's poses and the liquid fractions from the image; the pinch from the joint
+        angles (forward kinematics); the two relative vectors from those, as the env defines them."""
         kp = self.keypoints(self.cnn(obs["image"]))
-        return self.mlp(th.cat([kp, proprio, time], dim=1))
+        z_obj = self.mlp(kp)
+        obj = z_obj * self.std[self.object_idx] + self.mean[self.object_idx]  # metres, quaternion, fractions
+        fields, k = {}, 0
+        for f in OBJECT_FIELDS:
+            n = OBS_LAYOUT[f].stop - OBS_LAYOUT[f].start
+            fields[f] = obj[:, k:k + n]
+            k += n
+        fields["pinch_pos"] = self.fk(obs["proprio"])
+        up = _quat_z_axis(fields["cup_quat"])
+        cup = fields["cup_pos"]
+        fields["pinch_to_grasp"] = cup + GRASP_HEIGHT * up - fields["pinch_pos"]
+        glass_mouth = fields["glass_pos"] + th.tensor([0.0, 0.0, GLASS_HEIGHT], dtype=cup.dtype)
+        fields["cup_mouth_to_glass"] = glass_mouth - (cup + CUP_HEIGHT * up)
+        value = th.empty(cup.shape[0], len(self.estimated_idx), dtype=cup.dtype, device=cup.device)
+        for f, slots in self._slot.items():
+            value[:, slots] = fields[f]
+        return (value - self.mean[self.estimated_idx]) / self.std[self.estimated_idx]
 
     def assemble(self, obs: dict[str, th.Tensor], estimated: th.Tensor) -> th.Tensor:
         """(B, dim): the normalised teacher vector with ``estimated`` in the privileged entries."""
