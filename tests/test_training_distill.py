@@ -14,7 +14,9 @@ import torch as th
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from training import distill
-from training.image_policy import POUR_STATE_INDEX, PinchKinematics, SpatialSoftArgmax, StateEstimator, student_obs
+from envs.expert import PourExpert
+from training.image_policy import (POUR_STATE_INDEX, PinchKinematics, SpatialSoftArgmax, StateEstimator, arm_chain_of,
+                                   relative_vectors, student_obs)
 from training.policy_io import POLICY_DIR, load_policy
 from training.vec import make_env
 
@@ -192,6 +194,9 @@ def test_dataset_episode_ids_follow_the_time_feature_resets():
     (["--episodes", "0"], "--episodes must be >= 1"),
     (["--image-size", "8"], "--image-size must be >= 16"),
     (["--dagger-beta", "1.5"], "--dagger-beta must be in"),
+    (["--layouts", "-1"], "--layouts must be >= 0"),
+    (["--layout-every", "0"], "--layout-every must be >= 1"),
+    (["--layout-grasped", "1.5"], "--layout-grasped must be in"),
     (["--head-init", "training/policies/README.md"], "--head-init"),
 ])
 def test_bad_options_are_refused_before_work(tmp_path, capsys, argv, message):
@@ -213,9 +218,10 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
     out = tmp_path / "run"
     assert distill.main(["--out", str(out), "--episodes", "2", "--image-size", "32", "--estimator-epochs", "1",
                          "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1",
-                         "--no-progress"]) == 0
+                         "--layouts", "3", "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["dataset_steps"] >= 2 * 400 and summary["expert_success"] >= 0.5
+    assert [s["steps"] for s in summary["stages"] if s["stage"] == "layouts"] == [3 * 4]
     for name in distill.POSITION_FIELDS:
         assert np.isfinite(summary["estimator_val_mm"][name]["median"])
     policy = load_policy(out / "policy.zip")
@@ -276,3 +282,67 @@ def test_the_object_estimate_reads_the_image_only():
     for field in ("pinch_pos", "pinch_to_grasp"):
         cols = [slot[i] for i in range(OBS_LAYOUT[field].start, OBS_LAYOUT[field].stop)]
         assert np.abs(est[0][cols] - est[1][cols]).max() > 1e-3
+
+
+def test_the_pinch_kinematics_follow_hinges_with_offset_anchors():
+    """A two-hinge chain whose joints sit off their bodies' origins, tilted axes and body
+    rotations, against MuJoCo's kinematics at random angles. Turns red if the anchor is ignored."""
+    xml = """<mujoco><worldbody><body pos="0.1 0 0.2" quat="0.9 0.1 0.3 0">
+      <joint name="a" type="hinge" axis="0 1 1" pos="0.05 0 0.02"/><geom size="0.01"/>
+      <body pos="0.2 0.05 0" euler="0.3 0 0.5"><joint name="b" type="hinge" axis="1 0 0" pos="0 0.04 0.03"/>
+        <geom size="0.01"/><site name="pinch" pos="0.1 0.02 -0.03" quat="1 0 0 0"/></body>
+    </body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    fk = PinchKinematics(arm_chain_of(m, {0: 1, 1: 0}))  # proprio column 1 drives joint a, column 0 joint b
+    rng = np.random.default_rng(6)
+    q = rng.uniform(-2, 2, size=(8, 2))
+    want = []
+    for qa, qb in q:
+        d.qpos[:] = [qa, qb]
+        mujoco.mj_kinematics(m, d)
+        want.append(d.site_xpos[0].copy())
+    got = fk(th.as_tensor(q[:, ::-1].copy(), dtype=th.float32)).numpy()
+    np.testing.assert_allclose(got, np.stack(want), atol=1e-5)
+    with pytest.raises(ValueError, match="not in the proprio"):
+        arm_chain_of(m, {0: 0})
+
+
+def test_the_relative_vectors_are_the_envs():
+    """From the state's own pinch, cup pose and glass position, the env's two relative vectors, on
+    the expert's steps (the cup grasped and tilted included)."""
+    env = make_env(ENV_ID, {"obs_mode": "state", "controller": "servo"}, monitor=False)
+    expert = PourExpert("servo")
+    try:
+        obs, _ = env.reset(seed=7)
+        plan, states = None, []
+        for t in range(400):
+            a, plan = expert.predict(obs, state=plan, episode_start=np.array([t == 0]))
+            obs, *_ = env.step(a)
+            states.append(obs)
+    finally:
+        env.close()
+    s = th.as_tensor(np.stack(states))
+    got = relative_vectors(**{f: s[:, OBS_LAYOUT[f]] for f in ("pinch_pos", "cup_pos", "cup_quat", "glass_pos")})
+    up = 1 - 2 * (s[:, OBS_LAYOUT["cup_quat"].start + 1] ** 2 + s[:, OBS_LAYOUT["cup_quat"].start + 2] ** 2)
+    tilt = np.degrees(np.arccos(np.clip(up.numpy(), -1, 1)))
+    assert tilt.max() > 60  # the cup was poured
+    for f in ("pinch_to_grasp", "cup_mouth_to_glass"):
+        # 0.1 mm: the glass, taken upright here, leans by hundredths of a mm when the cup touches it.
+        np.testing.assert_allclose(got[f].numpy(), s[:, OBS_LAYOUT[f]].numpy(), atol=1e-4)
+
+
+def test_layout_scenes_vary_the_objects_and_sweep_the_arm():
+    """Each layout scene is a new layout (the cup elsewhere), its arm moves away from home during
+    the sweep, and the grasped share follows --layout-grasped (all or none here)."""
+    kw = {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True}
+    ds = distill.collect_layouts(kw, layouts=4, steps=10, every=5, grasped=0.0, seed=11, progress=False)
+    assert ds.images.shape == (12, 16, 16, 3) and list(ds.episode) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
+    cup = ds.teacher[:, OBS_LAYOUT["cup_pos"]]
+    assert np.linalg.norm(cup[0] - cup[3]) > 0.01  # another scene, another cup position
+    q = ds.teacher[:, OBS_LAYOUT["qpos"]]
+    assert np.abs(q[2] - q[0]).max() > 0.1  # 10 steps of one random action
+    gap = ds.teacher[:, OBS_LAYOUT["pinch_to_grasp"]]
+    assert np.linalg.norm(gap[0::3], axis=1).min() > 0.05  # none starts in the gripper
+    held = distill.collect_layouts(kw, layouts=2, steps=0, every=1, grasped=1.0, seed=11, progress=False)
+    assert np.linalg.norm(held.teacher[:, OBS_LAYOUT["pinch_to_grasp"]], axis=1).max() < 0.02

@@ -54,6 +54,9 @@ from training.vec import close_vec_env, make_env, make_vec_env
 
 __all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student_env_kwargs", "main"]
 
+#: The layout scenes' first seed (plus --seed): far from the expert's (from --seed) and the evaluations' seeds.
+LAYOUT_SEED = 100_000
+
 #: The fields whose estimation error is reported in millimetres.
 POSITION_FIELDS = ("cup_pos", "glass_pos", "pinch_to_grasp", "cup_mouth_to_glass")
 
@@ -83,6 +86,10 @@ class DistillRequest:
     dagger_episodes: int = 60
     dagger_beta: float = 0.5
     dagger_epochs: int = 5
+    layouts: int = 0
+    layout_steps: int = 15
+    layout_every: int = 5
+    layout_grasped: float = 0.3
     n_envs: int = 2
     seed: int = 0
     eval_episodes: int = 20
@@ -187,6 +194,39 @@ def _dataset(t: demos.Transitions) -> Dataset:
     teacher = np.concatenate([obs["state"], obs["time"]], axis=1).astype(np.float32)
     return Dataset(images=obs["image"], teacher=teacher, actions=t.flat_expert_actions().astype(np.float32),
                    episode=ep.reshape(-1))
+
+
+def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, every: int, grasped: float,
+                    seed: int, progress: bool = True) -> Dataset:
+    """Estimator-only frames of ``layouts`` fresh scenes (no expert; the actions are zeros, unused).
+
+    An expert episode shows one cup and glass layout for 400 frames, and its arm always heads for
+    the cup; the estimator needs many layouts, and arm poses that do not follow the objects. Each
+    scene here is an env reset (seed ``seed + k``; with probability ``grasped`` the cup starts in
+    the gripper) and ``steps`` steps of one random constant action, so that the arm sweeps up to
+    ``0.04 * steps`` rad per joint in a random direction; every ``every``-th frame is kept, the
+    first included. ``env_kwargs``: the teacher's (``"state+rgb"``, with the time feature)."""
+    env = make_env(POUR_ENV_ID, dict(env_kwargs, start_grasped_prob=grasped), monitor=False)
+    rng = np.random.default_rng(seed)
+    images, teacher, episode = [], [], []
+    try:
+        for k in tqdm(range(layouts), desc="layout scenes", disable=not progress):
+            obs, _ = env.reset(seed=seed + k)
+            action = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
+            for t in range(steps + 1):
+                if t % every == 0:
+                    images.append(obs["image"])
+                    teacher.append(np.concatenate([obs["state"], obs["time"]]).astype(np.float32))
+                    episode.append(k)
+                if t == steps:
+                    break
+                obs, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    break
+    finally:
+        env.close()
+    return Dataset(images=np.stack(images), teacher=np.stack(teacher),
+                   actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64))
 
 
 def _image_tensor(images: np.ndarray) -> th.Tensor:
@@ -368,11 +408,16 @@ def check_request(req: DistillRequest) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(req, name)}")
     if req.image_size < 16:
         raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
-    for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs"):
+    for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
+                 "layout_steps"):
         if getattr(req, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
     if not 0.0 < req.estimator_fraction <= 1.0:
         raise ValueError(f"--estimator-fraction must be in (0, 1], got {req.estimator_fraction}")
+    if req.layout_every < 1:
+        raise ValueError(f"--layout-every must be >= 1, got {req.layout_every}")
+    if not 0.0 <= req.layout_grasped <= 1.0:
+        raise ValueError(f"--layout-grasped must be in [0, 1], got {req.layout_grasped}")
     if not 0.0 <= req.dagger_beta <= 1.0:
         raise ValueError(f"--dagger-beta must be in [0, 1], got {req.dagger_beta}")
     if req.noise_std < 0 or req.learning_rate <= 0:
@@ -420,6 +465,18 @@ def run_distill(req: DistillRequest) -> DistillResult:
         del raw
         stages.append({"stage": "expert", "episodes": req.episodes, "steps": ds.steps,
                        "expert_success": expert_success})
+        labelled = np.ones(ds.steps, dtype=bool)  # the steps with an expert action (the head's data)
+        if req.layouts:
+            tc = time.monotonic()
+            lay = collect_layouts(_teacher_env_kwargs(req), layouts=req.layouts, steps=req.layout_steps,
+                                  every=req.layout_every, grasped=req.layout_grasped, seed=LAYOUT_SEED + req.seed,
+                                  progress=req.progress)
+            collect_s += time.monotonic() - tc
+            stages.append({"stage": "layouts", "scenes": req.layouts, "steps": lay.steps,
+                           "seeds": [LAYOUT_SEED + req.seed, LAYOUT_SEED + req.seed + req.layouts - 1]})
+            ds = Dataset.concat([ds, lay])
+            labelled = np.concatenate([labelled, np.zeros(lay.steps, dtype=bool)])
+            del lay
 
         model = _build_model(req, *_statistics(ds.teacher), index)
         ext: StateEstimator = model.actor.features_extractor
@@ -439,12 +496,17 @@ def run_distill(req: DistillRequest) -> DistillResult:
             est_loss = fit_estimator(ext, ds, train_idx, est_epochs, req.batch_size, req.learning_rate, index,
                                      seed=req.seed, progress=req.progress, fraction=req.estimator_fraction)
             errors = estimator_errors(ext, ds, val_idx, index)
-            feats, _ = estimated_features(ext, ds, np.arange(ds.steps), index)
-            mse = fit_head(model, feats, ds.actions, head_epochs, req.batch_size, req.learning_rate,
+            # The episodes' first frames: the arm at home, so nothing but the image tells where the objects are.
+            starts = val_idx[ds.teacher[val_idx, index.time] >= 1.0]
+            errors_start = estimator_errors(ext, ds, starts, index) if len(starts) else {}
+            rows = np.flatnonzero(labelled)
+            feats, _ = estimated_features(ext, ds, rows, index)
+            mse = fit_head(model, feats, ds.actions[rows], head_epochs, req.batch_size, req.learning_rate,
                            seed=req.seed, progress=req.progress)
             fit_s += time.monotonic() - tf
             row = {"stage": label, "steps": ds.steps, "estimator_train_mse": est_loss,
-                   "estimator_val_mm": errors, "head_mse": mse, "wall_time_s": time.monotonic() - t0}
+                   "estimator_val_mm": errors, "estimator_val_start_mm": errors_start, "head_mse": mse,
+                   "wall_time_s": time.monotonic() - t0}
             print(json.dumps(row), flush=True)
             return row
 
@@ -458,6 +520,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
             part = _dataset(new)
             ds = Dataset.concat([ds, part])
             val = np.concatenate([val, np.zeros(part.steps, dtype=bool)])
+            labelled = np.concatenate([labelled, np.ones(part.steps, dtype=bool)])
             row = fit(req.dagger_epochs, max(1, req.head_epochs // 3), f"dagger{it}")
             row["learner_success"] = new.successes / max(new.episodes, 1)
             stages.append(row)
@@ -520,6 +583,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
     ap.add_argument("--dagger-beta", type=float, default=d.dagger_beta)
     ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="estimator epochs per DAgger fit")
+    ap.add_argument("--layouts", type=int, default=d.layouts,
+                    help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
+    ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
+    ap.add_argument("--layout-every", type=int, default=d.layout_every, help="keep every k-th frame of a sweep")
+    ap.add_argument("--layout-grasped", type=float, default=d.layout_grasped,
+                    help="share of layout scenes that start with the cup in the gripper")
     ap.add_argument("--n-envs", type=int, default=d.n_envs)
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="tuning-seed episodes at the end")
@@ -538,7 +607,9 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
                           keypoints=ns.keypoints, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
-                          dagger_epochs=ns.dagger_epochs, n_envs=ns.n_envs, seed=ns.seed,
+                          dagger_epochs=ns.dagger_epochs, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
+                          seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,
                           command=command)
 

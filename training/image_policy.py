@@ -114,6 +114,16 @@ def arm_chain_of(model: mujoco.MjModel, qpos_to_proprio: dict[int, int], site: s
     return rows
 
 
+def relative_vectors(*, pinch_pos: th.Tensor, cup_pos: th.Tensor, cup_quat: th.Tensor, glass_pos: th.Tensor,
+                     **_: th.Tensor) -> dict[str, th.Tensor]:
+    """The state's ``pinch_to_grasp`` and ``cup_mouth_to_glass`` (B, 3), m, from the pinch, the cup's
+    pose and the glass's position (B, 3 or 4), as the env defines them (the glass upright)."""
+    up = _quat_z_axis(cup_quat)
+    glass_mouth = glass_pos + th.tensor([0.0, 0.0, GLASS_HEIGHT], dtype=glass_pos.dtype)
+    return {"pinch_to_grasp": cup_pos + GRASP_HEIGHT * up - pinch_pos,
+            "cup_mouth_to_glass": glass_mouth - (cup_pos + CUP_HEIGHT * up)}
+
+
 def _quat_matrix(q: th.Tensor) -> th.Tensor:
     """(..., 4) quaternions (w, x, y, z; normalised here) -> (..., 3, 3) rotation matrices."""
     q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-8)
@@ -257,11 +267,8 @@ class StateEstimator(BaseFeaturesExtractor):
             fields[f] = obj[:, k:k + n]
             k += n
         fields["pinch_pos"] = self.fk(obs["proprio"])
-        up = _quat_z_axis(fields["cup_quat"])
+        fields.update(relative_vectors(**fields))
         cup = fields["cup_pos"]
-        fields["pinch_to_grasp"] = cup + GRASP_HEIGHT * up - fields["pinch_pos"]
-        glass_mouth = fields["glass_pos"] + th.tensor([0.0, 0.0, GLASS_HEIGHT], dtype=cup.dtype)
-        fields["cup_mouth_to_glass"] = glass_mouth - (cup + CUP_HEIGHT * up)
         value = th.empty(cup.shape[0], len(self.estimated_idx), dtype=cup.dtype, device=cup.device)
         for f, slots in self._slot.items():
             value[:, slots] = fields[f]
