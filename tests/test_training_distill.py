@@ -103,7 +103,7 @@ def test_the_head_on_true_estimates_acts_as_the_state_policy():
     shipped = POLICY_DIR / "sac_state_servo.zip"
     req = distill.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
     state_policy = load_policy(shipped)
-    model = distill._build_model(req, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim), POUR_STATE_INDEX)
+    model, _ = distill._build_model(req, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim), POUR_STATE_INDEX)
     mean, var = distill._head_from_state_policy(model, shipped)
     ext = model.actor.features_extractor
     ext.mean.copy_(th.as_tensor(mean, dtype=th.float32))
@@ -346,3 +346,69 @@ def test_layout_scenes_vary_the_objects_and_sweep_the_arm():
     assert np.linalg.norm(gap[0::3], axis=1).min() > 0.05  # none starts in the gripper
     held = distill.collect_layouts(kw, layouts=2, steps=0, every=1, grasped=1.0, seed=11, progress=False)
     assert np.linalg.norm(held.teacher[:, OBS_LAYOUT["pinch_to_grasp"]], axis=1).max() < 0.02
+
+
+def test_the_camera_projection_lands_on_the_rendered_objects():
+    """The anchor targets against MuJoCo's own segmentation render of the overview camera: the
+    projected centres of the cup and the glass fall within 2 px of their silhouettes' centroids
+    (160 px image), on several layouts. Turns red with a wrong axis sign, field of view or aspect."""
+    size = 160
+    env = make_env(ENV_ID, {"obs_mode": "state", "image_size": size}, monitor=False)
+    u = env.unwrapped
+    renderer = mujoco.Renderer(u.model, size, size)
+    renderer.enable_segmentation_rendering()
+    try:
+        proj = distill.camera_projection(env, "overview")
+        assert proj is not None and distill.camera_projection(env, "wrist_cam") is None
+        for seed in (1, 2, 3):
+            obs, _ = env.reset(seed=seed)
+            renderer.update_scene(u.data, camera="overview")
+            seg = renderer.render()
+            teacher = np.append(obs, 1.0)[None].astype(np.float32)
+            want = distill.anchor_targets(proj, teacher)[0]
+            for k, body in enumerate((u.cup_id, u.glass_id)):
+                geoms = np.flatnonzero(u.model.geom_bodyid == body)
+                mask = np.isin(seg[..., 0], geoms) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)
+                rows, cols = np.nonzero(mask)
+                assert len(rows) > 20
+                centroid = np.array([(cols.mean() + 0.5) / size * 2 - 1, (rows.mean() + 0.5) / size * 2 - 1])
+                assert np.abs(want[k] - centroid).max() < 2 * 2 / size, (seed, k, want[k], centroid)
+    finally:
+        renderer.close()
+        env.close()
+
+
+def test_the_anchor_loss_puts_the_first_keypoints_on_the_objects():
+    """On synthetic images with two bright squares at known places, the anchor loss moves the two
+    anchor keypoints onto them; with the anchor weight at 0 they stay where they start."""
+    idx = POUR_STATE_INDEX
+    rng = np.random.default_rng(8)
+    n = 400
+    pos = rng.uniform(-0.6, 0.6, size=(n, 2, 2))
+    images = np.zeros((n, 32, 32, 3), dtype=np.uint8)
+    for i in range(n):
+        for k, colour in ((0, (255, 0, 0)), (1, (0, 255, 0))):
+            c, r = ((pos[i, k] + 1) / 2 * 32).astype(int)
+            images[i, max(r - 2, 0):r + 2, max(c - 2, 0):c + 2] = colour
+    teacher = np.zeros((n, idx.dim), np.float32)
+    teacher[:, OBS_LAYOUT["cup_quat"].start] = 1.0
+    ds = distill.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
+                         episode=np.arange(n) // 10)
+    anchors = pos.astype(np.float32)
+
+    def error(ext) -> float:
+        with th.no_grad():
+            _, kp = ext.estimate_with_anchors(distill._obs_tensor(ds, np.arange(300, 400), idx))
+        return float((kp - th.from_numpy(anchors[300:400])).abs().mean())
+
+    errs = []
+    for weight in (10.0, 0.0):
+        th.manual_seed(0)
+        ext = _estimator(32)
+        before = error(ext)
+        distill.fit_estimator(ext, ds, np.arange(300), epochs=30, batch_size=50, lr=3e-3, index=idx, progress=False,
+                              anchors=anchors, anchor_weight=weight)
+        errs.append((before, error(ext)))
+    (before, after), (_, unanchored) = errs
+    assert after < 0.3 * before and after < 0.1, errs
+    assert unanchored > 2 * after, errs

@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import mujoco
 import numpy as np
 import torch as th
 import torch.nn.functional as F
@@ -44,10 +45,11 @@ from tqdm.auto import tqdm
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import CAMERAS, OBS_LAYOUT
+from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
-from training.image_policy import POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, student_obs
+from training.image_policy import ANCHORS, POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, student_obs
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
@@ -81,6 +83,7 @@ class DistillRequest:
     batch_size: int = 128
     learning_rate: float = 1e-3
     keypoints: int = 32
+    anchor_weight: float = 10.0
     head_init: Path | None = None
     dagger_iterations: int = 0
     dagger_episodes: int = 60
@@ -229,6 +232,69 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
                    actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64))
 
 
+@dataclass(frozen=True)
+class CameraProjection:
+    """A fixed pinhole camera as the MJCF defines it: world position (3,), m; orientation (3, 3),
+    columns the camera's x (right), y (up) and z (backwards: it looks along -z) axes; vertical
+    field of view, degrees; image width and height, px."""
+
+    pos: np.ndarray
+    mat: np.ndarray
+    fovy: float
+    width: int
+    height: int
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> image positions (..., 2): x right, y down, -1 and +1 at the
+        image's edges; NaN behind the camera."""
+        p = (np.asarray(points, dtype=np.float64) - self.pos) @ self.mat  # camera frame
+        depth = -p[..., 2]
+        t = np.tan(np.radians(self.fovy) / 2.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = p[..., 0] / depth / t * (self.height / self.width)
+            y = -p[..., 1] / depth / t
+        out = np.stack([x, y], axis=-1)
+        out[depth <= 0] = np.nan
+        return out
+
+
+def camera_projection(env, camera: str) -> CameraProjection | None:
+    """The nominal (calibrated) projection of the env's camera ``camera``, or None for a camera that
+    moves with a body (the wrist camera: its pose needs the arm's kinematics)."""
+    u = env.unwrapped
+    m = u.model
+    cid = m.camera(camera).id
+    if int(m.cam_bodyid[cid]) != 0:
+        return None
+    pos, quat = u.nominal_cameras
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat[cid])
+    h, w = u.image_size
+    return CameraProjection(pos=pos[cid].copy(), mat=mat.reshape(3, 3), fovy=float(m.cam_fovy[cid]), width=w, height=h)
+
+
+def object_centres(teacher: np.ndarray) -> np.ndarray:
+    """(N, D) teacher vectors -> (N, len(ANCHORS), 3): the cup's centre (halfway up its axis) and the
+    glass's (upright), world, m: the points the anchor keypoints are taught to find."""
+    cup = teacher[:, OBS_LAYOUT["cup_pos"]].astype(np.float64)
+    q = teacher[:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    up = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    glass = teacher[:, OBS_LAYOUT["glass_pos"]].astype(np.float64) + [0.0, 0.0, GLASS_HEIGHT / 2]
+    return np.stack([cup + up * (CUP_HEIGHT / 2), glass], axis=1)
+
+
+def anchor_targets(proj: CameraProjection | None, teacher: np.ndarray) -> np.ndarray | None:
+    """(N, len(ANCHORS), 2) float32 image positions of the objects' centres; NaN where a centre is
+    outside the image or behind the camera (not scored); None without a projection."""
+    if proj is None:
+        return None
+    uv = proj.project(object_centres(teacher))
+    uv[~(np.abs(uv) <= 1.0).all(axis=-1)] = np.nan
+    return uv.astype(np.float32)
+
+
 def _image_tensor(images: np.ndarray) -> th.Tensor:
     """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], as SB3 feeds the extractor."""
     return th.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
@@ -278,17 +344,29 @@ def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Cal
 
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
                   lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
-                  fraction: float = 1.0) -> float:
-    """Regress the privileged entries (normalised units); returns the last epoch's mean MSE.
+                  fraction: float = 1.0, anchors: np.ndarray | None = None, anchor_weight: float = 0.0) -> float:
+    """Regress the privileged entries (normalised units); returns the last epoch's mean loss.
 
     Each epoch visits a fresh random ``fraction`` of ``train_idx``: neighbouring frames of an
     episode are near-duplicates, so scenes (episodes), not frames, limit what the CNN learns and
-    a fraction of the frames per epoch buys more epochs for the same time."""
+    a fraction of the frames per epoch buys more epochs for the same time. ``anchors`` (rows of
+    ``ds``, :func:`anchor_targets`): the anchor loss, ``anchor_weight`` times the mean squared
+    image-position error of the anchor keypoints (NaN targets left out). Regression alone taught
+    the CNN to find a 4-pixel cup slowly (45 mm median after 6 epochs on 3 000 scenes); the anchor
+    loss tells each of the first channels which pixels to look at."""
     est_idx = list(index.estimated)
+    use_anchors = anchors is not None and anchor_weight > 0
 
     def loss_of(idx: np.ndarray) -> th.Tensor:
         target = _normalised(ext, ds.teacher[idx])[:, est_idx]
-        return F.mse_loss(ext.estimate(_obs_tensor(ds, idx, index)), target)
+        est, kp = ext.estimate_with_anchors(_obs_tensor(ds, idx, index))
+        loss = F.mse_loss(est, target)
+        if use_anchors:
+            want = th.from_numpy(anchors[idx])
+            seen = ~th.isnan(want)
+            if bool(seen.any()):
+                loss = loss + anchor_weight * ((kp - th.nan_to_num(want)) ** 2)[seen].mean()
+        return loss
 
     ext.train()
     loss = _minibatch_fit(list(ext.parameters()), train_idx, loss_of, epochs=epochs, batch_size=batch_size, lr=lr,
@@ -352,15 +430,18 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rms.mean, rms.var
 
 
-def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: StateIndex) -> SAC:
+def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray,
+                 index: StateIndex) -> tuple[SAC, CameraProjection | None]:
+    """The student (its estimator normalised with ``mean``/``var``) and its camera's projection."""
     env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
     try:
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
                   "arm_chain": student_arm_chain(env), "keypoints": req.keypoints}
-        return SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
-                   policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
-                                  "net_arch": [256, 256, 256]})
+        model = SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
+                    policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
+                                   "net_arch": [256, 256, 256]})
+        return model, camera_projection(env, req.camera)
     finally:
         env.close()
 
@@ -403,9 +484,13 @@ def check_request(req: DistillRequest) -> None:
         raise ValueError(f"--controller {req.controller!r}: choose one of {', '.join(CONTROLLER_NAMES)}")
     if req.camera not in CAMERAS:
         raise ValueError(f"--camera {req.camera!r}: choose one of {', '.join(CAMERAS)}")
-    for name in ("episodes", "image_size", "batch_size", "n_envs", "keypoints"):
+    for name in ("episodes", "image_size", "batch_size", "n_envs"):
         if getattr(req, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(req, name)}")
+    if req.keypoints < len(ANCHORS):
+        raise ValueError(f"--keypoints must be >= {len(ANCHORS)} (the anchor keypoints), got {req.keypoints}")
+    if req.anchor_weight < 0:
+        raise ValueError(f"--anchor-weight must be >= 0, got {req.anchor_weight}")
     if req.image_size < 16:
         raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
     for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
@@ -478,7 +563,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
             labelled = np.concatenate([labelled, np.zeros(lay.steps, dtype=bool)])
             del lay
 
-        model = _build_model(req, *_statistics(ds.teacher), index)
+        model, proj = _build_model(req, *_statistics(ds.teacher), index)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -494,7 +579,8 @@ def run_distill(req: DistillRequest) -> DistillResult:
             tf = time.monotonic()
             train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
             est_loss = fit_estimator(ext, ds, train_idx, est_epochs, req.batch_size, req.learning_rate, index,
-                                     seed=req.seed, progress=req.progress, fraction=req.estimator_fraction)
+                                     seed=req.seed, progress=req.progress, fraction=req.estimator_fraction,
+                                     anchors=anchor_targets(proj, ds.teacher), anchor_weight=req.anchor_weight)
             errors = estimator_errors(ext, ds, val_idx, index)
             # The episodes' first frames: the arm at home, so nothing but the image tells where the objects are.
             starts = val_idx[ds.teacher[val_idx, index.time] >= 1.0]
@@ -578,6 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=int, default=d.batch_size)
     ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
     ap.add_argument("--keypoints", type=int, default=d.keypoints, help="CNN keypoint channels")
+    ap.add_argument("--anchor-weight", type=float, default=d.anchor_weight,
+                    help="weight of the anchor loss (the first keypoints on the cup and the glass); 0: off")
     ap.add_argument("--head-init", type=Path, default=None, help="start the head from this state policy zip")
     ap.add_argument("--dagger-iterations", type=int, default=d.dagger_iterations)
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
@@ -605,7 +693,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           visual_randomization=not ns.no_visual_randomization, estimator_epochs=ns.estimator_epochs,
                           estimator_fraction=ns.estimator_fraction,
                           head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
-                          keypoints=ns.keypoints, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
+                          keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,

@@ -74,6 +74,9 @@ def student_obs(teacher_obs: dict[str, np.ndarray], index: StateIndex = POUR_STA
             "time": np.asarray(teacher_obs["time"], dtype=np.float32)}
 
 
+#: What the first keypoint channels are taught to find (distillation's anchor loss): the centres of these.
+ANCHORS = ("cup", "glass")
+
 #: The privileged entries the student estimates; of them, the ones read from the image alone.
 ESTIMATED_FIELDS = ("pinch_pos", "cup_pos", "cup_quat", "glass_pos", "fractions", "pinch_to_grasp",
                     "cup_mouth_to_glass")
@@ -223,6 +226,8 @@ class StateEstimator(BaseFeaturesExtractor):
         if sorted(estimated) != want:
             raise ValueError(f"StateEstimator estimates the fields {', '.join(ESTIMATED_FIELDS)} (state indices "
                              f"{want}); got estimated={sorted(estimated)}")
+        if keypoints < len(ANCHORS):
+            raise ValueError(f"keypoints must be >= {len(ANCHORS)} (the anchors {ANCHORS}), got {keypoints}")
         # Two stride-2 convolutions: (H, W) -> (H/4, W/4) maps, cheap enough to train on a CPU.
         self.cnn = nn.Sequential(
             nn.Conv2d(3, 32, 5, stride=2, padding=2), nn.ReLU(),
@@ -258,7 +263,15 @@ class StateEstimator(BaseFeaturesExtractor):
 
         The cup's and glass's poses and the liquid fractions from the image; the pinch from the joint
         angles (forward kinematics); the two relative vectors from those, as the env defines them."""
+        return self.estimate_with_anchors(obs)[0]
+
+    def estimate_with_anchors(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`estimate` and the anchor keypoints (B, len(ANCHORS), 2): the image positions of the
+        first keypoint channels, which distillation pulls to the cup's and the glass's centres
+        (x right, y down, in [-1, 1] across the image)."""
         kp = self.keypoints(self.cnn(obs["image"]))
+        c = kp.shape[1] // 2
+        anchors = th.stack([kp[:, :len(ANCHORS)], kp[:, c:c + len(ANCHORS)]], dim=-1)
         z_obj = self.mlp(kp)
         obj = z_obj * self.std[self.object_idx] + self.mean[self.object_idx]  # metres, quaternion, fractions
         fields, k = {}, 0
@@ -272,7 +285,7 @@ class StateEstimator(BaseFeaturesExtractor):
         value = th.empty(cup.shape[0], len(self.estimated_idx), dtype=cup.dtype, device=cup.device)
         for f, slots in self._slot.items():
             value[:, slots] = fields[f]
-        return (value - self.mean[self.estimated_idx]) / self.std[self.estimated_idx]
+        return (value - self.mean[self.estimated_idx]) / self.std[self.estimated_idx], anchors
 
     def assemble(self, obs: dict[str, th.Tensor], estimated: th.Tensor) -> th.Tensor:
         """(B, dim): the normalised teacher vector with ``estimated`` in the privileged entries."""
