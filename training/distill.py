@@ -49,7 +49,8 @@ from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
-from training.image_policy import ANCHORS, POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, student_obs
+from training.image_policy import (ANCHORS, POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, camera_rows,
+                                   student_obs)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
@@ -84,6 +85,7 @@ class DistillRequest:
     learning_rate: float = 1e-3
     keypoints: int = 32
     anchor_weight: float = 10.0
+    lift: bool = True
     head_init: Path | None = None
     dagger_iterations: int = 0
     dagger_episodes: int = 60
@@ -295,6 +297,22 @@ def anchor_targets(proj: CameraProjection | None, teacher: np.ndarray) -> np.nda
     return uv.astype(np.float32)
 
 
+def _bilinear_cells(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(..., 2) positions in [-1, 1] (the soft-argmax's cell-centre grid) -> (..., h * w) bilinear
+    weights over the four cells around each (summing to 1)."""
+    h, w = shape
+    gx = np.clip((uv[..., 0] + 1) / 2 * (w - 1), 0, w - 1)
+    gy = np.clip((uv[..., 1] + 1) / 2 * (h - 1), 0, h - 1)
+    x0, y0 = np.minimum(np.floor(gx).astype(int), w - 2), np.minimum(np.floor(gy).astype(int), h - 2)
+    fx, fy = gx - x0, gy - y0
+    out = np.zeros((*uv.shape[:-1], h * w), dtype=np.float32)
+    lead = np.indices(uv.shape[:-1]).reshape(len(uv.shape[:-1]), -1)
+    for dy, dx, wt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)), (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
+        cell = ((y0 + dy) * w + (x0 + dx)).reshape(-1)
+        out[(*lead, cell)] += wt.reshape(-1)
+    return out
+
+
 def _image_tensor(images: np.ndarray) -> th.Tensor:
     """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], as SB3 feeds the extractor."""
     return th.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
@@ -359,13 +377,19 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
 
     def loss_of(idx: np.ndarray) -> th.Tensor:
         target = _normalised(ext, ds.teacher[idx])[:, est_idx]
-        est, kp = ext.estimate_with_anchors(_obs_tensor(ds, idx, index))
+        if not use_anchors:
+            return F.mse_loss(ext.estimate(_obs_tensor(ds, idx, index)), target)
+        est, kp, logp = ext.estimate_with_anchors(_obs_tensor(ds, idx, index), with_maps=True)
         loss = F.mse_loss(est, target)
-        if use_anchors:
-            want = th.from_numpy(anchors[idx])
-            seen = ~th.isnan(want)
-            if bool(seen.any()):
-                loss = loss + anchor_weight * ((kp - th.nan_to_num(want)) ** 2)[seen].mean()
+        want = anchors[idx]
+        seen = ~np.isnan(want).any(axis=-1)  # (B, A)
+        if seen.any():
+            w = th.from_numpy(np.nan_to_num(want))
+            err = ((kp - w) ** 2).sum(-1)[th.from_numpy(seen)].mean()
+            # The cross-entropy of each anchor map against the target's cell (bilinear over the four
+            # around it) teaches a small object's detector far faster than the position error alone.
+            ce = -(th.from_numpy(_bilinear_cells(np.nan_to_num(want), ext.map_shape)) * logp).sum(-1)
+            loss = loss + anchor_weight * err + ce[th.from_numpy(seen)].mean()
         return loss
 
     ext.train()
@@ -435,13 +459,16 @@ def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray,
     """The student (its estimator normalised with ``mean``/``var``) and its camera's projection."""
     env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
     try:
+        proj = camera_projection(env, req.camera)
+        camera = None if proj is None or not req.lift else camera_rows(proj.pos, proj.mat, proj.fovy, proj.width,
+                                                                        proj.height)
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
-                  "arm_chain": student_arm_chain(env), "keypoints": req.keypoints}
+                  "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints}
         model = SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
                     policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
                                    "net_arch": [256, 256, 256]})
-        return model, camera_projection(env, req.camera)
+        return model, proj
     finally:
         env.close()
 
@@ -666,6 +693,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--keypoints", type=int, default=d.keypoints, help="CNN keypoint channels")
     ap.add_argument("--anchor-weight", type=float, default=d.anchor_weight,
                     help="weight of the anchor loss (the first keypoints on the cup and the glass); 0: off")
+    ap.add_argument("--no-lift", action="store_true",
+                    help="estimate the objects' positions by the MLP alone, not from the anchors' rays")
     ap.add_argument("--head-init", type=Path, default=None, help="start the head from this state policy zip")
     ap.add_argument("--dagger-iterations", type=int, default=d.dagger_iterations)
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
@@ -693,7 +722,8 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           visual_randomization=not ns.no_visual_randomization, estimator_epochs=ns.estimator_epochs,
                           estimator_fraction=ns.estimator_fraction,
                           head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
-                          keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
+                          keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, lift=not ns.no_lift,
+                          head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,

@@ -37,7 +37,7 @@ from torch import nn
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 
-__all__ = ["PinchKinematics", "SpatialSoftArgmax", "StateEstimator", "StateIndex", "POUR_STATE_INDEX", "arm_chain_of",
+__all__ = ["AnchorLift", "PinchKinematics", "camera_rows", "SpatialSoftArgmax", "StateEstimator", "StateIndex", "POUR_STATE_INDEX", "arm_chain_of",
            "student_obs"]
 
 
@@ -115,6 +115,43 @@ def arm_chain_of(model: mujoco.MjModel, qpos_to_proprio: dict[int, int], site: s
         rows.append([float(v) for v in row])
     rows.append([float(v) for v in (*model.site_pos[sid], *model.site_quat[sid])] + [0.0] * 6 + [-1.0])
     return rows
+
+
+#: The fields placed by an anchor's ray (their anchor's index) and the height of the anchored centre
+#: above the bottom (which the fields give), m.
+LIFTED = {"cup_pos": ANCHORS.index("cup"), "glass_pos": ANCHORS.index("glass")}
+LIFTED_HEIGHT = {"cup_pos": CUP_HEIGHT / 2, "glass_pos": GLASS_HEIGHT / 2}
+
+
+def camera_rows(pos: np.ndarray, mat: np.ndarray, fovy: float, width: int, height: int) -> list[float]:
+    """A fixed pinhole camera as :class:`AnchorLift` takes it: position (3), orientation matrix (9,
+    row-major, columns the camera's x, y, z axes), tan(fovy / 2) and height / width."""
+    return [float(v) for v in (*np.asarray(pos).ravel(), *np.asarray(mat).ravel())] + [
+        float(np.tan(np.radians(fovy) / 2)), float(height) / float(width)]
+
+
+class AnchorLift(nn.Module):
+    """Image positions (B, 2) (x right, y down, ±1 at the edges) -> the point (B, 3), world, m, whose
+    centre at ``height`` above the table (z = 0) the camera sees there, minus that height: the bottom
+    centre of an upright object on the table. The inverse of ``training.distill.CameraProjection``."""
+
+    def __init__(self, camera: list[float]):
+        super().__init__()
+        c = np.asarray(camera, dtype=np.float32)
+        if c.shape != (14,):
+            raise ValueError(f"camera must be 14 numbers (camera_rows), got {c.shape}")
+        self.register_buffer("pos", th.as_tensor(c[0:3]))
+        self.register_buffer("mat", th.as_tensor(c[3:12].reshape(3, 3)))
+        self.tan, self.aspect = float(c[12]), float(c[13])
+
+    def forward(self, uv: th.Tensor, height: float) -> th.Tensor:
+        d_cam = th.stack([uv[:, 0] * self.tan / self.aspect, -uv[:, 1] * self.tan, -th.ones_like(uv[:, 0])], dim=1)
+        d = d_cam @ self.mat.T  # world directions
+        # A ray that does not reach the plane (dz >= 0) is held just below the camera's horizon.
+        dz = th.clamp(d[:, 2], max=-1e-3)
+        s = (height - self.pos[2]) / dz
+        point = self.pos + s[:, None] * d
+        return point - th.tensor([0.0, 0.0, height], dtype=uv.dtype)
 
 
 def relative_vectors(*, pinch_pos: th.Tensor, cup_pos: th.Tensor, cup_quat: th.Tensor, glass_pos: th.Tensor,
@@ -214,7 +251,7 @@ class StateEstimator(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: gym.spaces.Dict, state_mean: list[float], state_var: list[float],
                  proprio: list[int], time: int, estimated: list[int], arm_chain: list[list[float]],
-                 keypoints: int = 32, hidden: int = 256, clip: float = 10.0):
+                 camera: list[float] | None = None, keypoints: int = 32, hidden: int = 256, clip: float = 10.0):
         dim = len(state_mean)
         super().__init__(observation_space, features_dim=dim)
         c, h, w = observation_space["image"].shape
@@ -237,11 +274,19 @@ class StateEstimator(BaseFeaturesExtractor):
         with th.no_grad():
             mh, mw = self.cnn(th.zeros(1, 3, h, w)).shape[2:]
         self.keypoints = SpatialSoftArgmax(int(mh), int(mw), keypoints)
+        self.map_shape = (int(mh), int(mw))
         # The objects come from the image alone: no proprioception in this MLP (see the module docstring).
         self.object_idx_list = [i for f in OBJECT_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)]
         self.mlp = nn.Sequential(nn.Linear(2 * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                                  nn.Linear(hidden, len(self.object_idx_list)))
         self.fk = PinchKinematics(arm_chain)
+        # With a fixed camera the anchors' rays, cut with the planes of the objects' centres when they
+        # stand on the table, place the cup and the glass; the MLP adds a correction (for the lifted
+        # cup, and the calibration error), zero at the start.
+        self.lift = AnchorLift(camera) if camera is not None else None
+        if self.lift is not None:
+            nn.init.zeros_(self.mlp[-1].weight)
+            nn.init.zeros_(self.mlp[-1].bias)
         self.register_buffer("mean", th.as_tensor(np.asarray(state_mean, np.float32)))
         self.register_buffer("std", th.as_tensor(np.sqrt(np.asarray(state_var, np.float32) + 1e-8)))
         self.register_buffer("proprio_idx", th.as_tensor(list(proprio), dtype=th.long))
@@ -265,11 +310,13 @@ class StateEstimator(BaseFeaturesExtractor):
         angles (forward kinematics); the two relative vectors from those, as the env defines them."""
         return self.estimate_with_anchors(obs)[0]
 
-    def estimate_with_anchors(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+    def estimate_with_anchors(self, obs: dict[str, th.Tensor], with_maps: bool = False):
         """:meth:`estimate` and the anchor keypoints (B, len(ANCHORS), 2): the image positions of the
         first keypoint channels, which distillation pulls to the cup's and the glass's centres
-        (x right, y down, in [-1, 1] across the image)."""
-        kp = self.keypoints(self.cnn(obs["image"]))
+        (x right, y down, in [-1, 1] across the image). ``with_maps``: also the anchor channels'
+        log-probability maps (B, len(ANCHORS), h * w) over the ``self.map_shape`` grid."""
+        maps = self.cnn(obs["image"])
+        kp = self.keypoints(maps)
         c = kp.shape[1] // 2
         anchors = th.stack([kp[:, :len(ANCHORS)], kp[:, c:c + len(ANCHORS)]], dim=-1)
         z_obj = self.mlp(kp)
@@ -278,6 +325,9 @@ class StateEstimator(BaseFeaturesExtractor):
         for f in OBJECT_FIELDS:
             n = OBS_LAYOUT[f].stop - OBS_LAYOUT[f].start
             fields[f] = obj[:, k:k + n]
+            if self.lift is not None and f in LIFTED:
+                sl = OBS_LAYOUT[f]
+                fields[f] = self.lift(anchors[:, LIFTED[f]], LIFTED_HEIGHT[f]) + z_obj[:, k:k + n] * self.std[sl]
             k += n
         fields["pinch_pos"] = self.fk(obs["proprio"])
         fields.update(relative_vectors(**fields))
@@ -285,7 +335,12 @@ class StateEstimator(BaseFeaturesExtractor):
         value = th.empty(cup.shape[0], len(self.estimated_idx), dtype=cup.dtype, device=cup.device)
         for f, slots in self._slot.items():
             value[:, slots] = fields[f]
-        return (value - self.mean[self.estimated_idx]) / self.std[self.estimated_idx], anchors
+        est = (value - self.mean[self.estimated_idx]) / self.std[self.estimated_idx]
+        if not with_maps:
+            return est, anchors
+        a = len(ANCHORS)
+        logits = maps[:, :a].reshape(maps.shape[0], a, -1) / self.keypoints.log_temperature[:, :a].exp()
+        return est, anchors, th.log_softmax(logits, dim=-1)
 
     def assemble(self, obs: dict[str, th.Tensor], estimated: th.Tensor) -> th.Tensor:
         """(B, dim): the normalised teacher vector with ``estimated`` in the privileged entries."""
