@@ -54,6 +54,7 @@ __all__ = [
     "PayloadEstimate",
     "estimate_payload",
     "PayloadTracker",
+    "PourMassFilter",
     "joint_sigma",
 ]
 
@@ -486,3 +487,78 @@ class PayloadTracker:
         rank = int(np.sum(ev > 1e-12 * max(ev[-1], 1e-300))) if ev[-1] > 0 else 0
         return PayloadEstimate(mass=m, com=com, mass_std=float(np.sqrt(max(cov[0, 0], 0.0))),
                                rank=rank, n_samples=int(round(self.weight)))
+
+
+class PourMassFilter:
+    """A Kalman filter on the held mass that lets it change only while the cup can pour.
+
+    The mass ``m`` is a random walk whose process noise is zero while the cup's mouth is above
+    the pour onset (nothing can leave an upright cup: the mass is constant, and the filter
+    averages every reading since the lift, its noise falling as 1/√T) and ``rate`` kg²/s while
+    the tilt is at or past ``onset`` rad, and for ``hold`` s after it falls back below (the
+    readings lag the load, so the last of the pour still arrives then). Each reading is a
+    per-step fit ``mass`` ± ``std`` kg (:attr:`PayloadEstimate.mass_std`), its std scaled by
+    ``noise_scale``.
+
+    ``lag`` (1/s, optional): the readings see the mass through a first-order lag of that
+    bandwidth (the momentum observer's gain ``K``: the residual is the external torque
+    low-passed), so the filter's state is ``(m, m_F)`` with ``ṁ_F = K (m − m_F)`` and the
+    reading measures ``m_F``; the estimate ``m`` then leads the readings while the mass falls.
+    Without it the reading measures ``m`` itself.
+
+    Args:
+        onset: tilt of the cup's axis from vertical, rad, from which liquid may leave.
+        rate: the mass's random-walk intensity while pouring, kg²/s.
+        hold: s the pour's process noise outlasts the tilt.
+        lag: the readings' first-order bandwidth, 1/s, or None.
+        noise_scale: factor on each reading's std.
+        start_std: kg, the std of the first reading after :meth:`step` with ``start``.
+    """
+
+    def __init__(self, *, onset: float, rate: float, hold: float = 1.0, lag: float | None = None,
+                 noise_scale: float = 1.0, start_std: float = 0.05) -> None:
+        if not (onset >= 0 and rate >= 0 and hold >= 0 and noise_scale > 0 and start_std > 0
+                and (lag is None or lag > 0)):
+            raise ValueError(f"PourMassFilter: onset, rate, hold >= 0, lag None or > 0, noise_scale and "
+                             f"start_std > 0; got {onset!r}, {rate!r}, {hold!r}, {lag!r}, {noise_scale!r}, "
+                             f"{start_std!r}")
+        self.onset, self.rate, self.hold = float(onset), float(rate), float(hold)
+        self.lag = None if lag is None else float(lag)
+        self.noise_scale, self.start_std = float(noise_scale), float(start_std)
+        self.x: np.ndarray | None = None  # (m, m_F), kg
+        self.P = np.full((2, 2), np.inf)
+        self._since_tilt = np.inf  # s since the tilt was last past the onset
+
+    @property
+    def mass(self) -> float | None:
+        """The current estimate of the mass, kg (None before the first reading)."""
+        return None if self.x is None else float(self.x[0])
+
+    def step(self, *, mass: float, std: float, tilt: float, dt: float, start: bool = False) -> float:
+        """Fold in one reading (kg, its std kg) at cup ``tilt`` rad after ``dt`` s; the estimate, kg.
+
+        ``start``: the first reading of a new hold (the filter forgets the last one; the reading
+        counts with ``start_std``).
+        """
+        self._since_tilt = 0.0 if tilt >= self.onset else self._since_tilt + dt
+        if start or self.x is None:
+            self.x = np.array([float(mass), float(mass)])
+            self.P = np.full((2, 2), self.start_std ** 2)  # m = m_F at the start
+            return float(self.x[0])
+        x, P = self.x, self.P
+        if self.lag is None:  # the reading measures m: m_F is m
+            a = 1.0
+        else:
+            a = 1.0 - np.exp(-self.lag * dt)
+        F = np.array([[1.0, 0.0], [a, 1.0 - a]])
+        x = F @ x
+        P = F @ P @ F.T
+        if self._since_tilt <= self.hold:
+            q = self.rate * dt
+            P = P + q * np.array([[1.0, a / 2], [a / 2, a * a / 3]])  # the walk within the step, lagged
+        r = (self.noise_scale * max(float(std), 1e-9)) ** 2
+        k = P[:, 1] / (P[1, 1] + r)
+        x = x + k * (float(mass) - x[1])
+        P = P - np.outer(k, P[1, :])
+        self.x, self.P = x, 0.5 * (P + P.T)
+        return float(x[0])

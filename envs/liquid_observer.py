@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
-                               estimate_payload, joint_sigma, nominal_friction)
+                               PourMassFilter, estimate_payload, joint_sigma, nominal_friction)
 from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
 
 from . import scene as sc
@@ -72,6 +72,14 @@ SLIDING_FRICTION = 0.25
 V_STICK = 0.02  # rad/s: the arm counts as moving when some joint is faster
 COM_PRIOR_STD = 0.01  # m: the per-step fit keeps the centre of mass this close to its prior
 COM_HORIZON = 1.0  # s, the tracker's memory
+#: Pour filter (robot-like readings): the held mass's random-walk intensity while the cup is
+#: tilted past the pour onset, kg²/s (5.5 g/√s; tuned on seeds 0-39) ...
+POUR_RATE = 3e-5
+#: ... kept on this many observer time constants (1/K) after the tilt falls back below the
+#: onset (the residual still carries the last of the pour: 95 % of a step after 3) ...
+POUR_HOLD_TAUS = 3.0
+#: ... and the lift's first reading (the residual from before the restart) counts with this std, kg
+POUR_START_STD = 1.0
 
 
 @dataclass(frozen=True)
@@ -143,6 +151,20 @@ def nominal_com(env: Any) -> np.ndarray:
     return np.array([0.0, 0.0, z - GRASP_HEIGHT])
 
 
+def pour_onset(env: Any) -> float:
+    """The cup's tilt from vertical (rad) below which no liquid can leave it, from the design.
+
+    A liquid at rest in the cup, filled to the settled liquid's top (the highest particle's
+    top at reset, ``h`` above the cup's floor frame), reaches the rim of a cylinder of inner
+    radius ``R`` and height ``H`` at ``atan((H - h) / R)`` (its surface stays level through the
+    axis); a fuller cup would spill sooner, an emptier one later. The particles are a coarse
+    liquid that first leaves at a larger tilt (62-71 degrees on the tuning seeds), so this is
+    a conservative bound: 29 degrees for the 100 ml task.
+    """
+    h = float(np.max(env._settled[:, 2])) + float(env.particle_radius)
+    return float(np.arctan2(max(sc.CUP_HEIGHT - h, 0.0), sc.CUP_INNER_RADIUS))
+
+
 class LiquidObserver:
     """The env-side observer: attach to a pour env's controller, read joint signals only.
 
@@ -155,7 +177,8 @@ class LiquidObserver:
     def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
                  com_prior_std: float = COM_PRIOR_STD, com_track: bool = False,
                  com_horizon: float = COM_HORIZON, inertial: bool = True,
-                 sensor: JointSensor | None = None, sliding: float = SLIDING_FRICTION) -> None:
+                 sensor: JointSensor | None = None, sliding: float = SLIDING_FRICTION,
+                 lagged_regressor: bool | None = None, pour_filter: bool | None = None) -> None:
         from dynamics import derive_eom
 
         from .kinematics import ARM_JOINTS
@@ -165,6 +188,11 @@ class LiquidObserver:
         self.env = env
         self.com_prior_std, self.com_track, self.inertial = float(com_prior_std), bool(com_track), bool(inertial)
         self.sliding = float(sliding)
+        # Both default to on with robot-like readings (the slow, noisy observer) and off with
+        # exact ones (the fast observer: its lag is 20 ms and its readings all but noise-free).
+        self.lagged_regressor = sensor is not None if lagged_regressor is None else bool(lagged_regressor)
+        if pour_filter is None:
+            pour_filter = sensor is not None
         self.dt = float(m.opt.timestep)
         self.arm_qpos = np.asarray(env.arm_qpos)
         self.arm_dofs = np.asarray(env.arm_dofs)
@@ -195,6 +223,10 @@ class LiquidObserver:
         else:
             self.noise_sigma = np.zeros(6)
         self.payload = PayloadModel()
+        k = float(self.observer.gain[0])
+        self.pour_onset = pour_onset(env)
+        self.mass_filter = (PourMassFilter(onset=self.pour_onset, rate=POUR_RATE, hold=POUR_HOLD_TAUS / k, lag=k,
+                                           start_std=POUR_START_STD) if pour_filter else None)
         self.tare_kg = sc.CUP_MASS
         self.ml_per_kg = 1e6 / sc.WATER_DENSITY
         self.com_nominal = nominal_com(env)
@@ -231,6 +263,7 @@ class LiquidObserver:
         self._nbuf = 0
         self._v_prev, self._w_prev = self.payload.site_rates(q, qd, d.qpos[self.finger_qpos])
         self._acc, self._alpha = np.zeros(3), np.zeros(3)
+        self._FA, self._A_prev = np.zeros((6, 4)), None
         self._com = self.com_nominal.copy()
         self._q_last, self._qd_last = q, qd
         self.reading = None
@@ -278,6 +311,7 @@ class LiquidObserver:
         if self._restart:  # the site-rate filter starts again too
             self._v_prev, self._w_prev = self.payload.site_rates(self._q[0], self._qd[0], fingers)
             self._acc, self._alpha = np.zeros(3), np.zeros(3)
+            self._FA, self._A_prev = np.zeros((6, 4)), None  # the observer restarts at r = 0 = F(A)
         self._fold()
         if not self._stale and self.reading is not None:
             return self.reading
@@ -287,31 +321,58 @@ class LiquidObserver:
         v, w = self.payload.site_rates(q, qd, fingers)
         period = self.env.frame_skip * self.dt
         alpha = 1.0 - np.exp(-self.observer.gain[0] * period)
-        self._acc += alpha * ((v - self._v_prev) / period - self._acc)
-        self._alpha += alpha * ((w - self._w_prev) / period - self._alpha)
-        self._v_prev, self._w_prev = v, w
         moving = bool(np.any(np.abs(qd) >= V_STICK))
         pinch_z = self.payload.data.site_xpos[self.payload.site_id][2]  # FK of the measured q
         valid = pinch_z > self.lift_z
-        if self.inertial:
-            A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
+        if self.lagged_regressor:
+            acc, ang = (v - self._v_prev) / period, (w - self._w_prev) / period
+            self._v_prev, self._w_prev = v, w
+            A_now = (self.payload.regressor(q, acc=acc, fingers=fingers, omega=w, alpha=ang) if self.inertial
+                     else self.payload.regressor(q, fingers=fingers))
+            if valid and not self._was_valid:
+                # The lift: from here on the held load is the payload alone (before, the table
+                # bore part of it), so the observer and its regressor's filter start afresh
+                # together, r = 0 = F(A): then r = F(A) θ holds exactly for a constant θ. This
+                # one step is weighed the old way, on the residual before the restart.
+                A, r_fit = A_now, self.observer.r.copy()
+                self.observer.reset(q, qd)
+                self._FA = np.zeros_like(A_now)
+            else:
+                # The regressor through the observer's own first-order response (trapezoid over
+                # the env step): r is τ_ext = A θ low-passed, so with a constant payload
+                # r = F(A) θ and the fit has no lag bias while the arm moves.
+                prev = A_now if self._A_prev is None else self._A_prev
+                self._FA += alpha * (0.5 * (A_now + prev) - self._FA)
+                A, r_fit = self._FA, self.observer.r
+            self._A_prev = A_now
         else:
-            A = self.payload.regressor(q, fingers=fingers)
+            self._acc += alpha * ((v - self._v_prev) / period - self._acc)
+            self._alpha += alpha * ((w - self._w_prev) / period - self._alpha)
+            self._v_prev, self._w_prev = v, w
+            if self.inertial:
+                A = self.payload.regressor(q, acc=self._acc, fingers=fingers, omega=w, alpha=self._alpha)
+            else:
+                A = self.payload.regressor(q, fingers=fingers)
+            r_fit = self.observer.r
         sigma = np.hypot(joint_sigma(qd, self.coulomb, v_stick=self.v_stick, sliding=self.sliding),
                          self.noise_sigma)
-        est = estimate_payload(A, self.observer.r, sigma=sigma, com_prior=self._com,
+        est = estimate_payload(A, r_fit, sigma=sigma, com_prior=self._com,
                                com_prior_std=self.com_prior_std)
-        com = est.com
+        com, mass = est.com, est.mass
         if valid:
             if not self._was_valid:
                 self.tracker.reset()
-            self.tracker.add(A, self.observer.r, sigma, period)
+            self.tracker.add(A, r_fit, sigma, period)
             com = self.tracker.estimate().com
             if self.com_track:
                 self._com = com.copy()
+            if self.mass_filter is not None:
+                tilt = float(np.arccos(np.clip(self.payload.data.site_xmat[self.payload.site_id][8], -1.0, 1.0)))
+                mass = self.mass_filter.step(mass=est.mass, std=est.mass_std, tilt=tilt, dt=period,
+                                             start=not self._was_valid)
         self._was_valid = valid
-        liquid = (est.mass - self.tare_kg) * self.ml_per_kg
-        self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=est.mass,
+        liquid = (mass - self.tare_kg) * self.ml_per_kg
+        self.reading = LiquidReading(liquid_ml=float(liquid), valid=valid, mass_kg=mass,
                                      com_m=com, moving=moving)
         self._stale = False
         return self.reading
