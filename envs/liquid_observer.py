@@ -377,6 +377,18 @@ class LiquidObserver:
         self._stale = False
         return self.reading
 
+    def settings(self) -> dict[str, Any]:
+        """What this observer does, for a result file: gain (1/s), the fit's stages."""
+        f = self.mass_filter
+        return {
+            "gain_per_s": float(self.observer.gain[0]),
+            "viscous_from_positions": self.observer._b is not None,
+            "lagged_regressor": self.lagged_regressor,
+            "pour_filter": None if f is None else {
+                "onset_deg": float(np.degrees(f.onset)), "rate_kg2_per_s": f.rate, "hold_s": f.hold,
+                "lag_per_s": f.lag, "start_std_kg": f.start_std},
+        }
+
     def info(self) -> dict[str, Any]:
         """The info keys of this step (see the module docstring)."""
         r = self.update()

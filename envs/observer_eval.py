@@ -132,6 +132,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
         "sensor": None if sensor is None else asdict(sensor),
         "friction": _friction_doc(observer_kwargs, friction_source),
         "observer_kwargs": {k: v for k, v in (observer_kwargs or {}).items() if k not in ("sensor", "friction")},
+        "observer": u.liquid_observer.settings(),
         "n_episodes": episodes, "seeds": [seed, seed + episodes - 1],
         "success_rate": float(np.mean([r["is_success"] for r in rows])),
         "coverage": {"min": float(min(cov)) if cov else None, "mean": float(np.mean(cov)) if cov else None},
