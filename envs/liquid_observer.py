@@ -26,6 +26,26 @@ band (0.06 N·m) is worth about 15 ml.
 integrated from the encoder's positions (``b Δq``) rather than from the coarse velocity
 unit, whose rounding error at slow speeds does not average out, and each joint's σ in the
 fit also holds the torque noise that passes the observer's filter (:attr:`LiquidObserver.noise_sigma`).
+The observer then runs slowly (K = 3 /s), and two stages follow it:
+
+* *Lagged regressor.* The residual is the external torque low-passed, ``r = F(τ_ext)``, and
+  with a constant payload ``τ_ext = A(q) θ``, so ``r = F(A) θ`` exactly: the fit uses the
+  regressor through the same first-order response (:attr:`LiquidObserver.lagged_regressor`),
+  and the observer and that filter restart together (``r = 0 = F(A)``) at the lift, when the
+  table stops bearing part of the load. Fitting the slow residual against the present pose's
+  regressor instead lags the lift and the carry by 1/K.
+* *Pour filter* (:class:`dynamics.observer.PourMassFilter`). Liquid can leave the cup only
+  while its mouth is tilted past the pour onset (:func:`pour_onset`, from the design fill: a
+  conservative bound); the tilt of the cup's axis (the pinch frame's z) comes from forward
+  kinematics of the measured angles. A Kalman filter on the held mass lets it change
+  (process noise :data:`POUR_RATE`) only then and for :data:`POUR_HOLD_TAUS` observer time
+  constants after; while the cup is upright it averages every reading since the lift. Its
+  state holds the observer's first-order lag of the mass. ``observed_mass_kg`` (and the
+  liquid) are then its estimate; outside the valid steps the per-step fit's.
+
+What the stages assume: one rigid-enough payload whose mass changes only by pouring (nothing is
+added to the cup, it is not pressed against anything once lifted), the cup held with its
+axis along the pinch frame's z (the task's side grasp), and the design fill (for the onset).
 
 **Centre of mass.** The per-step mass fit keeps the centre of mass within about
 :data:`COM_PRIOR_STD` of the full cup's in the task's grasp (:func:`nominal_com`, from the
