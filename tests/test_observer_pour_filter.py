@@ -157,3 +157,20 @@ def test_lagged_regressor_weighs_a_carried_cup_without_the_observers_lag():
     plain, lagged = _carry_errors(False), _carry_errors(True)
     assert np.median(lagged) < 4.0
     assert np.median(lagged) < 0.5 * np.median(plain), (np.median(lagged), np.median(plain))
+
+
+def test_noisy_observer_with_its_stages_beats_it_without_on_a_tuning_pour():
+    """One expert pour (tuning seed 0, ctc) read through the robot-like sensors: both stages
+    lower the moving median of |observed - counted|, and the result says which ran."""
+    from envs.liquid_observer import JointSensor
+    from envs.observer_eval import evaluate
+
+    res = {}
+    for on in (False, True):
+        kw = {"sensor": JointSensor(seed=0), "gain": K, "lagged_regressor": on, "pour_filter": on}
+        res[on] = evaluate(1, 0, "ctc", observer_kwargs=kw, trace_episode=None)
+    assert res[True]["observer"]["lagged_regressor"] and res[True]["observer"]["pour_filter"]["lag_per_s"] == K
+    assert res[False]["observer"]["pour_filter"] is None
+    assert res[True]["coverage"]["min"] > 0.95
+    assert res[True]["error_moving_ml"]["median"] < res[False]["error_moving_ml"]["median"] - 2.0, (
+        res[True]["error_moving_ml"], res[False]["error_moving_ml"])
