@@ -15,8 +15,8 @@ from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from training import distill
 from envs.expert import PourExpert
-from training.image_policy import (POUR_STATE_INDEX, PinchKinematics, SpatialSoftArgmax, StateEstimator, arm_chain_of,
-                                   relative_vectors, student_obs)
+from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics, SpatialSoftArgmax, StateEstimator,
+                                   arm_chain_of, camera_rows, relative_vectors, student_obs)
 from training.policy_io import POLICY_DIR, load_policy
 from training.vec import make_env
 
@@ -412,3 +412,28 @@ def test_the_anchor_loss_puts_the_first_keypoints_on_the_objects():
     (before, after), (_, unanchored) = errs
     assert after < 0.3 * before and after < 0.1, errs
     assert unanchored > 2 * after, errs
+
+
+def test_the_anchor_lift_inverts_the_camera_projection():
+    """Points standing on the table, projected through the overview camera and lifted back from
+    their image positions, land where they were (the two are written independently)."""
+    env = make_env(ENV_ID, {"obs_mode": "state", "image_size": 84}, monitor=False)
+    try:
+        proj = distill.camera_projection(env, "overview")
+    finally:
+        env.close()
+    lift = AnchorLift(camera_rows(proj.pos, proj.mat, proj.fovy, proj.width, proj.height))
+    rng = np.random.default_rng(9)
+    bottom = np.c_[rng.uniform(0.2, 0.55, 20), rng.uniform(-0.4, 0.4, 20), np.zeros(20)]
+    for height in (CUP_HEIGHT / 2, GLASS_HEIGHT / 2):
+        uv = proj.project(bottom + [0.0, 0.0, height])
+        got = lift(th.as_tensor(uv, dtype=th.float32), height).numpy()
+        np.testing.assert_allclose(got, bottom, atol=1e-5)
+
+
+def test_bilinear_cells_weigh_the_four_cells_around_a_point():
+    w = distill._bilinear_cells(np.array([[[-1.0, -1.0], [0.0, 0.25], [1.0, 1.0]]]), (5, 5))
+    assert w.shape == (1, 3, 25) and np.allclose(w.sum(-1), 1.0)
+    assert w[0, 0, 0] == 1.0 and w[0, 2, 24] == 1.0  # the corners' cells
+    # (0, 0.25) is the centre column, halfway between rows 2 and 3 of five: half on each.
+    assert w[0, 1, 2 * 5 + 2] == pytest.approx(0.5) and w[0, 1, 3 * 5 + 2] == pytest.approx(0.5)
