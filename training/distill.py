@@ -362,14 +362,16 @@ def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Cal
 
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
                   lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
-                  fraction: float = 1.0, anchors: np.ndarray | None = None, anchor_weight: float = 0.0) -> float:
+                  fraction: float = 1.0, anchors: np.ndarray | None = None, anchor_weight: float = 0.0,
+                  anchor_ce: bool = True) -> float:
     """Regress the privileged entries (normalised units); returns the last epoch's mean loss.
 
     Each epoch visits a fresh random ``fraction`` of ``train_idx``: neighbouring frames of an
     episode are near-duplicates, so scenes (episodes), not frames, limit what the CNN learns and
     a fraction of the frames per epoch buys more epochs for the same time. ``anchors`` (rows of
     ``ds``, :func:`anchor_targets`): the anchor loss, ``anchor_weight`` times the mean squared
-    image-position error of the anchor keypoints (NaN targets left out). Regression alone taught
+    image-position error of the anchor keypoints (NaN targets left out), plus (``anchor_ce``) the
+    cross-entropy of the anchor maps against the target cells. Regression alone taught
     the CNN to find a 4-pixel cup slowly (45 mm median after 6 epochs on 3 000 scenes); the anchor
     loss tells each of the first channels which pixels to look at."""
     est_idx = list(index.estimated)
@@ -389,7 +391,7 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
             # The cross-entropy of each anchor map against the target's cell (bilinear over the four
             # around it) teaches a small object's detector far faster than the position error alone.
             ce = -(th.from_numpy(_bilinear_cells(np.nan_to_num(want), ext.map_shape)) * logp).sum(-1)
-            loss = loss + anchor_weight * err + ce[th.from_numpy(seen)].mean()
+            loss = loss + anchor_weight * err + (ce[th.from_numpy(seen)].mean() if anchor_ce else 0.0)
         return loss
 
     ext.train()
