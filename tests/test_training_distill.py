@@ -231,6 +231,18 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
 
     res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)
     assert res["n_episodes"] == 1
+    from training import estimate_check
+
+    (row,) = estimate_check.check_policy(policy=out / "policy.zip", seeds=range(10000, 10001), max_steps=45)
+    assert row.steps == [0, 40] and all(np.isfinite(row.median_mm[f]) for f in estimate_check.FIELDS)
+
+
+def test_estimate_check_refuses_a_state_policy(capsys):
+    from training import estimate_check
+
+    assert estimate_check.main(["--policy", "sac_state_servo", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "not an image student" in err and "Traceback" not in err
 
 
 def test_the_pinch_kinematics_match_mujoco_on_a_stepped_arm():
