@@ -406,3 +406,36 @@ def test_friction_std_falls_as_one_over_sqrt_duration(logs, nominal, base, ident
     predicted = np.array(exc["predicted_rel_std"])[:, 1] * nominal_f  # at the log's 30 s
     q = predicted / ident.friction_std[:, 1]
     assert np.all((q > 1 / 1.6) & (q < 1.6)), q
+
+
+def _friction_result(friction: np.ndarray, std: np.ndarray, duration: float):
+    """An identification result that holds only friction values and stds (two joints)."""
+    from dynamics.identification.inertial_id import Identified
+
+    n = len(friction)
+    return Identified(joint_names=[f"j{i}" for i in range(n)], model=get_model("coulomb-viscous"), inertial=False,
+                      friction=np.asarray(friction, float), pi=np.zeros(10 * n), base=None, beta=None,
+                      beta_std=None, beta_physical=None, condition_number=1.0, delay=0.0, cutoff_hz=2.0,
+                      excitation_hz=0.5, sigma=np.ones(n), friction_std=np.asarray(std, float),
+                      info={"duration_s": duration})
+
+
+def test_recommended_duration_leaves_out_a_level_at_its_bound():
+    """A Coulomb level the consistent fit put at its bound 0 (1e-12 here, as a bounded solver
+    leaves it) would ask for a log of ~1e20 s by the relative-std rule; it is listed as
+    unresolved and the length comes from the parameters the log does resolve."""
+    from dynamics.identification.inertial_id import REL_STD_GOAL, recommended_duration
+
+    T = 300.0
+    ident = _friction_result([[1.0, 0.5], [2.0, 1e-12]], [[0.01, 0.02], [0.02, 0.01]], T)
+    rec = recommended_duration(ident)
+    assert rec["unresolved"] == ["j1.F"]
+    assert rec["worst"] == "j0.F"
+    assert rec["recommended_duration_s"] == pytest.approx(T * (0.02 / 0.5 / REL_STD_GOAL) ** 2)  # 108 s
+    assert rec["rel_std"][1][1] == -1.0
+    # A value within one std of 0 (or negative, in an unconstrained fit) is not resolved either.
+    rec = recommended_duration(_friction_result([[1.0, 0.005], [2.0, -0.3]], [[0.01, 0.01], [0.02, 0.01]], T))
+    assert sorted(rec["unresolved"]) == ["j0.F", "j1.F"] and rec["worst"] == "j0.b"
+    # Nothing resolved: no length to recommend.
+    rec = recommended_duration(_friction_result([[0.0, 0.0]], [[0.01, 0.01]], T))
+    assert rec["recommended_duration_s"] is None and rec["worst"] is None

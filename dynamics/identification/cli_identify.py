@@ -160,6 +160,11 @@ def _print(doc: dict) -> None:
                   f"open-loop {v['open_loop_s']:.0f} s max |Δq|: {ol}")
     ll = doc["log_length"]
     rec = doc["recommended_duration_s"]
-    con.print(f"log {ll['log_duration_s']:.0f} s; worst friction std {100 * max(map(max, ll['rel_std'])):.1f} % "
-              f"({ll['worst']}); recommended length for {100 * ll['goal']:.1f} %: "
-              + (f"{rec:.0f} s" if rec is not None else "unknown (a value <= 0)"))
+    if rec is not None:
+        con.print(f"log {ll['log_duration_s']:.0f} s; worst friction std {100 * max(map(max, ll['rel_std'])):.1f} % "
+                  f"({ll['worst']}); recommended length for {100 * ll['goal']:.1f} %: {rec:.0f} s")
+    else:
+        con.print(f"log {ll['log_duration_s']:.0f} s; no friction parameter resolved from zero: record longer")
+    if ll["unresolved"]:
+        con.print(f"not told from zero (value within one std of its bound 0; left out of the recommended "
+                  f"length): {', '.join(ll['unresolved'])}")

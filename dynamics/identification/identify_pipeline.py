@@ -64,7 +64,8 @@ def result_doc(ident, reg) -> dict:
     doc["recommended_duration_s"] = rec.pop("recommended_duration_s")
     doc["log_length"] = {**rec, "rule": "std falls as 1/sqrt(duration): the length at which every joint's "
                                         "damping and frictionloss would have a std of at most goal x its "
-                                        "value (rel_std -1: value <= 0)"}
+                                        "value; parameters whose value is not above one std (at the bound 0) "
+                                        "are listed in 'unresolved' and left out (rel_std -1)"}
     if ident.inertial:
         from .regressor import NP, PARAM_NAMES, params_to_inertial
 

@@ -530,22 +530,31 @@ REL_STD_GOAL = 0.2 / 3
 def recommended_duration(ident: Identified, goal: float = REL_STD_GOAL) -> dict:
     """How long a log would pin every joint's damping and frictionloss to ``goal`` (relative std).
 
-    The standard deviations fall as 1/√duration, so ``T_rec = T · max_i (std_i / |value_i| / goal)²``
-    over the viscous and Coulomb parameters. Returns ``{"recommended_duration_s": float | None
-    (None: a value ≤ 0, e.g. a Coulomb level the log cannot tell from zero), "rel_std": (n, 2)
-    [damping, frictionloss], "worst": "joint.param", "goal": goal}``.
+    The standard deviations fall as 1/√duration, so ``T_rec = T · max_i (std_i / value_i / goal)²``
+    over the viscous and Coulomb parameters the log resolves. A parameter whose value is not
+    above one standard deviation (at its bound 0, where the physically consistent fit puts a
+    level the data push negative, or ≤ 0 in an unconstrained fit) has no meaningful relative
+    std (it grows without limit as the value nears 0: a value of 1e-9 would ask for a log of
+    centuries): it is left out of the rule and listed in ``unresolved`` instead.
+
+    Returns ``{"recommended_duration_s": float | None (None: no parameter resolved), "rel_std":
+    (n, k) per joint [viscous…, Coulomb…] (-1 where unresolved), "worst": "joint.param" | None,
+    "unresolved": ["joint.param", …], "goal": goal, "log_duration_s": T}``.
     """
-    cols = [ident.model.param_names.index(p) for p in (*ident.model.viscous(ident.friction),
-                                                       *ident.model.coulomb(ident.friction))]
+    names = [*ident.model.viscous(ident.friction), *ident.model.coulomb(ident.friction)]
+    cols = [ident.model.param_names.index(p) for p in names]
     val, std = ident.friction[:, cols], ident.friction_std[:, cols]
-    rel = np.where(val > 0, std / np.where(val > 0, val, 1.0), np.inf)
-    i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
-    worst = float(rel[i, j])
+    resolved = np.isfinite(val) & np.isfinite(std) & (val > np.maximum(std, 0.0)) & (val > 0)
+    rel = np.where(resolved, std / np.where(resolved, val, 1.0), -1.0)
+    unresolved = [f"{ident.joint_names[i]}.{names[j]}" for i, j in zip(*np.nonzero(~resolved))]
     T = ident.info.get("duration_s", 0.0)
-    return {"recommended_duration_s": float(T * (worst / goal) ** 2) if np.isfinite(worst) else None,
-            "rel_std": np.where(np.isfinite(rel), rel, -1.0).tolist(),
-            "worst": f"{ident.joint_names[i]}.{ident.model.param_names[cols[j]]}", "goal": goal,
-            "log_duration_s": T}
+    out = {"recommended_duration_s": None, "rel_std": rel.tolist(), "worst": None, "unresolved": unresolved,
+           "goal": goal, "log_duration_s": T}
+    if resolved.any():
+        i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+        out.update(recommended_duration_s=float(T * (rel[i, j] / goal) ** 2),
+                   worst=f"{ident.joint_names[i]}.{names[j]}")
+    return out
 
 
 def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarray]:
