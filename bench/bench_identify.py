@@ -131,13 +131,11 @@ def run_seed(seed: int, *, duration: float, heldout: float, rate: float, delay: 
         out["filter"] = {"cutoff_hz": doc["filter"]["cutoff_hz"], "delay_s": doc["delay_s"]}
     if truth_row:
         # The floor of the open-loop numbers: the robot's own model on the same held-out log,
-        # through the same filter and delay (the inertial fit's), driven both ways.
-        from dynamics.identification.inertial_id import _columns
+        # through the same validation (state filter, the inertial fit's delay), driven both ways.
+        from dynamics.identification.inertial_id import validation_states
 
         held = load_log(held_p, reg.joint_names)
-        cols = _columns(held.t, held.q, held.tau, reg, cutoff=out["filter"]["cutoff_hz"], delay=out["filter"]["delay_s"])
-        k = cols.filt.keep
-        p = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+        p = validation_states(held.t, held.q, held.tau, delay=out["filter"]["delay_s"])
         runs = open_loop_runs(truth_paths(held_p)["xml"], p, held)
         out["truth_model"] = {"max_abs_dq_rad_tau_cmd": runs["tau_cmd"]["max_abs_dq_rad"],
                               "max_abs_dq_rad_tau": runs["tau"]["max_abs_dq_rad"],

@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     from bench.bench_identify import _seeds
     from dynamics.identification.identified_model import open_loop_error
     from dynamics.identification.identify_pipeline import nominal_regressor, run_identification
-    from dynamics.identification.inertial_id import Identified, _columns, predict
+    from dynamics.identification.inertial_id import Identified, predict, validation_states
     from dynamics.identification.friction import get_model
     from dynamics.identification.regressor import Regressor
     from dynamics.eom.chain import extract_chain
@@ -161,14 +161,15 @@ def main(argv=None) -> int:
                                np.ones(6), np.zeros((6, 2)))
             ho = logs["heldout"].log
             p = predict(ident, sreg, ho["t"], ho["q"], ho["tau"])
-            ol = open_loop_error(tmp / "sysid.xml", p["t"], p["q"], p["qd"], p["tau"])
+            st = validation_states(ho["t"], ho["q"], ho["tau"], delay=doc["delay_s"])  # identify's validation
+            ol = open_loop_error(tmp / "sysid.xml", st["t"], st["q"], st["qd"], ho["tau_cmd"], tau_t=ho["t"])
             ours_d = np.array([doc["joints"][n]["damping"] for n in names])
             ours_f = np.array([doc["joints"][n]["frictionloss"] for n in names])
             row = {"seed": seed,
                    "identify": {"wall_s": ours_s, "damping_err_pct": (100 * (ours_d / dt_ - 1)).tolist(),
                                 "frictionloss_err_pct": (100 * (ours_f / ft_ - 1)).tolist(),
                                 "nrmse_overall": doc["validation"]["torque_nrmse"]["overall"],
-                                "max_abs_dq_rad": doc["validation"]["open_loop"]["tau"]["max_abs_dq_rad"]},
+                                "max_abs_dq_rad": doc["validation"]["max_abs_dq_rad"]},
                    "sysid": {"wall_s": sy["wall_s"],
                              "damping_err_pct": (100 * (np.array(sy["damping"]) / dt_ - 1)).tolist(),
                              "frictionloss_err_pct": (100 * (np.array(sy["frictionloss"]) / ft_ - 1)).tolist(),

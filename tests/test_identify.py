@@ -343,7 +343,7 @@ def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, n
     robot's own model, driven by it open loop, stays on the held-out motion, while the measured
     torque's noise (σ = 1 % of the limit) drifts the same model much further."""
     from dynamics.identification.identify_pipeline import load_log, open_loop_runs
-    from dynamics.identification.inertial_id import _columns
+    from dynamics.identification.inertial_id import validation_states
 
     _, reg = nominal
     r = logs["heldout"]
@@ -351,14 +351,45 @@ def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, n
     np.testing.assert_allclose(lg["tau_cmd"], r.truth_arrays["tau"], atol=TORQUE_LSB / 2 + 1e-12)
     held = load_log(logs["dir"] / "heldout.npz", reg.joint_names)
     assert held.tau_cmd is not None
-    cols = _columns(held.t, held.q, held.tau, reg, delay=DELAY)
-    k = cols.filt.keep
-    p = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+    p = validation_states(held.t, held.q, held.tau, delay=DELAY)
     runs = open_loop_runs(logs["dir"] / "heldout.robot.xml", p, held)
-    # (At 200 Hz the linear interpolation of the 1 ms command between samples leaves ~0.03 rad
-    # on the shoulder; 0.13 rad with the measured torque.)
-    assert runs["tau_cmd"]["max_abs_dq_rad"] < 0.05, runs["tau_cmd"]["per_joint"]
-    assert runs["tau"]["max_abs_dq_rad"] > 3 * runs["tau_cmd"]["max_abs_dq_rad"], runs
+    # (0.011 rad here, at 200 Hz with the 1 ms command interpolated between samples; 0.18 rad
+    # with the measured torque.)
+    assert runs["tau_cmd"]["max_abs_dq_rad"] < 0.02, runs["tau_cmd"]["per_joint"]
+    assert runs["tau"]["max_abs_dq_rad"] > 5 * runs["tau_cmd"]["max_abs_dq_rad"], runs
+
+
+def test_validation_state_filter_finds_the_start_state(logs, nominal):
+    """The open loop starts from the validation's state estimate: against the log's noise-free
+    truth (make-log's truth arrays), its start state is within 0.5 mrad and 0.01 rad/s, where the
+    fit's narrower filter (3 × the excitation band) misses the arm's faster motion (the tracking
+    loop's response to friction reversals) by ~0.09 rad/s; the robot's own model then drifts
+    3 × further from that start than from the validation's."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    from dynamics.identification.identify_pipeline import load_log, open_loop_runs
+    from dynamics.identification.inertial_id import _columns, validation_states
+
+    _, reg = nominal
+    r = logs["heldout"]
+    lg, ta = r.log, r.truth_arrays
+    qdd = np.gradient(ta["qd"], lg["t"], axis=0)
+    st = validation_states(lg["t"], lg["q"], lg["tau"], delay=DELAY)
+    cols = _columns(lg["t"], lg["q"], lg["tau"], reg, delay=DELAY)
+    k = cols.filt.keep
+    fit_filter = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+    assert st["cutoff_hz"] > 2 * cols.filt.cutoff
+    err = {}
+    for name, p in (("state", st), ("fit", fit_filter)):
+        q0 = CubicHermiteSpline(lg["t"], ta["q"], ta["qd"], axis=0)(p["t"][0])
+        qd0 = CubicHermiteSpline(lg["t"], ta["qd"], qdd, axis=0)(p["t"][0])
+        err[name] = (np.abs(p["q"][0] - q0).max(), np.abs(p["qd"][0] - qd0).max())
+    assert err["state"][0] < 5e-4 and err["state"][1] < 0.01, err
+    assert err["fit"][1] > 3 * err["state"][1], err
+    held = load_log(logs["dir"] / "heldout.npz", reg.joint_names)
+    drift = {name: open_loop_runs(logs["dir"] / "heldout.robot.xml", p, held)["tau_cmd"]["max_abs_dq_rad"]
+             for name, p in (("state", st), ("fit", fit_filter))}
+    assert drift["fit"] > 2 * drift["state"], drift
 
 
 def test_torque_gain_error_is_what_the_fit_sees(tmp_path, nominal, base):

@@ -88,9 +88,9 @@ def result_doc(ident, reg) -> dict:
 def open_loop_runs(model_xml, p: dict, held: Trial, *, duration: float = 5.0) -> dict:
     """Open-loop runs of ``model_xml`` on a held-out log: ``{"tau": ..., "tau_cmd": ...}``.
 
-    ``p`` is :func:`~dynamics.identification.inertial_id.predict` on ``held`` (its filtered
-    grid, states and delay-corrected torques): ``tau`` drives the run with those; ``tau_cmd``
-    (only if the log has it) with the logged command at the log's own times.
+    ``p`` is :func:`~dynamics.identification.inertial_id.validation_states` of ``held`` (its
+    filtered grid, states and delay-corrected torques): ``tau`` drives the run with those;
+    ``tau_cmd`` (only if the log has it) with the logged command at the log's own times.
     """
     from .identified_model import open_loop_error
 
@@ -112,7 +112,7 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     bad input (named file and field).
     """
     from .identified_model import write_model as _write
-    from .inertial_id import DEFAULT_V_BAND, identify, predict
+    from .inertial_id import DEFAULT_V_BAND, identify, predict, validation_states
 
     t0 = time.perf_counter()
     reg = regressor or nominal_regressor(model)[1]
@@ -133,7 +133,8 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
             doc["model_warnings"] = minfo["warnings"]
         if held is not None:
             p = predict(ident, reg, held.t, held.q, held.tau)
-            runs = open_loop_runs(out, p, held, duration=open_loop_s)
+            states = validation_states(held.t, held.q, held.tau, delay=ident.delay)
+            runs = open_loop_runs(out, states, held, duration=open_loop_s)
             ol = runs["tau_cmd"] if "tau_cmd" in runs else runs["tau"]
             doc["validation"] = {
                 "data": str(validate),
@@ -146,8 +147,10 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
                                   "max_abs_dq_per_joint": dict(zip(reg.joint_names, r["per_joint"].tolist())),
                                   "diverged": r["diverged"]} for k, r in runs.items()},
                 "open_loop_s": ol["duration_s"], "open_loop_diverged": ol["diverged"],
+                "state_cutoff_hz": states["cutoff_hz"],
                 "note": "torques compared after the identification's filter and delay; the open-loop "
-                        "runs start from the held-out log's first filtered state; 'tau': driven by its "
+                        "runs start from the held-out log's first state by the validation's state filter "
+                        "(state_cutoff_hz) and are compared with its states; 'tau': driven by its "
                         "filtered measured torques; 'tau_cmd' (when the log holds it): by its commanded "
                         "torques as logged. max_abs_dq_rad is the tau_cmd run when there is one (the "
                         "measured torque's noise drifts the robot's own model as far: docs/identify.md)"}

@@ -48,7 +48,8 @@ from .regressor import NP, Regressor
 
 __all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
            "friction_fit", "stribeck_velocity", "recommended_duration", "REL_STD_GOAL",
-           "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict"]
+           "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict",
+           "validation_states"]
 
 DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
 
@@ -576,6 +577,23 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
     overall = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(meas**2)), 1e-12))
     return {"t": cols.t, "tau": meas, "tau_hat": tau_hat, "nrmse": nrmse, "nrmse_overall": overall,
             "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
+
+
+def validation_states(t, q, tau, *, delay: float, cutoff: float | None = None) -> dict[str, np.ndarray]:
+    """A held-out log's states for an open-loop check, by the validation's own state filter.
+
+    The same resampling, Butterworth and trim as the fit (:func:`~dynamics.identification.log_filter.filter_log`),
+    with the cutoff rule at :data:`~dynamics.identification.log_filter.STATE_CUTOFF_FACTOR` ×
+    the held-out log's excitation band (``cutoff`` Hz overrides it): the start state of the run
+    and the trajectory it is compared with. The torque (``tau``, delay-corrected) goes through
+    the same filter. Returns ``t (N,)``, ``q``, ``qd``, ``tau`` (N, n) and ``cutoff_hz``; the
+    same for every model validated on the log (the identified ones and the true robot's).
+    """
+    from .log_filter import STATE_CUTOFF_FACTOR
+
+    f = filter_log(t, q, tau, cutoff=cutoff, delay=delay, factor=STATE_CUTOFF_FACTOR)
+    k = f.keep
+    return {"t": f.t[k], "q": f.q[k], "qd": f.qd[k], "tau": f.tau[k], "cutoff_hz": f.cutoff}
 
 
 #: σ of the torque noise assumed when scoring an excitation, fraction of each joint's torque

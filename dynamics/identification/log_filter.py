@@ -27,11 +27,17 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.signal import butter, filtfilt, welch
 
-__all__ = ["Filtered", "choose_cutoff", "lowpass", "filter_log", "ORDER"]
+__all__ = ["Filtered", "choose_cutoff", "lowpass", "filter_log", "ORDER", "CUTOFF_FACTOR", "STATE_CUTOFF_FACTOR"]
 
 ORDER = 4  # Butterworth order (filtfilt doubles it)
 POWER_FRACTION = 0.995
 CUTOFF_FACTOR = 3.0
+#: Cutoff factor of the *state* filter of a validation (the open loop's start state and the
+#: trajectory it is compared with): wider than the fit's, because the arm's real motion holds
+#: more than its reference's band (the tracking loop's response to each friction reversal), and
+#: a 3x filter leaves errors of 0.01-0.08 rad/s in the start velocity; above ~10x the encoder's
+#: quantisation shows in q-dot instead (docs/identify.md, "Validation").
+STATE_CUTOFF_FACTOR = 8.0
 
 
 @dataclass
@@ -60,15 +66,16 @@ class Filtered:
         return lowpass(x, self.ba)[self.keep]
 
 
-def choose_cutoff(q: np.ndarray, dt: float) -> tuple[float, float]:
-    """``(f_c, f_exc)`` in Hz by the rule of the module docstring; ``q`` (N, n) uniform."""
+def choose_cutoff(q: np.ndarray, dt: float, factor: float = CUTOFF_FACTOR) -> tuple[float, float]:
+    """``(f_c, f_exc)`` in Hz by the rule of the module docstring (``f_c = factor × f_exc``,
+    clipped); ``q`` (N, n) uniform."""
     fs = 1.0 / dt
     nper = int(min(len(q), max(256, 60 * fs)))
     f, P = welch(q - q.mean(0), fs=fs, nperseg=nper, axis=0, detrend="linear")
     c = np.cumsum(P, axis=0)
     c = c / np.maximum(c[-1], 1e-300)
     f_exc = float(max(f[np.argmax(c[:, i] >= POWER_FRACTION)] for i in range(q.shape[1])))
-    fc = float(np.clip(CUTOFF_FACTOR * f_exc, 1.0, 0.2 * fs))
+    fc = float(np.clip(factor * f_exc, 1.0, 0.2 * fs))
     return fc, f_exc
 
 
@@ -79,19 +86,22 @@ def lowpass(x: np.ndarray, ba: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
 
 
 def filter_log(t: np.ndarray, q: np.ndarray, tau: np.ndarray, *, cutoff: float | None = None,
-               edge: float | None = None, delay: float = 0.0, tail: float = 0.0) -> Filtered:
+               edge: float | None = None, delay: float = 0.0, tail: float = 0.0,
+               factor: float = CUTOFF_FACTOR) -> Filtered:
     """Resample, filter and differentiate a log (see the module docstring).
 
     ``delay`` (s) shifts the torque earlier, ``τ(t) ← τ_log(t + delay)``, for a torque
     reading that lags the positions; the grid ends ``max(delay, tail)`` s before the log so
-    that delays up to ``tail`` give the same grid. ``cutoff`` overrides the rule (Hz).
+    that delays up to ``tail`` give the same grid. ``cutoff`` overrides the rule (Hz); ``factor``
+    is the rule's (:data:`CUTOFF_FACTOR` for a fit, :data:`STATE_CUTOFF_FACTOR` for a
+    validation's states).
     """
     t = np.asarray(t, float)
     dt = float(np.median(np.diff(t)))
     tu = np.arange(t[0], t[-1] - max(delay, tail, 0.0), dt)
     qu = CubicSpline(t, q, axis=0)(tu)
     tauu = np.stack([np.interp(tu + delay, t, tau[:, i]) for i in range(tau.shape[1])], 1)
-    fc, f_exc = choose_cutoff(qu, dt)
+    fc, f_exc = choose_cutoff(qu, dt, factor)
     if cutoff is not None:
         fc = float(cutoff)
     if not 0 < fc < 0.5 / dt:
