@@ -140,8 +140,31 @@ def run_seed(seed: int, *, duration: float, heldout: float, rate: float, delay: 
         out["truth_model"] = {"max_abs_dq_rad_tau_cmd": runs["tau_cmd"]["max_abs_dq_rad"],
                               "max_abs_dq_rad_tau": runs["tau"]["max_abs_dq_rad"],
                               "max_abs_dq_per_joint_tau_cmd": runs["tau_cmd"]["per_joint"].tolist(),
-                              "max_abs_dq_per_joint_tau": runs["tau"]["per_joint"].tolist()}
+                              "max_abs_dq_per_joint_tau": runs["tau"]["per_joint"].tolist(),
+                              "one_lsb_offset": lsb_sensitivity(truth_paths(held_p)["xml"], p, held)}
     return out
+
+
+def lsb_sensitivity(model_xml, p: dict, held) -> dict:
+    """How far one torque quantum moves the open loop: the robot's own model under the commanded
+    torque plus a constant ±1 LSB (5 mN·m) on one joint at a time, from the same start state.
+
+    Returns ``max_abs_dq_rad`` (n,) per perturbed joint (the larger of both signs), ``lsb_nm``.
+    A model whose low-frequency torque error on that joint is one LSB drifts about this far.
+    """
+    import numpy as np
+
+    from dynamics.identification.identified_model import open_loop_error
+    from dynamics.identification.robot_log import TORQUE_LSB
+
+    n = held.tau_cmd.shape[1]
+    out = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = TORQUE_LSB
+        out.append(max(open_loop_error(model_xml, p["t"], p["q"], p["qd"], held.tau_cmd + sg * e,
+                                       tau_t=held.t)["max_abs_dq_rad"] for sg in (1.0, -1.0)))
+    return {"max_abs_dq_rad": out, "lsb_nm": TORQUE_LSB}
 
 
 def sysid_compare(seed_result: dict, tmp: Path) -> dict:

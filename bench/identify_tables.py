@@ -87,6 +87,23 @@ def per_joint(doc: dict, seed: int) -> str:
     return "\n".join(lines)
 
 
+def sensitivity(doc: dict) -> str:
+    """Per robot: the true model's open-loop floor and how far one torque quantum (a constant
+    5 mN·m on one joint) moves it, worst joint and each joint, beside the identified model's drift."""
+    names = doc["joint_names"]
+    lines = ["| robot | identified model, commanded τ | true robot model | true model + 5 mN·m on one joint: worst (joint) | "
+             + " | ".join(names) + " |", "|---|---:|---:|---:|" + "---:|" * len(names)]
+    for r in doc["results"]:
+        tm = r.get("truth_model", {})
+        if "one_lsb_offset" not in tm:
+            continue
+        d = np.array(tm["one_lsb_offset"]["max_abs_dq_rad"])
+        lines.append(f"| {r['seed']} | {r['modes']['inertial']['max_abs_dq_rad_tau_cmd']:.3f} rad | "
+                     f"{tm['max_abs_dq_rad_tau_cmd']:.3f} rad | {d.max():.3f} rad ({names[int(np.argmax(d))]}) | "
+                     + " | ".join(f"{x:.3f}" for x in d) + " |")
+    return "\n".join(lines)
+
+
 def masses(example: dict, truth_path: Path) -> str:
     """Link masses: nominal file, the robot (its bodies lumped per link), identified.
 
@@ -138,6 +155,9 @@ def main(argv=None) -> int:
     print(per_joint(doc, args.seed))
     print()
     print(log_length(doc))
+    if any("one_lsb_offset" in r.get("truth_model", {}) for r in doc["results"]):
+        print()
+        print(sensitivity(doc))
     if args.example and args.truth:
         print()
         print(masses(json.loads(args.example.read_text()), args.truth))
