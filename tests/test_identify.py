@@ -20,7 +20,7 @@ from dynamics.eom.chain import extract_chain  # noqa: E402
 from dynamics.identification.friction import get_model  # noqa: E402
 from dynamics.identification.inertial_id import (_from_pseudo, _pseudo, base_parameters, identify,  # noqa: E402
                                   predict)
-from dynamics.identification.log_filter import choose_cutoff, filter_log  # noqa: E402
+from dynamics.identification.log_filter import TORQUE_CHECK_FACTOR, choose_cutoff, filter_log  # noqa: E402
 from dynamics.identification.regressor import Regressor, link_params, params_to_inertial  # noqa: E402
 from dynamics.identification.robot_log import (ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel,  # noqa: E402
                                 make_log)
@@ -131,7 +131,8 @@ def test_base_parameters_reconstruct_dependent_columns(nominal, base):
 
 
 def test_filter_cutoff_rule_and_derivatives():
-    """A quantised 0.5 Hz sine: cutoff 3 × 0.5 Hz, q̇ and q̈ close to the analytic ones."""
+    """A quantised 0.5 Hz sine: cutoff 8 × 0.5 Hz (the fit's rule), 3 × for the torque check;
+    q̇ and q̈ close to the analytic ones."""
     rng = np.random.default_rng(4)
     t = np.cumsum(np.full(8000, 1 / 200) + rng.normal(0, 0.05 / 200, 8000))
     w = 2 * np.pi * 0.5
@@ -139,12 +140,15 @@ def test_filter_cutoff_rule_and_derivatives():
     q = np.round(np.sin(w * t)[:, None] / tick) * tick
     f = filter_log(t, q, np.zeros_like(q))
     assert f.excitation_hz == pytest.approx(0.5, abs=0.05)
-    assert f.cutoff == pytest.approx(1.5, abs=0.15)
+    assert f.cutoff == pytest.approx(4.0, abs=0.4)
+    assert filter_log(t, q, np.zeros_like(q), factor=TORQUE_CHECK_FACTOR).cutoff == pytest.approx(1.5, abs=0.15)
     k = f.keep
     np.testing.assert_allclose(f.qd[k, 0], w * np.cos(w * f.t[k]), atol=0.01 * w)
     np.testing.assert_allclose(f.qdd[k, 0], -w * w * np.sin(w * f.t[k]), atol=0.03 * w * w)
     fc, _ = choose_cutoff(np.sin(2 * np.pi * 2.0 * np.arange(4000) / 200)[:, None], 1 / 200)
-    assert fc == pytest.approx(6.0, abs=0.3)
+    assert fc == pytest.approx(16.0, abs=0.8)
+    fc, _ = choose_cutoff(np.sin(2 * np.pi * 8.0 * np.arange(4000) / 200)[:, None], 1 / 200)
+    assert fc == pytest.approx(40.0)  # clipped at 0.2 f_s
 
 
 def test_log_looks_like_the_sensors(logs):
@@ -361,10 +365,10 @@ def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, n
 
 def test_validation_state_filter_finds_the_start_state(logs, nominal):
     """The open loop starts from the validation's state estimate: against the log's noise-free
-    truth (make-log's truth arrays), its start state is within 0.5 mrad and 0.01 rad/s, where the
-    fit's narrower filter (3 × the excitation band) misses the arm's faster motion (the tracking
-    loop's response to friction reversals) by ~0.09 rad/s; the robot's own model then drifts
-    3 × further from that start than from the validation's."""
+    truth (make-log's truth arrays), its start state is within 0.5 mrad and 0.01 rad/s, where a
+    filter at 3 × the excitation band (the torque check's, and the fit's former rule) misses the
+    arm's faster motion (the tracking loop's response to friction reversals) by ~0.09 rad/s; the
+    robot's own model then drifts 3 × further from that start than from the validation's."""
     from scipy.interpolate import CubicHermiteSpline
 
     from dynamics.identification.identify_pipeline import load_log, open_loop_runs
@@ -375,7 +379,7 @@ def test_validation_state_filter_finds_the_start_state(logs, nominal):
     lg, ta = r.log, r.truth_arrays
     qdd = np.gradient(ta["qd"], lg["t"], axis=0)
     st = validation_states(lg["t"], lg["q"], lg["tau"], delay=DELAY)
-    cols = _columns(lg["t"], lg["q"], lg["tau"], reg, delay=DELAY)
+    cols = _columns(lg["t"], lg["q"], lg["tau"], reg, delay=DELAY, factor=TORQUE_CHECK_FACTOR)
     k = cols.filt.keep
     fit_filter = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
     assert st["cutoff_hz"] > 2 * cols.filt.cutoff
@@ -470,3 +474,26 @@ def test_recommended_duration_leaves_out_a_level_at_its_bound():
     # Nothing resolved: no length to recommend.
     rec = recommended_duration(_friction_result([[0.0, 0.0]], [[0.01, 0.01]], T))
     assert rec["recommended_duration_s"] is None and rec["worst"] is None
+
+
+def test_fit_filter_wide_enough_for_the_arms_motion(logs, nominal, base):
+    """The fit's cutoff rule (8 × the excitation band) against the former 3 ×, on the log's
+    noise-free commanded torque (no delay) so that only the filter differs: the arm's tracking
+    transients lie above 3 × the band, and cutting them out of the states biases the fit — the
+    base parameters land further from the robot's (its MJCF) and the Coulomb levels lower."""
+    _, reg = nominal
+    lg = logs["fit"].log
+    robot = Regressor(extract_chain(trial_model(logs["dir"] / "fit.robot.xml")))
+    beta_true = base.beta(robot.nominal)
+    fl_true = np.array(logs["fit"].truth["robot"]["frictionloss"])
+    err = {}
+    for name, cutoff in (("rule", None), ("3x", "3x")):
+        if cutoff == "3x":
+            cutoff = 3 * err["rule"][2]
+        res = identify(lg["t"], lg["q"], lg["tau_cmd"], reg, get_model("coulomb-viscous"), inertial=True,
+                       base=base, delay=0.0, cutoff=cutoff)
+        err[name] = (np.linalg.norm(res.beta - beta_true), np.abs(res.frictionloss() / fl_true - 1).max(),
+                     res.excitation_hz, res.cutoff_hz)
+    assert err["rule"][3] == pytest.approx(8 * err["rule"][2], rel=1e-6)
+    assert err["rule"][0] < 0.85 * err["3x"][0], err  # 0.0074 vs 0.0100 on this log
+    assert err["rule"][1] < 0.7 * err["3x"][1], err  # 2.9 % vs 5.7 %

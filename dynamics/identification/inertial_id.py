@@ -160,8 +160,10 @@ class _Columns:
     t: np.ndarray
 
 
-def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0) -> _Columns:
-    filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay)
+def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0,
+             factor: float | None = None) -> _Columns:
+    kw = {} if factor is None else {"factor": factor}
+    filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay, **kw)
     Y = filt.parallel(reg(filt.q, filt.qd, filt.qdd))
     arm = filt.parallel(reg.armature * filt.qdd)
     k = filt.keep
@@ -558,13 +560,19 @@ def recommended_duration(ident: Identified, goal: float = REL_STD_GOAL) -> dict:
     return out
 
 
-def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarray]:
-    """Predicted vs measured (filtered) torque on another log, with the identified delay and filter.
+def predict(ident: Identified, reg: Regressor, t, q, tau, *, cutoff: float | None = None) -> dict[str, np.ndarray]:
+    """Predicted vs measured (filtered) torque on another log, with the identified delay.
 
+    Both sides go through the torque check's filter: the cutoff rule at
+    :data:`~dynamics.identification.log_filter.TORQUE_CHECK_FACTOR` × the log's own excitation
+    band (``cutoff`` Hz overrides it), narrower than the fit's so that the measured torque's
+    white noise above the motion's band does not count as model error.
     Returns ``t``, ``tau`` (measured, filtered) and ``tau_hat`` (N, n), and ``nrmse`` (n,),
-    ``nrmse_overall``: RMS(τ̂ − τ) / RMS(τ) per joint and pooled.
+    ``nrmse_overall``: RMS(τ̂ − τ) / RMS(τ) per joint and pooled, and ``cutoff_hz``.
     """
-    cols = _columns(t, q, tau, reg, cutoff=ident.cutoff_hz, delay=ident.delay)
+    from .log_filter import TORQUE_CHECK_FACTOR
+
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=ident.delay, factor=TORQUE_CHECK_FACTOR)
     model = ident.model
     vs = ident.friction[:, 3] if isinstance(model, Stribeck) else None
     Ff = _friction_filtered(cols, model, vs)
@@ -576,7 +584,7 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
     nrmse = np.sqrt(np.mean(err**2, 0)) / np.maximum(np.sqrt(np.mean(meas**2, 0)), 1e-12)
     overall = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(meas**2)), 1e-12))
     return {"t": cols.t, "tau": meas, "tau_hat": tau_hat, "nrmse": nrmse, "nrmse_overall": overall,
-            "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
+            "q": cols.filt.q[cols.filt.keep], "qd": cols.qd, "cutoff_hz": cols.filt.cutoff}
 
 
 def validation_states(t, q, tau, *, delay: float, cutoff: float | None = None) -> dict[str, np.ndarray]:

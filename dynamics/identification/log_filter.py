@@ -9,14 +9,20 @@ fit (the regressor's columns, the friction columns) is built from the filtered s
 then passed through the **same** filter (parallel filtering, :func:`lowpass`), so both sides
 of ``τ = W π`` see the same transfer function.
 
-**Cutoff rule** (:func:`choose_cutoff`): ``f_c = 3 f_exc``, where ``f_exc`` is the frequency
+**Cutoff rule** (:func:`choose_cutoff`): ``f_c = 8 f_exc``, where ``f_exc`` is the frequency
 below which 99.5 % of the power of the (detrended) joint positions lies, the largest over
 the joints — for a Fourier excitation that is its highest harmonic. It is clipped to
-``[1 Hz, 0.2 f_s]``. Three times the excitation band keeps the motion's own content
-undistorted (a 4th-order Butterworth at 3× passes it within 0.03 %, through filtfilt
-within 0.06 %) while removing the quantisation and torque noise above. ``edge`` seconds at
-each end (default ``2 / f_c``) are dropped after filtering: there filtfilt's start-up
-transients live.
+``[1 Hz, 0.2 f_s]``. The arm's real motion holds more than its reference's band: the tracking
+loop answers every friction reversal with a transient of a few Hz. A filter at 3 × the band
+(the factor this rule had before) cut that content out of the states the regressor is
+built from; the regressor being nonlinear in them (velocity products, the sign of q̇, the
+pose), filtering its columns afterwards does not give it back, and the inertial fit was biased: on noise-free torque the
+identified base parameters were ~4 × further from the robot's at 3 × than at 8 ×, and the
+held-out low-frequency torque error ~2 × larger (docs/identify.md). Above ~10 × the
+encoder's 4096-tick quantisation shows in q̈ instead. ``edge`` seconds at each end (default
+``2 / f_c``) are dropped after filtering: there filtfilt's start-up transients live.
+The held-out torque check uses the narrower :data:`TORQUE_CHECK_FACTOR` and a validation's
+states the :data:`STATE_CUTOFF_FACTOR`.
 """
 
 from __future__ import annotations
@@ -27,11 +33,16 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.signal import butter, filtfilt, welch
 
-__all__ = ["Filtered", "choose_cutoff", "lowpass", "filter_log", "ORDER", "CUTOFF_FACTOR", "STATE_CUTOFF_FACTOR"]
+__all__ = ["Filtered", "choose_cutoff", "lowpass", "filter_log", "ORDER", "CUTOFF_FACTOR", "TORQUE_CHECK_FACTOR",
+           "STATE_CUTOFF_FACTOR"]
 
 ORDER = 4  # Butterworth order (filtfilt doubles it)
 POWER_FRACTION = 0.995
-CUTOFF_FACTOR = 3.0
+CUTOFF_FACTOR = 8.0
+#: Cutoff factor of the held-out torque check (``validation.torque_nrmse``): the excitation band
+#: with margin (a 4th-order Butterworth at 3x passes it within 0.03 %, through filtfilt 0.06 %),
+#: so that the measured torque's white noise above it is not counted as model error.
+TORQUE_CHECK_FACTOR = 3.0
 #: Cutoff factor of the *state* filter of a validation (the open loop's start state and the
 #: trajectory it is compared with): wider than the fit's, because the arm's real motion holds
 #: more than its reference's band (the tracking loop's response to each friction reversal), and
