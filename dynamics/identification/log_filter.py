@@ -16,9 +16,10 @@ the joints — for a Fourier excitation that is its highest harmonic. It is clip
 loop answers every friction reversal with a transient of a few Hz. A filter at 3 × the band
 (the factor this rule had before) cut that content out of the states the regressor is
 built from; the regressor being nonlinear in them (velocity products, the sign of q̇, the
-pose), filtering its columns afterwards does not give it back, and the inertial fit was biased: on noise-free torque the
-identified base parameters were ~4 × further from the robot's at 3 × than at 8 ×, and the
-held-out low-frequency torque error ~2 × larger (docs/identify.md). Above ~10 × the
+pose), filtering its columns afterwards does not give it back, and the inertial fit was biased: on the
+development robots 1-8 the base parameters came out 1.2-3.5 × further from the robot's at 3 ×
+than at 8 ×, and the held-out low-frequency torque error up to 3.5 × larger
+(``python -m bench.identify_diagnose``, docs/identify.md). Above ~10 × the
 encoder's 4096-tick quantisation shows in q̈ instead. ``edge`` seconds at each end (default
 ``2 / f_c``) are dropped after filtering: there filtfilt's start-up transients live.
 The held-out torque check uses the narrower :data:`TORQUE_CHECK_FACTOR` and a validation's
