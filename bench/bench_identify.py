@@ -131,19 +131,40 @@ def run_seed(seed: int, *, duration: float, heldout: float, rate: float, delay: 
         out["filter"] = {"cutoff_hz": doc["filter"]["cutoff_hz"], "delay_s": doc["delay_s"]}
     if truth_row:
         # The floor of the open-loop numbers: the robot's own model on the same held-out log,
-        # through the same filter and delay (the inertial fit's), driven both ways.
-        from dynamics.identification.inertial_id import _columns
+        # through the same validation (state filter, the inertial fit's delay), driven both ways.
+        from dynamics.identification.inertial_id import validation_states
 
         held = load_log(held_p, reg.joint_names)
-        cols = _columns(held.t, held.q, held.tau, reg, cutoff=out["filter"]["cutoff_hz"], delay=out["filter"]["delay_s"])
-        k = cols.filt.keep
-        p = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+        p = validation_states(held.t, held.q, held.tau, delay=out["filter"]["delay_s"])
         runs = open_loop_runs(truth_paths(held_p)["xml"], p, held)
         out["truth_model"] = {"max_abs_dq_rad_tau_cmd": runs["tau_cmd"]["max_abs_dq_rad"],
                               "max_abs_dq_rad_tau": runs["tau"]["max_abs_dq_rad"],
                               "max_abs_dq_per_joint_tau_cmd": runs["tau_cmd"]["per_joint"].tolist(),
-                              "max_abs_dq_per_joint_tau": runs["tau"]["per_joint"].tolist()}
+                              "max_abs_dq_per_joint_tau": runs["tau"]["per_joint"].tolist(),
+                              "one_lsb_offset": lsb_sensitivity(truth_paths(held_p)["xml"], p, held)}
     return out
+
+
+def lsb_sensitivity(model_xml, p: dict, held) -> dict:
+    """How far one torque quantum moves the open loop: the robot's own model under the commanded
+    torque plus a constant ±1 LSB (5 mN·m) on one joint at a time, from the same start state.
+
+    Returns ``max_abs_dq_rad`` (n,) per perturbed joint (the larger of both signs), ``lsb_nm``.
+    A model whose low-frequency torque error on that joint is one LSB drifts about this far.
+    """
+    import numpy as np
+
+    from dynamics.identification.identified_model import open_loop_error
+    from dynamics.identification.robot_log import TORQUE_LSB
+
+    n = held.tau_cmd.shape[1]
+    out = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = TORQUE_LSB
+        out.append(max(open_loop_error(model_xml, p["t"], p["q"], p["qd"], held.tau_cmd + sg * e,
+                                       tau_t=held.t)["max_abs_dq_rad"] for sg in (1.0, -1.0)))
+    return {"max_abs_dq_rad": out, "lsb_nm": TORQUE_LSB}
 
 
 def sysid_compare(seed_result: dict, tmp: Path) -> dict:

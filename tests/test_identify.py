@@ -20,7 +20,7 @@ from dynamics.eom.chain import extract_chain  # noqa: E402
 from dynamics.identification.friction import get_model  # noqa: E402
 from dynamics.identification.inertial_id import (_from_pseudo, _pseudo, base_parameters, identify,  # noqa: E402
                                   predict)
-from dynamics.identification.log_filter import choose_cutoff, filter_log  # noqa: E402
+from dynamics.identification.log_filter import TORQUE_CHECK_FACTOR, choose_cutoff, filter_log  # noqa: E402
 from dynamics.identification.regressor import Regressor, link_params, params_to_inertial  # noqa: E402
 from dynamics.identification.robot_log import (ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel,  # noqa: E402
                                 make_log)
@@ -131,7 +131,8 @@ def test_base_parameters_reconstruct_dependent_columns(nominal, base):
 
 
 def test_filter_cutoff_rule_and_derivatives():
-    """A quantised 0.5 Hz sine: cutoff 3 × 0.5 Hz, q̇ and q̈ close to the analytic ones."""
+    """A quantised 0.5 Hz sine: cutoff 8 × 0.5 Hz (the fit's rule), 3 × for the torque check;
+    q̇ and q̈ close to the analytic ones."""
     rng = np.random.default_rng(4)
     t = np.cumsum(np.full(8000, 1 / 200) + rng.normal(0, 0.05 / 200, 8000))
     w = 2 * np.pi * 0.5
@@ -139,12 +140,15 @@ def test_filter_cutoff_rule_and_derivatives():
     q = np.round(np.sin(w * t)[:, None] / tick) * tick
     f = filter_log(t, q, np.zeros_like(q))
     assert f.excitation_hz == pytest.approx(0.5, abs=0.05)
-    assert f.cutoff == pytest.approx(1.5, abs=0.15)
+    assert f.cutoff == pytest.approx(4.0, abs=0.4)
+    assert filter_log(t, q, np.zeros_like(q), factor=TORQUE_CHECK_FACTOR).cutoff == pytest.approx(1.5, abs=0.15)
     k = f.keep
     np.testing.assert_allclose(f.qd[k, 0], w * np.cos(w * f.t[k]), atol=0.01 * w)
     np.testing.assert_allclose(f.qdd[k, 0], -w * w * np.sin(w * f.t[k]), atol=0.03 * w * w)
     fc, _ = choose_cutoff(np.sin(2 * np.pi * 2.0 * np.arange(4000) / 200)[:, None], 1 / 200)
-    assert fc == pytest.approx(6.0, abs=0.3)
+    assert fc == pytest.approx(16.0, abs=0.8)
+    fc, _ = choose_cutoff(np.sin(2 * np.pi * 8.0 * np.arange(4000) / 200)[:, None], 1 / 200)
+    assert fc == pytest.approx(40.0)  # clipped at 0.2 f_s
 
 
 def test_log_looks_like_the_sensors(logs):
@@ -343,7 +347,7 @@ def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, n
     robot's own model, driven by it open loop, stays on the held-out motion, while the measured
     torque's noise (σ = 1 % of the limit) drifts the same model much further."""
     from dynamics.identification.identify_pipeline import load_log, open_loop_runs
-    from dynamics.identification.inertial_id import _columns
+    from dynamics.identification.inertial_id import validation_states
 
     _, reg = nominal
     r = logs["heldout"]
@@ -351,14 +355,45 @@ def test_tau_cmd_drives_the_robot_model_where_the_measured_torque_cannot(logs, n
     np.testing.assert_allclose(lg["tau_cmd"], r.truth_arrays["tau"], atol=TORQUE_LSB / 2 + 1e-12)
     held = load_log(logs["dir"] / "heldout.npz", reg.joint_names)
     assert held.tau_cmd is not None
-    cols = _columns(held.t, held.q, held.tau, reg, delay=DELAY)
-    k = cols.filt.keep
-    p = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+    p = validation_states(held.t, held.q, held.tau, delay=DELAY)
     runs = open_loop_runs(logs["dir"] / "heldout.robot.xml", p, held)
-    # (At 200 Hz the linear interpolation of the 1 ms command between samples leaves ~0.03 rad
-    # on the shoulder; 0.13 rad with the measured torque.)
-    assert runs["tau_cmd"]["max_abs_dq_rad"] < 0.05, runs["tau_cmd"]["per_joint"]
-    assert runs["tau"]["max_abs_dq_rad"] > 3 * runs["tau_cmd"]["max_abs_dq_rad"], runs
+    # (0.011 rad here, at 200 Hz with the 1 ms command interpolated between samples; 0.18 rad
+    # with the measured torque.)
+    assert runs["tau_cmd"]["max_abs_dq_rad"] < 0.02, runs["tau_cmd"]["per_joint"]
+    assert runs["tau"]["max_abs_dq_rad"] > 5 * runs["tau_cmd"]["max_abs_dq_rad"], runs
+
+
+def test_validation_state_filter_finds_the_start_state(logs, nominal):
+    """The open loop starts from the validation's state estimate: against the log's noise-free
+    truth (make-log's truth arrays), its start state is within 0.5 mrad and 0.01 rad/s, where a
+    filter at 3 × the excitation band (the torque check's, and the fit's former rule) misses the
+    arm's faster motion (the tracking loop's response to friction reversals) by ~0.09 rad/s; the
+    robot's own model then drifts 3 × further from that start than from the validation's."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    from dynamics.identification.identify_pipeline import load_log, open_loop_runs
+    from dynamics.identification.inertial_id import _columns, validation_states
+
+    _, reg = nominal
+    r = logs["heldout"]
+    lg, ta = r.log, r.truth_arrays
+    qdd = np.gradient(ta["qd"], lg["t"], axis=0)
+    st = validation_states(lg["t"], lg["q"], lg["tau"], delay=DELAY)
+    cols = _columns(lg["t"], lg["q"], lg["tau"], reg, delay=DELAY, factor=TORQUE_CHECK_FACTOR)
+    k = cols.filt.keep
+    fit_filter = {"t": cols.t, "q": cols.filt.q[k], "qd": cols.qd, "tau": cols.filt.tau[k]}
+    assert st["cutoff_hz"] > 2 * cols.filt.cutoff
+    err = {}
+    for name, p in (("state", st), ("fit", fit_filter)):
+        q0 = CubicHermiteSpline(lg["t"], ta["q"], ta["qd"], axis=0)(p["t"][0])
+        qd0 = CubicHermiteSpline(lg["t"], ta["qd"], qdd, axis=0)(p["t"][0])
+        err[name] = (np.abs(p["q"][0] - q0).max(), np.abs(p["qd"][0] - qd0).max())
+    assert err["state"][0] < 5e-4 and err["state"][1] < 0.01, err
+    assert err["fit"][1] > 3 * err["state"][1], err
+    held = load_log(logs["dir"] / "heldout.npz", reg.joint_names)
+    drift = {name: open_loop_runs(logs["dir"] / "heldout.robot.xml", p, held)["tau_cmd"]["max_abs_dq_rad"]
+             for name, p in (("state", st), ("fit", fit_filter))}
+    assert drift["fit"] > 2 * drift["state"], drift
 
 
 def test_torque_gain_error_is_what_the_fit_sees(tmp_path, nominal, base):
@@ -406,3 +441,59 @@ def test_friction_std_falls_as_one_over_sqrt_duration(logs, nominal, base, ident
     predicted = np.array(exc["predicted_rel_std"])[:, 1] * nominal_f  # at the log's 30 s
     q = predicted / ident.friction_std[:, 1]
     assert np.all((q > 1 / 1.6) & (q < 1.6)), q
+
+
+def _friction_result(friction: np.ndarray, std: np.ndarray, duration: float):
+    """An identification result that holds only friction values and stds (two joints)."""
+    from dynamics.identification.inertial_id import Identified
+
+    n = len(friction)
+    return Identified(joint_names=[f"j{i}" for i in range(n)], model=get_model("coulomb-viscous"), inertial=False,
+                      friction=np.asarray(friction, float), pi=np.zeros(10 * n), base=None, beta=None,
+                      beta_std=None, beta_physical=None, condition_number=1.0, delay=0.0, cutoff_hz=2.0,
+                      excitation_hz=0.5, sigma=np.ones(n), friction_std=np.asarray(std, float),
+                      info={"duration_s": duration})
+
+
+def test_recommended_duration_leaves_out_a_level_at_its_bound():
+    """A Coulomb level the consistent fit put at its bound 0 (1e-12 here, as a bounded solver
+    leaves it) would ask for a log of ~1e20 s by the relative-std rule; it is listed as
+    unresolved and the length comes from the parameters the log does resolve."""
+    from dynamics.identification.inertial_id import REL_STD_GOAL, recommended_duration
+
+    T = 300.0
+    ident = _friction_result([[1.0, 0.5], [2.0, 1e-12]], [[0.01, 0.02], [0.02, 0.01]], T)
+    rec = recommended_duration(ident)
+    assert rec["unresolved"] == ["j1.F"]
+    assert rec["worst"] == "j0.F"
+    assert rec["recommended_duration_s"] == pytest.approx(T * (0.02 / 0.5 / REL_STD_GOAL) ** 2)  # 108 s
+    assert rec["rel_std"][1][1] == -1.0
+    # A value within one std of 0 (or negative, in an unconstrained fit) is not resolved either.
+    rec = recommended_duration(_friction_result([[1.0, 0.005], [2.0, -0.3]], [[0.01, 0.01], [0.02, 0.01]], T))
+    assert sorted(rec["unresolved"]) == ["j0.F", "j1.F"] and rec["worst"] == "j0.b"
+    # Nothing resolved: no length to recommend.
+    rec = recommended_duration(_friction_result([[0.0, 0.0]], [[0.01, 0.01]], T))
+    assert rec["recommended_duration_s"] is None and rec["worst"] is None
+
+
+def test_fit_filter_wide_enough_for_the_arms_motion(logs, nominal, base):
+    """The fit's cutoff rule (8 × the excitation band) against the former 3 ×, on the log's
+    noise-free commanded torque (no delay) so that only the filter differs: the arm's tracking
+    transients lie above 3 × the band, and cutting them out of the states biases the fit — the
+    base parameters land further from the robot's (its MJCF) and the Coulomb levels lower."""
+    _, reg = nominal
+    lg = logs["fit"].log
+    robot = Regressor(extract_chain(trial_model(logs["dir"] / "fit.robot.xml")))
+    beta_true = base.beta(robot.nominal)
+    fl_true = np.array(logs["fit"].truth["robot"]["frictionloss"])
+    err = {}
+    for name, cutoff in (("rule", None), ("3x", "3x")):
+        if cutoff == "3x":
+            cutoff = 3 * err["rule"][2]
+        res = identify(lg["t"], lg["q"], lg["tau_cmd"], reg, get_model("coulomb-viscous"), inertial=True,
+                       base=base, delay=0.0, cutoff=cutoff)
+        err[name] = (np.linalg.norm(res.beta - beta_true), np.abs(res.frictionloss() / fl_true - 1).max(),
+                     res.excitation_hz, res.cutoff_hz)
+    assert err["rule"][3] == pytest.approx(8 * err["rule"][2], rel=1e-6)
+    assert err["rule"][0] < 0.85 * err["3x"][0], err  # 0.0074 vs 0.0100 on this log
+    assert err["rule"][1] < 0.7 * err["3x"][1], err  # 2.9 % vs 5.7 %

@@ -48,7 +48,8 @@ from .regressor import NP, Regressor
 
 __all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
            "friction_fit", "stribeck_velocity", "recommended_duration", "REL_STD_GOAL",
-           "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict"]
+           "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict",
+           "validation_states"]
 
 DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
 
@@ -159,8 +160,10 @@ class _Columns:
     t: np.ndarray
 
 
-def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0) -> _Columns:
-    filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay)
+def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0,
+             factor: float | None = None) -> _Columns:
+    kw = {} if factor is None else {"factor": factor}
+    filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay, **kw)
     Y = filt.parallel(reg(filt.q, filt.qd, filt.qdd))
     arm = filt.parallel(reg.armature * filt.qdd)
     k = filt.keep
@@ -530,31 +533,46 @@ REL_STD_GOAL = 0.2 / 3
 def recommended_duration(ident: Identified, goal: float = REL_STD_GOAL) -> dict:
     """How long a log would pin every joint's damping and frictionloss to ``goal`` (relative std).
 
-    The standard deviations fall as 1/√duration, so ``T_rec = T · max_i (std_i / |value_i| / goal)²``
-    over the viscous and Coulomb parameters. Returns ``{"recommended_duration_s": float | None
-    (None: a value ≤ 0, e.g. a Coulomb level the log cannot tell from zero), "rel_std": (n, 2)
-    [damping, frictionloss], "worst": "joint.param", "goal": goal}``.
+    The standard deviations fall as 1/√duration, so ``T_rec = T · max_i (std_i / value_i / goal)²``
+    over the viscous and Coulomb parameters the log resolves. A parameter whose value is not
+    above one standard deviation (at its bound 0, where the physically consistent fit puts a
+    level the data push negative, or ≤ 0 in an unconstrained fit) has no meaningful relative
+    std (it grows without limit as the value nears 0: a value of 1e-9 would ask for a log of
+    centuries): it is left out of the rule and listed in ``unresolved`` instead.
+
+    Returns ``{"recommended_duration_s": float | None (None: no parameter resolved), "rel_std":
+    (n, k) per joint [viscous…, Coulomb…] (-1 where unresolved), "worst": "joint.param" | None,
+    "unresolved": ["joint.param", …], "goal": goal, "log_duration_s": T}``.
     """
-    cols = [ident.model.param_names.index(p) for p in (*ident.model.viscous(ident.friction),
-                                                       *ident.model.coulomb(ident.friction))]
+    names = [*ident.model.viscous(ident.friction), *ident.model.coulomb(ident.friction)]
+    cols = [ident.model.param_names.index(p) for p in names]
     val, std = ident.friction[:, cols], ident.friction_std[:, cols]
-    rel = np.where(val > 0, std / np.where(val > 0, val, 1.0), np.inf)
-    i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
-    worst = float(rel[i, j])
+    resolved = np.isfinite(val) & np.isfinite(std) & (val > np.maximum(std, 0.0)) & (val > 0)
+    rel = np.where(resolved, std / np.where(resolved, val, 1.0), -1.0)
+    unresolved = [f"{ident.joint_names[i]}.{names[j]}" for i, j in zip(*np.nonzero(~resolved))]
     T = ident.info.get("duration_s", 0.0)
-    return {"recommended_duration_s": float(T * (worst / goal) ** 2) if np.isfinite(worst) else None,
-            "rel_std": np.where(np.isfinite(rel), rel, -1.0).tolist(),
-            "worst": f"{ident.joint_names[i]}.{ident.model.param_names[cols[j]]}", "goal": goal,
-            "log_duration_s": T}
+    out = {"recommended_duration_s": None, "rel_std": rel.tolist(), "worst": None, "unresolved": unresolved,
+           "goal": goal, "log_duration_s": T}
+    if resolved.any():
+        i, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+        out.update(recommended_duration_s=float(T * (rel[i, j] / goal) ** 2),
+                   worst=f"{ident.joint_names[i]}.{names[j]}")
+    return out
 
 
-def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarray]:
-    """Predicted vs measured (filtered) torque on another log, with the identified delay and filter.
+def predict(ident: Identified, reg: Regressor, t, q, tau, *, cutoff: float | None = None) -> dict[str, np.ndarray]:
+    """Predicted vs measured (filtered) torque on another log, with the identified delay.
 
+    Both sides go through the torque check's filter: the cutoff rule at
+    :data:`~dynamics.identification.log_filter.TORQUE_CHECK_FACTOR` × the log's own excitation
+    band (``cutoff`` Hz overrides it), narrower than the fit's so that the measured torque's
+    white noise above the motion's band does not count as model error.
     Returns ``t``, ``tau`` (measured, filtered) and ``tau_hat`` (N, n), and ``nrmse`` (n,),
-    ``nrmse_overall``: RMS(τ̂ − τ) / RMS(τ) per joint and pooled.
+    ``nrmse_overall``: RMS(τ̂ − τ) / RMS(τ) per joint and pooled, and ``cutoff_hz``.
     """
-    cols = _columns(t, q, tau, reg, cutoff=ident.cutoff_hz, delay=ident.delay)
+    from .log_filter import TORQUE_CHECK_FACTOR
+
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=ident.delay, factor=TORQUE_CHECK_FACTOR)
     model = ident.model
     vs = ident.friction[:, 3] if isinstance(model, Stribeck) else None
     Ff = _friction_filtered(cols, model, vs)
@@ -566,7 +584,24 @@ def predict(ident: Identified, reg: Regressor, t, q, tau) -> dict[str, np.ndarra
     nrmse = np.sqrt(np.mean(err**2, 0)) / np.maximum(np.sqrt(np.mean(meas**2, 0)), 1e-12)
     overall = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(meas**2)), 1e-12))
     return {"t": cols.t, "tau": meas, "tau_hat": tau_hat, "nrmse": nrmse, "nrmse_overall": overall,
-            "q": cols.filt.q[cols.filt.keep], "qd": cols.qd}
+            "q": cols.filt.q[cols.filt.keep], "qd": cols.qd, "cutoff_hz": cols.filt.cutoff}
+
+
+def validation_states(t, q, tau, *, delay: float, cutoff: float | None = None) -> dict[str, np.ndarray]:
+    """A held-out log's states for an open-loop check, by the validation's own state filter.
+
+    The same resampling, Butterworth and trim as the fit (:func:`~dynamics.identification.log_filter.filter_log`),
+    with the cutoff rule at :data:`~dynamics.identification.log_filter.STATE_CUTOFF_FACTOR` ×
+    the held-out log's excitation band (``cutoff`` Hz overrides it): the start state of the run
+    and the trajectory it is compared with. The torque (``tau``, delay-corrected) goes through
+    the same filter. Returns ``t (N,)``, ``q``, ``qd``, ``tau`` (N, n) and ``cutoff_hz``; the
+    same for every model validated on the log (the identified ones and the true robot's).
+    """
+    from .log_filter import STATE_CUTOFF_FACTOR
+
+    f = filter_log(t, q, tau, cutoff=cutoff, delay=delay, factor=STATE_CUTOFF_FACTOR)
+    k = f.keep
+    return {"t": f.t[k], "q": f.q[k], "qd": f.qd[k], "tau": f.tau[k], "cutoff_hz": f.cutoff}
 
 
 #: σ of the torque noise assumed when scoring an excitation, fraction of each joint's torque
