@@ -195,6 +195,7 @@ def test_dataset_episode_ids_follow_the_time_feature_resets():
     (["--image-size", "8"], "--image-size must be >= 16"),
     (["--dagger-beta", "1.5"], "--dagger-beta must be in"),
     (["--layouts", "-1"], "--layouts must be >= 0"),
+    (["--resume", "training/policies/sac_state_servo.zip"], "not an image student"),
     (["--layout-every", "0"], "--layout-every must be >= 1"),
     (["--layout-grasped", "1.5"], "--layout-grasped must be in"),
     (["--head-init", "training/policies/README.md"], "--head-init"),
@@ -235,6 +236,29 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
 
     (row,) = estimate_check.check_policy(policy=out / "policy.zip", seeds=range(10000, 10001), max_steps=45)
     assert row.steps == [0, 40] and all(np.isfinite(row.median_mm[f]) for f in estimate_check.FIELDS)
+
+
+def test_resume_goes_on_from_a_saved_student(tmp_path, capsys):
+    """--resume loads a student and fits it further with DAgger; the result records where it came
+    from; a student for another image size is refused before any work, naming the field."""
+    first = tmp_path / "first"
+    tiny = ["--episodes", "1", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
+            "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1", "--no-progress"]
+    assert distill.main(["--out", str(first)] + tiny) == 0
+    second = tmp_path / "second"
+    assert distill.main(["--out", str(second), "--resume", str(first / "policy.zip"), "--dagger-iterations", "1",
+                         "--dagger-episodes", "1", "--dagger-epochs", "1"] + tiny) == 0
+    meta = load_policy(second / "policy.zip").meta
+    assert meta["resumed_from"]["policy"] == str(first / "policy.zip")
+    assert [s["stage"] for s in meta["stages"]] == ["expert", "bc", "dagger1"]
+    before = load_policy(first / "policy.zip").model.actor.mu.weight.detach().clone()
+    assert not th.equal(before, load_policy(second / "policy.zip").model.actor.mu.weight)
+    capsys.readouterr()
+    argv = ["--out", str(tmp_path / "third"), "--resume", str(first / "policy.zip")] + tiny
+    argv[argv.index("32")] = "48"
+    assert distill.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "env_kwargs.image_size is 32" in err and not (tmp_path / "third").exists()
 
 
 def test_estimate_check_refuses_a_state_policy(capsys):

@@ -87,6 +87,7 @@ class DistillRequest:
     anchor_weight: float = 10.0
     lift: bool = True
     head_init: Path | None = None
+    resume: Path | None = None
     dagger_iterations: int = 0
     dagger_episodes: int = 60
     dagger_beta: float = 0.5
@@ -475,6 +476,32 @@ def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray,
         env.close()
 
 
+def _projection(req: DistillRequest) -> CameraProjection | None:
+    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    try:
+        return camera_projection(env, req.camera)
+    finally:
+        env.close()
+
+
+def _check_resume(req: DistillRequest) -> None:
+    """A --resume policy must be an image student made for the same camera, image size and controller."""
+    if req.resume is None:
+        return
+    path = Path(req.resume)
+    if req.head_init is not None:
+        raise ValueError("--resume and --head-init contradict each other: a resumed student keeps its own head")
+    meta = read_meta(path) if path.is_file() else {}
+    kw = meta.get("env_kwargs", {})
+    if kw.get("obs_mode") != "rgb" or "distill" not in meta:
+        raise ValueError(f"--resume {path}: not an image student of training.distill "
+                         f"({sibling(path, '.json')} has obs_mode {kw.get('obs_mode')!r})")
+    for name, want in (("camera", req.camera), ("image_size", req.image_size), ("controller", req.controller)):
+        if kw.get(name) != want:
+            raise ValueError(f"--resume {path}: its env_kwargs.{name} is {kw.get(name)!r} in "
+                             f"{sibling(path, '.json')}, this run's is {want!r}")
+
+
 def student_arm_chain(env) -> list[list[float]]:
     """The pinch site's chain (:func:`training.image_policy.arm_chain_of`) of a made pour env, its
     hinges mapped to their columns in the ``"rgb"`` observation's proprio vector."""
@@ -537,6 +564,7 @@ def check_request(req: DistillRequest) -> None:
     if req.noise_std < 0 or req.learning_rate <= 0:
         raise ValueError(f"--noise-std must be >= 0 and --learning-rate > 0, got {req.noise_std}, {req.learning_rate}")
     _check_head_init(req.head_init)
+    _check_resume(req)
     policy = Path(req.out) / "policy.zip"
     if policy.exists():
         raise FileExistsError(f"{policy} exists: choose a new --out (a finished run is never overwritten)")
@@ -592,7 +620,12 @@ def run_distill(req: DistillRequest) -> DistillResult:
             labelled = np.concatenate([labelled, np.zeros(lay.steps, dtype=bool)])
             del lay
 
-        model, proj = _build_model(req, *_statistics(ds.teacher), index)
+        if req.resume is not None:
+            # Go on from a saved student: its estimator's normalisation stays the one it learned with.
+            model = load_policy(req.resume).model
+            proj = _projection(req)
+        else:
+            model, proj = _build_model(req, *_statistics(ds.teacher), index)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -646,6 +679,12 @@ def run_distill(req: DistillRequest) -> DistillResult:
             "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
             "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
             "stages": stages}
+    if req.resume is not None:
+        before = read_meta(Path(req.resume))
+        # What the resumed student cost before this run: the two wall times add up to the training's.
+        meta["resumed_from"] = {"policy": str(req.resume), "train_command": before.get("train_command"),
+                                "wall_time_s": before.get("wall_time_s"),
+                                "commit": before.get("provenance", {}).get("git_commit")}
     # Saved before the evaluation, so that nothing after the fit can lose it.
     policy = out / "policy.zip"
     train_wall = time.monotonic() - t0
@@ -697,6 +736,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="weight of the anchor loss (the first keypoints on the cup and the glass); 0: off")
     ap.add_argument("--no-lift", action="store_true",
                     help="estimate the objects' positions by the MLP alone, not from the anchors' rays")
+    ap.add_argument("--resume", type=Path, default=None,
+                    help="go on from this image student (its policy.zip): fit it on this run's data, then DAgger")
     ap.add_argument("--head-init", type=Path, default=None, help="start the head from this state policy zip")
     ap.add_argument("--dagger-iterations", type=int, default=d.dagger_iterations)
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
@@ -725,7 +766,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           estimator_fraction=ns.estimator_fraction,
                           head_epochs=ns.head_epochs, batch_size=ns.batch_size, learning_rate=ns.learning_rate,
                           keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, lift=not ns.no_lift,
-                          head_init=ns.head_init, dagger_iterations=ns.dagger_iterations,
+                          head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
