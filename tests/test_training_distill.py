@@ -473,3 +473,17 @@ def test_bilinear_cells_weigh_the_four_cells_around_a_point():
     assert w[0, 0, 0] == 1.0 and w[0, 2, 24] == 1.0  # the corners' cells
     # (0, 0.25) is the centre column, halfway between rows 2 and 3 of five: half on each.
     assert w[0, 1, 2 * 5 + 2] == pytest.approx(0.5) and w[0, 1, 3 * 5 + 2] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--keypoints", "1"], "--keypoints must be >= 2"),
+    (["--anchor-weight", "-1"], "--anchor-weight must be >= 0"),
+    (["--layout-every", "0"], "--layout-every must be >= 1"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "84"], "env_kwargs.image_size is 112"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
+      "training/policies/sac_state_servo.zip"], "contradict"),
+])
+def test_check_request_refuses_before_any_env_starts(tmp_path, argv, message):
+    """The request check alone (no env, no training), so that a broken refusal fails fast here."""
+    with pytest.raises(ValueError, match=message):
+        distill.check_request(distill.parse_args(["--out", str(tmp_path / "run")] + argv))
