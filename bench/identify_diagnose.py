@@ -124,7 +124,7 @@ def run_seed(seed: int, *, duration: float, heldout: float, rate: float, delay: 
 
     # 3. what one torque quantum does on this held-out trajectory.
     out["one_lsb_offset"] = lsb_sensitivity(robot_xml, st, held)
-    out["truth_open_loop_rad"] = open_loop_runs(robot_xml, st, held)["tau_cmd"]["max_abs_dq_rad"]
+    out["truth_open_loop_rad"] = start["state_filter"]["truth_open_loop_rad"]  # the same run as in step 1
     return out
 
 

@@ -16,7 +16,7 @@ from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from training import distill
 from envs.expert import PourExpert
 from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics, SpatialSoftArgmax, StateEstimator,
-                                   arm_chain_of, camera_rows, relative_vectors, student_obs)
+                                   arm_chain_of, relative_vectors, student_obs)
 from training.policy_io import POLICY_DIR, load_policy
 from training.vec import make_env
 
@@ -458,7 +458,7 @@ def test_the_anchor_lift_inverts_the_camera_projection():
         proj = distill.camera_projection(env, "overview")
     finally:
         env.close()
-    lift = AnchorLift(camera_rows(proj.pos, proj.mat, proj.fovy, proj.width, proj.height))
+    lift = AnchorLift(proj.rows())
     rng = np.random.default_rng(9)
     bottom = np.c_[rng.uniform(0.2, 0.55, 20), rng.uniform(-0.4, 0.4, 20), np.zeros(20)]
     for height in (CUP_HEIGHT / 2, GLASS_HEIGHT / 2):

@@ -49,8 +49,8 @@ from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
-from training.image_policy import (ANCHORS, POUR_STATE_INDEX, StateEstimator, StateIndex, arm_chain_of, camera_rows,
-                                   student_obs)
+from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, StateEstimator, StateIndex,
+                                   arm_chain_of, image_tensor, quat_z_axis, student_obs)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
@@ -235,32 +235,6 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
                    actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64))
 
 
-@dataclass(frozen=True)
-class CameraProjection:
-    """A fixed pinhole camera as the MJCF defines it: world position (3,), m; orientation (3, 3),
-    columns the camera's x (right), y (up) and z (backwards: it looks along -z) axes; vertical
-    field of view, degrees; image width and height, px."""
-
-    pos: np.ndarray
-    mat: np.ndarray
-    fovy: float
-    width: int
-    height: int
-
-    def project(self, points: np.ndarray) -> np.ndarray:
-        """World points (..., 3) -> image positions (..., 2): x right, y down, -1 and +1 at the
-        image's edges; NaN behind the camera."""
-        p = (np.asarray(points, dtype=np.float64) - self.pos) @ self.mat  # camera frame
-        depth = -p[..., 2]
-        t = np.tan(np.radians(self.fovy) / 2.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = p[..., 0] / depth / t * (self.height / self.width)
-            y = -p[..., 1] / depth / t
-        out = np.stack([x, y], axis=-1)
-        out[depth <= 0] = np.nan
-        return out
-
-
 def camera_projection(env, camera: str) -> CameraProjection | None:
     """The nominal (calibrated) projection of the env's camera ``camera``, or None for a camera that
     moves with a body (the wrist camera: its pose needs the arm's kinematics)."""
@@ -280,10 +254,7 @@ def object_centres(teacher: np.ndarray) -> np.ndarray:
     """(N, D) teacher vectors -> (N, len(ANCHORS), 3): the cup's centre (halfway up its axis) and the
     glass's (upright), world, m: the points the anchor keypoints are taught to find."""
     cup = teacher[:, OBS_LAYOUT["cup_pos"]].astype(np.float64)
-    q = teacher[:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    up = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    up = quat_z_axis(th.from_numpy(teacher[:, OBS_LAYOUT["cup_quat"]].astype(np.float64))).numpy()
     glass = teacher[:, OBS_LAYOUT["glass_pos"]].astype(np.float64) + [0.0, 0.0, GLASS_HEIGHT / 2]
     return np.stack([cup + up * (CUP_HEIGHT / 2), glass], axis=1)
 
@@ -314,14 +285,9 @@ def _bilinear_cells(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def _image_tensor(images: np.ndarray) -> th.Tensor:
-    """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], as SB3 feeds the extractor."""
-    return th.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
-
-
 def _obs_tensor(ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, th.Tensor]:
     s = ds.student(idx, index)
-    return {"image": _image_tensor(s["image"]), "proprio": th.from_numpy(np.ascontiguousarray(s["proprio"])),
+    return {"image": image_tensor(s["image"]), "proprio": th.from_numpy(np.ascontiguousarray(s["proprio"])),
             "time": th.from_numpy(np.ascontiguousarray(s["time"]))}
 
 
@@ -463,8 +429,7 @@ def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray,
     env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
     try:
         proj = camera_projection(env, req.camera)
-        camera = None if proj is None or not req.lift else camera_rows(proj.pos, proj.mat, proj.fovy, proj.width,
-                                                                        proj.height)
+        camera = None if proj is None or not req.lift else proj.rows()
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
                   "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints}

@@ -23,7 +23,7 @@ import torch as th
 
 from envs.pour_env import OBS_LAYOUT
 from training import POUR_ENV_ID
-from training.image_policy import StateEstimator, student_obs
+from training.image_policy import StateEstimator, image_tensor, student_obs
 from training.policy_io import load_policy
 from training.vec import make_env
 
@@ -67,7 +67,7 @@ def check_policy(*, policy: str | Path, seeds: range, visual_randomization: bool
                 so = student_obs(obs)
                 action, _ = lp.model.predict(so, deterministic=True)
                 o = {k: th.as_tensor(v[None]) for k, v in so.items()}
-                o["image"] = o["image"].permute(0, 3, 1, 2).float() / 255.0
+                o["image"] = image_tensor(so["image"][None])
                 with th.no_grad():
                     est = ext(o)[0].numpy() * std + mean
                 for f in FIELDS:

@@ -37,8 +37,8 @@ from torch import nn
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 
-__all__ = ["AnchorLift", "PinchKinematics", "camera_rows", "SpatialSoftArgmax", "StateEstimator", "StateIndex", "POUR_STATE_INDEX", "arm_chain_of",
-           "student_obs"]
+__all__ = ["AnchorLift", "CameraProjection", "PinchKinematics", "SpatialSoftArgmax", "StateEstimator", "StateIndex",
+           "POUR_STATE_INDEX", "arm_chain_of", "image_tensor", "quat_z_axis", "student_obs"]
 
 
 @dataclass(frozen=True)
@@ -123,23 +123,48 @@ LIFTED = {"cup_pos": ANCHORS.index("cup"), "glass_pos": ANCHORS.index("glass")}
 LIFTED_HEIGHT = {"cup_pos": CUP_HEIGHT / 2, "glass_pos": GLASS_HEIGHT / 2}
 
 
-def camera_rows(pos: np.ndarray, mat: np.ndarray, fovy: float, width: int, height: int) -> list[float]:
-    """A fixed pinhole camera as :class:`AnchorLift` takes it: position (3), orientation matrix (9,
-    row-major, columns the camera's x, y, z axes), tan(fovy / 2) and height / width."""
-    return [float(v) for v in (*np.asarray(pos).ravel(), *np.asarray(mat).ravel())] + [
-        float(np.tan(np.radians(fovy) / 2)), float(height) / float(width)]
+@dataclass(frozen=True)
+class CameraProjection:
+    """A fixed pinhole camera as the MJCF defines it: world position (3,), m; orientation (3, 3),
+    columns the camera's x (right), y (up) and z (backwards: it looks along -z) axes; vertical
+    field of view, degrees; image width and height, px."""
+
+    pos: np.ndarray
+    mat: np.ndarray
+    fovy: float
+    width: int
+    height: int
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> image positions (..., 2): x right, y down, -1 and +1 at the
+        image's edges; NaN behind the camera."""
+        p = (np.asarray(points, dtype=np.float64) - self.pos) @ self.mat  # camera frame
+        depth = -p[..., 2]
+        t = np.tan(np.radians(self.fovy) / 2.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = p[..., 0] / depth / t * (self.height / self.width)
+            y = -p[..., 1] / depth / t
+        out = np.stack([x, y], axis=-1)
+        out[depth <= 0] = np.nan
+        return out
+
+    def rows(self) -> list[float]:
+        """The camera as :class:`AnchorLift` takes it (policy keyword arguments must be plain lists):
+        position (3), orientation matrix (9, row-major), tan(fovy / 2) and height / width."""
+        return [float(v) for v in (*self.pos.ravel(), *self.mat.ravel())] + [
+            float(np.tan(np.radians(self.fovy) / 2)), float(self.height) / float(self.width)]
 
 
 class AnchorLift(nn.Module):
     """Image positions (B, 2) (x right, y down, ±1 at the edges) -> the point (B, 3), world, m, whose
     centre at ``height`` above the table (z = 0) the camera sees there, minus that height: the bottom
-    centre of an upright object on the table. The inverse of ``training.distill.CameraProjection``."""
+    centre of an upright object on the table. The inverse of :meth:`CameraProjection.project`."""
 
     def __init__(self, camera: list[float]):
         super().__init__()
         c = np.asarray(camera, dtype=np.float32)
         if c.shape != (14,):
-            raise ValueError(f"camera must be 14 numbers (camera_rows), got {c.shape}")
+            raise ValueError(f"camera must be 14 numbers (CameraProjection.rows), got {c.shape}")
         self.register_buffer("pos", th.as_tensor(c[0:3]))
         self.register_buffer("mat", th.as_tensor(c[3:12].reshape(3, 3)))
         self.tan, self.aspect = float(c[12]), float(c[13])
@@ -158,7 +183,7 @@ def relative_vectors(*, pinch_pos: th.Tensor, cup_pos: th.Tensor, cup_quat: th.T
                      **_: th.Tensor) -> dict[str, th.Tensor]:
     """The state's ``pinch_to_grasp`` and ``cup_mouth_to_glass`` (B, 3), m, from the pinch, the cup's
     pose and the glass's position (B, 3 or 4), as the env defines them (the glass upright)."""
-    up = _quat_z_axis(cup_quat)
+    up = quat_z_axis(cup_quat)
     glass_mouth = glass_pos + th.tensor([0.0, 0.0, GLASS_HEIGHT], dtype=glass_pos.dtype)
     return {"pinch_to_grasp": cup_pos + GRASP_HEIGHT * up - pinch_pos,
             "cup_mouth_to_glass": glass_mouth - (cup_pos + CUP_HEIGHT * up)}
@@ -175,7 +200,12 @@ def _quat_matrix(q: th.Tensor) -> th.Tensor:
     ], dim=-1).reshape(*q.shape[:-1], 3, 3)
 
 
-def _quat_z_axis(q: th.Tensor) -> th.Tensor:
+def image_tensor(images: np.ndarray) -> th.Tensor:
+    """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], as SB3 feeds the extractor."""
+    return th.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def quat_z_axis(q: th.Tensor) -> th.Tensor:
     """(B, 4) quaternions -> (B, 3): the rotated body's z axis in the world."""
     return _quat_matrix(q)[..., :, 2]
 
@@ -276,9 +306,9 @@ class StateEstimator(BaseFeaturesExtractor):
         self.keypoints = SpatialSoftArgmax(int(mh), int(mw), keypoints)
         self.map_shape = (int(mh), int(mw))
         # The objects come from the image alone: no proprioception in this MLP (see the module docstring).
-        self.object_idx_list = [i for f in OBJECT_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)]
+        object_idx = [i for f in OBJECT_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)]
         self.mlp = nn.Sequential(nn.Linear(2 * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                                 nn.Linear(hidden, len(self.object_idx_list)))
+                                 nn.Linear(hidden, len(object_idx)))
         self.fk = PinchKinematics(arm_chain)
         # With a fixed camera the anchors' rays, cut with the planes of the objects' centres when they
         # stand on the table, place the cup and the glass; the MLP adds a correction (for the lifted
@@ -291,7 +321,7 @@ class StateEstimator(BaseFeaturesExtractor):
         self.register_buffer("std", th.as_tensor(np.sqrt(np.asarray(state_var, np.float32) + 1e-8)))
         self.register_buffer("proprio_idx", th.as_tensor(list(proprio), dtype=th.long))
         self.register_buffer("estimated_idx", th.as_tensor(list(estimated), dtype=th.long))
-        self.register_buffer("object_idx", th.as_tensor(self.object_idx_list, dtype=th.long))
+        self.register_buffer("object_idx", th.as_tensor(object_idx, dtype=th.long))
         self.time_idx = int(time)
         self.clip = float(clip)
         # Where each field sits in the estimated vector.
