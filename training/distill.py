@@ -10,11 +10,14 @@
 2. **Estimator.** :class:`training.image_policy.StateEstimator` learns the privileged state
    entries (object poses, liquid fractions, relative vectors) from image + proprioception,
    by regression in the state's normalised units. Episodes are split 90/10 for a held-out error.
+   ``--grasp-weight`` draws the grasp's frames (:func:`grasp_moment`) more often.
 3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-init`` starts it
    from a state policy's actor instead of from scratch.
 4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
-   probability beta), the expert labels what it visits, and both stages are refitted.
+   probability beta), the expert labels what it visits, and both stages are refitted on all the
+   data so far. With an evaluation, each fit stage's student is saved (``OUT/stage_LABEL.zip``)
+   and scored on the tuning seeds, and the best becomes ``OUT/policy.zip``.
 5. **Evaluation** on ``--eval-episodes`` tuning seeds in the plain ``"rgb"`` env, and the policy
    (an SB3 SAC ``MultiInputPolicy`` zip) is written to ``OUT/policy.zip`` with its metadata
    (command, wall time, data and fit statistics). ``python -m training.evaluate --policy
@@ -60,6 +63,11 @@ __all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student
 #: The layout scenes' first seed (plus --seed): far from the expert's (from --seed) and the evaluations' seeds.
 LAYOUT_SEED = 100_000
 
+#: The grasp moment (:func:`grasp_moment`): the pinch within this of the cup's grasp point, m ...
+GRASP_NEAR = 0.03
+#: ... and the cup's bottom less than this above the glass's (both stand on the table), m.
+GRASP_LIFT = 0.05
+
 #: The fields whose estimation error is reported in millimetres.
 POSITION_FIELDS = ("cup_pos", "glass_pos", "pinch_to_grasp", "cup_mouth_to_glass")
 
@@ -92,6 +100,7 @@ class DistillRequest:
     dagger_episodes: int = 60
     dagger_beta: float = 0.5
     dagger_epochs: int = 5
+    grasp_weight: float = 1.0
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -135,8 +144,9 @@ class Dataset:
 @dataclass
 class DistillResult:
     """What a run produced: the policy path, timings (s; ``wall_time_s`` is the training, data
-    collection included, up to the saved policy, without the closing evaluation), the data, the
-    fits and the evaluation."""
+    collection included, up to the saved policy, without the closing evaluation but with the
+    stages' evaluations that chose it), the data, the fits (``estimator_val_mm``, ``head_mse``: the
+    chosen stage's) and the evaluation."""
 
     policy: Path
     wall_time_s: float
@@ -269,6 +279,26 @@ def anchor_targets(proj: CameraProjection | None, teacher: np.ndarray) -> np.nda
     return uv.astype(np.float32)
 
 
+def grasp_moment(teacher: np.ndarray) -> np.ndarray:
+    """(N, D) teacher vectors -> (N,) bool: the frames of the grasp, the pinch within
+    :data:`GRASP_NEAR` of the cup's grasp point while the cup is still down (bottom less than
+    :data:`GRASP_LIFT` above the glass's). There the gripper covers the cup in the overview image,
+    and there the estimate was worst (v4, expert episodes: median 26-30 mm, worst 110-160 mm at
+    steps 100-120, against 9-13 mm on the approach)."""
+    near = np.linalg.norm(teacher[:, OBS_LAYOUT["pinch_to_grasp"]], axis=1) < GRASP_NEAR
+    down = teacher[:, OBS_LAYOUT["cup_pos"]][:, 2] - teacher[:, OBS_LAYOUT["glass_pos"]][:, 2] < GRASP_LIFT
+    return near & down
+
+
+def select_stage(stages: list[dict[str, Any]]) -> str | None:
+    """The fit stage (its ``stage`` label) with the highest ``eval_success``, the later one on a
+    tie (it learned from more data); None when no stage was evaluated."""
+    scored = [s for s in stages if "eval_success" in s]
+    if not scored:
+        return None
+    return max(enumerate(scored), key=lambda kv: (kv[1]["eval_success"], kv[0]))[1]["stage"]
+
+
 def _bilinear_cells(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(..., 2) positions in [-1, 1] (the soft-argmax's cell-centre grid) -> (..., h * w) bilinear
     weights over the four cells around each (summing to 1)."""
@@ -298,11 +328,12 @@ def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
 
 def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Callable[[np.ndarray], th.Tensor], *,
                    epochs: int, batch_size: int, lr: float, fraction: float = 1.0, seed: int = 0,
-                   desc: str, progress: bool, log_epochs: bool = False) -> float:
+                   desc: str, progress: bool, log_epochs: bool = False, weights: np.ndarray | None = None) -> float:
     """Adam with a cosine decay to 5 % of ``lr`` over minibatches of ``pool`` (step indices,
     sorted within a batch for cache-friendly gathers); each epoch draws a fresh random
-    ``fraction`` of the pool. ``loss_of(idx)`` is a batch's mean loss. Returns the last epoch's
-    mean loss."""
+    ``fraction`` of the pool, each entry with a chance proportional to ``weights`` (one > 0 per
+    pool entry; None: all equal). ``loss_of(idx)`` is a batch's mean loss. Returns the last
+    epoch's mean loss."""
     per_epoch = max(1, int(round(fraction * len(pool))))
     opt = th.optim.Adam(params, lr=lr)
     total = epochs * int(np.ceil(per_epoch / batch_size))
@@ -310,7 +341,10 @@ def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Cal
     rng = np.random.default_rng(seed)
     loss_epoch = float("nan")
     for epoch in tqdm(range(epochs), desc=desc, unit="epoch", disable=not progress):
-        perm = rng.permutation(pool)[:per_epoch]
+        if weights is None:
+            perm = rng.permutation(pool)[:per_epoch]
+        else:
+            perm = rng.choice(pool, size=per_epoch, replace=False, p=weights / weights.sum())
         tot, cnt = 0.0, 0
         for s in range(0, len(perm), batch_size):
             idx = np.sort(perm[s:s + batch_size])
@@ -330,7 +364,7 @@ def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Cal
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
                   lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
                   fraction: float = 1.0, anchors: np.ndarray | None = None, anchor_weight: float = 0.0,
-                  anchor_ce: bool = True) -> float:
+                  anchor_ce: bool = True, weights: np.ndarray | None = None) -> float:
     """Regress the privileged entries (normalised units); returns the last epoch's mean loss.
 
     Each epoch visits a fresh random ``fraction`` of ``train_idx``: neighbouring frames of an
@@ -340,7 +374,8 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
     image-position error of the anchor keypoints (NaN targets left out), plus (``anchor_ce``) the
     cross-entropy of the anchor maps against the target cells. Regression alone taught
     the CNN to find a 4-pixel cup slowly (45 mm median after 6 epochs on 3 000 scenes); the anchor
-    loss tells each of the first channels which pixels to look at."""
+    loss tells each of the first channels which pixels to look at. ``weights`` (one per
+    ``train_idx`` entry): how likely each frame is drawn into an epoch's fraction."""
     est_idx = list(index.estimated)
     use_anchors = anchors is not None and anchor_weight > 0
 
@@ -364,7 +399,7 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
     ext.train()
     loss = _minibatch_fit(list(ext.parameters()), train_idx, loss_of, epochs=epochs, batch_size=batch_size, lr=lr,
                           fraction=fraction, seed=seed, desc="estimator", progress=progress,
-                          log_epochs=not progress)
+                          log_epochs=not progress, weights=weights)
     ext.eval()
     return loss
 
@@ -520,6 +555,11 @@ def check_request(req: DistillRequest) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
     if not 0.0 < req.estimator_fraction <= 1.0:
         raise ValueError(f"--estimator-fraction must be in (0, 1], got {req.estimator_fraction}")
+    if not req.grasp_weight > 0:
+        raise ValueError(f"--grasp-weight must be > 0, got {req.grasp_weight}")
+    if req.grasp_weight != 1.0 and req.estimator_fraction == 1.0:
+        raise ValueError(f"--grasp-weight {req.grasp_weight} needs --estimator-fraction < 1: an epoch that visits "
+                         "every frame draws each once, whatever its weight")
     if req.layout_every < 1:
         raise ValueError(f"--layout-every must be >= 1, got {req.layout_every}")
     if not 0.0 <= req.layout_grasped <= 1.0:
@@ -545,6 +585,17 @@ def _check_run_folder(out: Path) -> None:
         raise ValueError(str(exc)) from None
 
 
+def _evaluate(model: SAC, meta: dict[str, Any], req: DistillRequest) -> dict[str, Any]:
+    """The student on the tuning seeds (``--eval-seed``, ``--eval-episodes``) in the plain ``"rgb"`` env."""
+    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    try:
+        return evaluate_episodes(env, LoadedPolicy(model, None, meta),
+                                 range(req.eval_seed, req.eval_seed + req.eval_episodes),
+                                 progress=req.progress, desc="student")
+    finally:
+        env.close()
+
+
 def run_distill(req: DistillRequest) -> DistillResult:
     """Collect, fit, (DAgger), evaluate and save; see the module docstring."""
     check_request(req)
@@ -559,7 +610,22 @@ def run_distill(req: DistillRequest) -> DistillResult:
     prov = provenance()  # the code as the run starts
     venv = make_vec_env(POUR_ENV_ID, _teacher_env_kwargs(req), req.n_envs, req.seed)
     stages: list[dict[str, Any]] = []
-    collect_s = fit_s = 0.0
+    collect_s = fit_s = eval_s = 0.0
+    selected: str | None = None
+
+    def base_meta() -> dict[str, Any]:
+        meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
+                "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
+                "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
+                "stages": list(stages)}
+        if req.resume is not None:
+            before = read_meta(Path(req.resume))
+            # What the resumed student cost before this run: the two wall times add up to the training's.
+            meta["resumed_from"] = {"policy": str(req.resume), "train_command": before.get("train_command"),
+                                    "wall_time_s": before.get("wall_time_s"),
+                                    "commit": before.get("provenance", {}).get("git_commit")}
+        return meta
+
     try:
         expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
         factory = lambda: _ExpertOnState(expert())  # noqa: E731
@@ -601,25 +667,45 @@ def run_distill(req: DistillRequest) -> DistillResult:
         val_eps = np.random.default_rng(req.seed).choice(episodes, max(1, len(episodes) // 10), replace=False)
         val = np.isin(ds.episode, val_eps)
 
+        # With DAgger and an evaluation, every fit stage's student is saved (OUT/stage_LABEL.zip) and
+        # scored on the tuning seeds, and the best one becomes OUT/policy.zip: one run measured DAgger
+        # making the student worse (docs/training.md, run v5), so a round must earn its place.
+        score_stages = req.eval_episodes > 0 and req.dagger_iterations > 0
+        kept: dict[str, dict[str, th.Tensor]] = {}
+
         def fit(est_epochs: int, head_epochs: int, label: str) -> dict[str, Any]:
-            nonlocal fit_s
+            nonlocal fit_s, eval_s
             tf = time.monotonic()
             train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
+            weights = None
+            if req.grasp_weight != 1.0:
+                weights = np.where(grasp_moment(ds.teacher[train_idx]), req.grasp_weight, 1.0)
             est_loss = fit_estimator(ext, ds, train_idx, est_epochs, req.batch_size, req.learning_rate, index,
                                      seed=req.seed, progress=req.progress, fraction=req.estimator_fraction,
-                                     anchors=anchor_targets(proj, ds.teacher), anchor_weight=req.anchor_weight)
+                                     anchors=anchor_targets(proj, ds.teacher), anchor_weight=req.anchor_weight,
+                                     weights=weights)
             errors = estimator_errors(ext, ds, val_idx, index)
             # The episodes' first frames: the arm at home, so nothing but the image tells where the objects are.
             starts = val_idx[ds.teacher[val_idx, index.time] >= 1.0]
             errors_start = estimator_errors(ext, ds, starts, index) if len(starts) else {}
+            grasps = val_idx[grasp_moment(ds.teacher[val_idx])]
+            errors_grasp = estimator_errors(ext, ds, grasps, index) if len(grasps) else {}
             rows = np.flatnonzero(labelled)
             feats, _ = estimated_features(ext, ds, rows, index)
             mse = fit_head(model, feats, ds.actions[rows], head_epochs, req.batch_size, req.learning_rate,
                            seed=req.seed, progress=req.progress)
             fit_s += time.monotonic() - tf
             row = {"stage": label, "steps": ds.steps, "estimator_train_mse": est_loss,
-                   "estimator_val_mm": errors, "estimator_val_start_mm": errors_start, "head_mse": mse,
-                   "wall_time_s": time.monotonic() - t0}
+                   "estimator_val_mm": errors, "estimator_val_start_mm": errors_start,
+                   "estimator_val_grasp_mm": errors_grasp, "head_mse": mse}
+            if score_stages:
+                te = time.monotonic()
+                stage_meta = dict(base_meta(), stage=label)
+                save_policy(model, out / f"stage_{label}.zip", None, stage_meta)
+                row["eval_success"] = _evaluate(model, stage_meta, req)["success_rate"]
+                kept[label] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+                eval_s += time.monotonic() - te
+            row["wall_time_s"] = time.monotonic() - t0
             print(json.dumps(row), flush=True)
             return row
 
@@ -634,42 +720,38 @@ def run_distill(req: DistillRequest) -> DistillResult:
             ds = Dataset.concat([ds, part])
             val = np.concatenate([val, np.zeros(part.steps, dtype=bool)])
             labelled = np.concatenate([labelled, np.ones(part.steps, dtype=bool)])
+            learner_success = new.successes / max(new.episodes, 1)
+            del new, part
             row = fit(req.dagger_epochs, max(1, req.head_epochs // 3), f"dagger{it}")
-            row["learner_success"] = new.successes / max(new.episodes, 1)
+            row["learner_success"] = learner_success
             stages.append(row)
+        selected = select_stage(stages)
+        if selected is not None:
+            model.policy.load_state_dict(kept[selected])
     finally:
         close_vec_env(venv)
 
-    meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
-            "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
-            "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
-            "stages": stages}
-    if req.resume is not None:
-        before = read_meta(Path(req.resume))
-        # What the resumed student cost before this run: the two wall times add up to the training's.
-        meta["resumed_from"] = {"policy": str(req.resume), "train_command": before.get("train_command"),
-                                "wall_time_s": before.get("wall_time_s"),
-                                "commit": before.get("provenance", {}).get("git_commit")}
+    meta = base_meta()
+    if selected is not None:
+        meta["selected_stage"] = selected
     # Saved before the evaluation, so that nothing after the fit can lose it.
     policy = out / "policy.zip"
     train_wall = time.monotonic() - t0
-    meta.update(wall_time_s=train_wall, collect_time_s=collect_s, fit_time_s=fit_s, provenance=prov)
+    meta.update(wall_time_s=train_wall, collect_time_s=collect_s, fit_time_s=fit_s, stage_eval_time_s=eval_s,
+                provenance=prov)
     save_policy(model, policy, None, meta)
     result_eval: dict[str, Any] = {}
     if req.eval_episodes > 0:
-        env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
-        try:
-            summary = evaluate_episodes(env, LoadedPolicy(model, None, meta),
-                                        range(req.eval_seed, req.eval_seed + req.eval_episodes),
-                                        progress=req.progress, desc="student")
-        finally:
-            env.close()
-        result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
-                       "success_rate": summary["success_rate"]}
+        if selected is not None:  # scored on these seeds already
+            result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
+                           "success_rate": next(s["eval_success"] for s in stages if s["stage"] == selected)}
+        else:
+            result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
+                           "success_rate": _evaluate(model, meta, req)["success_rate"]}
         meta["eval"] = result_eval
         save_policy(model, policy, None, meta)
     wall = train_wall
-    last = stages[-1]
+    last = next(s for s in stages if s["stage"] == selected) if selected is not None else stages[-1]
     res = DistillResult(policy=policy, wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s,
                         dataset_steps=ds.steps, expert_success=expert_success,
                         estimator_val_mm=last["estimator_val_mm"], head_mse=last["head_mse"], eval=result_eval,
@@ -708,6 +790,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
     ap.add_argument("--dagger-beta", type=float, default=d.dagger_beta)
     ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="estimator epochs per DAgger fit")
+    ap.add_argument("--grasp-weight", type=float, default=d.grasp_weight,
+                    help="how much likelier a grasp-moment frame is drawn into an estimator epoch (needs "
+                         "--estimator-fraction < 1)")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -733,7 +818,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, lift=not ns.no_lift,
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
-                          dagger_epochs=ns.dagger_epochs, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,
