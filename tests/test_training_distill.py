@@ -482,8 +482,87 @@ def test_bilinear_cells_weigh_the_four_cells_around_a_point():
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "84"], "env_kwargs.image_size is 112"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
+    (["--grasp-weight", "0"], "--grasp-weight must be > 0"),
+    (["--grasp-weight", "nan", "--estimator-fraction", "0.5"], "--grasp-weight must be > 0"),
+    (["--grasp-weight", "3"], "needs --estimator-fraction < 1"),
 ])
 def test_check_request_refuses_before_any_env_starts(tmp_path, argv, message):
     """The request check alone (no env, no training), so that a broken refusal fails fast here."""
     with pytest.raises(ValueError, match=message):
         distill.check_request(distill.parse_args(["--out", str(tmp_path / "run")] + argv))
+
+
+def test_the_grasp_moment_is_the_expert_closing_on_the_cup():
+    """Frames marked as the grasp: none at home, a contiguous stretch while the pinch is at the
+    cup on the table, none once the cup is lifted to pour (the expert drives, MuJoCo steps)."""
+    env = gym.make(ENV_ID, obs_mode="state", controller="servo")
+    expert, st = PourExpert(controller="servo"), None
+    obs, _ = env.reset(seed=6000)
+    rows = []
+    for t in range(400):
+        rows.append(obs)
+        action, st = expert.predict(obs, state=st, episode_start=np.array([t == 0]))
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    env.close()
+    teacher = np.asarray(rows, dtype=np.float32)
+    mask = distill.grasp_moment(teacher)
+    hits = np.flatnonzero(mask)
+    assert not mask[0] and len(hits) >= 10
+    assert np.all(np.diff(hits) == 1)  # one stretch
+    after = teacher[hits[-1] + 1:]
+    lifted = after[:, OBS_LAYOUT["cup_pos"]][:, 2] - after[:, OBS_LAYOUT["glass_pos"]][:, 2]
+    assert lifted.max() > distill.GRASP_LIFT  # the cup rose after the stretch
+    near = np.linalg.norm(teacher[hits][:, OBS_LAYOUT["pinch_to_grasp"]], axis=1)
+    assert near.max() < distill.GRASP_NEAR
+
+
+def test_weighted_epochs_draw_the_heavier_frames_more_often():
+    drawn: list[np.ndarray] = []
+    p = th.nn.Parameter(th.zeros(1))
+
+    def loss_of(idx):
+        drawn.append(idx)
+        return (p ** 2).sum() + 1.0
+
+    pool = np.arange(1000)
+    weights = np.where(pool < 100, 4.0, 1.0)
+    for w in (None, weights):
+        drawn.clear()
+        distill._minibatch_fit([p], pool, loss_of, epochs=5, batch_size=50, lr=1e-3, fraction=0.2,
+                               desc="t", progress=False, weights=w)
+        got = np.concatenate(drawn)
+        assert len(got) == 5 * 200 and all(len(np.unique(d)) == len(d) for d in drawn)
+        share = np.mean(got < 100)
+        # Uniform: a tenth; weighted 4:1, 400 of 1300 weight units (without replacement, a bit less).
+        assert (0.05 < share < 0.15) if w is None else (0.24 < share < 0.34), share
+
+
+def test_select_stage_takes_the_best_and_the_later_on_a_tie():
+    rows = [{"stage": "expert"}, {"stage": "bc", "eval_success": 0.6}, {"stage": "dagger1", "eval_success": 0.7},
+            {"stage": "dagger2", "eval_success": 0.7}]
+    assert distill.select_stage(rows) == "dagger2"
+    rows[2]["eval_success"] = 0.8
+    assert distill.select_stage(rows) == "dagger1"
+    assert distill.select_stage([{"stage": "bc"}]) is None
+
+
+def test_dagger_stages_are_scored_and_the_best_one_is_shipped(tmp_path, monkeypatch):
+    """With DAgger and an evaluation every fit stage is saved and scored; the policy is the best
+    stage's student, not the last one's (scores forced here: the first stage wins)."""
+    scores = iter([1.0, 0.0])
+    monkeypatch.setattr(distill, "_evaluate", lambda model, meta, req: {"success_rate": next(scores)})
+    out = tmp_path / "run"
+    req = distill.parse_args(["--out", str(out), "--episodes", "2", "--image-size", "32", "--estimator-epochs", "1",
+                              "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "1", "--n-envs", "1",
+                              "--estimator-fraction", "0.5", "--grasp-weight", "3", "--dagger-iterations", "1",
+                              "--dagger-episodes", "1", "--dagger-epochs", "1", "--no-progress"])
+    res = distill.run_distill(req)
+    meta = load_policy(out / "policy.zip").meta
+    assert meta["selected_stage"] == "bc" and res.eval["success_rate"] == 1.0
+    assert [s.get("eval_success") for s in meta["stages"]] == [None, 1.0, 0.0]
+    shipped = load_policy(out / "policy.zip").model.policy.state_dict()
+    for name, same in (("bc", True), ("dagger1", False)):
+        stage = load_policy(out / f"stage_{name}.zip").model.policy.state_dict()
+        assert all(th.equal(shipped[k], stage[k]) for k in shipped) == same, name

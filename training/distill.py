@@ -341,7 +341,7 @@ def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Cal
     rng = np.random.default_rng(seed)
     loss_epoch = float("nan")
     for epoch in tqdm(range(epochs), desc=desc, unit="epoch", disable=not progress):
-        if weights is None:
+        if weights is None or len(pool) == 0:
             perm = rng.permutation(pool)[:per_epoch]
         else:
             perm = rng.choice(pool, size=per_epoch, replace=False, p=weights / weights.sum())
