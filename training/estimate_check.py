@@ -23,7 +23,7 @@ import torch as th
 
 from envs.pour_env import OBS_LAYOUT
 from training import POUR_ENV_ID
-from training.image_policy import StateEstimator, image_tensor, student_obs
+from training.image_policy import StateEstimator, student_obs
 from training.policy_io import load_policy
 from training.vec import make_env
 
@@ -57,6 +57,10 @@ def check_policy(*, policy: str | Path, seeds: range, visual_randomization: bool
     kw = dict(lp.meta.get("env_kwargs", {}), obs_mode="state+rgb", visual_randomization=visual_randomization)
     env = make_env(lp.meta.get("env_id", POUR_ENV_ID), kw, monitor=False)
     std, mean = ext.std.numpy(), ext.mean.numpy()
+    # The estimate is read off the policy's own forward pass (one CNN pass a step, and exactly the
+    # features its action came from).
+    seen: list[th.Tensor] = []
+    hook = ext.register_forward_hook(lambda module, args, output: seen.append(output.detach()))
     out = []
     try:
         for seed in seeds:
@@ -64,12 +68,9 @@ def check_policy(*, policy: str | Path, seeds: range, visual_randomization: bool
             rows: dict[str, list[float]] = {f: [] for f in FIELDS}
             info: dict[str, Any] = {}
             for t in range(max_steps):
-                so = student_obs(obs)
-                action, _ = lp.model.predict(so, deterministic=True)
-                o = {k: th.as_tensor(v[None]) for k, v in so.items()}
-                o["image"] = image_tensor(so["image"][None])
-                with th.no_grad():
-                    est = ext(o)[0].numpy() * std + mean
+                seen.clear()
+                action, _ = lp.model.predict(student_obs(obs), deterministic=True)
+                est = seen[-1][0].numpy() * std + mean
                 for f in FIELDS:
                     rows[f].append(1000.0 * float(np.linalg.norm(est[OBS_LAYOUT[f]] - obs["state"][OBS_LAYOUT[f]])))
                 obs, _, term, trunc, info = env.step(action)
@@ -81,6 +82,7 @@ def check_policy(*, policy: str | Path, seeds: range, visual_randomization: bool
                                     success=bool(info.get("is_success", False)),
                                     poured_ml=float(info.get("poured_ml", 0.0))))
     finally:
+        hook.remove()
         env.close()
     return out
 
