@@ -112,14 +112,14 @@ def _worker_cpu_s(venv) -> float:
     return total
 
 
-def bare_vec_rate(env_kwargs: dict, n_envs: int, steps: int, seed: int) -> float:
+def bare_vec_rate(env_kwargs: dict, n_envs: int, steps: int, seed: int, envs_per_worker: int = 1) -> float:
     """Env steps/s (all workers together) of the training's vector env with random actions."""
     import numpy as np
 
     from training import POUR_ENV_ID
     from training.vec import close_vec_env, make_vec_env
 
-    venv = make_vec_env(POUR_ENV_ID, env_kwargs, n_envs, seed)
+    venv = make_vec_env(POUR_ENV_ID, env_kwargs, n_envs, seed, envs_per_worker=envs_per_worker)
     try:
         venv.reset()
         rng = np.random.default_rng(seed)
@@ -192,7 +192,7 @@ def _timing_callback(torch_threads: int | None, bare: BareEnv, bare_every: int, 
 
 
 def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_threads: int | None,
-               bare_every: int, bare_chunk: int) -> dict:
+               bare_every: int, bare_chunk: int, envs_per_worker: int = 1) -> dict:
     """Time ``steps`` RL env steps of ``run_training`` for ``algo`` (shipped config + ``overrides``),
     with the bare env sampled during the run."""
     import torch
@@ -209,7 +209,8 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
     timing = _timing_callback(torch_threads, bare, bare_every, bare_chunk)
     try:
         with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-            run_training(TrainRequest(out=Path(tmp) / algo, algo=algo, steps=steps, n_envs=n_envs, seed=0,
+            run_training(TrainRequest(out=Path(tmp) / algo, algo=algo, steps=steps, n_envs=n_envs,
+                                      envs_per_worker=envs_per_worker, seed=0,
                                       overrides=bench_sets + overrides, progress=False),
                          extra_callbacks=[timing])
     finally:
@@ -218,7 +219,7 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
     cfg = load_config(algo, None, bench_sets + overrides)
     hp = cfg["hyperparameters"]
     loop_s = timing.collect_s + timing.update_s
-    row = {"algo": algo, "n_envs": n_envs, "overrides": overrides, "torch_threads": torch_threads or 1,
+    row = {"algo": algo, "n_envs": n_envs, "envs_per_worker": envs_per_worker, "overrides": overrides, "torch_threads": torch_threads or 1,
            "hyperparameters": hp, "net_arch": cfg["policy_kwargs"].get("net_arch"),
            "rl_steps": timing.steps, "learn_s": timing.learn_s, "collect_s": timing.collect_s,
            "update_s": timing.update_s, "loop_steps_per_s": timing.steps / loop_s,
@@ -246,20 +247,22 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
 
 
 def run(algos: list[str], steps: dict[str, int], n_envs: int, overrides: list[str], bare_every: int,
-        bare_chunk: int, torch_threads: int | None) -> dict:
+        bare_chunk: int, torch_threads: int | None, envs_per_worker: int = 1) -> dict:
     from outputs import provenance
 
     kwargs = _env_kwargs(algos[0], overrides_for(algos[0], overrides))
     load0 = os.getloadavg()
-    vec = bare_vec_rate(kwargs, n_envs, 1000, 0)
-    rows = [train_rate(a, steps[a], n_envs, overrides, torch_threads, bare_every, bare_chunk) for a in algos]
-    return {"bare_vec_env_steps_per_s": vec, "n_envs": n_envs, "env_kwargs": kwargs, "rows": rows,
+    vec = bare_vec_rate(kwargs, n_envs, 1000, 0, envs_per_worker)
+    rows = [train_rate(a, steps[a], n_envs, overrides, torch_threads, bare_every, bare_chunk, envs_per_worker)
+            for a in algos]
+    return {"bare_vec_env_steps_per_s": vec, "n_envs": n_envs, "envs_per_worker": envs_per_worker, "env_kwargs": kwargs, "rows": rows,
             "bare_every": bare_every, "bare_chunk": bare_chunk,
             "loadavg_before": list(load0), "loadavg_after": list(os.getloadavg()), "provenance": provenance()}
 
 
 def markdown(res: dict) -> str:
-    lines = [f"bare SubprocVecEnv x{res['n_envs']} (random actions, before the runs): "
+    lines = [f"bare vector env x{res['n_envs']} ({res.get('envs_per_worker', 1)} per worker process; random actions, "
+             "before the runs): "
              f"{res['bare_vec_env_steps_per_s']:.0f} steps/s; load average {res['loadavg_before'][0]:.1f} -> "
              f"{res['loadavg_after'][0]:.1f}", "",
              "| algo | RL steps | bare env steps/s (during the run) | loop steps/s | vs bare env | "
@@ -285,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None,
                    help="RL env steps per algorithm (default " + ", ".join(f"{a} {n}" for a, n in DEFAULT_STEPS.items()) + ")")
     p.add_argument("--n-envs", type=int, default=2, help="SubprocVecEnv workers (default 2, as training)")
+    p.add_argument("--envs-per-worker", type=int, default=1,
+                   help="envs per worker process (default 1; as training.train --envs-per-worker)")
     p.add_argument("--bare-every", type=int, default=256, help="RL steps between bare-env samples (default 256)")
     p.add_argument("--bare-chunk", type=int, default=128, help="bare-env steps per sample (default 128)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -300,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     if not algos or bad:
         p.error(f"--algos: unknown {bad or a.algos!r}; choose from {', '.join(ALGOS)}")
     for flag, v, low in (("--steps", a.steps, 1), ("--n-envs", a.n_envs, 1), ("--bare-every", a.bare_every, 1),
+                         ("--envs-per-worker", a.envs_per_worker, 1),
                          ("--bare-chunk", a.bare_chunk, 1),
                          ("--torch-threads", a.torch_threads, 1)):
         if v is not None and v < low:
@@ -311,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         p.error(f"--set: {exc}")
     steps = {x: a.steps or DEFAULT_STEPS[x] for x in algos}
-    res = run(algos, steps, a.n_envs, a.overrides, a.bare_every, a.bare_chunk, a.torch_threads)
+    res = run(algos, steps, a.n_envs, a.overrides, a.bare_every, a.bare_chunk, a.torch_threads, a.envs_per_worker)
     res["command"] = "python -m bench.bench_train_throughput " + " ".join(argv if argv is not None else sys.argv[1:])
     text = markdown(res)
     print(text)

@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLER_NAMES)} (default servo)")
     ap.add_argument("--steps", type=int, default=None, help="RL environment steps (after demos/DAgger)")
     ap.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv), default 2")
+    ap.add_argument("--envs-per-worker", type=int, default=None,
+                    help="envs per worker process (default 1); e.g. --n-envs 4 --envs-per-worker 2 keeps two "
+                         "processes on a 2-core machine and halves the trainer's cost per env step (PPO)")
     ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/sac_state")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -85,6 +88,7 @@ class TrainRequest:
     controller: str | None = None
     steps: int | None = None
     n_envs: int | None = None
+    envs_per_worker: int | None = None
     seed: int | None = None
     env_id: str | None = None
     config: Path | None = None
@@ -97,11 +101,12 @@ def parse_args(argv: list[str] | None = None) -> TrainRequest:
     """The command line as a :class:`TrainRequest`."""
     ns = build_parser().parse_args(argv)
     return TrainRequest(out=ns.out, resume=ns.resume, algo=ns.algo, obs=ns.obs, controller=ns.controller,
-                        steps=ns.steps, n_envs=ns.n_envs, seed=ns.seed, env_id=ns.env_id, config=ns.config,
+                        steps=ns.steps, n_envs=ns.n_envs, envs_per_worker=ns.envs_per_worker, seed=ns.seed, env_id=ns.env_id, config=ns.config,
                         overrides=ns.overrides, device=ns.device, progress=not ns.no_progress)
 
 
-DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "seed": 0,
+DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "envs_per_worker": 1,
+            "seed": 0,
             "env_id": POUR_ENV_ID, "config": None, "overrides": []}
 
 
@@ -140,6 +145,9 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
     if args["steps"] < 0 or args["n_envs"] < 1:
         raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
+    args.setdefault("envs_per_worker", 1)  # runs saved before the option
+    if args["envs_per_worker"] < 1:
+        raise ValueError(f"--envs-per-worker must be >= 1, got {args['envs_per_worker']}")
     return args
 
 
@@ -258,7 +266,8 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
     # is the same run and gets the same seeds.
     env_seed = args["seed"] + (1000 * session if ns.resume else 0)
 
-    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], env_seed, cfg["reward_scale"])
+    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], env_seed, cfg["reward_scale"],
+                        envs_per_worker=args["envs_per_worker"])
     if is_image_space(venv.observation_space) or any(
             is_image_space(sp) for sp in getattr(venv.observation_space, "spaces", {}).values()):
         # Channel-first images *below* VecNormalize, so the replay buffer (which stores

@@ -18,6 +18,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from envs.tasks import ENV_IDS
 from training import POUR_ENV_ID
+from training.grouped_vec import GroupedSubprocVecEnv
 
 INFO_KEYS = ("is_success", "fraction_in_glass", "fraction_spilled")
 
@@ -141,14 +142,19 @@ def _worker_env_fn(env_id: str, env_kwargs: dict, reward_scale: float, seed: int
 
 
 def make_vec_env(env_id: str, env_kwargs: dict, n_envs: int, seed: int, reward_scale: float = 1.0,
-                 subprocess: bool = True) -> VecEnv:
+                 subprocess: bool = True, envs_per_worker: int = 1) -> VecEnv:
     """``n_envs`` envs seeded ``seed, seed+1, ...``; ``SubprocVecEnv`` unless ``subprocess`` is False
-    or ``n_envs == 1``."""
+    or ``n_envs == 1``; with ``envs_per_worker`` > 1, ``envs_per_worker`` envs share each worker
+    process (:class:`training.grouped_vec.GroupedSubprocVecEnv`)."""
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    if envs_per_worker < 1:
+        raise ValueError(f"envs_per_worker must be >= 1, got {envs_per_worker}")
     fns = [_worker_env_fn(env_id, env_kwargs, reward_scale, seed + i) for i in range(n_envs)]
-    if subprocess and n_envs > 1:
-        venv: VecEnv = SubprocVecEnv(fns)
+    if subprocess and n_envs > 1 and envs_per_worker > 1:
+        venv: VecEnv = GroupedSubprocVecEnv(fns, envs_per_worker)
+    elif subprocess and n_envs > 1:
+        venv = SubprocVecEnv(fns)
     else:
         venv = DummyVecEnv(fns)
     venv.seed(seed)
@@ -162,7 +168,8 @@ def close_vec_env(venv: VecEnv) -> None:
     base = venv
     while hasattr(base, "venv"):
         base = base.venv
-    if isinstance(base, SubprocVecEnv) and base.waiting:
+    subproc = isinstance(base, (SubprocVecEnv, GroupedSubprocVecEnv))
+    if subproc and base.waiting:
         for remote in base.remotes:
             try:
                 if remote.poll(5.0):
@@ -173,7 +180,7 @@ def close_vec_env(venv: VecEnv) -> None:
     try:
         venv.close()
     except (EOFError, BrokenPipeError, ConnectionResetError):
-        if isinstance(base, SubprocVecEnv):
+        if subproc:
             for p in base.processes:
                 p.terminate()
 
