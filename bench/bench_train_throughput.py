@@ -191,15 +191,25 @@ def _timing_callback(torch_threads: int | None, bare: BareEnv, bare_every: int, 
     return Timing()
 
 
-def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_threads: int | None,
-               bare_every: int, bare_chunk: int, envs_per_worker: int = 1) -> dict:
+def vec_env_for(algo: str, overrides: list[str], n_envs: int | None, envs_per_worker: int | None) -> tuple[int, int]:
+    """The vector env ``training.train`` builds for ``algo``: the given sizes, else the config's
+    ``vec_env``, else 2 envs, 1 per worker."""
+    from training.config import load_config
+
+    vec = load_config(algo, None, overrides_for(algo, overrides)).get("vec_env", {})
+    return (n_envs or vec.get("n_envs", 2), envs_per_worker or vec.get("envs_per_worker", 1))
+
+
+def train_rate(algo: str, steps: int, n_envs: int | None, overrides: list[str], torch_threads: int | None,
+               bare_every: int, bare_chunk: int, envs_per_worker: int | None = None) -> dict:
     """Time ``steps`` RL env steps of ``run_training`` for ``algo`` (shipped config + ``overrides``),
-    with the bare env sampled during the run."""
+    with the bare env sampled during the run. ``n_envs``/``envs_per_worker`` None: the config's."""
     import torch
 
     from training.config import load_config
     from training.train import TrainRequest, run_training
 
+    n_envs, envs_per_worker = vec_env_for(algo, overrides, n_envs, envs_per_worker)
     overrides = overrides_for(algo, overrides)
     bench_sets = ["demos.expert_episodes=0", f"eval.freq={10 * steps}", "eval.episodes=1",
                   f"checkpoint.freq={10 * steps}"]
@@ -246,16 +256,17 @@ def train_rate(algo: str, steps: int, n_envs: int, overrides: list[str], torch_t
     return row
 
 
-def run(algos: list[str], steps: dict[str, int], n_envs: int, overrides: list[str], bare_every: int,
-        bare_chunk: int, torch_threads: int | None, envs_per_worker: int = 1) -> dict:
+def run(algos: list[str], steps: dict[str, int], n_envs: int | None, overrides: list[str], bare_every: int,
+        bare_chunk: int, torch_threads: int | None, envs_per_worker: int | None = None) -> dict:
     from outputs import provenance
 
     kwargs = _env_kwargs(algos[0], overrides_for(algos[0], overrides))
     load0 = os.getloadavg()
-    vec = bare_vec_rate(kwargs, n_envs, 1000, 0, envs_per_worker)
+    n_first, per_first = vec_env_for(algos[0], overrides, n_envs, envs_per_worker)
+    vec = bare_vec_rate(kwargs, n_first, 1000, 0, per_first)
     rows = [train_rate(a, steps[a], n_envs, overrides, torch_threads, bare_every, bare_chunk, envs_per_worker)
             for a in algos]
-    return {"bare_vec_env_steps_per_s": vec, "n_envs": n_envs, "envs_per_worker": envs_per_worker, "env_kwargs": kwargs, "rows": rows,
+    return {"bare_vec_env_steps_per_s": vec, "n_envs": n_first, "envs_per_worker": per_first, "env_kwargs": kwargs, "rows": rows,
             "bare_every": bare_every, "bare_chunk": bare_chunk,
             "loadavg_before": list(load0), "loadavg_after": list(os.getloadavg()), "provenance": provenance()}
 
@@ -287,9 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--algos", default="ppo,sac", help=f"comma list of {', '.join(ALGOS)} (default ppo,sac)")
     p.add_argument("--steps", type=int, default=None,
                    help="RL env steps per algorithm (default " + ", ".join(f"{a} {n}" for a, n in DEFAULT_STEPS.items()) + ")")
-    p.add_argument("--n-envs", type=int, default=2, help="SubprocVecEnv workers (default 2, as training)")
-    p.add_argument("--envs-per-worker", type=int, default=1,
-                   help="envs per worker process (default 1; as training.train --envs-per-worker)")
+    p.add_argument("--n-envs", type=int, default=None,
+                   help="envs (default: as training.train: the config's vec_env, else 2)")
+    p.add_argument("--envs-per-worker", type=int, default=None,
+                   help="envs per worker process (default: as training.train: the config's vec_env, else 1)")
     p.add_argument("--bare-every", type=int, default=256, help="RL steps between bare-env samples (default 256)")
     p.add_argument("--bare-chunk", type=int, default=128, help="bare-env steps per sample (default 128)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

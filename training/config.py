@@ -14,7 +14,10 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 # Top-level keys every config must have; anything else is a typo and is refused.
 REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "reward_scale",
                  "env_kwargs", "demos", "eval", "checkpoint")
-OPTIONAL_KEYS = ("about", "action_noise_std")
+OPTIONAL_KEYS = ("about", "action_noise_std", "vec_env")
+#: A config's ``vec_env``: the training vector env's defaults for this algorithm (the CLI's
+#: ``--n-envs`` / ``--envs-per-worker`` win over them).
+VEC_ENV_KEYS = ("n_envs", "envs_per_worker")
 DEMO_KEYS = ("expert_episodes", "expert_noise_std", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
              "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")
 
@@ -59,6 +62,13 @@ def load_config(algo: str, path: str | Path | None = None,
         raise ValueError(f"config {p}: unknown demos keys {bad_demo}; valid: {list(DEMO_KEYS)}")
     for item in overrides or []:
         apply_override(cfg, item)
+    vec = cfg.get("vec_env", {})
+    bad_vec = [k for k in vec if k not in VEC_ENV_KEYS] if isinstance(vec, dict) else ["(not an object)"]
+    bad_vec += [f"{k}={vec[k]!r}" for k in VEC_ENV_KEYS if isinstance(vec, dict) and k in vec
+                and not (isinstance(vec[k], int) and not isinstance(vec[k], bool) and vec[k] >= 1)]
+    if bad_vec:
+        raise ValueError(f"config {p}: bad vec_env entries {bad_vec}; valid keys {list(VEC_ENV_KEYS)}, "
+                         "each an integer >= 1")
     cfg["algo"] = algo
     return cfg
 

@@ -56,10 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--obs", default=None, help=f"observation mode: {', '.join(OBS_MODES)} (default state)")
     ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLER_NAMES)} (default servo)")
     ap.add_argument("--steps", type=int, default=None, help="RL environment steps (after demos/DAgger)")
-    ap.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv), default 2")
+    ap.add_argument("--n-envs", type=int, default=None,
+                    help="parallel envs (default: the config's vec_env.n_envs, else 2)")
     ap.add_argument("--envs-per-worker", type=int, default=None,
-                    help="envs per worker process (default 1); e.g. --n-envs 4 --envs-per-worker 2 keeps two "
-                         "processes on a 2-core machine and halves the trainer's cost per env step (PPO)")
+                    help="envs per worker process (default: the config's vec_env.envs_per_worker, else 1); "
+                         "ppo.json's 8 envs, 4 per worker, keep two processes on a 2-core machine")
     ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/sac_state")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -138,6 +139,12 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         args = dict(DEFAULTS, **given)
         if args["config"] is not None:
             args["config"] = str(args["config"])
+        # The algorithm's config may set its own vector env (PPO: many envs per worker); the
+        # command line wins.
+        vec = load_config(check_algo(args["algo"]), args["config"], args["overrides"]).get("vec_env", {})
+        for key in ("n_envs", "envs_per_worker"):
+            if key not in given and key in vec:
+                args[key] = vec[key]
     args["algo"] = check_algo(args["algo"])
     if args["obs"] not in OBS_MODES:
         raise ValueError(f"unknown observation mode {args['obs']!r}; choose one of {', '.join(OBS_MODES)}")
