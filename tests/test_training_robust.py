@@ -153,3 +153,31 @@ def test_same_command_again_after_a_demo_stage_interrupt_uses_the_same_seeds(tmp
     (run / "sb3_logs" / "session_0").mkdir(parents=True)  # what the interrupted attempt left
     assert train.main(argv) == 130
     assert seeds == [5, 5]
+
+
+# ---------------------------------------------------------------- curriculum starts
+def test_a_curriculum_start_trains_but_is_not_what_is_evaluated(tmp_path, monkeypatch):
+    """start_grasped_prob eases training only: the evaluations and the saved policy's env are the
+    task itself (the curriculum is kept apart, as train_env_kwargs)."""
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    class FakeEvaluator:
+        def __init__(self, run_dir, make_eval_env, episodes, seed, meta, on_row=None):
+            env = make_eval_env()
+            seen["eval_prob"] = env.unwrapped.start_grasped_prob
+            env.close()
+            seen["meta"] = meta
+            raise Stop
+
+    monkeypatch.setattr(train, "Evaluator", FakeEvaluator)
+    req = train.parse_args(["--algo", "sac", "--out", str(tmp_path / "run"), "--steps", "10", "--n-envs", "1",
+                            "--set", "demos.expert_episodes=0", "--set", "env_kwargs.start_grasped_prob=0.5",
+                            "--no-progress"])
+    with pytest.raises(Stop):
+        train.run_training(req)
+    assert seen["eval_prob"] == 0.0
+    assert "start_grasped_prob" not in seen["meta"]["env_kwargs"]
+    assert seen["meta"]["train_env_kwargs"]["start_grasped_prob"] == 0.5

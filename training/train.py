@@ -106,6 +106,9 @@ def parse_args(argv: list[str] | None = None) -> TrainRequest:
                         overrides=ns.overrides, device=ns.device, progress=not ns.no_progress)
 
 
+#: Env options that make training easier but are not the task: the evaluations leave them out.
+CURRICULUM_KWARGS = ("start_grasped_prob",)
+
 DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "envs_per_worker": 1,
             "seed": 0,
             "env_id": POUR_ENV_ID, "config": None, "overrides": []}
@@ -295,10 +298,16 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
             state = {"demo_env_steps": 0, "wall_time_s": 0.0, "demo_summary": {}}
         formats = ["stdout", "csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
         model.set_logger(configure(str(run_dir / "sb3_logs" / f"session_{session}"), formats))
-        meta = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs, "seed": args["seed"],
+        # A curriculum start (e.g. the cup already in the gripper) is for training only: the
+        # evaluations, the best policy kept and its metadata (what training.evaluate runs) are the
+        # task itself.
+        eval_kwargs = {k: v for k, v in env_kwargs.items() if k not in CURRICULUM_KWARGS}
+        meta = {"algo": algo, "env_id": env_id, "env_kwargs": eval_kwargs, "seed": args["seed"],
                 "observation_space": obs_space_signature(model.observation_space),
                 "train_command": command, "config": cfg}
-        evaluator = Evaluator(run_dir, lambda: make_env(env_id, env_kwargs, monitor=False),
+        if eval_kwargs != env_kwargs:
+            meta["train_env_kwargs"] = env_kwargs
+        evaluator = Evaluator(run_dir, lambda: make_env(env_id, eval_kwargs, monitor=False),
                               cfg["eval"]["episodes"], cfg["eval"]["seed"], meta, on_row=on_evaluation)
         t0 = time.monotonic()
         wall0 = float(state.get("wall_time_s", 0.0))
