@@ -192,12 +192,12 @@ def _timing_callback(torch_threads: int | None, bare: BareEnv, bare_every: int, 
 
 
 def vec_env_for(algo: str, overrides: list[str], n_envs: int | None, envs_per_worker: int | None) -> tuple[int, int]:
-    """The vector env ``training.train`` builds for ``algo``: the given sizes, else the config's
-    ``vec_env``, else 2 envs, 1 per worker."""
+    """The vector env ``training.train`` builds for ``algo`` with these sizes (None: not given)."""
     from training.config import load_config
+    from training.train import vec_env_sizes
 
-    vec = load_config(algo, None, overrides_for(algo, overrides)).get("vec_env", {})
-    return (n_envs or vec.get("n_envs", 2), envs_per_worker or vec.get("envs_per_worker", 1))
+    return vec_env_sizes(load_config(algo, None, overrides_for(algo, overrides)).get("vec_env", {}), n_envs,
+                         envs_per_worker)
 
 
 def train_rate(algo: str, steps: int, n_envs: int | None, overrides: list[str], torch_threads: int | None,

@@ -56,8 +56,13 @@ def test_the_configs_vec_env_sets_the_training_default_and_the_command_line_wins
     args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "a")]))
     want = load_config("ppo")["vec_env"]
     assert (args["n_envs"], args["envs_per_worker"]) == (want["n_envs"], want["envs_per_worker"])
+    # The block applies as a whole: sizing the vector env on the command line means one env per
+    # worker unless said otherwise.
     args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "b"), "--n-envs", "3"]))
-    assert (args["n_envs"], args["envs_per_worker"]) == (3, want["envs_per_worker"])
+    assert (args["n_envs"], args["envs_per_worker"]) == (3, 1)
+    args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "d"), "--envs-per-worker",
+                                                "2"]))
+    assert (args["n_envs"], args["envs_per_worker"]) == (train.DEFAULTS["n_envs"], 2)
     args = train.resolve_args(train.parse_args(["--algo", "sac", "--out", str(tmp_path / "c")]))
     assert (args["n_envs"], args["envs_per_worker"]) == (2, 1)  # sac.json has no vec_env
 

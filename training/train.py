@@ -57,10 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", default=None, help=f"{', '.join(CONTROLLER_NAMES)} (default servo)")
     ap.add_argument("--steps", type=int, default=None, help="RL environment steps (after demos/DAgger)")
     ap.add_argument("--n-envs", type=int, default=None,
-                    help="parallel envs (default: the config's vec_env.n_envs, else 2)")
+                    help="parallel envs (default: the config's vec_env, else 2)")
     ap.add_argument("--envs-per-worker", type=int, default=None,
-                    help="envs per worker process (default: the config's vec_env.envs_per_worker, else 1); "
-                         "ppo.json's 8 envs, 4 per worker, keep two processes on a 2-core machine")
+                    help="envs per worker process (default: the config's vec_env when neither this nor "
+                         "--n-envs is given, else 1); ppo.json's 8 envs, 4 per worker, keep two processes on "
+                         "a 2-core machine")
     ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/sac_state")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -114,6 +115,15 @@ DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_00
             "env_id": POUR_ENV_ID, "config": None, "overrides": []}
 
 
+def vec_env_sizes(vec_env: dict[str, int], n_envs: int | None, envs_per_worker: int | None) -> tuple[int, int]:
+    """(envs, envs per worker) of a fresh run: a config's ``vec_env`` block when the command line
+    sets neither, else the command line's values with :data:`DEFAULTS` for the one it leaves out."""
+    if n_envs is None and envs_per_worker is None:
+        return (vec_env.get("n_envs", DEFAULTS["n_envs"]), vec_env.get("envs_per_worker", DEFAULTS["envs_per_worker"]))
+    return (DEFAULTS["n_envs"] if n_envs is None else n_envs,
+            DEFAULTS["envs_per_worker"] if envs_per_worker is None else envs_per_worker)
+
+
 def resolve_args(ns: TrainRequest) -> dict[str, Any]:
     """Merge CLI values with defaults (fresh run) or with the run's saved settings (``--resume``)."""
     run_dir: Path = ns.out
@@ -142,12 +152,11 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         args = dict(DEFAULTS, **given)
         if args["config"] is not None:
             args["config"] = str(args["config"])
-        # The algorithm's config may set its own vector env (PPO: many envs per worker); the
-        # command line wins.
+        # The algorithm's config may set its own vector env (PPO: many envs per worker), as a
+        # whole: a command line that sizes the vector env itself gets one env per worker unless
+        # it says otherwise (e.g. a sweep's --n-envs 2 keeps two processes).
         vec = load_config(check_algo(args["algo"]), args["config"], args["overrides"]).get("vec_env", {})
-        for key in ("n_envs", "envs_per_worker"):
-            if key not in given and key in vec:
-                args[key] = vec[key]
+        args["n_envs"], args["envs_per_worker"] = vec_env_sizes(vec, given.get("n_envs"), given.get("envs_per_worker"))
     args["algo"] = check_algo(args["algo"])
     if args["obs"] not in OBS_MODES:
         raise ValueError(f"unknown observation mode {args['obs']!r}; choose one of {', '.join(OBS_MODES)}")
