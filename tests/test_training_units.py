@@ -141,5 +141,8 @@ def test_curves_plot_from_evaluation_rows(tmp_path):
     assert plot_curve(tmp_path / "a" / "evaluations.csv", tmp_path / "a.png").stat().st_size > 1000
     png = plot_runs({"A": tmp_path / "a", "B": tmp_path / "b"}, tmp_path / "ab.png", reference={"expert": 1.0})
     assert png.stat().st_size > 1000
+    assert plot_runs({"A": tmp_path / "a"}, tmp_path / "ret.png", metric="episode_return").stat().st_size > 1000
+    with pytest.raises(ValueError, match="--metric 'return'"):
+        plot_runs({"A": tmp_path / "a"}, tmp_path / "x.png", metric="return")
     with pytest.raises(FileNotFoundError, match="no evaluations file"):
         read_evaluations(tmp_path / "missing.csv")

@@ -20,10 +20,11 @@ def read_evaluations(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _finish(fig, ax, png_path: Path, title: str) -> Path:
-    """Shared axes (env steps vs a 0..1 rate), title, and saving the PNG."""
+def _finish(fig, ax, png_path: Path, title: str, rate: bool = True) -> Path:
+    """Shared axes (env steps vs a 0..1 rate unless ``rate`` is False), title, and saving the PNG."""
     ax.set_xlabel("environment steps (expert demos + DAgger + RL)")
-    ax.set_ylim(-0.03, 1.05)
+    if rate:
+        ax.set_ylim(-0.03, 1.05)
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title, fontsize=9)
@@ -58,23 +59,31 @@ def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[
     return _finish(fig, ax, png_path, title)
 
 
+#: evaluations.csv columns plot_runs can draw, with their axis labels.
+METRICS = {"success_rate": "success rate (eval seeds 5000..)", "fraction_in_glass": "poured fraction (mean)",
+           "episode_return": "episode return (mean)"}
+
+
 def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
-              reference: dict[str, float] | None = None) -> Path:
-    """Success rate vs total env steps for several runs (label -> run folder), one line each."""
+              reference: dict[str, float] | None = None, metric: str = "success_rate") -> Path:
+    """``metric`` (a :data:`METRICS` column) vs total env steps for several runs (label -> run
+    folder), one line each."""
+    if metric not in METRICS:
+        raise ValueError(f"--metric {metric!r}: choose one of {', '.join(METRICS)}")
     fig, ax = plt.subplots(figsize=(9.6, 3.8), dpi=100)
     for i, (label, run) in enumerate(runs.items()):
         rows = read_evaluations(Path(run) / "evaluations.csv")
         x = [int(r["env_steps_total"]) for r in rows]
-        y = [float(r["success_rate"]) for r in rows]
+        y = [float(r[metric]) for r in rows]
         ax.plot(x, y, "-o", color=f"C{i}", label=label, ms=4)
         for xi, yi, r in zip(x, y, rows):
             ax.annotate(r["phase"], (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7,
                         ha="center", color=f"C{i}")
     for j, (label, value) in enumerate((reference or {}).items()):
         ax.axhline(value, color="0.4" if j == 0 else "0.7", lw=0.9, ls=":", label=f"{label} ({value:.2f})")
-    ax.set_ylabel("success rate (eval seeds 5000..)")
+    ax.set_ylabel(METRICS[metric])
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: keep the lines visible
-    return _finish(fig, ax, png_path, title)
+    return _finish(fig, ax, png_path, title, rate=metric != "episode_return")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="training run folder(s) holding evaluations.csv; LABEL=FOLDER names a line")
     ap.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/curve.png for one run)")
     ap.add_argument("--title", default="")
+    ap.add_argument("--metric", default="success_rate", choices=sorted(METRICS),
+                    help="what to draw per run (several runs, or one with --metric): default success_rate")
     ap.add_argument("--ref", action="append", default=[], metavar="LABEL=RATE",
                     help="horizontal reference line, e.g. expert=0.96")
     a = ap.parse_args(argv)
@@ -90,16 +101,16 @@ def main(argv: list[str] | None = None) -> int:
     for item in a.ref:
         label, _, val = item.partition("=")
         ref[label] = float(val)
-    if len(a.run) == 1 and "=" not in str(a.run[0]):
+    if len(a.run) == 1 and "=" not in str(a.run[0]) and a.metric == "success_rate":
         out = plot_curve(a.run[0] / "evaluations.csv", a.out or a.run[0] / "curve.png", a.title, ref)
     else:
         if a.out is None:
-            ap.error("--out is needed with several runs")
+            ap.error("--out is needed with several runs or --metric")
         runs = {}
         for item in map(str, a.run):
             label, _, folder = item.rpartition("=")
             runs[label or Path(folder).name] = Path(folder)
-        out = plot_runs(runs, a.out, a.title, ref)
+        out = plot_runs(runs, a.out, a.title, ref, metric=a.metric)
     print(out)
     return 0
 
