@@ -15,8 +15,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "reward_scale",
                  "env_kwargs", "demos", "eval", "checkpoint")
 OPTIONAL_KEYS = ("about", "action_noise_std", "vec_env")
-#: A config's ``vec_env``: the training vector env's defaults for this algorithm (the CLI's
-#: ``--n-envs`` / ``--envs-per-worker`` win over them).
+#: A config's ``vec_env``: the training vector env for this algorithm, used when the command line
+#: sets neither ``--n-envs`` nor ``--envs-per-worker`` (``training.train.vec_env_sizes``).
 VEC_ENV_KEYS = ("n_envs", "envs_per_worker")
 DEMO_KEYS = ("expert_episodes", "expert_noise_std", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
              "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")
@@ -63,9 +63,11 @@ def load_config(algo: str, path: str | Path | None = None,
     for item in overrides or []:
         apply_override(cfg, item)
     vec = cfg.get("vec_env", {})
-    bad_vec = [k for k in vec if k not in VEC_ENV_KEYS] if isinstance(vec, dict) else ["(not an object)"]
-    bad_vec += [f"{k}={vec[k]!r}" for k in VEC_ENV_KEYS if isinstance(vec, dict) and k in vec
-                and not (isinstance(vec[k], int) and not isinstance(vec[k], bool) and vec[k] >= 1)]
+    if not isinstance(vec, dict):
+        bad_vec = ["(not an object)"]
+    else:
+        bad_vec = [k if k not in VEC_ENV_KEYS else f"{k}={v!r}" for k, v in vec.items()
+                   if k not in VEC_ENV_KEYS or isinstance(v, bool) or not isinstance(v, int) or v < 1]
     if bad_vec:
         raise ValueError(f"config {p}: bad vec_env entries {bad_vec}; valid keys {list(VEC_ENV_KEYS)}, "
                          "each an integer >= 1")

@@ -613,17 +613,20 @@ def run_distill(req: DistillRequest) -> DistillResult:
     collect_s = fit_s = eval_s = 0.0
     selected: str | None = None
 
+    resumed_from = None
+    if req.resume is not None:
+        before = read_meta(Path(req.resume))
+        # What the resumed student cost before this run: the two wall times add up to the training's.
+        resumed_from = {"policy": str(req.resume), "train_command": before.get("train_command"),
+                        "wall_time_s": before.get("wall_time_s"), "commit": before.get("provenance", {}).get("git_commit")}
+
     def base_meta() -> dict[str, Any]:
         meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
                 "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
                 "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
                 "stages": list(stages)}
-        if req.resume is not None:
-            before = read_meta(Path(req.resume))
-            # What the resumed student cost before this run: the two wall times add up to the training's.
-            meta["resumed_from"] = {"policy": str(req.resume), "train_command": before.get("train_command"),
-                                    "wall_time_s": before.get("wall_time_s"),
-                                    "commit": before.get("provenance", {}).get("git_commit")}
+        if resumed_from is not None:
+            meta["resumed_from"] = resumed_from
         return meta
 
     try:
@@ -740,18 +743,15 @@ def run_distill(req: DistillRequest) -> DistillResult:
     meta.update(wall_time_s=train_wall, collect_time_s=collect_s, fit_time_s=fit_s, stage_eval_time_s=eval_s,
                 provenance=prov)
     save_policy(model, policy, None, meta)
+    last = next(s for s in stages if s["stage"] == selected) if selected is not None else stages[-1]
     result_eval: dict[str, Any] = {}
     if req.eval_episodes > 0:
-        if selected is not None:  # scored on these seeds already
-            result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
-                           "success_rate": next(s["eval_success"] for s in stages if s["stage"] == selected)}
-        else:
-            result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes,
-                           "success_rate": _evaluate(model, meta, req)["success_rate"]}
+        # A chosen stage was scored on these seeds already.
+        rate = last["eval_success"] if selected is not None else _evaluate(model, meta, req)["success_rate"]
+        result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes, "success_rate": rate}
         meta["eval"] = result_eval
         save_policy(model, policy, None, meta)
     wall = train_wall
-    last = next(s for s in stages if s["stage"] == selected) if selected is not None else stages[-1]
     res = DistillResult(policy=policy, wall_time_s=wall, collect_time_s=collect_s, fit_time_s=fit_s,
                         dataset_steps=ds.steps, expert_success=expert_success,
                         estimator_val_mm=last["estimator_val_mm"], head_mse=last["head_mse"], eval=result_eval,
