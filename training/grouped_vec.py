@@ -23,58 +23,72 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvIndices
 
 __all__ = ["GroupedSubprocVecEnv"]
 
 
+def _step(env: gym.Env, action) -> tuple[Any, float, bool, dict, dict]:
+    obs, reward, terminated, truncated, info = env.step(action)
+    done = terminated or truncated
+    info["TimeLimit.truncated"] = truncated and not terminated
+    reset_info: dict = {}
+    if done:
+        info["terminal_observation"] = obs
+        obs, reset_info = env.reset()
+    return obs, reward, done, info, reset_info
+
+
 def _worker(remote, parent_remote, fns_wrapper: CloudpickleWrapper) -> None:
-    # The worker's envs are an SB3 DummyVecEnv: its step gives SB3's auto-reset,
-    # terminal_observation and TimeLimit.truncated, the same as SubprocVecEnv's workers.
+    from stable_baselines3.common.env_util import is_wrapped
+
     parent_remote.close()
-    venv = DummyVecEnv(fns_wrapper.var)
+    envs = [fn() for fn in fns_wrapper.var]
     while True:
         try:
             cmd, data = remote.recv()
         except (EOFError, KeyboardInterrupt):
             break
         if cmd == "step":
-            obs, rews, dones, infos = venv.step(np.asarray(data))
-            remote.send((obs, rews, dones, infos, list(venv.reset_infos)))
+            remote.send([_step(env, a) for env, a in zip(envs, data)])
         elif cmd == "reset":
-            # Each env's own seed and options (the trainer's VecEnv.seed / set_options), applied once.
-            out = [env.reset(seed=seed, **({"options": options} if options else {}))
-                   for env, (seed, options) in zip(venv.envs, data)]
+            out = []
+            for env, (seed, options) in zip(envs, data):
+                out.append(env.reset(seed=seed, **({"options": options} if options else {})))
             remote.send(out)
         elif cmd == "get_spaces":
-            remote.send((venv.observation_space, venv.action_space))
+            remote.send((envs[0].observation_space, envs[0].action_space))
         elif cmd == "render":
-            remote.send([venv.envs[j].render() for j in data])
+            remote.send([envs[j].render() for j in data])
         elif cmd == "get_attr":
-            remote.send(venv.get_attr(data[0], indices=data[1]))
+            name, local = data
+            remote.send([envs[j].get_wrapper_attr(name) for j in local])
         elif cmd == "has_attr":
-            remote.send(venv.has_attr(data))
+            found = True
+            for env in envs:
+                try:
+                    env.get_wrapper_attr(data)
+                except AttributeError:
+                    found = False
+            remote.send(found)
         elif cmd == "set_attr":
-            remote.send(venv.set_attr(data[0], data[1], indices=data[2]))
+            name, value, local = data
+            for j in local:
+                setattr(envs[j], name, value)
+            remote.send(None)
         elif cmd == "env_method":
             name, args, kwargs, local = data
-            remote.send(venv.env_method(name, *args, indices=local, **kwargs))
+            remote.send([envs[j].get_wrapper_attr(name)(*args, **kwargs) for j in local])
         elif cmd == "is_wrapped":
-            remote.send(venv.env_is_wrapped(data[0], indices=data[1]))
+            cls, local = data
+            remote.send([is_wrapped(envs[j], cls) for j in local])
         elif cmd == "close":
-            venv.close()
+            for env in envs:
+                env.close()
             remote.close()
             break
         else:
             raise NotImplementedError(f"GroupedSubprocVecEnv worker: unknown command {cmd!r}")
-
-
-def _concat(parts: Sequence[Any], space: gym.Space):
-    """The workers' stacked observations, in env order."""
-    if isinstance(space, gym.spaces.Dict):
-        return {k: np.concatenate([p[k] for p in parts]) for k in space.spaces}
-    return np.concatenate(parts)
 
 
 def _stack(obs: Sequence[Any], space: gym.Space):
@@ -138,12 +152,10 @@ class GroupedSubprocVecEnv(VecEnv):
         self.waiting = True
 
     def step_wait(self):
-        results = [remote.recv() for remote in self.remotes]
+        results = [r for remote in self.remotes for r in remote.recv()]
         self.waiting = False
-        obs, rews, dones, infos, resets = zip(*results)
-        self.reset_infos = [r for part in resets for r in part]
-        return (_concat(obs, self.observation_space), np.concatenate(rews), np.concatenate(dones),
-                [i for part in infos for i in part])
+        obs, rews, dones, infos, self.reset_infos = zip(*results)
+        return _stack(obs, self.observation_space), np.stack(rews), np.stack(dones), list(infos)
 
     def reset(self):
         for remote, group in zip(self.remotes, self.groups):
