@@ -17,7 +17,7 @@ from .liquid_observer import LiquidObserver
 from .tasks import ENV_ID, task_of
 from .visuals import VisualRandomizer
 
-__all__ = ["ViperXPourEnv", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
+__all__ = ["ViperXPourEnv", "FIRST_IMAGE", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
 #: The "state" observation, in order: (name, size, meaning). Slices and sizes follow.
 STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
@@ -65,6 +65,7 @@ PROPRIO_DIM = sum(_sizes(_sub_layout(STATE_FIELDS, PROPRIO_FIELDS)).values())
 
 OBS_MODES = ("state", "rgb", "state+rgb")
 CAMERAS = ("overview", "wrist_cam")
+FIRST_IMAGE = "first_image"  # the observation key (and the argument) of the reset's image
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
 
@@ -139,6 +140,10 @@ class ViperXPourEnv(gym.Env):
       image (``camera=`` "overview" or "wrist_cam", ``image_size=`` H or (H, W)) and
       proprioception only (:data:`PROPRIO_FIELDS` / :data:`PROPRIO_LAYOUT`).
     * ``"state+rgb"``: ``Dict(image=..., state=Box(42,))``.
+    * ``first_image=True`` adds, in both image modes, ``first_image``: the observation
+      image of the episode's reset, repeated at every step (the camera's view of the
+      scene before the arm moved: a policy that remembers it sees the cup when the
+      gripper later covers it).
 
     **How the liquid is counted** (:mod:`envs.liquid`). A particle inside the cup's volume
     is in the cup, wherever the cup is (also when the cup stands in the glass); it is in the
@@ -204,6 +209,8 @@ class ViperXPourEnv(gym.Env):
       other reset draws (the layout of a seed is the same either way); see
       :mod:`envs.visuals`. ``nominal_cameras`` keeps the MJCF's camera poses (the
       calibration perception uses).
+    * ``first_image`` (False): the reset image as a second observation key (above); an
+      image mode only.
     * ``liquid_observer`` (True): weigh the liquid from the joint readings
       (:mod:`envs.liquid_observer`). False builds no observer (no EOM derived for it, no
       work per step) and leaves its info keys (``observed_*``, ``arm_moving``) out;
@@ -224,7 +231,8 @@ class ViperXPourEnv(gym.Env):
       Observation images (``rgb``, ``state+rgb``) leave the floor out (the clear colour shows
       beyond the table's far edge), which makes an 84x84 render about a third cheaper.
       The liquid observer's info keys (``observed_liquid_ml`` ...; the observer only reads
-      the physics), and the ``liquid_observer`` argument to leave it out.
+      the physics), and the ``liquid_observer`` argument to leave it out. The
+      ``first_image`` argument (off by default; observations without it unchanged).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -232,7 +240,7 @@ class ViperXPourEnv(gym.Env):
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
-        "ctc_friction_ff", "visual_randomization", "liquid_observer",
+        "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image",
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
@@ -261,6 +269,7 @@ class ViperXPourEnv(gym.Env):
         ctc_friction_ff: bool = True,
         visual_randomization: bool = False,
         liquid_observer: bool = True,
+        first_image: bool = False,
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -282,6 +291,8 @@ class ViperXPourEnv(gym.Env):
             or not all(isinstance(v, (int, np.integer)) and 8 <= v <= 1024 for v in image_size)
         ):
             raise ValueError(f"image_size must be an int or (H, W) in 8..1024, got {image_size!r}")
+        if first_image and obs_mode == "state":
+            raise ValueError("first_image=True needs an image obs_mode ('rgb' or 'state+rgb'), got obs_mode='state'")
         sc.check_liquid(n_particles, liquid_ml)
         if not 0.0 <= float(start_grasped_prob) <= 1.0:
             raise ValueError(f"start_grasped_prob must be in [0, 1], got {start_grasped_prob!r}")
@@ -394,6 +405,10 @@ class ViperXPourEnv(gym.Env):
             )
         else:
             self.observation_space = spaces.Dict({"image": image_space, "state": state_space})
+        self.first_image = bool(first_image)
+        self._first: np.ndarray | None = None  # the reset's image, with first_image
+        if self.first_image:
+            self.observation_space = spaces.Dict({**self.observation_space.spaces, FIRST_IMAGE: image_space})
 
         self.target = HOME.copy()
         self.finger_cmd = 1.0
@@ -452,6 +467,7 @@ class ViperXPourEnv(gym.Env):
             self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
         self._fr = self._fractions()
         self._steps = 0
+        self._first = None
         obs = self._get_obs()
         self._last_obs = obs
         info = self._info(self._fr, self._is_grasped(), {}, self.cup_in_glass())
@@ -698,8 +714,14 @@ class ViperXPourEnv(gym.Env):
             return state
         image = self._camera_image()
         if self.obs_mode == "rgb":
-            return {"image": image, "proprio": self._proprio(state)}
-        return {"image": image, "state": state}
+            obs = {"image": image, "proprio": self._proprio(state)}
+        else:
+            obs = {"image": image, "state": state}
+        if self.first_image:
+            if self._first is None:  # the first observation since reset()
+                self._first = image.copy()
+            obs[FIRST_IMAGE] = self._first.copy()
+        return obs
 
     # -------------------------------------------------------------- rendering
     def _camera_image(self) -> np.ndarray:

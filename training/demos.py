@@ -93,7 +93,7 @@ ExpertFactory = Callable[[], Any]
 
 def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=None, beta: float = 0.0,
             noise_std: float = 0.0, seed: int = 0, desc: str = "expert demos",
-            replay: bool = True) -> Transitions:
+            replay: bool = True, keep: tuple[str, ...] | None = None) -> Transitions:
     """Roll out ``learner`` (or the expert when None) until ``episodes`` episodes have finished,
     labelling every observation with the expert's action.
 
@@ -112,6 +112,8 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
 
     ``replay=False`` keeps only what cloning needs (observations, executed and expert actions),
     not next observations, rewards, dones and infos: half the memory for image observations.
+    ``keep`` (Dict observations): the keys of the stored observations (the expert and the learner
+    still see all of them); None keeps every key.
     """
     n = venv.num_envs
     experts = [expert_factory() for _ in range(n)]
@@ -150,7 +152,7 @@ def collect(venv: VecEnv, expert_factory: ExpertFactory, episodes: int, learner=
                 out.successes += int(bool(infos[i].get("is_success", False)))
                 bar.update(1)
                 bar.set_postfix(success=f"{out.successes / out.episodes:.2f}")
-        out.obs.append(_obs_copy(obs))
+        out.obs.append(_obs_copy(obs if keep is None else {k: obs[k] for k in keep}))
         out.actions.append(act.copy())
         out.expert_actions.append(expert_act)
         if replay:

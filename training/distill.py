@@ -47,7 +47,7 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from tqdm.auto import tqdm
 
 from envs.controllers import CONTROLLER_NAMES
-from envs.pour_env import CAMERAS, OBS_LAYOUT
+from envs.pour_env import CAMERAS, FIRST_IMAGE, OBS_LAYOUT
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
@@ -101,6 +101,7 @@ class DistillRequest:
     dagger_beta: float = 0.5
     dagger_epochs: int = 5
     grasp_weight: float = 1.0
+    first_image: bool = False
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -113,23 +114,39 @@ class DistillRequest:
     command: str | None = None
 
 
+def first_rows(episode: np.ndarray) -> np.ndarray:
+    """(N,) episode ids -> (N,) int64: the row of each row's episode's first row (its reset frame,
+    when the rows of an episode are in time order)."""
+    ids, first = np.unique(episode, return_index=True)
+    return first[np.searchsorted(ids, episode)].astype(np.int64)
+
+
 @dataclass
 class Dataset:
     """Aggregated steps: images (N, H, W, 3) uint8, teacher vectors (N, D) float32 (state + time
-    feature), expert actions (N, 7) in [-1, 1], and each step's episode id (N,) for splits."""
+    feature), expert actions (N, 7) in [-1, 1], and each step's episode id (N,) for splits.
+    ``memory``: the student also sees each episode's first image (the env's ``first_image``),
+    looked up as the episode's first row (kept once, not with every step)."""
 
     images: np.ndarray
     teacher: np.ndarray
     actions: np.ndarray
     episode: np.ndarray
+    memory: bool = False
+
+    def __post_init__(self) -> None:
+        self.first = first_rows(self.episode)
 
     @property
     def steps(self) -> int:
         return len(self.actions)
 
     def student(self, idx: np.ndarray, index: StateIndex) -> dict[str, np.ndarray]:
-        return {"image": self.images[idx], "proprio": self.teacher[idx][:, list(index.proprio)],
-                "time": self.teacher[idx][:, [index.time]]}
+        out = {"image": self.images[idx], "proprio": self.teacher[idx][:, list(index.proprio)],
+               "time": self.teacher[idx][:, [index.time]]}
+        if self.memory:
+            out[FIRST_IMAGE] = self.images[self.first[idx]]
+        return out
 
     @staticmethod
     def concat(parts: list["Dataset"]) -> "Dataset":
@@ -138,7 +155,8 @@ class Dataset:
             eps.append(p.episode + offset)
             offset += int(p.episode.max()) + 1 if len(p.episode) else 0
         return Dataset(np.concatenate([p.images for p in parts]), np.concatenate([p.teacher for p in parts]),
-                       np.concatenate([p.actions for p in parts]), np.concatenate(eps))
+                       np.concatenate([p.actions for p in parts]), np.concatenate(eps),
+                       memory=any(p.memory for p in parts))
 
 
 @dataclass
@@ -161,9 +179,13 @@ class DistillResult:
 
 
 def student_env_kwargs(req: DistillRequest) -> dict[str, Any]:
-    """The env the student acts in (and is evaluated in): the plain ``"rgb"`` observation."""
-    return {"obs_mode": "rgb", "controller": req.controller, "camera": req.camera,
-            "image_size": req.image_size, "time_feature": True}
+    """The env the student acts in (and is evaluated in): the plain ``"rgb"`` observation (with
+    ``first_image``, the reset's image too)."""
+    kwargs = {"obs_mode": "rgb", "controller": req.controller, "camera": req.camera,
+              "image_size": req.image_size, "time_feature": True}
+    if req.first_image:
+        kwargs[FIRST_IMAGE] = True
+    return kwargs
 
 
 def _teacher_env_kwargs(req: DistillRequest) -> dict[str, Any]:
@@ -192,7 +214,12 @@ class _StudentOnTeacherObs:
                                   deterministic=deterministic)
 
 
-def _dataset(t: demos.Transitions) -> Dataset:
+#: What the collected steps keep of the teacher's observation: the first image is each episode's
+#: first frame (:class:`Dataset`), not stored again with every step.
+KEPT_KEYS = ("image", "state", "time")
+
+
+def _dataset(t: demos.Transitions, memory: bool = False) -> Dataset:
     obs = t.flat_obs()
     n_envs = t.obs[0]["state"].shape[0]
     # Episode ids per env: a new episode starts after each executed step whose env finished.
@@ -209,7 +236,7 @@ def _dataset(t: demos.Transitions) -> Dataset:
         ep[s] = counter
     teacher = np.concatenate([obs["state"], obs["time"]], axis=1).astype(np.float32)
     return Dataset(images=obs["image"], teacher=teacher, actions=t.flat_expert_actions().astype(np.float32),
-                   episode=ep.reshape(-1))
+                   episode=ep.reshape(-1), memory=memory)
 
 
 def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, every: int, grasped: float,
@@ -242,7 +269,8 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
     finally:
         env.close()
     return Dataset(images=np.stack(images), teacher=np.stack(teacher),
-                   actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64))
+                   actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64),
+                   memory=bool(env_kwargs.get(FIRST_IMAGE, False)))
 
 
 def camera_projection(env, camera: str) -> CameraProjection | None:
@@ -317,8 +345,11 @@ def _bilinear_cells(uv: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def _obs_tensor(ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, th.Tensor]:
     s = ds.student(idx, index)
-    return {"image": image_tensor(s["image"]), "proprio": th.from_numpy(np.ascontiguousarray(s["proprio"])),
-            "time": th.from_numpy(np.ascontiguousarray(s["time"]))}
+    out = {"image": image_tensor(s["image"]), "proprio": th.from_numpy(np.ascontiguousarray(s["proprio"])),
+           "time": th.from_numpy(np.ascontiguousarray(s["time"]))}
+    if FIRST_IMAGE in s:
+        out[FIRST_IMAGE] = image_tensor(s[FIRST_IMAGE])
+    return out
 
 
 def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
@@ -634,10 +665,10 @@ def run_distill(req: DistillRequest) -> DistillResult:
         factory = lambda: _ExpertOnState(expert())  # noqa: E731
         tc = time.monotonic()
         raw = demos.collect(venv, factory, req.episodes, noise_std=req.noise_std, seed=req.seed,
-                            desc=f"expert demos (noise {req.noise_std})", replay=False)
+                            desc=f"expert demos (noise {req.noise_std})", replay=False, keep=KEPT_KEYS)
         collect_s += time.monotonic() - tc
         expert_success = raw.successes / max(raw.episodes, 1)
-        ds = _dataset(raw)
+        ds = _dataset(raw, memory=req.first_image)
         del raw
         stages.append({"stage": "expert", "episodes": req.episodes, "steps": ds.steps,
                        "expert_success": expert_success})
@@ -717,9 +748,10 @@ def run_distill(req: DistillRequest) -> DistillResult:
             beta = req.dagger_beta ** it
             tc = time.monotonic()
             new = demos.collect(venv, factory, req.dagger_episodes, learner=_StudentOnTeacherObs(model), beta=beta,
-                                seed=req.seed + it, desc=f"DAgger {it} (beta {beta:.2f})", replay=False)
+                                seed=req.seed + it, desc=f"DAgger {it} (beta {beta:.2f})", replay=False,
+                                keep=KEPT_KEYS)
             collect_s += time.monotonic() - tc
-            part = _dataset(new)
+            part = _dataset(new, memory=req.first_image)
             ds = Dataset.concat([ds, part])
             val = np.concatenate([val, np.zeros(part.steps, dtype=bool)])
             labelled = np.concatenate([labelled, np.ones(part.steps, dtype=bool)])
@@ -793,6 +825,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--grasp-weight", type=float, default=d.grasp_weight,
                     help="how much likelier a grasp-moment frame is drawn into an estimator epoch (needs "
                          "--estimator-fraction < 1)")
+    ap.add_argument("--first-image", action="store_true",
+                    help="the student also sees the episode's reset image (the env's first_image option)")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -818,7 +852,8 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           keypoints=ns.keypoints, anchor_weight=ns.anchor_weight, lift=not ns.no_lift,
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
-                          dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight,
+                          first_image=ns.first_image, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from envs.controllers import CONTROLLER_NAMES
+from envs.pour_env import FIRST_IMAGE
 from outputs import VIDEO_SUFFIXES, OutputPathError, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
@@ -42,6 +43,8 @@ def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool =
         if controller is not None:
             kwargs["controller"] = controller
         kwargs.update(env_extra or {})
+        if kwargs.get("obs_mode", "state") == "state":
+            kwargs.pop(FIRST_IMAGE, None)  # an image-mode option (the expert beside an image policy reads the state)
     env = make_env(env_id, kwargs, monitor=False, render_mode="rgb_array" if render else None)
     return env, env_id, kwargs
 

@@ -18,6 +18,12 @@ rollouts, then the head on the expert's actions at the *estimated* state, so the
 act well on the estimator's errors. Only the image and proprioception reach the policy at run
 time; the privileged state is a training label, never an input.
 
+With the env's ``first_image`` option the observation also has ``first_image``, the camera's view
+at the episode's reset: the same CNN reads it, and the objects' MLP reads its keypoints beside the
+current image's. The cup and the glass stand still until the grasp, and the reset image shows them
+before the arm is in the way, so a student that remembers it need not see the cup through the
+closing gripper.
+
 Tensor shapes: ``image`` (B, 3, H, W) floats in [0, 1] (SB3 transposes and scales uint8 HWC
 images before the extractor), ``proprio`` (B, P), ``time`` (B, 1); the output (B, D) with D the
 state vector's length plus one (the time feature).
@@ -34,11 +40,11 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
+from envs.pour_env import FIRST_IMAGE, GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 
 __all__ = ["AnchorLift", "CameraProjection", "PinchKinematics", "SpatialSoftArgmax", "StateEstimator", "StateIndex",
-           "POUR_STATE_INDEX", "arm_chain_of", "image_tensor", "quat_z_axis", "student_obs"]
+           "FIRST_IMAGE", "POUR_STATE_INDEX", "arm_chain_of", "image_tensor", "quat_z_axis", "student_obs"]
 
 
 @dataclass(frozen=True)
@@ -68,10 +74,14 @@ POUR_STATE_INDEX = _pour_state_index()
 
 def student_obs(teacher_obs: dict[str, np.ndarray], index: StateIndex = POUR_STATE_INDEX) -> dict[str, np.ndarray]:
     """The ``"rgb"`` + time observation from a ``"state+rgb"`` + time one (single or batched):
-    exactly what the env returns in ``obs_mode="rgb"`` (tested), computed without a second render."""
+    exactly what the env returns in ``obs_mode="rgb"`` (tested), computed without a second render;
+    ``first_image`` is passed on when the teacher's env has it."""
     state = np.asarray(teacher_obs["state"])
-    return {"image": teacher_obs["image"], "proprio": state[..., list(index.proprio)].astype(np.float32),
-            "time": np.asarray(teacher_obs["time"], dtype=np.float32)}
+    out = {"image": teacher_obs["image"], "proprio": state[..., list(index.proprio)].astype(np.float32),
+           "time": np.asarray(teacher_obs["time"], dtype=np.float32)}
+    if FIRST_IMAGE in teacher_obs:
+        out[FIRST_IMAGE] = teacher_obs[FIRST_IMAGE]
+    return out
 
 
 #: What the first keypoint channels are taught to find (distillation's anchor loss): the centres of these.
@@ -271,7 +281,8 @@ class SpatialSoftArgmax(nn.Module):
 
 
 class StateEstimator(BaseFeaturesExtractor):
-    """``{"image", "proprio", "time"}`` -> the normalised teacher vector (see the module docstring).
+    """``{"image", "proprio", "time"}`` (and ``first_image`` when the observation space has it) -> the
+    normalised teacher vector (see the module docstring).
 
     ``state_mean``/``state_var`` (length ``index.dim``): the normalisation of the teacher vector
     (VecNormalize's statistics: ``(x - mean) / sqrt(var + 1e-8)``, clipped to ``±clip``);
@@ -287,6 +298,11 @@ class StateEstimator(BaseFeaturesExtractor):
         c, h, w = observation_space["image"].shape
         if c != 3:
             raise ValueError(f"StateEstimator needs channel-first RGB images, got shape {(c, h, w)}")
+        #: Whether the reset image is an input (its keypoints join the current image's).
+        self.memory = FIRST_IMAGE in observation_space.spaces
+        if self.memory and observation_space[FIRST_IMAGE].shape != (c, h, w):
+            raise ValueError(f"{FIRST_IMAGE} must have the image's shape {(c, h, w)}, got "
+                             f"{observation_space[FIRST_IMAGE].shape}")
         if len(proprio) != observation_space["proprio"].shape[0]:
             raise ValueError(f"proprio has {observation_space['proprio'].shape[0]} entries, index lists {len(proprio)}")
         want = sorted(i for f in ESTIMATED_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop))
@@ -307,7 +323,7 @@ class StateEstimator(BaseFeaturesExtractor):
         self.map_shape = (int(mh), int(mw))
         # The objects come from the image alone: no proprioception in this MLP (see the module docstring).
         object_idx = [i for f in OBJECT_FIELDS for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)]
-        self.mlp = nn.Sequential(nn.Linear(2 * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+        self.mlp = nn.Sequential(nn.Linear((4 if self.memory else 2) * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                                  nn.Linear(hidden, len(object_idx)))
         self.fk = PinchKinematics(arm_chain)
         # With a fixed camera the anchors' rays, cut with the planes of the objects' centres when they
@@ -345,11 +361,19 @@ class StateEstimator(BaseFeaturesExtractor):
         first keypoint channels, which distillation pulls to the cup's and the glass's centres
         (x right, y down, in [-1, 1] across the image). ``with_maps``: also the anchor channels'
         log-probability maps (B, len(ANCHORS), h * w) over the ``self.map_shape`` grid."""
-        maps = self.cnn(obs["image"])
-        kp = self.keypoints(maps)
+        image = obs["image"]
+        b = image.shape[0]
+        if self.memory:  # one CNN pass over both images
+            both = self.cnn(th.cat([image, obs[FIRST_IMAGE]]))
+            maps = both[:b]
+            kp_all = self.keypoints(both)
+            kp, kp_in = kp_all[:b], th.cat([kp_all[:b], kp_all[b:]], dim=1)
+        else:
+            maps = self.cnn(image)
+            kp = kp_in = self.keypoints(maps)
         c = kp.shape[1] // 2
         anchors = th.stack([kp[:, :len(ANCHORS)], kp[:, c:c + len(ANCHORS)]], dim=-1)
-        z_obj = self.mlp(kp)
+        z_obj = self.mlp(kp_in)
         obj = z_obj * self.std[self.object_idx] + self.mean[self.object_idx]  # metres, quaternion, fractions
         fields, k = {}, 0
         for f in OBJECT_FIELDS:
