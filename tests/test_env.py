@@ -67,6 +67,32 @@ def test_gymnasium_and_sb3_check_env(obs_mode):
     env.close()
 
 
+def test_first_image_is_the_reset_view_at_every_step():
+    """With first_image the observation keeps the reset's image while the arm moves, and the next
+    reset replaces it with the new scene's; the state mode has no image to keep."""
+    env = make(obs_mode="rgb", image_size=32, first_image=True)
+    try:
+        obs, _ = env.reset(seed=3)
+        assert env.observation_space.contains(obs)
+        first = obs["image"].copy()
+        np.testing.assert_array_equal(obs["first_image"], first)
+        for _ in range(20):
+            obs, *_ = env.step(np.array([1, 1, -1, 0, 1, 0, 1], np.float32))
+        np.testing.assert_array_equal(obs["first_image"], first)
+        assert np.abs(obs["image"].astype(int) - first).max() > 50  # the arm did move in the image
+        obs, _ = env.reset(seed=4)
+        np.testing.assert_array_equal(obs["first_image"], obs["image"])
+        assert np.abs(obs["first_image"].astype(int) - first).max() > 50  # another layout
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="first_image=True needs an image obs_mode"):
+        make(obs_mode="state", first_image=True)
+    # Off, the observation is what it always was.
+    env = make(obs_mode="state+rgb", image_size=16)
+    assert set(env.reset(seed=0)[0]) == {"image", "state"}
+    env.close()
+
+
 def test_rgb_image_size_camera_and_render_modes():
     env = make(obs_mode="rgb", image_size=(24, 40), camera="wrist_cam",
                render_mode="rgb_array", render_width=64, render_height=48)

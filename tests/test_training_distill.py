@@ -24,19 +24,25 @@ th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"
 
 
-def test_student_obs_is_exactly_the_rgb_observation():
+@pytest.mark.parametrize("first_image", [False, True])
+def test_student_obs_is_exactly_the_rgb_observation(first_image):
     """The student is trained on observations cut from "state+rgb" rollouts; they must be the
     very arrays the "rgb" env gives the policy at run time (same seed, same actions)."""
     kw = {"controller": "servo", "image_size": 48, "time_feature": True}
+    if first_image:
+        kw["first_image"] = True
     teacher = make_env(ENV_ID, dict(kw, obs_mode="state+rgb"), monitor=False)
     student = make_env(ENV_ID, dict(kw, obs_mode="rgb"), monitor=False)
+    keys = {"image", "proprio", "time"} | ({"first_image"} if first_image else set())
     try:
         rng = np.random.default_rng(0)
         to, _ = teacher.reset(seed=7)
         so, _ = student.reset(seed=7)
         for step in range(6):
             cut = student_obs(to)
-            assert set(cut) == set(so) == {"image", "proprio", "time"}
+            assert set(cut) == set(so) == keys
+            if first_image:
+                np.testing.assert_array_equal(cut["first_image"], so["first_image"])
             np.testing.assert_array_equal(cut["image"], so["image"])
             np.testing.assert_array_equal(cut["proprio"], so["proprio"])
             np.testing.assert_array_equal(cut["time"], so["time"])
@@ -69,6 +75,9 @@ def test_spatial_soft_argmax_finds_a_peak():
     assert x == pytest.approx(-1 + 2 * 2 / 10, abs=1e-4) and y == pytest.approx(-1 + 2 * 6 / 8, abs=1e-4)
 
 
+_CHAIN: list = []  # the arm chain of the last _estimator()
+
+
 def _estimator(image_size: int = 32) -> StateEstimator:
     env = make_env(ENV_ID, {"obs_mode": "rgb", "image_size": image_size, "time_feature": True}, monitor=False)
     try:
@@ -77,6 +86,7 @@ def _estimator(image_size: int = 32) -> StateEstimator:
         chain = distill.student_arm_chain(env)
     finally:
         env.close()
+    _CHAIN[:] = [chain]
     idx = POUR_STATE_INDEX
     rng = np.random.default_rng(1)
     return StateEstimator(space, state_mean=list(rng.normal(size=idx.dim)), state_var=list(rng.uniform(0.5, 2, idx.dim)),
@@ -189,6 +199,82 @@ def test_dataset_episode_ids_follow_the_time_feature_resets():
     assert list(distill._dataset(t2).episode) == [0, 1, 1]
 
 
+def test_dataset_first_images_are_each_episodes_first_frame():
+    """The memory student's first image is looked up, not stored per step: each row's is its
+    episode's first row, across interleaved envs and concatenated parts."""
+    t = distill.demos.Transitions()
+    times = [1.0, 0.75, 0.5, 1.0, 0.75]  # env 0 restarts at step 3
+    for k, tm in enumerate(times):
+        t.obs.append({"image": np.stack([np.full((4, 4, 3), 10 * k + i, np.uint8) for i in range(2)]),
+                      "state": np.zeros((2, STATE_DIM), np.float32),
+                      "time": np.array([[tm], [1.0 - 0.25 * k]], np.float32)})
+        t.expert_actions.append(np.zeros((2, 7), np.float32))
+    ds = distill._dataset(t, memory=True)
+    rows = np.arange(ds.steps)
+    first = ds.student(rows, POUR_STATE_INDEX)["first_image"][:, 0, 0, 0].reshape(5, 2)
+    # env 0: steps 0-2 from its step-0 frame (0), steps 3-4 from its step-3 frame (30); env 1: 1.
+    assert first[:, 0].tolist() == [0, 0, 0, 30, 30] and first[:, 1].tolist() == [1] * 5
+    both = distill.Dataset.concat([ds, distill._dataset(t, memory=True)])
+    again = both.student(rows + ds.steps, POUR_STATE_INDEX)["first_image"][:, 0, 0, 0].reshape(5, 2)
+    np.testing.assert_array_equal(again, first)
+    assert "first_image" not in distill._dataset(t).student(rows, POUR_STATE_INDEX)
+
+
+def test_collected_first_images_are_what_the_env_showed():
+    """Collected by the expert in a 2-env vector env across an episode's end, the looked-up first
+    image of every step equals the env's own first_image observation."""
+    from training.vec import close_vec_env, make_vec_env
+
+    kw = {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True, "first_image": True,
+          "liquid_observer": False}
+    venv = make_vec_env(ENV_ID, kw, 2, 0)
+    try:
+        expert = distill.expert_factory_for({"obs_mode": "state", "controller": "servo"})
+        raw = distill.demos.collect(venv, lambda: distill._ExpertOnState(expert()), 3, replay=False)
+    finally:
+        close_vec_env(venv)
+    shown = raw.flat_obs()["first_image"]
+    ds = distill._dataset(raw, memory=True)
+    assert len(np.unique(ds.episode)) >= 3
+    np.testing.assert_array_equal(ds.student(np.arange(ds.steps), POUR_STATE_INDEX)["first_image"], shown)
+
+
+def test_the_memory_estimator_reads_the_first_image():
+    """With first_image in the observation space, the objects' estimate depends on the reset image
+    (and still not on the proprioception); without it the key is ignored."""
+    ext = _memory_estimator()
+    idx = POUR_STATE_INDEX
+    slot = {i: k for k, i in enumerate(idx.estimated)}
+    cols = [slot[i] for i in range(OBS_LAYOUT["cup_pos"].start, OBS_LAYOUT["cup_pos"].stop)]
+    th.manual_seed(0)
+    obs = {"image": th.rand(1, 3, 32, 32), "first_image": th.rand(1, 3, 32, 32),
+           "proprio": th.zeros(1, len(idx.proprio)), "time": th.ones(1, 1)}
+    with th.no_grad():
+        a = ext.estimate(obs)[0, cols]
+        b = ext.estimate(dict(obs, first_image=th.rand(1, 3, 32, 32)))[0, cols]
+        c = ext.estimate(dict(obs, proprio=th.randn(1, len(idx.proprio))))[0, cols]
+        plain = _estimator()
+        d = plain.estimate(obs)[0, cols]
+        e = plain.estimate(dict(obs, first_image=th.rand(1, 3, 32, 32)))[0, cols]
+    assert (a - b).abs().max() > 1e-4
+    th.testing.assert_close(a, c, rtol=0, atol=0)
+    th.testing.assert_close(d, e, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="first_image must have the image's shape"):
+        space = dict(ext._observation_space.spaces, first_image=gym.spaces.Box(0, 255, (3, 16, 16), np.uint8))
+        _memory_estimator(gym.spaces.Dict(space))
+
+
+def _memory_estimator(space: gym.spaces.Dict | None = None) -> StateEstimator:
+    plain = _estimator()
+    if space is None:
+        space = gym.spaces.Dict(dict(plain._observation_space.spaces,
+                                     first_image=gym.spaces.Box(0, 255, (3, 32, 32), np.uint8)))
+    idx = POUR_STATE_INDEX
+    return StateEstimator(space, state_mean=plain.mean.tolist(), state_var=(plain.std ** 2).tolist(),
+                          proprio=list(idx.proprio), time=idx.time, estimated=list(idx.estimated),
+                          arm_chain=_CHAIN[0], keypoints=8)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--camera", "ceiling"], "--camera 'ceiling'"),
     (["--episodes", "0"], "--episodes must be >= 1"),
@@ -236,6 +322,25 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
 
     (row,) = estimate_check.check_policy(policy=out / "policy.zip", seeds=range(10000, 10001), max_steps=45)
     assert row.steps == [0, 40] and all(np.isfinite(row.median_mm[f]) for f in estimate_check.FIELDS)
+
+
+def test_a_first_image_student_runs_in_evaluate_beside_the_expert(tmp_path, capsys):
+    """A --first-image student's env keeps the reset image; evaluate runs it, and the expert beside
+    it in the state mode (where the image option does not apply)."""
+    out = tmp_path / "run"
+    assert distill.main(["--out", str(out), "--episodes", "1", "--image-size", "32", "--estimator-epochs", "1",
+                         "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1",
+                         "--first-image", "--no-progress"]) == 0
+    policy = load_policy(out / "policy.zip")
+    assert policy.meta["env_kwargs"]["first_image"] is True
+    assert policy.model.actor.features_extractor.memory
+    from training import evaluate
+
+    capsys.readouterr()
+    assert evaluate.main(["--policy", str(out / "policy.zip"), "--episodes", "1", "--seed", "10000",
+                          "--compare", "expert", "--json", str(tmp_path / "eval.json")]) == 0
+    results = json.loads((tmp_path / "eval.json").read_text())["results"]
+    assert results["expert"]["success_rate"] == 1.0 and results["trained"]["n_episodes"] == 1
 
 
 def test_resume_goes_on_from_a_saved_student(tmp_path, capsys):
