@@ -185,7 +185,7 @@ class FineTuneSAC(SAC):
                     self.ent_coef_optimizer.step()
             else:
                 ent_coef = self.ent_coef_tensor
-            ent_coefs.append(float(ent_coef))
+            ent_coefs.append(ent_coef.item())
             with th.no_grad():
                 next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
                 next_q = th.min(th.cat(self.critic_target(data.next_observations, next_actions), dim=1),
@@ -195,7 +195,7 @@ class FineTuneSAC(SAC):
                     target = target.clamp(*self.q_clip)
             current = self.critic(data.observations, data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in current)
-            critic_losses.append(float(critic_loss))
+            critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -210,9 +210,9 @@ class FineTuneSAC(SAC):
                         if isinstance(data.observations, dict) else data.observations[:n_demo]
                     mean, _, _ = self.actor.get_action_dist_params(demo_obs)
                     bc = F.mse_loss(th.tanh(mean), data.actions[:n_demo])
-                    self.bc_losses.append(float(bc))
+                    self.bc_losses.append(bc.item())
                     actor_loss = lam * actor_loss + bc
-                actor_losses.append(float(actor_loss))
+                actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor.optimizer.step()
