@@ -15,7 +15,7 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 from .jsonio import to_jsonable, write_json
 from .paths import VIDEO_SUFFIXES, OutputPathError, check_cli_outputs, check_output_dir, check_output_path
 from .provenance import provenance
-from .stats import ERROR_STAT_KEYS, error_stats
+from .stats import ERROR_STAT_KEYS, error_stats, paired_success_difference
 from .summary import episode_summary
 from .video import write_video
 
@@ -27,6 +27,7 @@ __all__ = [
     "check_output_path",
     "episode_summary",
     "error_stats",
+    "paired_success_difference",
     "provenance",
     "to_jsonable",
     "VIDEO_SUFFIXES",

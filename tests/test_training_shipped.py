@@ -43,6 +43,8 @@ def test_shipped_policy_evaluates_a_few_episodes(tmp_path):
     # The trained policy pours: it gets liquid into the glass, unlike the random policy.
     assert trained["fraction_in_glass"]["mean"] > 0.2 > rand["fraction_in_glass"]["mean"]
     assert "mujoco" in json.loads(out.read_text())["provenance"]["versions"]
+    paired = json.loads(out.read_text())["paired"]["random"]
+    assert paired["n"] == 2 and paired["b_rate"] == 0.0 and paired["difference"] == trained["success_rate"]
 
 
 def test_evaluate_policy_file_api_for_the_tour():
@@ -63,3 +65,25 @@ def test_another_policy_runs_beside_on_the_same_seeds(tmp_path):
     assert report["env_extra"] == {"visual_randomization": True}
     with pytest.raises(FileNotFoundError, match="no_such_policy"):
         evaluate.run_evaluation(policy=SHIPPED, episodes=1, seed=0, compare=("no_such_policy",))
+
+
+def test_the_paired_interval_is_the_t_interval_of_per_seed_differences():
+    """200 seeds: A solves 180, B 160; on 150 both succeed, 30 only A, 10 only B, 10 neither. The
+    per-seed differences are +1 (30), -1 (10), 0 (160): mean 0.1, and the paired t-interval from
+    their standard deviation by hand; shuffled row order changes nothing; other seeds are refused."""
+    from scipy import stats
+
+    from outputs import paired_success_difference
+
+    a_s = [True] * 150 + [True] * 30 + [False] * 10 + [False] * 10
+    b_s = [True] * 150 + [False] * 30 + [True] * 10 + [False] * 10
+    a = [{"seed": 40000 + i, "success": v} for i, v in enumerate(a_s)]
+    b = [{"seed": 40000 + i, "success": v} for i, v in enumerate(b_s)]
+    p = paired_success_difference(a, b[::-1])
+    d = np.array([1] * 30 + [-1] * 10 + [0] * 160, float)
+    half = stats.t.ppf(0.975, 199) * np.sqrt(((d - 0.1) ** 2).sum() / 199) / np.sqrt(200)
+    assert p["n"] == 200 and p["a_rate"] == 0.9 and p["b_rate"] == 0.8
+    assert p["difference"] == pytest.approx(0.1) and p["ci"] == pytest.approx([0.1 - half, 0.1 + half])
+    assert 0.0 < p["ci"][0] < 0.1 and len(p["a_only"]) == 30 and len(p["b_only"]) == 10
+    with pytest.raises(ValueError, match="same seeds"):
+        paired_success_difference(a, [dict(r, seed=r["seed"] + 1) for r in b])

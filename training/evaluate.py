@@ -148,7 +148,7 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
     None); ``env_extra`` adds env kwargs to every env (``{"visual_randomization": True}``).
     Returns the document ``--json`` writes: ``policy``, ``n_episodes``, ``seeds``, ``results``
     (who -> runner summary), ``env_extra``, ``provenance``."""
-    from outputs import provenance
+    from outputs import paired_success_difference, provenance
 
     others = [w for w in compare if w not in BASELINES]
     for w in others:  # a missing file is refused before any episode runs
@@ -165,8 +165,11 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
         else:
             results[resolve_policy_path(who).stem] = evaluate_policy_file(
                 who, episodes, seed, None, controller, progress=progress, env_extra=env_extra)
+    # The trained policy against each other entry on the same seeds: the per-seed differences.
+    paired = {who: paired_success_difference(results["trained"]["per_episode"], r["per_episode"])
+              for who, r in results.items() if who != "trained"}
     return {"policy": str(policy), "n_episodes": episodes, "seeds": list(range(seed, seed + episodes)),
-            "results": results, "env_extra": dict(env_extra or {}), "provenance": provenance()}
+            "results": results, "paired": paired, "env_extra": dict(env_extra or {}), "provenance": provenance()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(report["results"]))
+    for who, p in report["paired"].items():
+        print(f"trained - {who}: success {p['difference']:+.3f}, paired {p['level']:.0%} interval "
+              f"[{p['ci'][0]:+.3f}, {p['ci'][1]:+.3f}] over {p['n']} seeds")
     if a.json is not None:
         write_json(a.json, report)
         print(f"wrote {a.json}")
