@@ -585,6 +585,8 @@ def test_bilinear_cells_weigh_the_four_cells_around_a_point():
     (["--anchor-weight", "-1"], "--anchor-weight must be >= 0"),
     (["--layout-every", "0"], "--layout-every must be >= 1"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "84"], "env_kwargs.image_size is 112"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--first-image"],
+     "env_kwargs.first_image is False"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
     (["--grasp-weight", "0"], "--grasp-weight must be > 0"),

@@ -516,7 +516,8 @@ def _projection(req: DistillRequest) -> CameraProjection | None:
 
 
 def _check_resume(req: DistillRequest) -> None:
-    """A --resume policy must be an image student made for the same camera, image size and controller."""
+    """A --resume policy must be an image student made for the same camera, image size, controller and
+    memory (``first_image``)."""
     if req.resume is None:
         return
     path = Path(req.resume)
@@ -531,6 +532,9 @@ def _check_resume(req: DistillRequest) -> None:
         if kw.get(name) != want:
             raise ValueError(f"--resume {path}: its env_kwargs.{name} is {kw.get(name)!r} in "
                              f"{sibling(path, '.json')}, this run's is {want!r}")
+    if bool(kw.get(FIRST_IMAGE, False)) != req.first_image:
+        raise ValueError(f"--resume {path}: its env_kwargs.{FIRST_IMAGE} is {bool(kw.get(FIRST_IMAGE, False))} in "
+                         f"{sibling(path, '.json')}, this run's is {req.first_image} (--first-image)")
 
 
 def student_arm_chain(env) -> list[list[float]]:
