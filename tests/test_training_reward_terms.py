@@ -1,0 +1,48 @@
+"""training.reward_terms: where a policy's return comes from."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from training import reward_terms
+from training.policy_io import load_policy
+
+
+def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
+    """The cloned state policy on one unseen seed: it closes on the cup (the pinch within 2 cm of
+    the grasp point), grasps, lifts and pours, and the terms add up to the return."""
+    rep = reward_terms.reward_terms(load_policy("sac_state_servo"), episodes=1, seed=10000)
+    assert rep.grasped == rep.lifted == rep.poured == 1.0
+    assert rep.closest_pinch_to_grasp_mm[0] < 20.0
+    assert sum(rep.term_sums.values()) == pytest.approx(rep.episode_return, rel=1e-9, abs=1e-9)
+    assert rep.term_sums["in_glass"] > 50 and rep.term_sums["grasped"] > 20
+
+
+def test_a_runs_newest_checkpoint_is_read_on_the_task_itself(tmp_path, capsys):
+    """--run: a PPO run with a curriculum start is scored without the curriculum; a folder that is
+    no run is refused without a traceback."""
+    from training.train import parse_args, run_training
+
+    run = tmp_path / "ppo"
+    argv = ["--algo", "ppo", "--steps", "64", "--n-envs", "1", "--out", str(run), "--no-progress",
+            "--set", "demos.expert_episodes=0", "--set", "eval.episodes=1", "--set", "env_kwargs.max_episode_steps=40",
+            "--set", "env_kwargs.start_grasped_prob=1.0", "--set", "hyperparameters.n_steps=64",
+            "--set", "hyperparameters.batch_size=32", "--set", "hyperparameters.n_epochs=1",
+            "--set", 'policy_kwargs.net_arch={"pi": [16], "vf": [16]}']
+    run_training(parse_args(argv))
+    policy = reward_terms.policy_from_run(run)
+    assert "start_grasped_prob" not in policy.meta["env_kwargs"] and policy.meta["rl_timesteps"] >= 64
+    out = tmp_path / "terms.json"
+    assert reward_terms.main(["--run", str(run), "--episodes", "1", "--seed", "3", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["episodes"] == 1 and doc["grasped"] == 0.0  # started on the table, as the task does
+    assert np.isfinite(doc["closest_pinch_to_grasp_mm"][0]) and doc["provenance"]["git_commit"]
+    capsys.readouterr()
+    assert reward_terms.main(["--run", str(tmp_path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "no run.json" in err and "Traceback" not in err
+    assert reward_terms.main(["--policy", "bc_rgb_servo", "--episodes", "1"]) == 2
+    assert "obs_mode is 'rgb'" in capsys.readouterr().err

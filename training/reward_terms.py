@@ -1,0 +1,144 @@
+"""Where a policy's return comes from: the env's reward terms summed per episode (issue 16).
+
+    python -m training.reward_terms --run runs/ppo_scratch --episodes 5 --seed 8000
+    python -m training.reward_terms --policy training/policies/sac_state_servo.zip --episodes 5
+
+A return of 20 can be a policy that reaches for the cup all episode or one that pours a little;
+the per-term sums (``info["reward_terms"]``), the closest the pinch came to the cup's grasp
+point and the share of episodes that grasped, lifted and poured tell which. ``--run`` reads a
+``training.train`` run's newest checkpoint (a run stopped before its final policy still has
+one) and evaluates it on the task itself (curriculum options left out, as the run's own
+evaluations do).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.pour_env import OBS_LAYOUT
+from outputs import OutputPathError, check_output_path, provenance, write_json
+from training.checkpoint import latest_checkpoint
+from training.policy_io import ALGO_CLASSES, LoadedPolicy, load_policy, read_vecnormalize
+from training.rollout import run_episode
+from training.vec import make_env
+
+__all__ = ["TermReport", "reward_terms", "policy_from_run", "main"]
+
+
+@dataclass
+class TermReport:
+    """Per episode (means over ``episodes``): each reward term's sum, the return, the closest
+    pinch-to-grasp-point distance (mm) and the shares of episodes in which the cup was grasped,
+    lifted (the lift term above zero) and liquid reached the glass."""
+
+    episodes: int
+    seeds: list[int]
+    term_sums: dict[str, float]
+    episode_return: float
+    closest_pinch_to_grasp_mm: list[float]
+    grasped: float
+    lifted: float
+    poured: float
+
+
+def policy_from_run(run: Path) -> LoadedPolicy:
+    """The newest checkpoint of a ``training.train`` run as a policy, with the task's env (the
+    run's env options less the curriculum)."""
+    from training.train import CURRICULUM_KWARGS
+
+    saved_path = Path(run) / "run.json"
+    if not saved_path.is_file():
+        raise FileNotFoundError(f"--run {run}: no run.json (not a training.train run folder)")
+    saved = json.loads(saved_path.read_text())
+    ckpt = latest_checkpoint(Path(run))
+    if ckpt is None:
+        raise FileNotFoundError(f"--run {run}: no checkpoint yet")
+    algo = saved["args"]["algo"]
+    model = ALGO_CLASSES[algo].load(ckpt.model, device="cpu")
+    vecnorm = None
+    if ckpt.vecnormalize.is_file():
+        vecnorm = read_vecnormalize(ckpt.vecnormalize)
+        vecnorm.training = False
+    kwargs = {k: v for k, v in saved["env_kwargs"].items() if k not in CURRICULUM_KWARGS}
+    meta = {"algo": algo, "env_id": saved["args"]["env_id"], "env_kwargs": kwargs,
+            "checkpoint": str(ckpt.folder), "rl_timesteps": ckpt.num_timesteps}
+    return LoadedPolicy(model, vecnorm, meta)
+
+
+def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermReport:
+    """Run ``policy`` (deterministic) on seeds ``seed..seed+episodes-1`` in its own env (state
+    observations: the pinch-to-grasp vector is read off them) and sum the reward terms."""
+    meta = policy.meta
+    if meta.get("env_kwargs", {}).get("obs_mode", "state") != "state":
+        raise ValueError("reward_terms reads the pinch-to-grasp vector from state observations; "
+                         f"the policy's env_kwargs.obs_mode is {meta['env_kwargs']['obs_mode']!r}")
+    env = make_env(meta.get("env_id", "envs:ViperXPour-v0"), meta.get("env_kwargs", {}), monitor=False)
+    sums: list[dict[str, float]] = []
+    closest, grasped, lifted, poured, returns = [], [], [], [], []
+    sl = OBS_LAYOUT["pinch_to_grasp"]
+    try:
+        for s in range(seed, seed + episodes):
+            acc: dict[str, float] = {}
+            seen = {"d": np.inf, "grasped": False, "lifted": False, "poured": False}
+
+            def on_step(env_, obs, action, reward, info, t):
+                state = obs if not isinstance(obs, dict) else obs["state"]
+                seen["d"] = min(seen["d"], float(np.linalg.norm(np.asarray(state)[sl])))
+                for k, v in info.get("reward_terms", {}).items():
+                    acc[k] = acc.get(k, 0.0) + float(v)
+                seen["grasped"] |= bool(info.get("grasped", False))
+                seen["lifted"] |= info.get("reward_terms", {}).get("lift", 0.0) > 0
+                seen["poured"] |= float(info.get("fraction_in_glass", 0.0)) > 0
+
+            res = run_episode(env, policy, s, deterministic=True, on_step=on_step)
+            sums.append(acc)
+            returns.append(res.episode_return)
+            closest.append(round(seen["d"] * 1000.0, 1))
+            grasped.append(seen["grasped"])
+            lifted.append(seen["lifted"])
+            poured.append(seen["poured"])
+    finally:
+        env.close()
+    keys = sorted({k for a in sums for k in a})
+    return TermReport(episodes=episodes, seeds=list(range(seed, seed + episodes)),
+                      term_sums={k: float(np.mean([a.get(k, 0.0) for a in sums])) for k in keys},
+                      episode_return=float(np.mean(returns)), closest_pinch_to_grasp_mm=closest,
+                      grasped=float(np.mean(grasped)), lifted=float(np.mean(lifted)), poured=float(np.mean(poured)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m training.reward_terms", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--policy", help="a saved policy zip (or a shipped name)")
+    src.add_argument("--run", type=Path, help="a training.train run folder: its newest checkpoint")
+    ap.add_argument("--episodes", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=8000, help="first seed")
+    ap.add_argument("--json", type=Path, default=None, help="write the report here (.json)")
+    a = ap.parse_args(argv)
+    try:
+        if a.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
+        if a.json is not None:
+            a.json = check_output_path(a.json, what="--json", suffixes=(".json",))
+        policy = policy_from_run(a.run) if a.run is not None else load_policy(a.policy)
+        report = reward_terms(policy, episodes=a.episodes, seed=a.seed)
+    except (ValueError, FileNotFoundError, OutputPathError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    doc = dict(asdict(report), source=str(a.run or a.policy), checkpoint=policy.meta.get("checkpoint"),
+               rl_timesteps=policy.meta.get("rl_timesteps"), provenance=provenance())
+    print(json.dumps({k: v for k, v in doc.items() if k != "provenance"}, indent=2))
+    if a.json is not None:
+        write_json(a.json, doc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
