@@ -35,13 +35,18 @@ def paired_success_difference(a_rows: list[dict], b_rows: list[dict], level: flo
     """Success of policy A minus policy B on the *same* seeds (per-episode rows with ``seed`` and
     ``success``): ``{"n", "a_rate", "b_rate", "difference", "ci", "level", "a_only", "b_only"}``.
 
-    The interval is the paired t-interval of the per-seed differences (each -1, 0 or +1): it uses
-    that both policies met the same scenes, so a scene hard for both costs neither, which makes it
-    narrower than comparing two independent rates. ``a_only``/``b_only``: seeds only A (B) solved.
-    Raises ``ValueError`` when the two row lists are not over the same seeds.
+    The interval is the paired t-interval of the per-seed differences (each -1, 0 or +1), clipped
+    to [-1, 1]: it uses that both policies met the same scenes, so a scene hard for both costs
+    neither, which makes it narrower than comparing two independent rates. It is a large-sample
+    interval: with few seeds, or when no seed (or every seed) differs the same way, its width says
+    little (zero when all differences are equal); ``a_only``/``b_only`` (the seeds only A, only B
+    solved) show what it rests on. Raises ``ValueError`` when the two row lists are not over the
+    same seeds or ``level`` is not in (0, 1).
     """
     from scipy import stats
 
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
     a = {int(r["seed"]): bool(r["success"]) for r in a_rows}
     b = {int(r["seed"]): bool(r["success"]) for r in b_rows}
     if set(a) != set(b) or len(a) != len(a_rows) or len(b) != len(b_rows):
@@ -56,5 +61,5 @@ def paired_success_difference(a_rows: list[dict], b_rows: list[dict], level: flo
         half = float(stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / np.sqrt(n))
     return {"n": n, "a_rate": float(np.mean([a[s] for s in seeds])) if n else None,
             "b_rate": float(np.mean([b[s] for s in seeds])) if n else None, "difference": mean,
-            "ci": [mean - half, mean + half], "level": level,
+            "ci": [max(-1.0, mean - half), min(1.0, mean + half)], "level": level,
             "a_only": [s for s in seeds if a[s] and not b[s]], "b_only": [s for s in seeds if b[s] and not a[s]]}

@@ -169,6 +169,13 @@ def test_bad_requests_are_refused_before_work(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, (argv, err)
         assert not out.exists()
+    (tmp_path / "file").write_text("mine")
+    assert finetune.main(["--start", str(tmp_path), "--method", "bc", "--out", str(tmp_path / "file")]) == 2
+    assert (tmp_path / "file").read_text() == "mine"
+    capsys.readouterr()
+    (tmp_path / "run.json").write_text(json.dumps({"args": {"algo": "sac"}}))
+    assert finetune.main(["--start", str(tmp_path), "--method", "bc", "--out", str(out)]) == 2
+    assert "has no 'env_kwargs' object" in capsys.readouterr().err
     (tmp_path / "run.json").write_text(json.dumps({"args": {"algo": "ppo"}}))
     assert finetune.main(["--start", str(tmp_path), "--method", "bc", "--out", str(out)]) == 2
     assert "args.algo is 'ppo'" in capsys.readouterr().err
@@ -184,7 +191,8 @@ def test_a_tiny_fine_tune_from_a_cloned_run(tmp_path, capsys):
     start = tmp_path / "cloned"
     argv = ["--algo", "sac", "--steps", "0", "--n-envs", "1", "--out", str(start), "--no-progress",
             "--set", "demos.expert_episodes=1", "--set", "demos.bc_epochs=2", "--set", "eval.episodes=1",
-            "--set", "env_kwargs.max_episode_steps=40", "--set", "policy_kwargs.net_arch=[32, 32]"]
+            "--set", "env_kwargs.max_episode_steps=40", "--set", "policy_kwargs.net_arch=[32, 32]",
+            "--set", "env_kwargs.start_grasped_prob=0.5"]
     assert run_training(parse_args(argv))["status"] == "done"
     out = tmp_path / "ft"
     ft = ["--start", str(start), "--method", "bc", "--out", str(out), "--steps", "120", "--n-envs", "1",
@@ -196,8 +204,26 @@ def test_a_tiny_fine_tune_from_a_cloned_run(tmp_path, capsys):
     assert phases[:2] == ["start", "critic warm-up"] and summary["rl_steps"] == 120
     assert [r["rl_timesteps"] for r in summary["rows"] if r["phase"] == "rl"] == [60, 120]
     assert summary["provenance"]["git_commit"] and summary["method_settings"]["bc_weight"] == 2.5
+    from stable_baselines3.common.save_util import load_from_zip_file
+
     for name in ("best", "final"):
-        assert load_policy(out / name / "model.zip").meta["finetune"]["method"] == "bc"
+        meta = load_policy(out / name / "model.zip").meta
+        assert meta["finetune"]["method"] == "bc"
+        # The curriculum trains; the evaluations and the saved policy's env are the task itself.
+        assert "start_grasped_prob" not in meta["env_kwargs"] and meta["train_env_kwargs"]["start_grasped_prob"] == 0.5
+        data, _, _ = load_from_zip_file(out / name / "model.zip", device="cpu")
+        assert "demo_buffer" not in data and "bc_losses" not in data  # the demos stay in the start run
     capsys.readouterr()
     assert finetune.main(ft) == 2
     assert "exists and is not empty" in capsys.readouterr().err
+    # A start whose checkpoint records no demonstrations is refused before any work.
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(start, bare)
+    ckpt = next((bare / "checkpoints").glob("step_*"))
+    state = json.loads((ckpt / "state.json").read_text())
+    (ckpt / "state.json").write_text(json.dumps(dict(state, demo_env_steps=0)))
+    assert finetune.main(["--start", str(bare), "--method", "bc", "--out", str(tmp_path / "ft2")]) == 2
+    err = capsys.readouterr().err
+    assert "records no demonstrations" in err and "Traceback" not in err and not (tmp_path / "ft2").exists()

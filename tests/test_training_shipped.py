@@ -87,3 +87,9 @@ def test_the_paired_interval_is_the_t_interval_of_per_seed_differences():
     assert 0.0 < p["ci"][0] < 0.1 and len(p["a_only"]) == 30 and len(p["b_only"]) == 10
     with pytest.raises(ValueError, match="same seeds"):
         paired_success_difference(a, [dict(r, seed=r["seed"] + 1) for r in b])
+    # Two seeds, one differing: the t-interval is wide, and clipped to what a difference can be.
+    two = paired_success_difference([{"seed": 1, "success": True}, {"seed": 2, "success": True}],
+                                    [{"seed": 1, "success": False}, {"seed": 2, "success": True}])
+    assert two["difference"] == 0.5 and two["ci"] == [-1.0, 1.0]
+    with pytest.raises(ValueError, match="level must be in"):
+        paired_success_difference(a, b, level=95)

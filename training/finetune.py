@@ -2,9 +2,12 @@
 
     python -m training.finetune --start runs/sac_state_v10 --method bc --out runs/ft_bc --minutes 60
 
-``--start`` is a ``training.train`` run folder whose first checkpoint holds the cloned actor, the
+``--start`` is a ``training.train`` run folder whose newest checkpoint holds the cloned actor, the
 replay buffer of its expert demonstrations and the observation normaliser (a run with
-``--steps 0``, e.g. the one the shipped ``sac_state_servo`` came from). The methods
+``--steps 0``, e.g. the one the shipped ``sac_state_servo`` came from). The BC term's targets
+are the demos' *executed* actions (the DART-noised ones the replay buffer holds, clipped to
+[-1, 1]), not the expert's clean labels: zero-mean noise leaves their mean where the labels are,
+except near the bounds. The methods
 (``training/configs/finetune.json``, one block each) are ways of doing SAC from there:
 
 * ``sac``: plain SAC, demos and online data sampled in proportion to their counts (what
@@ -19,7 +22,10 @@ replay buffer of its expert demonstrations and the observation normaliser (a run
 Every ``eval_freq`` RL steps the deterministic policy is scored on ``eval_episodes`` tuning seeds
 (``evaluations.csv``, ``RUN/best/model.zip``; the start is scored too, as step 0), so a curve and
 the best policy come out of each run; ``RUN/final/model.zip`` is the last. Fine-tuning stops
-after ``--minutes`` of wall time or ``--steps`` RL steps, whichever comes first.
+after ``--minutes`` of wall time (counted from the start, its evaluation and the critic warm-up
+included) or ``--steps`` RL steps, whichever comes first. Curriculum options of the start run
+(``start_grasped_prob``) stay in the training env and are left out of the evaluations and the
+saved policies' env, as ``training.train`` does.
 """
 
 from __future__ import annotations
@@ -121,6 +127,10 @@ class FineTuneSAC(SAC):
     q_clip: tuple[float, float] | None = None
     frozen_actor: bool = False
 
+    def _excluded_save_params(self) -> list[str]:
+        # The demos stay in the start run's checkpoint: a saved policy without them is 3 MB, not 150.
+        return super()._excluded_save_params() + ["demo_buffer", "_mix_rng", "bc_losses"]
+
     def configure(self, *, demo_buffer: ReplayBuffer | None, demo_fraction: float | str, bc_weight: float,
                   actor_lr: float | None, q_clip: tuple[float, float] | None, seed: int = 0) -> None:
         self.demo_buffer, self.demo_fraction, self.bc_weight = demo_buffer, demo_fraction, float(bc_weight)
@@ -129,8 +139,9 @@ class FineTuneSAC(SAC):
         self.bc_losses: list[float] = []
 
     def _n_demo(self, batch: int) -> int:
-        demo = 0 if self.demo_buffer is None else self.demo_buffer.size()
-        online = self.replay_buffer.size()
+        # size() counts rows of n_envs transitions each.
+        demo = 0 if self.demo_buffer is None else self.demo_buffer.size() * self.demo_buffer.n_envs
+        online = self.replay_buffer.size() * self.replay_buffer.n_envs
         if demo == 0:
             return 0
         if online < batch:  # too little online data yet: the demos alone
@@ -299,10 +310,20 @@ def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], Any]:
     if saved.get("args", {}).get("algo") != "sac":
         raise ValueError(f"--start {req.start}: run.json args.algo is {saved.get('args', {}).get('algo')!r}; "
                          f"fine-tuning needs a SAC run")
+    for key in ("env_kwargs", "config"):
+        if not isinstance(saved.get(key), dict):
+            raise ValueError(f"--start {req.start}: {run_json} has no {key!r} object")
     ckpt = latest_checkpoint(Path(req.start))
     if ckpt is None or not ckpt.replay_buffer.is_file():
         raise FileNotFoundError(f"--start {req.start}: no checkpoint with a replay buffer of demonstrations")
+    demos_used = json.loads((ckpt.folder / "state.json").read_text()).get("demo_env_steps", 0) \
+        if (ckpt.folder / "state.json").is_file() else 0
+    if not demos_used:
+        raise ValueError(f"--start {req.start}: its checkpoint {ckpt.folder.name} records no demonstrations "
+                         f"(state.json demo_env_steps is {demos_used!r}); fine-tuning needs a cloned run with demos")
     out = Path(req.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a run folder")
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"--out {out} exists and is not empty; choose another folder")
     try:
@@ -321,17 +342,27 @@ def run_finetune(req: FineTuneRequest) -> FineTuneResult:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     prov = provenance()
-    env_id, env_kwargs = saved["args"]["env_id"], dict(saved["env_kwargs"])
-    venv = make_vec_env(env_id, env_kwargs, req.n_envs, req.seed + 50_000)
+    from training.train import CURRICULUM_KWARGS
+
+    env_id, train_kwargs = saved["args"]["env_id"], dict(saved["env_kwargs"])
+    env_kwargs = {k: v for k, v in train_kwargs.items() if k not in CURRICULUM_KWARGS}  # the task itself
+    # Online episodes from seeds far from the start run's (its demos came from seed 0 on).
+    env_seed = req.seed + 50_000
+    venv = make_vec_env(env_id, train_kwargs, req.n_envs, env_seed, float(saved["config"].get("reward_scale", 1.0)))
     try:
         vecnorm = read_vecnormalize(ckpt.vecnormalize)
         vecnorm.set_venv(venv)
         vecnorm.training = False  # the demos' statistics, which the cloned actor was fitted with
-        model = FineTuneSAC.load(ckpt.model, env=vecnorm, device="cpu")
-        model.load_replay_buffer(ckpt.replay_buffer)
+        try:
+            model = FineTuneSAC.load(ckpt.model, env=vecnorm, device="cpu")
+            model.load_replay_buffer(ckpt.replay_buffer)
+        except Exception as exc:  # noqa: BLE001 - SB3 raises many types on a damaged or foreign file
+            raise ValueError(f"--start {req.start}: cannot load {ckpt.folder} as SAC with its replay buffer "
+                             f"({type(exc).__name__}: {exc})") from None
         demo_buffer = model.replay_buffer
-        model.replay_buffer = ReplayBuffer(demo_buffer.buffer_size, model.observation_space, model.action_space,
-                                           device="cpu", n_envs=req.n_envs)
+        model.replay_buffer = ReplayBuffer(demo_buffer.buffer_size * demo_buffer.n_envs // req.n_envs,
+                                           model.observation_space, model.action_space, device="cpu",
+                                           n_envs=req.n_envs)
         model.configure(demo_buffer=demo_buffer, demo_fraction=method["demo_fraction"],
                         bc_weight=method["bc_weight"], actor_lr=method["actor_lr"],
                         q_clip=None if method["q_clip"] is None else tuple(method["q_clip"]), seed=req.seed)
@@ -340,8 +371,10 @@ def run_finetune(req: FineTuneRequest) -> FineTuneResult:
         model.train_freq = type(model.train_freq)(method["train_freq"], model.train_freq.unit)
         model.gradient_steps, model.batch_size = method["gradient_steps"], method["batch_size"]
         model.learning_starts = 0
-        model.set_random_seed(req.seed)
-        meta = {"algo": "sac", "env_id": env_id, "env_kwargs": env_kwargs, "seed": req.seed,
+        model.set_random_seed(req.seed)  # also reseeds the env ...
+        venv.seed(env_seed)  # ... so back to the online episodes' own seeds
+        meta = {"algo": "sac", "env_id": env_id, "env_kwargs": env_kwargs, "train_env_kwargs": train_kwargs,
+                "seed": req.seed,
                 "train_command": req.command, "finetune": {"method": req.method, "settings": method,
                                                            "start": str(req.start)}}
         evaluator = Evaluator(out, lambda: make_env(env_id, env_kwargs, monitor=False), req.eval_episodes,
