@@ -580,13 +580,18 @@ def test_bilinear_cells_weigh_the_four_cells_around_a_point():
     assert w[0, 1, 2 * 5 + 2] == pytest.approx(0.5) and w[0, 1, 3 * 5 + 2] == pytest.approx(0.5)
 
 
+#: Whether the shipped image student remembers the reset image (the refusal below is of the other setting).
+_SHIPPED_FIRST = bool(json.loads((POLICY_DIR / "bc_rgb_servo.json").read_text())["env_kwargs"].get("first_image", False))
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--keypoints", "1"], "--keypoints must be >= 2"),
     (["--anchor-weight", "-1"], "--anchor-weight must be >= 0"),
     (["--layout-every", "0"], "--layout-every must be >= 1"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "84"], "env_kwargs.image_size is 112"),
-    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--first-image"],
-     "env_kwargs.first_image is False"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112"] + ([] if _SHIPPED_FIRST else
+                                                                                   ["--first-image"]),
+     f"env_kwargs.first_image is {_SHIPPED_FIRST}"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
     (["--grasp-weight", "0"], "--grasp-weight must be > 0"),
