@@ -213,6 +213,14 @@ def test_a_tiny_fine_tune_from_a_cloned_run(tmp_path, capsys):
         assert "start_grasped_prob" not in meta["env_kwargs"] and meta["train_env_kwargs"]["start_grasped_prob"] == 0.5
         data, _, _ = load_from_zip_file(out / name / "model.zip", device="cpu")
         assert "demo_buffer" not in data and "bc_losses" not in data  # the demos stay in the start run
+    # Candidates from run folders (every zip is "model") keep their own rows, and each pair is compared.
+    from training import evaluate
+
+    best, final = str(out / "best" / "model.zip"), str(out / "final" / "model.zip")
+    report = evaluate.run_evaluation(policy=final, episodes=1, seed=3, compare=(best, final), progress=False)
+    assert set(report["results"]) == {"trained", best, final}
+    assert set(report["paired"]) == {f"trained - {best}", f"trained - {final}", f"{best} - {final}"}
+    assert report["paired"][f"trained - {final}"]["difference"] == 0.0
     capsys.readouterr()
     assert finetune.main(ft) == 2
     assert "exists and is not empty" in capsys.readouterr().err

@@ -43,7 +43,7 @@ def test_shipped_policy_evaluates_a_few_episodes(tmp_path):
     # The trained policy pours: it gets liquid into the glass, unlike the random policy.
     assert trained["fraction_in_glass"]["mean"] > 0.2 > rand["fraction_in_glass"]["mean"]
     assert "mujoco" in json.loads(out.read_text())["provenance"]["versions"]
-    paired = json.loads(out.read_text())["paired"]["random"]
+    paired = json.loads(out.read_text())["paired"]["trained - random"]
     assert paired["n"] == 2 and paired["b_rate"] == 0.0 and paired["difference"] == trained["success_rate"]
 
 
@@ -62,6 +62,7 @@ def test_another_policy_runs_beside_on_the_same_seeds(tmp_path):
                                      progress=False, env_extra={"visual_randomization": True})
     a, b = report["results"]["trained"], report["results"]["sac_state_servo"]
     assert a["per_episode"] == b["per_episode"]
+    assert report["paired"]["trained - sac_state_servo"]["difference"] == 0.0
     assert report["env_extra"] == {"visual_randomization": True}
     with pytest.raises(FileNotFoundError, match="no_such_policy"):
         evaluate.run_evaluation(policy=SHIPPED, episodes=1, seed=0, compare=("no_such_policy",))

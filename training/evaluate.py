@@ -163,11 +163,15 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
             results[who] = evaluate_baseline(who, meta, episodes, seed, obs, controller, progress=progress,
                                              env_extra=env_extra)
         else:
-            results[resolve_policy_path(who).stem] = evaluate_policy_file(
+            # A shipped policy by its name; run folders' zips (all "model") by the path given.
+            name = resolve_policy_path(who).stem
+            results[name if name not in results and name != "model" else str(who)] = evaluate_policy_file(
                 who, episodes, seed, None, controller, progress=progress, env_extra=env_extra)
-    # The trained policy against each other entry on the same seeds: the per-seed differences.
-    paired = {who: paired_success_difference(results["trained"]["per_episode"], r["per_episode"])
-              for who, r in results.items() if who != "trained"}
+    # Every entry against each later one on the same seeds ("trained - random", ...): the per-seed
+    # differences, so that two fine-tuned candidates compare with the cloned policy in one run.
+    names = list(results)
+    paired = {f"{a} - {b}": paired_success_difference(results[a]["per_episode"], results[b]["per_episode"])
+              for i, a in enumerate(names) for b in names[i + 1:]}
     return {"policy": str(policy), "n_episodes": episodes, "seeds": list(range(seed, seed + episodes)),
             "results": results, "paired": paired, "env_extra": dict(env_extra or {}), "provenance": provenance()}
 
@@ -217,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(report["results"]))
     for who, p in report["paired"].items():
-        print(f"trained - {who}: success {p['difference']:+.3f}, paired {p['level']:.0%} interval "
+        print(f"{who}: success {p['difference']:+.3f}, paired {p['level']:.0%} interval "
               f"[{p['ci'][0]:+.3f}, {p['ci'][1]:+.3f}] over {p['n']} seeds")
     if a.json is not None:
         write_json(a.json, report)
