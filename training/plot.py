@@ -60,7 +60,7 @@ def plot_curve(csv_path: Path, png_path: Path, title: str = "", reference: dict[
 
 
 #: evaluations.csv columns plot_runs can draw, with their axis labels.
-METRICS = {"success_rate": "success rate (eval seeds 5000..)", "fraction_in_glass": "poured fraction (mean)",
+METRICS = {"success_rate": "success rate (the run's evaluation seeds)", "fraction_in_glass": "poured fraction (mean)",
            "episode_return": "episode return (mean)"}
 
 
@@ -77,8 +77,9 @@ def plot_runs(runs: dict[str, Path], png_path: Path, title: str = "",
         y = [float(r[metric]) for r in rows]
         ax.plot(x, y, "-o", color=f"C{i}", label=label, ms=4)
         for xi, yi, r in zip(x, y, rows):
-            ax.annotate(r["phase"], (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7,
-                        ha="center", color=f"C{i}")
+            if r["phase"] != "rl":  # the stages before RL; every later point is an RL one
+                ax.annotate(r["phase"], (xi, yi), textcoords="offset points", xytext=(0, 6), fontsize=7,
+                            ha="center", color=f"C{i}")
     for j, (label, value) in enumerate((reference or {}).items()):
         ax.axhline(value, color="0.4" if j == 0 else "0.7", lw=0.9, ls=":", label=f"{label} ({value:.2f})")
     ax.set_ylabel(METRICS[metric])
