@@ -16,6 +16,8 @@ except near the bounds. The methods
   ``lambda * (alpha log pi - Q) + |mu(s_demo) - a_demo|^2`` with ``lambda = w / mean|Q|``;
 * ``rlpd``: symmetric sampling, half of every batch from the demos and half from online data
   (Ball et al., 2023, "Efficient online RL with offline data");
+* ``rlpd_bc``: both, the BC term at ``w = 0.1`` (the one setting measured to hold the cloned
+  policy's success; docs/training.md);
 * ``conservative``: a ten times lower actor learning rate, a long critic warm-up on the demos
   with the actor frozen, and the critic's targets clipped to the returns the reward can give.
 
