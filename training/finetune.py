@@ -183,16 +183,19 @@ class FineTuneSAC(SAC):
         if self.actor_lr is not None:  # SB3 sets one rate for all; the actor's is its own here
             for g in self.actor.optimizer.param_groups:
                 g["lr"] = self.actor_lr
-        critic_losses, actor_losses, ent_coefs = [], [], []
+        critic_losses, actor_losses, ent_coefs, ent_losses = [], [], [], []
         for step in range(gradient_steps):
             data, n_demo = self.sample_batch(batch_size)
             discounts = data.discounts if getattr(data, "discounts", None) is not None else self.gamma
+            if self.use_sde:  # log_std may have changed since the last step
+                self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(data.observations)
             log_prob = log_prob.reshape(-1, 1)
             if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
                 ent_coef = th.exp(self.log_ent_coef.detach())
                 if not self.frozen_actor:
                     ent_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                    ent_losses.append(ent_loss.item())
                     self.ent_coef_optimizer.zero_grad()
                     ent_loss.backward()
                     self.ent_coef_optimizer.step()
@@ -238,6 +241,8 @@ class FineTuneSAC(SAC):
         self.logger.record("train/ent_coef", float(np.mean(ent_coefs)))
         if actor_losses:
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        if ent_losses:
+            self.logger.record("train/ent_coef_loss", float(np.mean(ent_losses)))
 
     def warm_up_critic(self, gradient_steps: int, chunk: int = 250) -> None:
         """``gradient_steps`` critic updates with the actor and the entropy weight held."""
