@@ -47,17 +47,18 @@ import torch.nn.functional as F
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
 from outputs import OutputPathError, check_output_dir, provenance
 from training.callbacks import Evaluator
-from training.checkpoint import latest_checkpoint
+from training.checkpoint import Checkpoint, latest_checkpoint
 from training.config import CONFIG_DIR, apply_override
 from training.policy_io import atomic_write_json, read_vecnormalize, save_policy
 from training.vec import close_vec_env, make_env, make_vec_env
 
-__all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "METHODS", "load_methods", "run_finetune", "main"]
+__all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "load_methods", "run_finetune", "main"]
 
 CONFIG = CONFIG_DIR / "finetune.json"
 
@@ -110,9 +111,6 @@ def _check_method(path: Path, name: str, m: dict[str, Any]) -> None:
     if q is not None and not (isinstance(q, list) and len(q) == 2 and all(isinstance(v, (int, float)) for v in q)
                               and q[0] < q[1]):
         raise ValueError(f"{where}.q_clip must be null or [low, high] with low < high, got {q!r}")
-
-
-METHODS = tuple(json.loads(CONFIG.read_text())["methods"]) if CONFIG.is_file() else ()
 
 
 class FineTuneSAC(SAC):
@@ -302,8 +300,9 @@ class _Schedule(BaseCallback):
         return time.monotonic() < self.deadline
 
 
-def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], Any]:
-    """Refuse bad input before any work: (the method's settings, the start checkpoint)."""
+def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any], Checkpoint]:
+    """Refuse bad input before any work: (the method's settings, the start run's run.json, its
+    newest checkpoint)."""
     methods = load_methods(req.config, list(req.overrides))
     if req.method not in methods:
         raise ValueError(f"--method {req.method!r}: {req.config} has {', '.join(methods)}")
@@ -337,13 +336,13 @@ def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], Any]:
         check_output_dir(out, what="--out")  # last: it creates the folder
     except OutputPathError as exc:
         raise ValueError(str(exc)) from None
-    return methods[req.method], (saved, ckpt)
+    return methods[req.method], saved, ckpt
 
 
 def run_finetune(req: FineTuneRequest) -> FineTuneResult:
     """Fine-tune as ``req`` asks (see the module docstring); writes ``OUT/evaluations.csv``,
     ``OUT/best/model.zip``, ``OUT/final/model.zip`` and ``OUT/summary.json``."""
-    method, (saved, ckpt) = check_request(req)
+    method, saved, ckpt = check_request(req)
     th.set_num_threads(1)
     out = Path(req.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -393,8 +392,6 @@ def run_finetune(req: FineTuneRequest) -> FineTuneResult:
             row["bc_loss"] = float(np.mean(model.bc_losses[-200:])) if model.bc_losses else None
             rows.append(row)
 
-        from stable_baselines3.common.logger import configure
-
         model.set_logger(configure(str(out / "sb3_logs"), ["csv"]))
         evaluate("start")
         model.warm_up_critic(method["critic_warmup_steps"])
@@ -424,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m training.finetune", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--start", type=Path, required=True, help="training.train SAC run folder (cloned, with demos)")
-    ap.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)} (training/configs/finetune.json)")
+    ap.add_argument("--method", required=True, help="a method of --config (its 'methods' block)")
     ap.add_argument("--out", type=Path, required=True, help="new run folder")
     ap.add_argument("--minutes", type=float, default=d.minutes, help="wall-time budget of the fine-tuning")
     ap.add_argument("--steps", type=int, default=d.steps, help="RL env steps at most")
