@@ -10,7 +10,9 @@
 2. **Estimator.** :class:`training.image_policy.StateEstimator` learns the privileged state
    entries (object poses, liquid fractions, relative vectors) from image + proprioception,
    by regression in the state's normalised units. Episodes are split 90/10 for a held-out error.
-   ``--grasp-weight`` draws the grasp's frames (:func:`grasp_moment`) more often.
+   ``--grasp-weight`` draws the grasp's frames (:func:`grasp_moment`) more often. ``--held-cup``
+   places the cup, while the gripper holds it, from the pinch's forward kinematics through the
+   grasp measured on the expert's episodes (:func:`held_cup_pose`), not from the image.
 3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-init`` starts it
    from a state policy's actor instead of from scratch.
@@ -52,7 +54,8 @@ from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, check_output_path, provenance
 from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
-from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, StateEstimator, StateIndex,
+from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, PinchKinematics, StateEstimator,
+                                   StateIndex, held_gate,
                                    arm_chain_of, image_tensor, quat_z_axis, student_obs)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
@@ -102,6 +105,7 @@ class DistillRequest:
     dagger_epochs: int = 5
     grasp_weight: float = 1.0
     first_image: bool = False
+    held_cup: bool = False
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -318,6 +322,34 @@ def grasp_moment(teacher: np.ndarray) -> np.ndarray:
     return near & down
 
 
+#: Fewer expert frames than this with the cup in the hand at its grasp point, and no grasp is measured.
+HELD_MIN_FRAMES = 20
+
+
+def held_cup_pose(teacher: np.ndarray, arm_chain: list[list[float]],
+                  index: StateIndex = POUR_STATE_INDEX) -> list[float]:
+    """The grasp in the pinch frame, from (N, D) teacher vectors (the expert's steps): the cup's bottom
+    centre (3, m) and its axis (3, unit), each the median over the frames where :func:`held_gate`
+    says the cup is in the hand and the pinch is within :data:`GRASP_NEAR` of the cup's grasp point
+    (a cup that slipped or fell does not count). For ``StateEstimator(held_cup=...)``."""
+    proprio = th.as_tensor(teacher[:, list(index.proprio)], dtype=th.float32)
+    with th.no_grad():
+        pinch, rot = PinchKinematics(arm_chain).pose(proprio)
+        near = np.linalg.norm(teacher[:, OBS_LAYOUT["pinch_to_grasp"]], axis=1) < GRASP_NEAR
+        rows = held_gate(proprio).numpy() & near
+    if rows.sum() < HELD_MIN_FRAMES:
+        raise ValueError(f"--held-cup: only {int(rows.sum())} expert frames hold the cup at its grasp point "
+                         f"(at least {HELD_MIN_FRAMES} are needed to measure the grasp); collect more --episodes")
+    r = rot.numpy()[rows].astype(np.float64)
+    cup = teacher[rows][:, OBS_LAYOUT["cup_pos"]] - pinch.numpy()[rows]
+    q = teacher[rows][:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
+    w, x, y, z = q.T
+    up = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    offset = np.median(np.einsum("nji,nj->ni", r, cup), axis=0)
+    axis = np.median(np.einsum("nji,nj->ni", r, up), axis=0)
+    return [float(v) for v in offset] + [float(v) for v in axis / np.linalg.norm(axis)]
+
+
 def select_stage(stages: list[dict[str, Any]]) -> str | None:
     """The fit stage (its ``stage`` label) with the highest ``eval_success``, the later one on a
     tie (it learned from more data); None when no stage was evaluated."""
@@ -489,20 +521,30 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rms.mean, rms.var
 
 
-def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray,
-                 index: StateIndex) -> tuple[SAC, CameraProjection | None]:
-    """The student (its estimator normalised with ``mean``/``var``) and its camera's projection."""
+def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: StateIndex,
+                 held_cup: list[float] | None = None) -> tuple[SAC, CameraProjection | None]:
+    """The student (its estimator normalised with ``mean``/``var``; ``held_cup``: see
+    :class:`StateEstimator`) and its camera's projection."""
     env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
     try:
         proj = camera_projection(env, req.camera)
         camera = None if proj is None or not req.lift else proj.rows()
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
-                  "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints}
+                  "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints,
+                  "held_cup": held_cup}
         model = SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
                     policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
                                    "net_arch": [256, 256, 256]})
         return model, proj
+    finally:
+        env.close()
+
+
+def _arm_chain(req: DistillRequest) -> list[list[float]]:
+    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    try:
+        return student_arm_chain(env)
     finally:
         env.close()
 
@@ -532,6 +574,10 @@ def _check_resume(req: DistillRequest) -> None:
         if kw.get(name) != want:
             raise ValueError(f"--resume {path}: its env_kwargs.{name} is {kw.get(name)!r} in "
                              f"{sibling(path, '.json')}, this run's is {want!r}")
+    held = bool(meta["distill"].get("held_cup", False))
+    if held != req.held_cup:
+        raise ValueError(f"--resume {path}: its distill.held_cup is {held} in {sibling(path, '.json')}, "
+                         f"this run's is {req.held_cup} (--held-cup)")
     if bool(kw.get(FIRST_IMAGE, False)) != req.first_image:
         raise ValueError(f"--resume {path}: its env_kwargs.{FIRST_IMAGE} is {bool(kw.get(FIRST_IMAGE, False))} in "
                          f"{sibling(path, '.json')}, this run's is {req.first_image} (--first-image)")
@@ -676,6 +722,11 @@ def run_distill(req: DistillRequest) -> DistillResult:
         del raw
         stages.append({"stage": "expert", "episodes": req.episodes, "steps": ds.steps,
                        "expert_success": expert_success})
+        held_cup = None
+        if req.held_cup and req.resume is None:
+            # Measured on the expert's own grasps (the layout scenes' grasped starts are placed, not grasped).
+            held_cup = held_cup_pose(ds.teacher, _arm_chain(req), index)
+            stages[-1]["held_cup"] = held_cup
         labelled = np.ones(ds.steps, dtype=bool)  # the steps with an expert action (the head's data)
         if req.layouts:
             tc = time.monotonic()
@@ -694,7 +745,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
             model = load_policy(req.resume).model
             proj = _projection(req)
         else:
-            model, proj = _build_model(req, *_statistics(ds.teacher), index)
+            model, proj = _build_model(req, *_statistics(ds.teacher), index, held_cup=held_cup)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -831,6 +882,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "--estimator-fraction < 1)")
     ap.add_argument("--first-image", action="store_true",
                     help="the student also sees the episode's reset image (the env's first_image option)")
+    ap.add_argument("--held-cup", action="store_true",
+                    help="place the held cup from the pinch's kinematics through the expert's measured grasp")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -857,7 +910,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight,
-                          first_image=ns.first_image, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          first_image=ns.first_image, held_cup=ns.held_cup, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,

@@ -40,11 +40,12 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from envs.pour_env import FIRST_IMAGE, GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, STATE_DIM
-from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
+from envs.pour_env import FIRST_IMAGE, GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_FIELDS, PROPRIO_LAYOUT, STATE_DIM
+from envs.scene import CUP_HEIGHT, CUP_RADIUS, GLASS_HEIGHT
 
 __all__ = ["AnchorLift", "CameraProjection", "PinchKinematics", "SpatialSoftArgmax", "StateEstimator", "StateIndex",
-           "FIRST_IMAGE", "POUR_STATE_INDEX", "arm_chain_of", "image_tensor", "quat_z_axis", "student_obs"]
+           "FIRST_IMAGE", "HELD_GAP", "POUR_STATE_INDEX", "arm_chain_of", "held_gate", "image_tensor", "quat_z_axis",
+           "student_obs", "swing_quaternion"]
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,28 @@ def relative_vectors(*, pinch_pos: th.Tensor, cup_pos: th.Tensor, cup_quat: th.T
             "cup_mouth_to_glass": glass_mouth - (cup_pos + CUP_HEIGHT * up)}
 
 
+#: The pads' gap, m, that says a closed gripper holds the cup: the cup's outer diameter less 1 cm (the
+#: pads press in) to 2 cm more (still closing on it). Closed on nothing the pads stand about 2.6 cm
+#: apart, open 9.8 cm.
+HELD_GAP = (2 * CUP_RADIUS - 0.01, 2 * CUP_RADIUS + 0.02)
+
+
+def held_gate(proprio: th.Tensor) -> th.Tensor:
+    """(B, P) proprio (raw units) -> (B,) bool: the gripper is commanded closed and its pads stand a
+    cup's width apart, so the cup is in the hand. Proprioception only: a real gripper reports both."""
+    gap = proprio[:, PROPRIO_LAYOUT["gripper_gap"].start]
+    cmd = proprio[:, PROPRIO_LAYOUT["gripper_cmd"].start]
+    return (cmd < 0) & (gap > HELD_GAP[0]) & (gap < HELD_GAP[1])
+
+
+def swing_quaternion(axis: th.Tensor) -> th.Tensor:
+    """(B, 3) unit vectors -> (B, 4) quaternions (w, x, y, z): the shortest rotation that turns the
+    world's z axis onto ``axis`` (no turn about it). For a cylinder's pose when its turn about its own
+    axis cannot be seen."""
+    q = th.stack([1.0 + axis[:, 2], -axis[:, 1], axis[:, 0], th.zeros_like(axis[:, 0])], dim=-1)
+    return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+
+
 def _quat_matrix(q: th.Tensor) -> th.Tensor:
     """(..., 4) quaternions (w, x, y, z; normalised here) -> (..., 3, 3) rotation matrices."""
     q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-8)
@@ -246,6 +269,10 @@ class PinchKinematics(nn.Module):
         self.cols = [int(c) for c in rows[:, 13]]
 
     def forward(self, proprio: th.Tensor) -> th.Tensor:
+        return self.pose(proprio)[0]
+
+    def pose(self, proprio: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """(B, P) -> the pinch site's position (B, 3), m, and its frame's rotation (B, 3, 3) in the world."""
         b = proprio.shape[0]
         rot = th.eye(3, dtype=proprio.dtype).expand(b, 3, 3)
         pos = th.zeros(b, 3, dtype=proprio.dtype)
@@ -257,7 +284,7 @@ class PinchKinematics(nn.Module):
                 anchor = rot @ self.anchor[k]
                 pos = pos + anchor - (rot @ r) @ self.anchor[k]
                 rot = rot @ r
-        return pos
+        return pos, rot
 
 
 
@@ -288,11 +315,20 @@ class StateEstimator(BaseFeaturesExtractor):
     (VecNormalize's statistics: ``(x - mean) / sqrt(var + 1e-8)``, clipped to ``±clip``);
     ``arm_chain``: the pinch site's kinematic chain (:func:`arm_chain_of`), for its exact forward
     kinematics; ``keypoints``: CNN keypoint channels; ``hidden``: the estimator MLP's width.
+
+    ``held_cup`` (6 numbers, or None for off): the cup's bottom centre (m) and its axis in the pinch
+    frame while the gripper holds it (:func:`training.distill.held_cup_pose` measures them on the
+    expert's grasps). When :func:`held_gate` says the cup is in the hand, the cup's position and
+    axis come from the pinch's forward kinematics through that grasp instead of from the image: the
+    held cup moves with the hand, which the joints give exactly, while the image sees it partly
+    behind the gripper. Its orientation is then :func:`swing_quaternion` of the axis (the turn of a
+    round cup about its axis is not seen).
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, state_mean: list[float], state_var: list[float],
                  proprio: list[int], time: int, estimated: list[int], arm_chain: list[list[float]],
-                 camera: list[float] | None = None, keypoints: int = 32, hidden: int = 256, clip: float = 10.0):
+                 camera: list[float] | None = None, keypoints: int = 32, hidden: int = 256, clip: float = 10.0,
+                 held_cup: list[float] | None = None):
         dim = len(state_mean)
         super().__init__(observation_space, features_dim=dim)
         c, h, w = observation_space["image"].shape
@@ -326,6 +362,15 @@ class StateEstimator(BaseFeaturesExtractor):
         self.mlp = nn.Sequential(nn.Linear((4 if self.memory else 2) * keypoints, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                                  nn.Linear(hidden, len(object_idx)))
         self.fk = PinchKinematics(arm_chain)
+        #: Whether the held cup is placed from the pinch's kinematics (``held_cup``).
+        self.held = held_cup is not None
+        if self.held:
+            grasp = np.asarray(held_cup, dtype=np.float32)
+            if grasp.shape != (6,) or not np.isfinite(grasp).all() or np.linalg.norm(grasp[3:]) < 0.5:
+                raise ValueError(f"held_cup must be 6 finite numbers, the cup's bottom centre (m) and its axis "
+                                 f"(near unit length) in the pinch frame, got {held_cup!r}")
+            self.register_buffer("held_offset", th.as_tensor(grasp[:3]))
+            self.register_buffer("held_axis", th.as_tensor(grasp[3:] / np.linalg.norm(grasp[3:])))
         # With a fixed camera the anchors' rays, cut with the planes of the objects' centres when they
         # stand on the table, place the cup and the glass; the MLP adds a correction (for the lifted
         # cup, and the calibration error), zero at the start.
@@ -383,7 +428,14 @@ class StateEstimator(BaseFeaturesExtractor):
                 sl = OBS_LAYOUT[f]
                 fields[f] = self.lift(anchors[:, LIFTED[f]], LIFTED_HEIGHT[f]) + z_obj[:, k:k + n] * self.std[sl]
             k += n
-        fields["pinch_pos"] = self.fk(obs["proprio"])
+        if self.held:
+            pinch, rot = self.fk.pose(obs["proprio"])
+            held = held_gate(obs["proprio"])[:, None]
+            fields["cup_pos"] = th.where(held, pinch + rot @ self.held_offset, fields["cup_pos"])
+            fields["cup_quat"] = th.where(held, swing_quaternion(rot @ self.held_axis), fields["cup_quat"])
+        else:
+            pinch = self.fk(obs["proprio"])
+        fields["pinch_pos"] = pinch
         fields.update(relative_vectors(**fields))
         cup = fields["cup_pos"]
         value = th.empty(cup.shape[0], len(self.estimated_idx), dtype=cup.dtype, device=cup.device)
