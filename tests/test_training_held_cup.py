@@ -1,0 +1,173 @@
+"""The image student's held cup (``StateEstimator(held_cup=...)``, ``distill --held-cup``): the grasp
+measured on the expert's episodes, the gate from the gripper's proprioception, and the cup placed by
+the pinch's kinematics, each against MuJoCo's own cup pose on physically stepped arms."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from envs.expert import PourExpert
+from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT
+from training import distill
+from training.image_policy import (POUR_STATE_INDEX, PinchKinematics, StateEstimator, held_gate, quat_z_axis,
+                                   student_obs, swing_quaternion)
+from training.vec import make_env
+
+th.set_num_threads(1)
+ENV_ID = "envs:ViperXPour-v0"
+IMAGE = 16
+
+
+def _expert_episode(seed: int) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
+    """One expert episode in ``"state+rgb"`` with the time feature: the teacher vectors (N, D), the
+    env's own ``grasped`` flag per step (N,), and the student's arm chain."""
+    env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": IMAGE, "time_feature": True}, monitor=False)
+    expert, plan = PourExpert("servo"), None
+    try:
+        chain = distill.student_arm_chain(env)
+        obs, _ = env.reset(seed=seed)
+        teacher, grasped = [], []
+        for t in range(400):
+            a, plan = expert.predict(obs["state"], state=plan, episode_start=np.array([t == 0]))
+            obs, _, term, trunc, info = env.step(a)
+            teacher.append(np.concatenate([obs["state"], obs["time"]]))
+            grasped.append(bool(info["grasped"]))
+            if term or trunc:
+                break
+    finally:
+        env.close()
+    return np.stack(teacher), np.array(grasped), chain
+
+
+@pytest.fixture(scope="module")
+def expert_episode():
+    return _expert_episode(6000)
+
+
+def _estimator(chain: list[list[float]], held_cup: list[float] | None) -> StateEstimator:
+    idx = POUR_STATE_INDEX
+    space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, IMAGE, IMAGE), np.uint8),
+                             "proprio": gym.spaces.Box(-np.inf, np.inf, (len(idx.proprio),), np.float32),
+                             "time": gym.spaces.Box(0.0, 1.0, (1,), np.float32)})
+    th.manual_seed(0)
+    return StateEstimator(space, state_mean=[0.0] * idx.dim, state_var=[1.0] * idx.dim, proprio=list(idx.proprio),
+                          time=idx.time, estimated=list(idx.estimated), arm_chain=chain, keypoints=4,
+                          held_cup=held_cup)
+
+
+def test_the_gate_says_held_where_the_env_says_grasped(expert_episode):
+    """From the pad gap and the gripper command alone, the frames where both pads touch the cup
+    (MuJoCo's contacts): none while the gripper is open, nearly all once it holds."""
+    teacher, grasped, _ = expert_episode
+    gate = held_gate(th.as_tensor(teacher[:, list(POUR_STATE_INDEX.proprio)])).numpy()
+    assert grasped.sum() > 100  # the expert held the cup for a good part of the episode
+    open_ = teacher[:, OBS_LAYOUT["gripper_cmd"].start] > 0
+    assert not gate[open_].any()
+    assert (gate == grasped).mean() > 0.97
+    # The gripper closed on nothing (at home, away from the cup): the pads meet, the gate stays off.
+    env = make_env(ENV_ID, {"obs_mode": "rgb", "image_size": IMAGE, "time_feature": True}, monitor=False)
+    try:
+        env.reset(seed=1)
+        for _ in range(15):
+            obs, *_ = env.step(np.concatenate([np.zeros(6), [-1.0]]))
+    finally:
+        env.close()
+    assert obs["proprio"][POUR_STATE_INDEX.proprio.index(OBS_LAYOUT["gripper_cmd"].start)] < 0
+    assert not held_gate(th.as_tensor(obs["proprio"][None])).any()
+
+
+def test_the_measured_grasp_is_the_experts(expert_episode):
+    """The expert closes the pads at the cup's grasp point, GRASP_HEIGHT up its axis, with the hand's
+    z axis along the cup's: the measured grasp says so to millimetres. With no held frames the
+    measurement is refused, naming the option."""
+    teacher, _, chain = expert_episode
+    pose = np.array(distill.held_cup_pose(teacher, chain))
+    np.testing.assert_allclose(pose[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.006)
+    assert pose[5] > np.cos(np.radians(3.0)) and abs(np.linalg.norm(pose[3:]) - 1) < 1e-9
+    with pytest.raises(ValueError, match="--held-cup: only 0 expert frames"):
+        distill.held_cup_pose(teacher[:50], chain)  # the expert has not reached the cup yet
+
+
+def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
+    """An episode that starts with the cup in the hand; arm motions with the gripper closed move it
+    and the wrist tilts it. The estimator, given the grasp measured on the expert's episode, places the cup
+    where MuJoCo has it (position and axis) at every step: the kinematics compose the hand's turn
+    with the grasp. Where the gate is off (the gripper opened) the cup comes from the image branch."""
+    _, _, chain = expert_episode
+    teacher, _, _ = expert_episode
+    held_cup = distill.held_cup_pose(teacher, chain)
+    env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": IMAGE, "time_feature": True,
+                            "start_grasped_prob": 1.0}, monitor=False)
+    try:
+        ext, plain = _estimator(chain, held_cup), _estimator(chain, None)
+        obs, _ = env.reset(seed=11)
+        rng = np.random.default_rng(11)
+        rows, cup_pos, cup_up = [], [], []
+        u = env.unwrapped
+        for _ in range(30):
+            # Random shoulder and elbow motions; the wrist turns the hand as the expert does to pour.
+            a = np.concatenate([rng.uniform(-0.6, 0.6, 4), [0.5, 1.0], [-1.0]])
+            obs, *_ = env.step(a)
+            rows.append(student_obs(obs))
+            cup_pos.append(u.data.xpos[u.cup_id].copy())
+            cup_up.append(u.data.xmat[u.cup_id].reshape(3, 3)[:, 2].copy())
+        opened = env.step(np.concatenate([np.zeros(6), [1.0]]))[0]
+        for _ in range(8):
+            opened = env.step(np.concatenate([np.zeros(6), [1.0]]))[0]
+    finally:
+        env.close()
+    batch = {k: th.as_tensor(np.stack([r[k] for r in rows])) for k in ("proprio", "time")}
+    batch["image"] = th.rand(len(rows), 3, IMAGE, IMAGE)
+    slot = {i: k for k, i in enumerate(POUR_STATE_INDEX.estimated)}
+    cols = {f: [slot[i] for i in range(OBS_LAYOUT[f].start, OBS_LAYOUT[f].stop)] for f in ("cup_pos", "cup_quat")}
+    with th.no_grad():
+        est = ext.estimate(batch).numpy()  # mean 0, var 1: the estimate is in metres already
+    assert held_gate(batch["proprio"]).all()
+    up = np.stack(cup_up)
+    assert np.degrees(np.arccos(up[:, 2])).max() > 45  # the hand tilted the cup
+    # 6 mm: the grasped start seats the cup a few mm off the expert's grasp (a wrong turn of the grasp
+    # would put it centimetres off at these tilts).
+    np.testing.assert_allclose(est[:, cols["cup_pos"]], np.stack(cup_pos), atol=0.006)
+    est_up = quat_z_axis(th.as_tensor(est[:, cols["cup_quat"]])).numpy()
+    assert np.degrees(np.arccos(np.clip((est_up * up).sum(1), -1, 1))).max() < 3.0
+    # The gripper open: the gate is off and the cup is the image branch's, as without held_cup.
+    one = {k: th.as_tensor(v[None]) for k, v in student_obs(opened).items()}
+    one["image"] = batch["image"][:1]
+    assert not held_gate(one["proprio"]).any()
+    plain.load_state_dict(ext.state_dict(), strict=False)
+    with th.no_grad():
+        np.testing.assert_array_equal(ext.estimate(one).numpy(), plain.estimate(one).numpy())
+
+
+def test_the_pose_rotation_is_mujocos_site_frame(expert_episode):
+    """PinchKinematics.pose's rotation is the pinch site's frame: its z axis is the cup's axis while
+    the expert holds and pours (MuJoCo's cup body, to the grasp's few degrees)."""
+    teacher, grasped, chain = expert_episode
+    with th.no_grad():
+        _, rot = PinchKinematics(chain).pose(th.as_tensor(teacher[grasped][:, list(POUR_STATE_INDEX.proprio)]))
+    up = quat_z_axis(th.as_tensor(teacher[grasped][:, OBS_LAYOUT["cup_quat"]])).numpy()
+    assert np.degrees(np.arccos(up[:, 2])).max() > 60  # it poured
+    cos = (rot.numpy()[:, :, 2] * up).sum(1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 8.0
+
+
+def test_swing_quaternion_turns_z_onto_the_axis_without_a_twist():
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=(50, 3))
+    axis[:, 2] = np.abs(axis[:, 2]) - 0.3  # tilts past 90 degrees included
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q = swing_quaternion(th.as_tensor(axis))
+    np.testing.assert_allclose(quat_z_axis(q).numpy(), axis, atol=1e-6)
+    np.testing.assert_allclose(q.norm(dim=1).numpy(), 1.0, atol=1e-6)
+    assert (q[:, 3] == 0).all()  # no turn about the world's z axis
+    np.testing.assert_allclose(swing_quaternion(th.tensor([[0.0, 0.0, 1.0]])).numpy(), [[1, 0, 0, 0]])
+
+
+@pytest.mark.parametrize("held_cup", [[0.0, 0.0, -0.05], [0.0, 0.0, -0.05, 0.0, 0.0, 0.0],
+                                      [np.nan, 0.0, -0.05, 0.0, 0.0, 1.0]])
+def test_a_bad_grasp_is_refused(held_cup, expert_episode):
+    with pytest.raises(ValueError, match="held_cup must be 6 finite numbers"):
+        _estimator(expert_episode[2], held_cup)
