@@ -10,9 +10,9 @@ import pytest
 import torch as th
 
 from envs.expert import PourExpert
-from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT
+from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_LAYOUT
 from training import distill
-from training.image_policy import (POUR_STATE_INDEX, PinchKinematics, StateEstimator, held_gate, quat_z_axis,
+from training.image_policy import (HELD_GAP, POUR_STATE_INDEX, PinchKinematics, StateEstimator, held_gate, quat_z_axis,
                                    student_obs, swing_quaternion)
 from training.vec import make_env
 
@@ -87,6 +87,14 @@ def test_the_measured_grasp_is_the_experts(expert_episode):
     pose = np.array(distill.held_cup_pose(teacher, chain))
     np.testing.assert_allclose(pose[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.006)
     assert pose[5] > np.cos(np.radians(3.0)) and abs(np.linalg.norm(pose[3:]) - 1) < 1e-9
+    # A cup that slipped out of the hand (moved 10 cm, the gripper still closed on the gap) in most of
+    # the held frames does not move the measured grasp: only frames with the pinch at the grasp count.
+    slipped = teacher.copy()
+    rows = np.flatnonzero(held_gate(th.as_tensor(teacher[:, list(POUR_STATE_INDEX.proprio)])).numpy())
+    moved = rows[: int(0.6 * len(rows))]
+    for f in ("cup_pos", "pinch_to_grasp"):
+        slipped[moved, OBS_LAYOUT[f].start] += 0.1
+    np.testing.assert_allclose(distill.held_cup_pose(slipped, chain), pose, atol=0.006)
     with pytest.raises(ValueError, match="--held-cup: only 0 expert frames"):
         distill.held_cup_pose(teacher[:50], chain)  # the expert has not reached the cup yet
 
@@ -114,7 +122,8 @@ def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
             rows.append(student_obs(obs))
             cup_pos.append(u.data.xpos[u.cup_id].copy())
             cup_up.append(u.data.xmat[u.cup_id].reshape(3, 3)[:, 2].copy())
-        opened = env.step(np.concatenate([np.zeros(6), [1.0]]))[0]
+        opening = env.step(np.concatenate([np.zeros(6), [1.0]]))[0]
+        opened = opening
         for _ in range(8):
             opened = env.step(np.concatenate([np.zeros(6), [1.0]]))[0]
     finally:
@@ -133,6 +142,10 @@ def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
     np.testing.assert_allclose(est[:, cols["cup_pos"]], np.stack(cup_pos), atol=0.006)
     est_up = quat_z_axis(th.as_tensor(est[:, cols["cup_quat"]])).numpy()
     assert np.degrees(np.arccos(np.clip((est_up * up).sum(1), -1, 1))).max() < 3.0
+    # The gripper commanded open lets go of the cup while its pads still stand the cup's width apart.
+    first = th.as_tensor(student_obs(opening)["proprio"][None])
+    assert HELD_GAP[0] < float(first[0, PROPRIO_LAYOUT["gripper_gap"].start]) < HELD_GAP[1]
+    assert not held_gate(first).any()
     # The gripper open: the gate is off and the cup is the image branch's, as without held_cup.
     one = {k: th.as_tensor(v[None]) for k, v in student_obs(opened).items()}
     one["image"] = batch["image"][:1]
