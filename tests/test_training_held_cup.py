@@ -184,3 +184,26 @@ def test_swing_quaternion_turns_z_onto_the_axis_without_a_twist():
 def test_a_bad_grasp_is_refused(held_cup, expert_episode):
     with pytest.raises(ValueError, match="held_cup must be 6 finite numbers"):
         _estimator(expert_episode[2], held_cup)
+
+
+def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys):
+    """``distill --held-cup``: the grasp measured on the run's expert episodes goes into the student
+    (and its metadata), the zip loads in evaluate; resuming it without the option is refused."""
+    from training import evaluate
+    from training.policy_io import load_policy
+
+    out = tmp_path / "run"
+    tiny = ["--episodes", "2", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
+            "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1", "--no-progress"]
+    assert distill.main(["--out", str(out), "--held-cup"] + tiny) == 0
+    policy = load_policy(out / "policy.zip")
+    ext = policy.model.actor.features_extractor
+    measured = policy.meta["stages"][0]["held_cup"]
+    assert ext.held and len(measured) == 6
+    np.testing.assert_allclose(ext.held_offset.numpy(), measured[:3], atol=1e-7)
+    np.testing.assert_allclose(measured[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.008)
+    assert evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)["n_episodes"] == 1
+    capsys.readouterr()
+    assert distill.main(["--out", str(tmp_path / "again"), "--resume", str(out / "policy.zip")] + tiny) == 2
+    err = capsys.readouterr().err
+    assert "distill.held_cup is True" in err and "--held-cup" in err and not (tmp_path / "again").exists()
