@@ -24,6 +24,11 @@ current image's. The cup and the glass stand still until the grasp, and the rese
 before the arm is in the way, so a student that remembers it need not see the cup through the
 closing gripper.
 
+With ``held_cup`` (``training.distill --held-cup``) the cup, once the gripper holds it (the pad gap
+and the gripper command say so: :func:`held_gate`), is placed by the pinch's forward kinematics
+through the grasp measured on the expert's episodes, not read from the image, where the gripper
+hides it.
+
 Tensor shapes: ``image`` (B, 3, H, W) floats in [0, 1] (SB3 transposes and scales uint8 HWC
 images before the extractor), ``proprio`` (B, P), ``time`` (B, 1); the output (B, D) with D the
 state vector's length plus one (the time feature).
