@@ -12,7 +12,9 @@
    by regression in the state's normalised units. Episodes are split 90/10 for a held-out error.
    ``--grasp-weight`` draws the grasp's frames (:func:`grasp_moment`) more often. ``--held-cup``
    places the cup, while the gripper holds it, from the pinch's forward kinematics through the
-   grasp measured on the expert's episodes (:func:`held_cup_pose`), not from the image.
+   grasp measured on the expert's episodes (:func:`held_cup_pose`), not from the image;
+   ``--held-full`` adds that the held cup's liquid is all in it until it tilts to the pour onset
+   measured on the same episodes (:func:`pour_onset_tilt`).
 3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-init`` starts it
    from a state policy's actor instead of from scratch.
@@ -106,6 +108,7 @@ class DistillRequest:
     grasp_weight: float = 1.0
     first_image: bool = False
     held_cup: bool = False
+    held_full: bool = False
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -350,6 +353,32 @@ def held_cup_pose(teacher: np.ndarray, arm_chain: list[list[float]],
     return [float(v) for v in offset] + [float(v) for v in axis / np.linalg.norm(axis)]
 
 
+#: The pour onset's margin below the measured tilt, rad (5 degrees).
+ONSET_MARGIN = np.radians(5.0)
+#: A cup that holds less than this share of its liquid has begun to pour.
+ONSET_FULL = 0.99
+
+
+def pour_onset_tilt(teacher: np.ndarray, episode: np.ndarray) -> float:
+    """The tilt, rad, under which the expert's cups still hold all their liquid: per episode the cup's
+    tilt at the first frame with less than :data:`ONSET_FULL` of the liquid in the cup, then the 5th
+    percentile over the episodes less :data:`ONSET_MARGIN`. From (N, D) teacher vectors in time order
+    and their (N,) episode ids. (A particle liquid leaves the cup later than a continuous one would:
+    at about 70 degrees here, where the liquid's surface would reach the lip at 39.)"""
+    q = teacher[:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
+    tilt = np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0))
+    poured = teacher[:, OBS_LAYOUT["fractions"].start + 1] < ONSET_FULL
+    onsets = []
+    for e in np.unique(episode):
+        rows = np.flatnonzero((episode == e) & poured)
+        if len(rows):
+            onsets.append(tilt[rows[0]])
+    if len(onsets) < 5:
+        raise ValueError(f"--held-full: only {len(onsets)} expert episodes poured (at least 5 are needed to "
+                         "measure the pour onset); collect more --episodes")
+    return float(np.percentile(onsets, 5) - ONSET_MARGIN)
+
+
 def select_stage(stages: list[dict[str, Any]]) -> str | None:
     """The fit stage (its ``stage`` label) with the highest ``eval_success``, the later one on a
     tie (it learned from more data); None when no stage was evaluated."""
@@ -522,8 +551,9 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: StateIndex,
-                 held_cup: list[float] | None = None) -> tuple[SAC, CameraProjection | None]:
-    """The student (its estimator normalised with ``mean``/``var``; ``held_cup``: see
+                 held_cup: list[float] | None = None,
+                 full_below: float | None = None) -> tuple[SAC, CameraProjection | None]:
+    """The student (its estimator normalised with ``mean``/``var``; ``held_cup``, ``full_below``: see
     :class:`StateEstimator`) and its camera's projection."""
     env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
     try:
@@ -532,7 +562,7 @@ def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: 
         kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
                   "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
                   "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints,
-                  "held_cup": held_cup}
+                  "held_cup": held_cup, "full_below": full_below}
         model = SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
                     policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
                                    "net_arch": [256, 256, 256]})
@@ -574,10 +604,11 @@ def _check_resume(req: DistillRequest) -> None:
         if kw.get(name) != want:
             raise ValueError(f"--resume {path}: its env_kwargs.{name} is {kw.get(name)!r} in "
                              f"{sibling(path, '.json')}, this run's is {want!r}")
-    held = bool(meta["distill"].get("held_cup", False))
-    if held != req.held_cup:
-        raise ValueError(f"--resume {path}: its distill.held_cup is {held} in {sibling(path, '.json')}, "
-                         f"this run's is {req.held_cup} (--held-cup)")
+    for name, flag in (("held_cup", "--held-cup"), ("held_full", "--held-full")):
+        theirs, ours = bool(meta["distill"].get(name, False)), bool(getattr(req, name))
+        if theirs != ours:
+            raise ValueError(f"--resume {path}: its distill.{name} is {theirs} in {sibling(path, '.json')}, "
+                             f"this run's is {ours} ({flag})")
     if bool(kw.get(FIRST_IMAGE, False)) != req.first_image:
         raise ValueError(f"--resume {path}: its env_kwargs.{FIRST_IMAGE} is {bool(kw.get(FIRST_IMAGE, False))} in "
                          f"{sibling(path, '.json')}, this run's is {req.first_image} (--first-image)")
@@ -628,6 +659,8 @@ def check_request(req: DistillRequest) -> None:
         raise ValueError(f"--keypoints must be >= {len(ANCHORS)} (the anchor keypoints), got {req.keypoints}")
     if req.anchor_weight < 0:
         raise ValueError(f"--anchor-weight must be >= 0, got {req.anchor_weight}")
+    if req.held_full and not req.held_cup:
+        raise ValueError("--held-full needs --held-cup (the held cup's tilt comes from its kinematics)")
     if req.image_size < 16:
         raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
     for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
@@ -727,6 +760,10 @@ def run_distill(req: DistillRequest) -> DistillResult:
             # Measured on the expert's own grasps (the layout scenes' grasped starts are placed, not grasped).
             held_cup = held_cup_pose(ds.teacher, _arm_chain(req), index)
             stages[-1]["held_cup"] = held_cup
+        full_below = None
+        if req.held_full and req.resume is None:
+            full_below = pour_onset_tilt(ds.teacher, ds.episode)
+            stages[-1]["full_below_rad"] = full_below
         labelled = np.ones(ds.steps, dtype=bool)  # the steps with an expert action (the head's data)
         if req.layouts:
             tc = time.monotonic()
@@ -745,7 +782,8 @@ def run_distill(req: DistillRequest) -> DistillResult:
             model = load_policy(req.resume).model
             proj = _projection(req)
         else:
-            model, proj = _build_model(req, *_statistics(ds.teacher), index, held_cup=held_cup)
+            model, proj = _build_model(req, *_statistics(ds.teacher), index, held_cup=held_cup,
+                                       full_below=full_below)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -884,6 +922,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the student also sees the episode's reset image (the env's first_image option)")
     ap.add_argument("--held-cup", action="store_true",
                     help="place the held cup from the pinch's kinematics through the expert's measured grasp")
+    ap.add_argument("--held-full", action="store_true",
+                    help="with --held-cup: the held cup's liquid is all in it until it tilts to the measured pour onset")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -910,7 +950,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight,
-                          first_image=ns.first_image, held_cup=ns.held_cup, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          first_image=ns.first_image, held_cup=ns.held_cup, held_full=ns.held_full, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,

@@ -328,12 +328,17 @@ class StateEstimator(BaseFeaturesExtractor):
     held cup moves with the hand, which the joints give exactly, while the image sees it partly
     behind the gripper. Its orientation is then :func:`swing_quaternion` of the axis (the turn of a
     round cup about its axis is not seen).
+
+    ``full_below`` (rad, needs ``held_cup``; None for off): while the cup is held and tilted less than
+    this (its axis from the kinematics), the liquid fractions are (0, 1, 0), all in the cup, instead of
+    the image's estimate: the liquid is a few pixels the image cannot count, and none leaves a cup
+    that is not yet tilted to its pour onset (:func:`training.distill.pour_onset_tilt` measures it).
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, state_mean: list[float], state_var: list[float],
                  proprio: list[int], time: int, estimated: list[int], arm_chain: list[list[float]],
                  camera: list[float] | None = None, keypoints: int = 32, hidden: int = 256, clip: float = 10.0,
-                 held_cup: list[float] | None = None):
+                 held_cup: list[float] | None = None, full_below: float | None = None):
         dim = len(state_mean)
         super().__init__(observation_space, features_dim=dim)
         c, h, w = observation_space["image"].shape
@@ -376,6 +381,11 @@ class StateEstimator(BaseFeaturesExtractor):
                                  f"(near unit length) in the pinch frame, got {held_cup!r}")
             self.register_buffer("held_offset", th.as_tensor(grasp[:3]))
             self.register_buffer("held_axis", th.as_tensor(grasp[3:] / np.linalg.norm(grasp[3:])))
+        if full_below is not None and (not self.held or not 0.0 < float(full_below) < np.pi):
+            raise ValueError(f"full_below must be a tilt in (0, pi) rad and needs held_cup (the tilt comes from "
+                             f"the held cup's kinematics), got full_below={full_below!r}, held_cup={held_cup!r}")
+        #: cos of the tilt under which a held cup's liquid is all in it (None: the image's fractions).
+        self.full_cos = None if full_below is None else float(np.cos(float(full_below)))
         # With a fixed camera the anchors' rays, cut with the planes of the objects' centres when they
         # stand on the table, place the cup and the glass; the MLP adds a correction (for the lifted
         # cup, and the calibration error), zero at the start.
@@ -437,7 +447,11 @@ class StateEstimator(BaseFeaturesExtractor):
             pinch, rot = self.fk.pose(obs["proprio"])
             held = held_gate(obs["proprio"])[:, None]
             fields["cup_pos"] = th.where(held, pinch + rot @ self.held_offset, fields["cup_pos"])
-            fields["cup_quat"] = th.where(held, swing_quaternion(rot @ self.held_axis), fields["cup_quat"])
+            up = rot @ self.held_axis
+            fields["cup_quat"] = th.where(held, swing_quaternion(up), fields["cup_quat"])
+            if self.full_cos is not None:
+                full = held & (up[:, 2:3] > self.full_cos)
+                fields["fractions"] = th.where(full, th.tensor([0.0, 1.0, 0.0], dtype=up.dtype), fields["fractions"])
         else:
             pinch = self.fk(obs["proprio"])
         fields["pinch_pos"] = pinch
