@@ -19,6 +19,7 @@ from training.vec import make_env
 th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"
 IMAGE = 16
+FULL_BELOW = 0.6  # rad: a tilt the held-cup episode below passes
 
 
 def _expert_episode(seed: int) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
@@ -47,7 +48,15 @@ def expert_episode():
     return _expert_episode(6000)
 
 
-def _estimator(chain: list[list[float]], held_cup: list[float] | None) -> StateEstimator:
+@pytest.fixture(scope="module")
+def expert_episodes(expert_episode):
+    """Six expert episodes (seeds 6000-6005): the teacher rows in time order and their episode ids."""
+    eps = [expert_episode[0]] + [_expert_episode(seed)[0] for seed in range(6001, 6006)]
+    return np.concatenate(eps), np.concatenate([np.full(len(e), k) for k, e in enumerate(eps)])
+
+
+def _estimator(chain: list[list[float]], held_cup: list[float] | None,
+               full_below: float | None = None) -> StateEstimator:
     idx = POUR_STATE_INDEX
     space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, IMAGE, IMAGE), np.uint8),
                              "proprio": gym.spaces.Box(-np.inf, np.inf, (len(idx.proprio),), np.float32),
@@ -55,7 +64,7 @@ def _estimator(chain: list[list[float]], held_cup: list[float] | None) -> StateE
     th.manual_seed(0)
     return StateEstimator(space, state_mean=[0.0] * idx.dim, state_var=[1.0] * idx.dim, proprio=list(idx.proprio),
                           time=idx.time, estimated=list(idx.estimated), arm_chain=chain, keypoints=4,
-                          held_cup=held_cup)
+                          held_cup=held_cup, full_below=full_below)
 
 
 def test_the_gate_says_held_where_the_env_says_grasped(expert_episode):
@@ -111,6 +120,7 @@ def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
                             "start_grasped_prob": 1.0}, monitor=False)
     try:
         ext, plain = _estimator(chain, held_cup), _estimator(chain, None)
+        full = _estimator(chain, held_cup, full_below=FULL_BELOW)
         obs, _ = env.reset(seed=11)
         rng = np.random.default_rng(11)
         rows, cup_pos, cup_up = [], [], []
@@ -142,6 +152,17 @@ def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
     np.testing.assert_allclose(est[:, cols["cup_pos"]], np.stack(cup_pos), atol=0.006)
     est_up = quat_z_axis(th.as_tensor(est[:, cols["cup_quat"]])).numpy()
     assert np.degrees(np.arccos(np.clip((est_up * up).sum(1), -1, 1))).max() < 3.0
+    # With full_below: all the liquid in the cup while it is tilted less, the image's estimate beyond.
+    full.load_state_dict(ext.state_dict(), strict=False)
+    with th.no_grad():
+        got = full.estimate(batch).numpy()[:, [slot[i] for i in range(OBS_LAYOUT["fractions"].start,
+                                                                       OBS_LAYOUT["fractions"].stop)]]
+    low = np.arccos(up[:, 2]) < FULL_BELOW - 0.02
+    high = np.arccos(up[:, 2]) > FULL_BELOW + 0.02
+    assert low.sum() >= 5 and high.sum() >= 5
+    np.testing.assert_allclose(got[low], np.tile([0.0, 1.0, 0.0], (low.sum(), 1)), atol=1e-6)
+    fr = [slot[i] for i in range(OBS_LAYOUT["fractions"].start, OBS_LAYOUT["fractions"].stop)]
+    np.testing.assert_array_equal(got[high], est[high][:, fr])
     # The gripper commanded open lets go of the cup while its pads still stand the cup's width apart.
     first = th.as_tensor(student_obs(opening)["proprio"][None])
     assert HELD_GAP[0] < float(first[0, PROPRIO_LAYOUT["gripper_gap"].start]) < HELD_GAP[1]
@@ -207,3 +228,30 @@ def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys):
     assert distill.main(["--out", str(tmp_path / "again"), "--resume", str(out / "policy.zip")] + tiny) == 2
     err = capsys.readouterr().err
     assert "distill.held_cup is True" in err and "--held-cup" in err and not (tmp_path / "again").exists()
+
+
+def test_the_pour_onset_is_where_the_liquid_starts_to_leave(expert_episodes):
+    """Measured on five expert episodes, the onset tilt holds on a sixth (MuJoCo's particles): the
+    held cup is tilted less than it for most of the time before the pour, which starts (the first
+    liquid leaves the cup) within 15 degrees above it. Too few
+    pouring episodes are refused, naming the option."""
+    teacher, episode = expert_episodes
+    onset = distill.pour_onset_tilt(teacher[episode < 5], episode[episode < 5])
+    last = teacher[episode == 5]
+    q = last[:, OBS_LAYOUT["cup_quat"]]
+    tilt = np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1, 1))
+    in_cup = last[:, OBS_LAYOUT["fractions"].start + 1]
+    held = held_gate(th.as_tensor(last[:, list(POUR_STATE_INDEX.proprio)])).numpy()
+    start = int(np.argmax(in_cup < distill.ONSET_FULL))
+    before = held & (np.arange(len(last)) < start)  # held, before the pour (back upright after it, it is empty)
+    assert before.sum() > 50 and (tilt[before] < onset).mean() > 0.8
+    assert onset < tilt[start] < onset + np.radians(15)
+    with pytest.raises(ValueError, match="--held-full: only 4 expert episodes poured"):
+        distill.pour_onset_tilt(teacher[episode < 4], episode[episode < 4])
+
+
+def test_full_below_needs_the_held_cup(expert_episode):
+    with pytest.raises(ValueError, match="needs held_cup"):
+        _estimator(expert_episode[2], None, full_below=1.0)
+    with pytest.raises(ValueError, match="--held-full needs --held-cup"):
+        distill.check_request(distill.parse_args(["--out", "runs/never", "--held-full"]))
