@@ -208,19 +208,21 @@ def test_a_bad_grasp_is_refused(held_cup, expert_episode):
 
 
 def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys):
-    """``distill --held-cup``: the grasp measured on the run's expert episodes goes into the student
-    (and its metadata), the zip loads in evaluate; resuming it without the option is refused."""
+    """``distill --held-cup --held-full``: the grasp and the pour onset measured on the run's expert
+    episodes go into the student (and its metadata), the zip loads in evaluate; resuming it without the option is refused."""
     from training import evaluate
     from training.policy_io import load_policy
 
     out = tmp_path / "run"
-    tiny = ["--episodes", "2", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
-            "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "1", "--no-progress"]
-    assert distill.main(["--out", str(out), "--held-cup"] + tiny) == 0
+    tiny = ["--episodes", "5", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
+            "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress"]
+    assert distill.main(["--out", str(out), "--held-cup", "--held-full"] + tiny) == 0
     policy = load_policy(out / "policy.zip")
     ext = policy.model.actor.features_extractor
     measured = policy.meta["stages"][0]["held_cup"]
     assert ext.held and len(measured) == 6
+    onset = policy.meta["stages"][0]["full_below_rad"]
+    assert np.radians(45) < onset < np.radians(75) and ext.full_cos == pytest.approx(np.cos(onset))
     np.testing.assert_allclose(ext.held_offset.numpy(), measured[:3], atol=1e-7)
     np.testing.assert_allclose(measured[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.008)
     assert evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)["n_episodes"] == 1
@@ -248,6 +250,21 @@ def test_the_pour_onset_is_where_the_liquid_starts_to_leave(expert_episodes):
     assert onset < tilt[start] < onset + np.radians(15)
     with pytest.raises(ValueError, match="--held-full: only 4 expert episodes poured"):
         distill.pour_onset_tilt(teacher[episode < 4], episode[episode < 4])
+
+
+def test_the_pour_onset_is_the_low_end_of_the_episodes_less_a_margin():
+    """Five made-up episodes whose cups tilt steadily about x and first lose liquid at 60.5, 62.5, ...,
+    68.5 degrees: the onset is their 5th percentile (60.9) less the 5-degree margin."""
+    rows, episode = [], []
+    for k, first in enumerate([60, 62, 64, 66, 68]):
+        tilt = np.radians(np.arange(0.5, 90.0, 1.0))  # half-degree steps: no tie at the thresholds
+        t = np.zeros((len(tilt), POUR_STATE_INDEX.dim), np.float32)
+        t[:, OBS_LAYOUT["cup_quat"]] = np.stack([np.cos(tilt / 2), np.sin(tilt / 2), 0 * tilt, 0 * tilt], 1)
+        t[:, OBS_LAYOUT["fractions"].start + 1] = np.where(np.degrees(tilt) < first, 1.0, 0.9)
+        rows.append(t)
+        episode.append(np.full(len(t), k))
+    onset = distill.pour_onset_tilt(np.concatenate(rows), np.concatenate(episode))
+    assert np.degrees(onset) == pytest.approx(60.9 - 5.0, abs=1e-3)
 
 
 def test_full_below_needs_the_held_cup(expert_episode):
