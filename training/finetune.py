@@ -56,7 +56,7 @@ from training.callbacks import Evaluator
 from training.checkpoint import Checkpoint, latest_checkpoint
 from training.config import CONFIG_DIR, apply_override
 from training.policy_io import atomic_write_json, read_vecnormalize, save_policy
-from training.vec import close_vec_env, make_env, make_vec_env
+from training.vec import close_vec_env, make_env, make_vec_env, task_kwargs
 
 __all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "load_methods", "run_finetune", "main"]
 
@@ -348,10 +348,9 @@ def run_finetune(req: FineTuneRequest) -> FineTuneResult:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     prov = provenance()
-    from training.train import CURRICULUM_KWARGS
 
     env_id, train_kwargs = saved["args"]["env_id"], dict(saved["env_kwargs"])
-    env_kwargs = {k: v for k, v in train_kwargs.items() if k not in CURRICULUM_KWARGS}  # the task itself
+    env_kwargs = task_kwargs(train_kwargs)
     # Online episodes from seeds far from the start run's (its demos came from seed 0 on).
     env_seed = req.seed + 50_000
     venv = make_vec_env(env_id, train_kwargs, req.n_envs, env_seed, float(saved["config"].get("reward_scale", 1.0)))

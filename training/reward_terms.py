@@ -26,7 +26,7 @@ from outputs import OutputPathError, check_output_path, provenance, write_json
 from training.checkpoint import latest_checkpoint
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, load_policy, read_vecnormalize
 from training.rollout import run_episode
-from training.vec import make_env
+from training.vec import make_env, task_kwargs
 
 __all__ = ["TermReport", "reward_terms", "policy_from_run", "main"]
 
@@ -50,8 +50,6 @@ class TermReport:
 def policy_from_run(run: Path) -> LoadedPolicy:
     """The newest checkpoint of a ``training.train`` run as a policy, with the task's env (the
     run's env options less the curriculum)."""
-    from training.train import CURRICULUM_KWARGS
-
     saved_path = Path(run) / "run.json"
     if not saved_path.is_file():
         raise FileNotFoundError(f"--run {run}: no run.json (not a training.train run folder)")
@@ -65,7 +63,7 @@ def policy_from_run(run: Path) -> LoadedPolicy:
     if ckpt.vecnormalize.is_file():
         vecnorm = read_vecnormalize(ckpt.vecnormalize)
         vecnorm.training = False
-    kwargs = {k: v for k, v in saved["env_kwargs"].items() if k not in CURRICULUM_KWARGS}
+    kwargs = task_kwargs(saved["env_kwargs"])
     meta = {"algo": algo, "env_id": saved["args"]["env_id"], "env_kwargs": kwargs,
             "checkpoint": str(ckpt.folder), "rl_timesteps": ckpt.num_timesteps}
     return LoadedPolicy(model, vecnorm, meta)

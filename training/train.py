@@ -46,7 +46,7 @@ from training.config import check_algo, load_config
 from training.experts import expert_factory_for
 from training.plot import plot_curve
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
-from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature
+from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature, task_kwargs
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,9 +106,6 @@ def parse_args(argv: list[str] | None = None) -> TrainRequest:
                         steps=ns.steps, n_envs=ns.n_envs, envs_per_worker=ns.envs_per_worker, seed=ns.seed, env_id=ns.env_id, config=ns.config,
                         overrides=ns.overrides, device=ns.device, progress=not ns.no_progress)
 
-
-#: Env options that make training easier but are not the task: the evaluations leave them out.
-CURRICULUM_KWARGS = ("start_grasped_prob",)
 
 DEFAULTS = {"algo": "sac", "obs": "state", "controller": "servo", "steps": 50_000, "n_envs": 2, "envs_per_worker": 1,
             "seed": 0,
@@ -310,7 +307,7 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
         # A curriculum start (e.g. the cup already in the gripper) is for training only: the
         # evaluations, the best policy kept and its metadata (what training.evaluate runs) are the
         # task itself.
-        eval_kwargs = {k: v for k, v in env_kwargs.items() if k not in CURRICULUM_KWARGS}
+        eval_kwargs = task_kwargs(env_kwargs)
         meta = {"algo": algo, "env_id": env_id, "env_kwargs": eval_kwargs, "seed": args["seed"],
                 "observation_space": obs_space_signature(model.observation_space),
                 "train_command": command, "config": cfg}

@@ -98,6 +98,14 @@ class TimeFeature(gym.Wrapper):
 # Keys in env_kwargs that are ours (wrappers), not the env's.
 WRAPPER_KEYS = ("time_feature",)
 
+#: Env options that make training easier but are not the task: evaluations leave them out.
+CURRICULUM_KWARGS = ("start_grasped_prob",)
+
+
+def task_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` less the curriculum options (:data:`CURRICULUM_KWARGS`): the task itself."""
+    return {k: v for k, v in env_kwargs.items() if k not in CURRICULUM_KWARGS}
+
 
 def make_env(env_id: str = POUR_ENV_ID, env_kwargs: dict | None = None, reward_scale: float = 1.0,
              render_mode: str | None = None, monitor: bool = True) -> gym.Env:
