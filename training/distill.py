@@ -16,8 +16,9 @@
    ``--held-full`` adds that the held cup's liquid is all in it until it tilts to the pour onset
    measured on the same episodes (:func:`pour_onset_tilt`).
 3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
-   (behaviour cloning), so it learns to act on the estimator's errors; ``--head-init`` starts it
-   from a state policy's actor instead of from scratch.
+   (behaviour cloning), so it learns to act on the estimator's errors; ``--head-on state`` fits
+   it on the privileged state instead, as a state policy is cloned (at run time it still reads
+   the estimate); ``--head-init`` starts it from a state policy's actor instead of from scratch.
 4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
    probability beta), the expert labels what it visits, and both stages are refitted on all the
    data so far. With an evaluation, each fit stage's student is saved (``OUT/stage_LABEL.zip``)
@@ -109,6 +110,7 @@ class DistillRequest:
     first_image: bool = False
     held_cup: bool = False
     held_full: bool = False
+    head_on: str = "estimate"
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -510,6 +512,20 @@ def estimated_features(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index:
     return th.cat(feats), th.cat(ests)
 
 
+#: What the head is cloned on: the estimator's output, or the privileged state (see the module docstring).
+HEAD_INPUTS = ("estimate", "state")
+
+
+def head_features(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: StateIndex, head_on: str) -> th.Tensor:
+    """(len(idx), D) features to clone the head on: the estimated state (``"estimate"``) or the
+    privileged state normalised and clipped as :meth:`StateEstimator.assemble` would put it
+    (``"state"``)."""
+    if head_on == "state":
+        z = (th.as_tensor(ds.teacher[idx], dtype=th.float32) - ext.mean) / ext.std
+        return th.clamp(z, -ext.clip, ext.clip)
+    return estimated_features(ext, ds, idx, index)[0]
+
+
 def estimator_errors(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, dict[str, float]]:
     """Held-out error of each position field's estimate: median and p95 of the 3-D error, mm."""
     _, est = estimated_features(ext, ds, idx, index)
@@ -659,6 +675,8 @@ def check_request(req: DistillRequest) -> None:
         raise ValueError(f"--keypoints must be >= {len(ANCHORS)} (the anchor keypoints), got {req.keypoints}")
     if req.anchor_weight < 0:
         raise ValueError(f"--anchor-weight must be >= 0, got {req.anchor_weight}")
+    if req.head_on not in HEAD_INPUTS:
+        raise ValueError(f"--head-on {req.head_on!r}: choose one of {', '.join(HEAD_INPUTS)}")
     if req.held_full and not req.held_cup:
         raise ValueError("--held-full needs --held-cup (the held cup's tilt comes from its kinematics)")
     if req.image_size < 16:
@@ -818,7 +836,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
             grasps = val_idx[grasp_moment(ds.teacher[val_idx])]
             errors_grasp = estimator_errors(ext, ds, grasps, index) if len(grasps) else {}
             rows = np.flatnonzero(labelled)
-            feats, _ = estimated_features(ext, ds, rows, index)
+            feats = head_features(ext, ds, rows, index, req.head_on)
             mse = fit_head(model, feats, ds.actions[rows], head_epochs, req.batch_size, req.learning_rate,
                            seed=req.seed, progress=req.progress)
             fit_s += time.monotonic() - tf
@@ -924,6 +942,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="place the held cup from the pinch's kinematics through the expert's measured grasp")
     ap.add_argument("--held-full", action="store_true",
                     help="with --held-cup: the held cup's liquid is all in it until it tilts to the measured pour onset")
+    ap.add_argument("--head-on", default=d.head_on,
+                    help=f"what the head is cloned on: {', '.join(HEAD_INPUTS)} (the privileged state)")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -950,7 +970,7 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight,
-                          first_image=ns.first_image, held_cup=ns.held_cup, held_full=ns.held_full, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          first_image=ns.first_image, held_cup=ns.held_cup, held_full=ns.held_full, head_on=ns.head_on, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,
