@@ -272,3 +272,31 @@ def test_full_below_needs_the_held_cup(expert_episode):
         _estimator(expert_episode[2], None, full_below=1.0)
     with pytest.raises(ValueError, match="--held-full needs --held-cup"):
         distill.check_request(distill.parse_args(["--out", "runs/never", "--held-full"]))
+
+
+def test_the_head_on_the_state_reads_the_normalised_privileged_state(expert_episode):
+    """``--head-on state``: the head's training features are the teacher vector in the student's
+    normalisation (what a state policy reads), not the estimate; a bad choice is refused."""
+    teacher, _, chain = expert_episode
+    rng = np.random.default_rng(0)
+    ds = distill.Dataset(images=rng.integers(0, 255, (len(teacher), IMAGE, IMAGE, 3), dtype=np.uint8),
+                         teacher=teacher.astype(np.float32), actions=np.zeros((len(teacher), 7), np.float32),
+                         episode=np.zeros(len(teacher), np.int64))
+    idx = POUR_STATE_INDEX
+    mean, var = rng.normal(size=idx.dim), rng.uniform(0.5, 2.0, idx.dim)
+    space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, IMAGE, IMAGE), np.uint8),
+                             "proprio": gym.spaces.Box(-np.inf, np.inf, (len(idx.proprio),), np.float32),
+                             "time": gym.spaces.Box(0.0, 1.0, (1,), np.float32)})
+    ext = StateEstimator(space, state_mean=list(mean), state_var=list(var), proprio=list(idx.proprio),
+                         time=idx.time, estimated=list(idx.estimated), arm_chain=chain, keypoints=4)
+    rows = np.arange(0, len(teacher), 7)
+    with th.no_grad():
+        state = distill.head_features(ext, ds, rows, idx, "state").numpy()
+        est = distill.head_features(ext, ds, rows, idx, "estimate").numpy()
+    want = np.clip((teacher[rows] - mean) / np.sqrt(var + 1e-8), -10, 10)
+    np.testing.assert_allclose(state, want, rtol=1e-4, atol=1e-4)
+    cup = list(range(OBS_LAYOUT["cup_pos"].start, OBS_LAYOUT["cup_pos"].stop))
+    assert np.abs(est[:, cup] - want[:, cup]).max() > 0.1  # an untrained estimator is not the state
+    np.testing.assert_allclose(est[:, list(idx.proprio)], want[:, list(idx.proprio)], rtol=1e-4, atol=1e-4)
+    with pytest.raises(ValueError, match="--head-on 'truth': choose one of estimate, state"):
+        distill.check_request(distill.parse_args(["--out", "runs/never", "--head-on", "truth"]))

@@ -521,8 +521,7 @@ def head_features(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: Stat
     privileged state normalised and clipped as :meth:`StateEstimator.assemble` would put it
     (``"state"``)."""
     if head_on == "state":
-        z = (th.as_tensor(ds.teacher[idx], dtype=th.float32) - ext.mean) / ext.std
-        return th.clamp(z, -ext.clip, ext.clip)
+        return _normalised(ext, ds.teacher[idx])
     return estimated_features(ext, ds, idx, index)[0]
 
 
