@@ -207,16 +207,20 @@ def test_a_bad_grasp_is_refused(held_cup, expert_episode):
         _estimator(expert_episode[2], held_cup)
 
 
-def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys):
-    """``distill --held-cup --held-full``: the grasp and the pour onset measured on the run's expert
-    episodes go into the student (and its metadata), the zip loads in evaluate; resuming it without the option is refused."""
+def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys, monkeypatch):
+    """``distill --held-cup --held-full --head-on state``: the grasp and the pour onset measured on the
+    run's expert episodes go into the student (and its metadata), the head is cloned on the state, the zip loads in evaluate; resuming it without the option is refused."""
     from training import evaluate
     from training.policy_io import load_policy
 
     out = tmp_path / "run"
     tiny = ["--episodes", "5", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
             "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress"]
-    assert distill.main(["--out", str(out), "--held-cup", "--held-full"] + tiny) == 0
+    seen = []
+    real = distill.head_features
+    monkeypatch.setattr(distill, "head_features", lambda *a: seen.append(a[-1]) or real(*a))
+    assert distill.main(["--out", str(out), "--held-cup", "--held-full", "--head-on", "state"] + tiny) == 0
+    assert seen == ["state"]  # the head was cloned on the privileged state
     policy = load_policy(out / "policy.zip")
     ext = policy.model.actor.features_extractor
     measured = policy.meta["stages"][0]["held_cup"]
