@@ -581,7 +581,11 @@ def test_bilinear_cells_weigh_the_four_cells_around_a_point():
 
 
 #: Whether the shipped image student remembers the reset image (the refusal below is of the other setting).
-_SHIPPED_FIRST = bool(json.loads((POLICY_DIR / "bc_rgb_servo.json").read_text())["env_kwargs"].get("first_image", False))
+_SHIPPED = json.loads((POLICY_DIR / "bc_rgb_servo.json").read_text())
+_SHIPPED_FIRST = bool(_SHIPPED["env_kwargs"].get("first_image", False))
+#: The shipped student's held-cup options, repeated so that a resume of it gets as far as the check under test.
+_SHIPPED_HELD = [flag for name, flag in (("held_cup", "--held-cup"), ("held_full", "--held-full"))
+                 if _SHIPPED["distill"].get(name, False)]
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -589,9 +593,10 @@ _SHIPPED_FIRST = bool(json.loads((POLICY_DIR / "bc_rgb_servo.json").read_text())
     (["--anchor-weight", "-1"], "--anchor-weight must be >= 0"),
     (["--layout-every", "0"], "--layout-every must be >= 1"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "84"], "env_kwargs.image_size is 112"),
-    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112"] + ([] if _SHIPPED_FIRST else
-                                                                                   ["--first-image"]),
-     f"env_kwargs.first_image is {_SHIPPED_FIRST}"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112"] + _SHIPPED_HELD
+     + ([] if _SHIPPED_FIRST else ["--first-image"]), f"env_kwargs.first_image is {_SHIPPED_FIRST}"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112"]
+     + ([] if _SHIPPED_HELD else ["--held-cup"]), f"distill.held_cup is {bool(_SHIPPED_HELD)}"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
     (["--grasp-weight", "0"], "--grasp-weight must be > 0"),
