@@ -347,9 +347,7 @@ def held_cup_pose(teacher: np.ndarray, arm_chain: list[list[float]],
                          f"(at least {HELD_MIN_FRAMES} are needed to measure the grasp); collect more --episodes")
     r = rot.numpy()[rows].astype(np.float64)
     cup = teacher[rows][:, OBS_LAYOUT["cup_pos"]] - pinch.numpy()[rows]
-    q = teacher[rows][:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
-    w, x, y, z = q.T
-    up = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    up = quat_z_axis(th.as_tensor(teacher[rows][:, OBS_LAYOUT["cup_quat"]], dtype=th.float64)).numpy()
     offset = np.median(np.einsum("nji,nj->ni", r, cup), axis=0)
     axis = np.median(np.einsum("nji,nj->ni", r, up), axis=0)
     return [float(v) for v in offset] + [float(v) for v in axis / np.linalg.norm(axis)]
@@ -367,8 +365,8 @@ def pour_onset_tilt(teacher: np.ndarray, episode: np.ndarray) -> float:
     percentile over the episodes less :data:`ONSET_MARGIN`. From (N, D) teacher vectors in time order
     and their (N,) episode ids. (A particle liquid leaves the cup later than a continuous one would:
     at about 70 degrees here, where the liquid's surface would reach the lip at 39.)"""
-    q = teacher[:, OBS_LAYOUT["cup_quat"]].astype(np.float64)
-    tilt = np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1.0, 1.0))
+    up = quat_z_axis(th.as_tensor(teacher[:, OBS_LAYOUT["cup_quat"]], dtype=th.float64)).numpy()
+    tilt = np.arccos(np.clip(up[:, 2], -1.0, 1.0))
     poured = teacher[:, OBS_LAYOUT["fractions"].start + 1] < ONSET_FULL
     onsets = []
     for e in np.unique(episode):
