@@ -18,7 +18,8 @@
 3. **Head.** SAC's actor MLP is fitted to the expert's actions on the *estimated* state
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-on state`` fits
    it on the privileged state instead, as a state policy is cloned (at run time it still reads
-   the estimate); ``--head-init`` starts it from a state policy's actor instead of from scratch.
+   the estimate), and ``--head-episodes`` adds expert episodes run in ``obs_mode="state"`` for it
+   alone (no rendering: a fifth of an image episode's cost, measured); ``--head-init`` starts it from a state policy's actor instead of from scratch.
 4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
    probability beta), the expert labels what it visits, and both stages are refitted on all the
    data so far. With an evaluation, each fit stage's student is saved (``OUT/stage_LABEL.zip``)
@@ -69,6 +70,9 @@ __all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student
 #: The layout scenes' first seed (plus --seed): far from the expert's (from --seed) and the evaluations' seeds.
 LAYOUT_SEED = 100_000
 
+#: The head-only expert episodes' first env seed (plus --seed): apart from the image episodes' and the layouts'.
+HEAD_SEED = 200_000
+
 #: The grasp moment (:func:`grasp_moment`): the pinch within this of the cup's grasp point, m ...
 GRASP_NEAR = 0.03
 #: ... and the cup's bottom less than this above the glass's (both stand on the table), m.
@@ -111,6 +115,7 @@ class DistillRequest:
     held_cup: bool = False
     held_full: bool = False
     head_on: str = "estimate"
+    head_episodes: int = 0
     layouts: int = 0
     layout_steps: int = 15
     layout_every: int = 5
@@ -280,6 +285,23 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
     return Dataset(images=np.stack(images), teacher=np.stack(teacher),
                    actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64),
                    memory=bool(env_kwargs.get(FIRST_IMAGE, False)))
+
+
+def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, float]:
+    """``req.head_episodes`` expert (DART) episodes in ``obs_mode="state"`` (same controller, the time
+    feature, env seeds from ``HEAD_SEED + req.seed``): (N, D) teacher vectors laid out as
+    :class:`Dataset`'s (the state observation is the state with the time feature last), (N, 7)
+    expert actions, and the expert's success rate."""
+    kwargs = {"obs_mode": "state", "controller": req.controller, "time_feature": True}
+    venv = make_vec_env(POUR_ENV_ID, kwargs, req.n_envs, HEAD_SEED + req.seed)
+    try:
+        raw = demos.collect(venv, expert_factory_for(kwargs), req.head_episodes, noise_std=req.noise_std,
+                            seed=HEAD_SEED + req.seed, desc=f"head-only expert demos (noise {req.noise_std})",
+                            replay=False)
+    finally:
+        close_vec_env(venv)
+    return (raw.flat_obs().astype(np.float32), raw.flat_expert_actions().astype(np.float32),
+            raw.successes / max(raw.episodes, 1))
 
 
 def camera_projection(env, camera: str) -> CameraProjection | None:
@@ -674,11 +696,14 @@ def check_request(req: DistillRequest) -> None:
         raise ValueError(f"--anchor-weight must be >= 0, got {req.anchor_weight}")
     if req.head_on not in HEAD_INPUTS:
         raise ValueError(f"--head-on {req.head_on!r}: choose one of {', '.join(HEAD_INPUTS)}")
+    if req.head_episodes and req.head_on != "state":
+        raise ValueError(f"--head-episodes {req.head_episodes} needs --head-on state: those episodes are run "
+                         "without images, so there is no estimate to clone the head on")
     if req.held_full and not req.held_cup:
         raise ValueError("--held-full needs --held-cup (the held cup's tilt comes from its kinematics)")
     if req.image_size < 16:
         raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
-    for name in ("estimator_epochs", "head_epochs", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
+    for name in ("estimator_epochs", "head_epochs", "head_episodes", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
                  "layout_steps"):
         if getattr(req, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
@@ -780,6 +805,13 @@ def run_distill(req: DistillRequest) -> DistillResult:
             full_below = pour_onset_tilt(ds.teacher, ds.episode)
             stages[-1]["full_below_rad"] = full_below
         labelled = np.ones(ds.steps, dtype=bool)  # the steps with an expert action (the head's data)
+        head_only = None  # (teacher vectors, expert actions) of the --head-episodes
+        if req.head_episodes:
+            tc = time.monotonic()
+            head_only = collect_head_episodes(req)
+            collect_s += time.monotonic() - tc
+            stages.append({"stage": "head_expert", "episodes": req.head_episodes, "steps": len(head_only[1]),
+                           "expert_success": head_only[2], "env_seed": HEAD_SEED + req.seed})
         if req.layouts:
             tc = time.monotonic()
             lay = collect_layouts(_teacher_env_kwargs(req), layouts=req.layouts, steps=req.layout_steps,
@@ -833,8 +865,11 @@ def run_distill(req: DistillRequest) -> DistillResult:
             grasps = val_idx[grasp_moment(ds.teacher[val_idx])]
             errors_grasp = estimator_errors(ext, ds, grasps, index) if len(grasps) else {}
             rows = np.flatnonzero(labelled)
-            feats = head_features(ext, ds, rows, index, req.head_on)
-            mse = fit_head(model, feats, ds.actions[rows], head_epochs, req.batch_size, req.learning_rate,
+            feats, actions = head_features(ext, ds, rows, index, req.head_on), ds.actions[rows]
+            if head_only is not None:
+                feats = th.cat([feats, _normalised(ext, head_only[0])])
+                actions = np.concatenate([actions, head_only[1]])
+            mse = fit_head(model, feats, actions, head_epochs, req.batch_size, req.learning_rate,
                            seed=req.seed, progress=req.progress)
             fit_s += time.monotonic() - tf
             row = {"stage": label, "steps": ds.steps, "estimator_train_mse": est_loss,
@@ -941,6 +976,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --held-cup: the held cup's liquid is all in it until it tilts to the measured pour onset")
     ap.add_argument("--head-on", default=d.head_on,
                     help=f"what the head is cloned on: {', '.join(HEAD_INPUTS)} (the privileged state)")
+    ap.add_argument("--head-episodes", type=int, default=d.head_episodes,
+                    help="with --head-on state: extra expert episodes for the head alone, run without images")
     ap.add_argument("--layouts", type=int, default=d.layouts,
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
@@ -967,7 +1004,8 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           head_init=ns.head_init, resume=ns.resume, dagger_iterations=ns.dagger_iterations,
                           dagger_episodes=ns.dagger_episodes, dagger_beta=ns.dagger_beta,
                           dagger_epochs=ns.dagger_epochs, grasp_weight=ns.grasp_weight,
-                          first_image=ns.first_image, held_cup=ns.held_cup, held_full=ns.held_full, head_on=ns.head_on, layouts=ns.layouts, layout_steps=ns.layout_steps,
+                          first_image=ns.first_image, held_cup=ns.held_cup, held_full=ns.held_full, head_on=ns.head_on,
+                          head_episodes=ns.head_episodes, layouts=ns.layouts, layout_steps=ns.layout_steps,
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,

@@ -1,0 +1,84 @@
+"""``distill --head-episodes``: expert episodes run without images, for the head alone. Their
+state observation must be the teacher vector the image episodes store (same entries, same order),
+the head must be cloned on them in the student's normalisation next to the image episodes, and
+the option is refused where there is no state to clone on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+from training import distill
+from training.vec import make_env
+
+th.set_num_threads(1)
+ENV_ID = "envs:ViperXPour-v0"
+
+
+def test_the_state_observation_is_the_teacher_vector():
+    """The same scene stepped by the same actions in ``"state"`` and in ``"state+rgb"``: the state
+    observation equals the stored teacher vector (state, then the time feature) at every step."""
+    kw = {"controller": "servo", "time_feature": True}
+    a = make_env(ENV_ID, dict(kw, obs_mode="state"), monitor=False)
+    b = make_env(ENV_ID, dict(kw, obs_mode="state+rgb", image_size=16), monitor=False)
+    rng = np.random.default_rng(0)
+    try:
+        oa, _ = a.reset(seed=6000)
+        ob, _ = b.reset(seed=6000)
+        for t in range(30):
+            np.testing.assert_allclose(oa, np.concatenate([ob["state"], ob["time"]]), rtol=0, atol=1e-6)
+            act = rng.uniform(-1, 1, a.action_space.shape).astype(np.float32)
+            oa, *_ = a.step(act)
+            ob, *_ = b.step(act)
+    finally:
+        a.close()
+        b.close()
+
+
+def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, monkeypatch):
+    """A tiny run with two head-only episodes: the head's training rows are the image episodes'
+    followed by the head-only episodes' teacher vectors in the student's normalisation, with their
+    expert actions; the run's metadata records them."""
+    from training.policy_io import load_policy
+
+    seen = {}
+    real_fit, real_collect = distill.fit_head, distill.collect_head_episodes
+
+    def fit_head(model, features, actions, *a, **k):
+        seen["features"], seen["actions"] = features.clone(), np.array(actions)
+        seen["ext"] = model.actor.features_extractor
+        return real_fit(model, features, actions, *a, **k)
+
+    def collect(req):
+        seen["head_only"] = real_collect(req)
+        return seen["head_only"]
+
+    monkeypatch.setattr(distill, "fit_head", fit_head)
+    monkeypatch.setattr(distill, "collect_head_episodes", collect)
+    out = tmp_path / "run"
+    tiny = ["--episodes", "2", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
+            "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress", "--no-lift"]
+    assert distill.main(["--out", str(out), "--head-on", "state", "--head-episodes", "2"] + tiny) == 0
+    teacher, actions, success = seen["head_only"]
+    assert len(teacher) >= 2 * 300 and teacher.shape[1] == distill.POUR_STATE_INDEX.dim and success == 1.0
+    n_head = len(actions)
+    ext = seen["ext"]
+    want = np.clip((teacher - ext.mean.numpy()) / ext.std.numpy(), -ext.clip, ext.clip)
+    np.testing.assert_allclose(seen["features"][-n_head:].numpy(), want, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(seen["actions"][-n_head:], actions)
+    meta = load_policy(out / "policy.zip").meta
+    n_image = meta["stages"][0]["steps"]
+    assert len(seen["features"]) == n_image + n_head
+    row = next(s for s in meta["stages"] if s["stage"] == "head_expert")
+    assert row["episodes"] == 2 and row["steps"] == n_head and row["env_seed"] == distill.HEAD_SEED
+    assert meta["distill"]["head_episodes"] == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--head-episodes", "100"], "--head-episodes 100 needs --head-on state"),
+    (["--head-on", "state", "--head-episodes", "-1"], "--head-episodes must be >= 0, got -1"),
+])
+def test_head_episodes_without_a_state_to_clone_on_are_refused(args, message):
+    with pytest.raises(ValueError, match=message):
+        distill.check_request(distill.parse_args(["--out", "runs/never"] + args))
