@@ -113,7 +113,12 @@ def test_the_head_on_true_estimates_acts_as_the_state_policy():
     shipped = POLICY_DIR / "sac_state_servo.zip"
     req = distill.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
     state_policy = load_policy(shipped)
-    model, _ = distill._build_model(req, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim), POUR_STATE_INDEX)
+    student_env = make_env(ENV_ID, distill.student_env_kwargs(req), monitor=False)
+    try:
+        model = distill._build_model(req, student_env, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim),
+                                     POUR_STATE_INDEX)
+    finally:
+        student_env.close()
     mean, var = distill._head_from_state_policy(model, shipped)
     ext = model.actor.features_extractor
     ext.mean.copy_(th.as_tensor(mean, dtype=th.float32))
@@ -669,7 +674,7 @@ def test_dagger_stages_are_scored_and_the_best_one_is_shipped(tmp_path, monkeypa
     """With DAgger and an evaluation every fit stage is saved and scored; the policy is the best
     stage's student, not the last one's (scores forced here: the first stage wins)."""
     scores = iter([1.0, 0.0])
-    monkeypatch.setattr(distill, "_evaluate", lambda model, meta, req: {"success_rate": next(scores)})
+    monkeypatch.setattr(distill, "_evaluate", lambda model, meta, req, env: {"success_rate": next(scores)})
     out = tmp_path / "run"
     req = distill.parse_args(["--out", str(out), "--episodes", "2", "--image-size", "32", "--estimator-epochs", "1",
                               "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "1", "--n-envs", "1",

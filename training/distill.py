@@ -585,41 +585,19 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rms.mean, rms.var
 
 
-def _build_model(req: DistillRequest, mean: np.ndarray, var: np.ndarray, index: StateIndex,
-                 held_cup: list[float] | None = None,
-                 full_below: float | None = None) -> tuple[SAC, CameraProjection | None]:
-    """The student (its estimator normalised with ``mean``/``var``; ``held_cup``, ``full_below``: see
-    :class:`StateEstimator`) and its camera's projection."""
-    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
-    try:
-        proj = camera_projection(env, req.camera)
-        camera = None if proj is None or not req.lift else proj.rows()
-        kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
-                  "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
-                  "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints,
-                  "held_cup": held_cup, "full_below": full_below}
-        model = SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
-                    policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
-                                   "net_arch": [256, 256, 256]})
-        return model, proj
-    finally:
-        env.close()
-
-
-def _arm_chain(req: DistillRequest) -> list[list[float]]:
-    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
-    try:
-        return student_arm_chain(env)
-    finally:
-        env.close()
-
-
-def _projection(req: DistillRequest) -> CameraProjection | None:
-    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
-    try:
-        return camera_projection(env, req.camera)
-    finally:
-        env.close()
+def _build_model(req: DistillRequest, env, mean: np.ndarray, var: np.ndarray, index: StateIndex,
+                 held_cup: list[float] | None = None, full_below: float | None = None) -> SAC:
+    """The student for the made student env ``env`` (:func:`student_env_kwargs`), its estimator
+    normalised with ``mean``/``var`` (``held_cup``, ``full_below``: see :class:`StateEstimator`)."""
+    proj = camera_projection(env, req.camera)
+    camera = None if proj is None or not req.lift else proj.rows()
+    kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
+              "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
+              "arm_chain": student_arm_chain(env), "camera": camera, "keypoints": req.keypoints,
+              "held_cup": held_cup, "full_below": full_below}
+    return SAC("MultiInputPolicy", env, buffer_size=1, learning_starts=0, seed=req.seed, device="cpu",
+               policy_kwargs={"features_extractor_class": StateEstimator, "features_extractor_kwargs": kwargs,
+                              "net_arch": [256, 256, 256]})
 
 
 def _check_resume(req: DistillRequest) -> None:
@@ -739,22 +717,28 @@ def _check_run_folder(out: Path) -> None:
         raise ValueError(str(exc)) from None
 
 
-def _evaluate(model: SAC, meta: dict[str, Any], req: DistillRequest) -> dict[str, Any]:
-    """The student on the tuning seeds (``--eval-seed``, ``--eval-episodes``) in the plain ``"rgb"`` env."""
-    env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
-    try:
-        return evaluate_episodes(env, LoadedPolicy(model, None, meta),
-                                 range(req.eval_seed, req.eval_seed + req.eval_episodes),
-                                 progress=req.progress, desc="student")
-    finally:
-        env.close()
+def _evaluate(model: SAC, meta: dict[str, Any], req: DistillRequest, env) -> dict[str, Any]:
+    """The student on the tuning seeds (``--eval-seed``, ``--eval-episodes``) in the student env ``env``
+    (the plain ``"rgb"`` one)."""
+    return evaluate_episodes(env, LoadedPolicy(model, None, meta),
+                             range(req.eval_seed, req.eval_seed + req.eval_episodes),
+                             progress=req.progress, desc="student")
 
 
 def run_distill(req: DistillRequest) -> DistillResult:
     """Collect, fit, (DAgger), evaluate and save; see the module docstring."""
     check_request(req)
+    _check_run_folder(Path(req.out))
+    # The student's own env, made once: its spaces, its arm chain and camera, and its evaluations.
+    student_env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    try:
+        return _run(req, student_env)
+    finally:
+        student_env.close()
+
+
+def _run(req: DistillRequest, student_env) -> DistillResult:
     out = Path(req.out)
-    _check_run_folder(out)
     # One thread: on a shared 2-core machine a second torch thread spins against the env workers
     # and made every batch several times slower (measured), never faster.
     th.set_num_threads(1)
@@ -798,7 +782,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
         held_cup = None
         if req.held_cup and req.resume is None:
             # Measured on the expert's own grasps (the layout scenes' grasped starts are placed, not grasped).
-            held_cup = held_cup_pose(ds.teacher, _arm_chain(req), index)
+            held_cup = held_cup_pose(ds.teacher, student_arm_chain(student_env), index)
             stages[-1]["held_cup"] = held_cup
         full_below = None
         if req.held_full and req.resume is None:
@@ -827,10 +811,10 @@ def run_distill(req: DistillRequest) -> DistillResult:
         if req.resume is not None:
             # Go on from a saved student: its estimator's normalisation stays the one it learned with.
             model = load_policy(req.resume).model
-            proj = _projection(req)
         else:
-            model, proj = _build_model(req, *_statistics(ds.teacher), index, held_cup=held_cup,
-                                       full_below=full_below)
+            model = _build_model(req, student_env, *_statistics(ds.teacher), index, held_cup=held_cup,
+                                 full_below=full_below)
+        proj = camera_projection(student_env, req.camera)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -879,7 +863,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
                 te = time.monotonic()
                 stage_meta = dict(base_meta(), stage=label)
                 save_policy(model, out / f"stage_{label}.zip", None, stage_meta)
-                row["eval_success"] = _evaluate(model, stage_meta, req)["success_rate"]
+                row["eval_success"] = _evaluate(model, stage_meta, req, student_env)["success_rate"]
                 kept[label] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
                 eval_s += time.monotonic() - te
             row["wall_time_s"] = time.monotonic() - t0
@@ -922,7 +906,8 @@ def run_distill(req: DistillRequest) -> DistillResult:
     result_eval: dict[str, Any] = {}
     if req.eval_episodes > 0:
         # A chosen stage was scored on these seeds already.
-        rate = last["eval_success"] if selected is not None else _evaluate(model, meta, req)["success_rate"]
+        rate = (last["eval_success"] if selected is not None
+                else _evaluate(model, meta, req, student_env)["success_rate"])
         result_eval = {"seed": req.eval_seed, "episodes": req.eval_episodes, "success_rate": rate}
         meta["eval"] = result_eval
         save_policy(model, policy, None, meta)
