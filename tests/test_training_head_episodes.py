@@ -9,31 +9,37 @@ import numpy as np
 import pytest
 import torch as th
 
-from training import distill
-from training.vec import make_env
+from envs.pour_env import OBS_LAYOUT
+from training import demos, distill
+from training.experts import expert_factory_for
+from training.vec import close_vec_env, make_vec_env
 
 th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"
 
 
-def test_the_state_observation_is_the_teacher_vector():
-    """The same scene stepped by the same actions in ``"state"`` and in ``"state+rgb"``: the state
-    observation equals the stored teacher vector (state, then the time feature) at every step."""
-    kw = {"controller": "servo", "time_feature": True}
-    a = make_env(ENV_ID, dict(kw, obs_mode="state"), monitor=False)
-    b = make_env(ENV_ID, dict(kw, obs_mode="state+rgb", image_size=16), monitor=False)
-    rng = np.random.default_rng(0)
+def test_a_head_only_episode_is_the_image_episode_of_the_same_scene():
+    """The noise-free expert on one scene (env seed ``HEAD_SEED``) run twice: by
+    :func:`distill.collect_head_episodes` without images, and in ``"state+rgb"`` through the image
+    episodes' own path (``demos.collect`` keeping ``KEPT_KEYS``, then ``distill._dataset``). Both
+    give the same teacher vectors (state, then the time feature) and the same expert actions at
+    every one of the 400 steps: the grasp, the held cup and the liquid fractions included."""
+    req = distill.DistillRequest(out=None, head_on="state", head_episodes=1, noise_std=0.0, n_envs=1)
+    teacher, actions, episodes, success = distill.collect_head_episodes(req)
+    venv = make_vec_env(ENV_ID, dict(distill._teacher_env_kwargs(req), image_size=16, visual_randomization=False),
+                        1, distill.HEAD_SEED)
     try:
-        oa, _ = a.reset(seed=6000)
-        ob, _ = b.reset(seed=6000)
-        for t in range(30):
-            np.testing.assert_allclose(oa, np.concatenate([ob["state"], ob["time"]]), rtol=0, atol=1e-6)
-            act = rng.uniform(-1, 1, a.action_space.shape).astype(np.float32)
-            oa, *_ = a.step(act)
-            ob, *_ = b.step(act)
+        expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
+        raw = demos.collect(venv, lambda: distill._ExpertOnState(expert()), 1, noise_std=0.0, replay=False,
+                            keep=distill.KEPT_KEYS)
     finally:
-        a.close()
-        b.close()
+        close_vec_env(venv)
+    ds = distill._dataset(raw)
+    assert episodes == 1 and success == 1.0 and len(teacher) == ds.steps == 400
+    np.testing.assert_allclose(teacher, ds.teacher, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(actions, ds.actions, rtol=0, atol=1e-6)
+    glass, cup, _ = teacher[:, OBS_LAYOUT["fractions"]].T
+    assert cup[0] > 0.99 and glass[-1] > 0.8  # the comparison covered a whole pour
 
 
 def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, monkeypatch):
@@ -60,7 +66,7 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
     tiny = ["--episodes", "2", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
             "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress", "--no-lift"]
     assert distill.main(["--out", str(out), "--head-on", "state", "--head-episodes", "2"] + tiny) == 0
-    teacher, actions, success = seen["head_only"]
+    teacher, actions, episodes, success = seen["head_only"]
     assert len(teacher) >= 2 * 300 and teacher.shape[1] == distill.POUR_STATE_INDEX.dim and success == 1.0
     n_head = len(actions)
     ext = seen["ext"]
@@ -71,7 +77,7 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
     n_image = meta["stages"][0]["steps"]
     assert len(seen["features"]) == n_image + n_head
     row = next(s for s in meta["stages"] if s["stage"] == "head_expert")
-    assert row["episodes"] == 2 and row["steps"] == n_head and row["env_seed"] == distill.HEAD_SEED
+    assert row["episodes"] == episodes == 2 and row["steps"] == n_head and row["env_seed"] == distill.HEAD_SEED
     assert meta["distill"]["head_episodes"] == 2
 
 

@@ -19,7 +19,7 @@
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-on state`` fits
    it on the privileged state instead, as a state policy is cloned (at run time it still reads
    the estimate), and ``--head-episodes`` adds expert episodes run in ``obs_mode="state"`` for it
-   alone (no rendering: a fifth of an image episode's cost, measured); ``--head-init`` starts it from a state policy's actor instead of from scratch.
+   alone (no rendering: 0.8 s an episode on this machine against 1.0-1.7 s for an image episode); ``--head-init`` starts it from a state policy's actor instead of from scratch.
 4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
    probability beta), the expert labels what it visits, and both stages are refitted on all the
    data so far. With an evaluation, each fit stage's student is saved (``OUT/stage_LABEL.zip``)
@@ -287,11 +287,13 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
                    memory=bool(env_kwargs.get(FIRST_IMAGE, False)))
 
 
-def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, float]:
+def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, int, float]:
     """``req.head_episodes`` expert (DART) episodes in ``obs_mode="state"`` (same controller, the time
     feature, env seeds from ``HEAD_SEED + req.seed``): (N, D) teacher vectors laid out as
     :class:`Dataset`'s (the state observation is the state with the time feature last), (N, 7)
-    expert actions, and the expert's success rate."""
+    expert actions, the episodes finished (``demos.collect`` stops once ``req.head_episodes`` have,
+    so with several envs it can be a few more, and the steps of unfinished ones are kept too) and
+    the expert's success rate over them."""
     kwargs = {"obs_mode": "state", "controller": req.controller, "time_feature": True}
     venv = make_vec_env(POUR_ENV_ID, kwargs, req.n_envs, HEAD_SEED + req.seed)
     try:
@@ -300,7 +302,7 @@ def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, 
                             replay=False)
     finally:
         close_vec_env(venv)
-    return (raw.flat_obs().astype(np.float32), raw.flat_expert_actions().astype(np.float32),
+    return (raw.flat_obs().astype(np.float32), raw.flat_expert_actions().astype(np.float32), raw.episodes,
             raw.successes / max(raw.episodes, 1))
 
 
@@ -674,17 +676,17 @@ def check_request(req: DistillRequest) -> None:
         raise ValueError(f"--anchor-weight must be >= 0, got {req.anchor_weight}")
     if req.head_on not in HEAD_INPUTS:
         raise ValueError(f"--head-on {req.head_on!r}: choose one of {', '.join(HEAD_INPUTS)}")
-    if req.head_episodes and req.head_on != "state":
-        raise ValueError(f"--head-episodes {req.head_episodes} needs --head-on state: those episodes are run "
-                         "without images, so there is no estimate to clone the head on")
     if req.held_full and not req.held_cup:
         raise ValueError("--held-full needs --held-cup (the held cup's tilt comes from its kinematics)")
     if req.image_size < 16:
         raise ValueError(f"--image-size must be >= 16 (two stride-2 convolutions), got {req.image_size}")
-    for name in ("estimator_epochs", "head_epochs", "head_episodes", "dagger_iterations", "eval_episodes", "dagger_epochs", "layouts",
-                 "layout_steps"):
+    for name in ("estimator_epochs", "head_epochs", "head_episodes", "dagger_iterations", "eval_episodes",
+                 "dagger_epochs", "layouts", "layout_steps"):
         if getattr(req, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(req, name)}")
+    if req.head_episodes and req.head_on != "state":
+        raise ValueError(f"--head-episodes {req.head_episodes} needs --head-on state: those episodes are run "
+                         "without images, so there is no estimate to clone the head on")
     if not 0.0 < req.estimator_fraction <= 1.0:
         raise ValueError(f"--estimator-fraction must be in (0, 1], got {req.estimator_fraction}")
     if not req.grasp_weight > 0:
@@ -794,8 +796,8 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
             tc = time.monotonic()
             head_only = collect_head_episodes(req)
             collect_s += time.monotonic() - tc
-            stages.append({"stage": "head_expert", "episodes": req.head_episodes, "steps": len(head_only[1]),
-                           "expert_success": head_only[2], "env_seed": HEAD_SEED + req.seed})
+            stages.append({"stage": "head_expert", "episodes": head_only[2], "steps": len(head_only[1]),
+                           "expert_success": head_only[3], "env_seed": HEAD_SEED + req.seed})
         if req.layouts:
             tc = time.monotonic()
             lay = collect_layouts(_teacher_env_kwargs(req), layouts=req.layouts, steps=req.layout_steps,
