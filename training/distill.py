@@ -19,7 +19,8 @@
    (behaviour cloning), so it learns to act on the estimator's errors; ``--head-on state`` fits
    it on the privileged state instead, as a state policy is cloned (at run time it still reads
    the estimate), and ``--head-episodes`` adds expert episodes run in ``obs_mode="state"`` for it
-   alone (no rendering: 0.8 s an episode on this machine against 1.0-1.7 s for an image episode); ``--head-init`` starts it from a state policy's actor instead of from scratch.
+   alone (no rendering: 0.8 s an episode on this machine against 1.0-1.7 s for an image episode);
+   ``--head-init`` starts it from a state policy's actor instead of from scratch.
 4. **DAgger** (optional, ``--dagger-iterations``): the student drives (mixed with the expert with
    probability beta), the expert labels what it visits, and both stages are refitted on all the
    data so far. With an evaluation, each fit stage's student is saved (``OUT/stage_LABEL.zip``)
@@ -42,7 +43,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import mujoco
 import numpy as np
@@ -60,7 +61,8 @@ from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
 from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, PinchKinematics, StateEstimator,
                                    StateIndex, held_gate,
-                                   arm_chain_of, image_tensor, quat_z_axis, student_obs)
+                                   arm_chain_of, copy_actor_head, image_tensor, quat_z_axis, student_obs,
+                                   vecnorm_std)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_env, make_vec_env
@@ -287,13 +289,21 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
                    memory=bool(env_kwargs.get(FIRST_IMAGE, False)))
 
 
-def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, int, float]:
+class HeadEpisodes(NamedTuple):
+    """The head-only expert episodes: (N, D) teacher vectors laid out as :class:`Dataset`'s (the state
+    observation is the state with the time feature last), (N, 7) expert actions, the episodes
+    finished (``demos.collect`` stops once enough have, so with several envs it can be a few more,
+    and the steps of unfinished ones are kept too) and the expert's success rate over them."""
+
+    teacher: np.ndarray
+    actions: np.ndarray
+    episodes: int
+    success: float
+
+
+def collect_head_episodes(req: DistillRequest) -> HeadEpisodes:
     """``req.head_episodes`` expert (DART) episodes in ``obs_mode="state"`` (same controller, the time
-    feature, env seeds from ``HEAD_SEED + req.seed``): (N, D) teacher vectors laid out as
-    :class:`Dataset`'s (the state observation is the state with the time feature last), (N, 7)
-    expert actions, the episodes finished (``demos.collect`` stops once ``req.head_episodes`` have,
-    so with several envs it can be a few more, and the steps of unfinished ones are kept too) and
-    the expert's success rate over them."""
+    feature, env seeds from ``HEAD_SEED + req.seed``)."""
     kwargs = {"obs_mode": "state", "controller": req.controller, "time_feature": True}
     venv = make_vec_env(POUR_ENV_ID, kwargs, req.n_envs, HEAD_SEED + req.seed)
     try:
@@ -302,8 +312,8 @@ def collect_head_episodes(req: DistillRequest) -> tuple[np.ndarray, np.ndarray, 
                             replay=False)
     finally:
         close_vec_env(venv)
-    return (raw.flat_obs().astype(np.float32), raw.flat_expert_actions().astype(np.float32), raw.episodes,
-            raw.successes / max(raw.episodes, 1))
+    return HeadEpisodes(raw.flat_obs().astype(np.float32), raw.flat_expert_actions().astype(np.float32),
+                        raw.episodes, raw.successes / max(raw.episodes, 1))
 
 
 def camera_projection(env, camera: str) -> CameraProjection | None:
@@ -644,10 +654,7 @@ def _head_from_state_policy(model: SAC, path: Path) -> tuple[np.ndarray, np.ndar
     teacher = load_policy(path)
     if teacher.vecnorm is None:
         raise ValueError(f"--head-init {path}: the state policy has no observation statistics")
-    src, dst = teacher.model.actor, model.actor
-    dst.latent_pi.load_state_dict(src.latent_pi.state_dict())
-    dst.mu.load_state_dict(src.mu.state_dict())
-    dst.log_std.load_state_dict(src.log_std.state_dict())
+    copy_actor_head(model.actor, teacher.model.actor)
     return teacher.vecnorm.obs_rms.mean, teacher.vecnorm.obs_rms.var
 
 
@@ -791,13 +798,13 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
             full_below = pour_onset_tilt(ds.teacher, ds.episode)
             stages[-1]["full_below_rad"] = full_below
         labelled = np.ones(ds.steps, dtype=bool)  # the steps with an expert action (the head's data)
-        head_only = None  # (teacher vectors, expert actions) of the --head-episodes
+        head_only: HeadEpisodes | None = None
         if req.head_episodes:
             tc = time.monotonic()
             head_only = collect_head_episodes(req)
             collect_s += time.monotonic() - tc
-            stages.append({"stage": "head_expert", "episodes": head_only[2], "steps": len(head_only[1]),
-                           "expert_success": head_only[3], "env_seed": HEAD_SEED + req.seed})
+            stages.append({"stage": "head_expert", "episodes": head_only.episodes, "steps": len(head_only.actions),
+                           "expert_success": head_only.success, "env_seed": HEAD_SEED + req.seed})
         if req.layouts:
             tc = time.monotonic()
             lay = collect_layouts(_teacher_env_kwargs(req), layouts=req.layouts, steps=req.layout_steps,
@@ -821,7 +828,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
             ext.mean.copy_(th.as_tensor(np.asarray(mean, np.float32)))
-            ext.std.copy_(th.as_tensor(np.sqrt(np.asarray(var, np.float32) + 1e-8)))
+            ext.std.copy_(th.as_tensor(vecnorm_std(var)))
         # Held-out episodes (10 %, at least one) measure the estimator on scenes it never saw.
         episodes = np.unique(ds.episode)
         val_eps = np.random.default_rng(req.seed).choice(episodes, max(1, len(episodes) // 10), replace=False)
@@ -853,8 +860,8 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
             rows = np.flatnonzero(labelled)
             feats, actions = head_features(ext, ds, rows, index, req.head_on), ds.actions[rows]
             if head_only is not None:
-                feats = th.cat([feats, _normalised(ext, head_only[0])])
-                actions = np.concatenate([actions, head_only[1]])
+                feats = th.cat([feats, _normalised(ext, head_only.teacher)])
+                actions = np.concatenate([actions, head_only.actions])
             mse = fit_head(model, feats, actions, head_epochs, req.batch_size, req.learning_rate,
                            seed=req.seed, progress=req.progress)
             fit_s += time.monotonic() - tf

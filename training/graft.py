@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from training.image_policy import StateEstimator
+from training.image_policy import StateEstimator, copy_actor_head, vecnorm_std
 from training.policy_io import LoadedPolicy, load_policy, save_policy
 
 __all__ = ["graft_head", "main"]
@@ -39,7 +39,7 @@ def graft_head(*, student: str | Path, head: str | Path) -> LoadedPolicy:
     if hd.vecnorm is None or hd.meta.get("env_kwargs", {}).get("obs_mode") != "state":
         raise ValueError(f"--head {head}: not a state policy with observation statistics")
     mean = np.asarray(hd.vecnorm.obs_rms.mean, np.float32)
-    std = np.sqrt(np.asarray(hd.vecnorm.obs_rms.var, np.float32) + 1e-8)  # VecNormalize's epsilon
+    std = vecnorm_std(hd.vecnorm.obs_rms.var)
     if mean.shape != tuple(ext.mean.shape) or float(hd.vecnorm.clip_obs) != ext.clip:
         raise ValueError(f"--head {head}: reads {mean.shape[0]} entries clipped at {hd.vecnorm.clip_obs}; the "
                          f"student's state has {ext.mean.shape[0]} clipped at {ext.clip}")
@@ -53,10 +53,7 @@ def graft_head(*, student: str | Path, head: str | Path) -> LoadedPolicy:
         last.bias.copy_((last.bias * old_std + old_mean - new_mean) / new_std)
         ext.mean.copy_(th.as_tensor(mean))
         ext.std.copy_(th.as_tensor(std))
-        dst, src = st.model.actor, hd.model.actor
-        dst.latent_pi.load_state_dict(src.latent_pi.state_dict())
-        dst.mu.load_state_dict(src.mu.state_dict())
-        dst.log_std.load_state_dict(src.log_std.state_dict())
+        copy_actor_head(st.model.actor, hd.model.actor)
     walls = [st.meta.get("wall_time_s"), (hd.meta.get("run_summary") or {}).get("wall_time_s")]
     meta = dict(st.meta, graft={"student": str(student), "head": str(head),
                                 "student_wall_time_s": walls[0], "head_wall_time_s": walls[1]})

@@ -243,6 +243,23 @@ def image_tensor(images: np.ndarray) -> th.Tensor:
     return th.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255.0)
 
 
+#: VecNormalize's epsilon: a normalised state entry is ``(x - mean) / sqrt(var + VECNORM_EPS)``.
+VECNORM_EPS = 1e-8
+
+
+def vecnorm_std(var) -> np.ndarray:
+    """(D,) float32 standard deviations from VecNormalize variances, as VecNormalize divides by them."""
+    return np.sqrt(np.asarray(var, np.float32) + VECNORM_EPS)
+
+
+def copy_actor_head(dst, src) -> None:
+    """Copy SAC actor ``src``'s MLP (``latent_pi``, ``mu``, ``log_std``) into actor ``dst``: the head of an
+    image student, which reads the same state vector as a state policy."""
+    dst.latent_pi.load_state_dict(src.latent_pi.state_dict())
+    dst.mu.load_state_dict(src.mu.state_dict())
+    dst.log_std.load_state_dict(src.log_std.state_dict())
+
+
 def quat_z_axis(q: th.Tensor) -> th.Tensor:
     """(B, 4) quaternions -> (B, 3): the rotated body's z axis in the world."""
     return _quat_matrix(q)[..., :, 2]
@@ -394,7 +411,7 @@ class StateEstimator(BaseFeaturesExtractor):
             nn.init.zeros_(self.mlp[-1].weight)
             nn.init.zeros_(self.mlp[-1].bias)
         self.register_buffer("mean", th.as_tensor(np.asarray(state_mean, np.float32)))
-        self.register_buffer("std", th.as_tensor(np.sqrt(np.asarray(state_var, np.float32) + 1e-8)))
+        self.register_buffer("std", th.as_tensor(vecnorm_std(state_var)))
         self.register_buffer("proprio_idx", th.as_tensor(list(proprio), dtype=th.long))
         self.register_buffer("estimated_idx", th.as_tensor(list(estimated), dtype=th.long))
         self.register_buffer("object_idx", th.as_tensor(object_idx, dtype=th.long))
