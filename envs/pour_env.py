@@ -85,6 +85,11 @@ SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside 
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
 IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
+#: Reward shapings (``reward_shaping=``): "linear", the v0 terms as first written; "lift_first"
+#: pays half the grasp term while the cup is on the table and a concave lift term (the 2026-12
+#: change for RL from scratch, which held the cup on the table under "linear"; docs/training.md).
+REWARD_SHAPINGS = ("linear", "lift_first")
+OFF_TABLE_RISE = 0.02  # "lift_first": the grasp term is paid in full from this cup rise up, m
 #: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
 RECORDED_INFO = {
     "fraction_in_glass": "liquid/fraction_in_glass",
@@ -166,6 +171,10 @@ class ViperXPourEnv(gym.Env):
     ``f_spill`` are the fractions of liquid in the glass and spilled, so the pour terms
     follow only liquid that has left the cup (moving the full cup into or over the glass
     raises none of them); ``cup_in_glass`` is 1 while the cup is in or touching the glass.
+    These are the terms of ``reward_shaping="linear"`` (the default). With
+    ``reward_shaping="lift_first"``, ``grasped = [both pads touch] * (0.5 + 0.5 clip(rise /
+    0.02 m, 0, 1))`` (half while the cup is on the table) and ``lift = grasped_binary *
+    sqrt(clip(rise / 0.12 m, 0, 1))``; ``over`` follows that lift; the rest is unchanged.
 
     **Success.** ``info["is_success"]``, judged at every step (a wrapper may truncate at
     any step): at least 80 % of the liquid in the glass, at most 10 % outside both
@@ -211,6 +220,10 @@ class ViperXPourEnv(gym.Env):
       calibration perception uses).
     * ``first_image`` (False): the reset image as a second observation key (above); an
       image mode only.
+    * ``reward_shaping`` ("linear"): the reward's shaping terms (:data:`REWARD_SHAPINGS`;
+      above). "lift_first" is for RL from scratch: under "linear" PPO learned to hold the
+      cup on the table and stalled there (``docs/training.md``, RL from scratch). Success,
+      termination, observations and the physics are the same under both.
     * ``liquid_observer`` (True): weigh the liquid from the joint readings
       (:mod:`envs.liquid_observer`). False builds no observer (no EOM derived for it, no
       work per step) and leaves its info keys (``observed_*``, ``arm_moving``) out;
@@ -233,6 +246,8 @@ class ViperXPourEnv(gym.Env):
       The liquid observer's info keys (``observed_liquid_ml`` ...; the observer only reads
       the physics), and the ``liquid_observer`` argument to leave it out. The
       ``first_image`` argument (off by default; observations without it unchanged).
+      The ``reward_shaping`` argument: "linear" (default) keeps every term as it was;
+      "lift_first" pays half the grasp term on the table and a concave lift term.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -240,7 +255,7 @@ class ViperXPourEnv(gym.Env):
     _KWARGS = (
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
-        "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image",
+        "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image", "reward_shaping",
     )
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
@@ -270,6 +285,7 @@ class ViperXPourEnv(gym.Env):
         visual_randomization: bool = False,
         liquid_observer: bool = True,
         first_image: bool = False,
+        reward_shaping: str = "linear",
         **unknown: Any,
     ) -> None:
         if unknown:
@@ -281,6 +297,7 @@ class ViperXPourEnv(gym.Env):
         _choice("controller", controller, CONTROLLER_NAMES)
         _choice("camera", camera, CAMERAS)
         _choice("render_camera", render_camera, RENDER_CAMERAS)
+        _choice("reward_shaping", reward_shaping, REWARD_SHAPINGS)
         if render_mode is not None:
             _choice("render_mode", render_mode, RENDER_MODES)
         if isinstance(image_size, (int, np.integer)):
@@ -313,6 +330,7 @@ class ViperXPourEnv(gym.Env):
         self.render_width, self.render_height = int(render_width), int(render_height)
         self.reset_noise = float(reset_noise)
         self.start_grasped_prob = float(start_grasped_prob)
+        self.reward_shaping = reward_shaping
         self.frame_skip = FRAME_SKIP
 
         self.params = sc.SceneParams(
@@ -627,17 +645,28 @@ class ViperXPourEnv(gym.Env):
         return grasp, cup_mouth, glass_mouth, cup_mat
 
     def _shaping(self, grasped: bool) -> dict[str, float]:
-        """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1])."""
+        """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1]) as
+        ``reward_shaping`` defines them, and ``held`` (1.0 while both pads touch the cup)."""
         d = self.data
         grasp, cup_mouth, glass_mouth, cup_mat = self._points()
         reach = 1.0 - np.tanh(10.0 * np.linalg.norm(grasp - d.site_xpos[self.pinch_id]))
         g = float(grasped)
-        lift = g * float(np.clip((d.xipos[self.cup_id][2] - self._cup_rest_z) / LIFT_HEIGHT, 0, 1))
+        rise = float(d.xipos[self.cup_id][2] - self._cup_rest_z)
+        up = float(np.clip(rise / LIFT_HEIGHT, 0, 1))
+        if self.reward_shaping == "lift_first":
+            # Holding the cup on the table pays half the grasp term, and the lift term's square
+            # root pays the first centimetre most (0.29 of it at 1 cm against 0.08 linearly),
+            # so a grasp that stays on the table is no longer the best risk-free return.
+            grasped_term = g * (0.5 + 0.5 * float(np.clip(rise / OFF_TABLE_RISE, 0, 1)))
+            lift = g * float(np.sqrt(up))
+        else:
+            grasped_term, lift = g, g * up
         dxy = float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2]))
         over = lift * (1.0 - np.tanh(10.0 * dxy))
         tilt_angle = float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0)))
         tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(tilt_angle / TILT_TARGET, 1.0)
-        return {"reach": float(reach), "grasped": g, "lift": lift, "over": float(over), "tilt": tilt}
+        return {"reach": float(reach), "grasped": grasped_term, "lift": lift, "over": float(over), "tilt": tilt,
+                "held": g}
 
     def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
         sh = self._shaping(grasped)

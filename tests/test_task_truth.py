@@ -310,14 +310,17 @@ def test_time_limit_truncates():
 
 
 # ----------------------------------------------------------------- reward
-def _terms_by_hand(u, prev: dict[str, float], grasped: bool) -> dict[str, float]:
+def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "linear") -> dict[str, float]:
     """The docstring's reward formula, evaluated here from MuJoCo's data."""
     d = u.data
     cup_p, cup_r = d.xpos[u.cup_id], d.xmat[u.cup_id].reshape(3, 3)
     grasp = cup_p + cup_r[:, 2] * 0.05
     reach = 1 - np.tanh(10 * np.linalg.norm(grasp - d.site_xpos[u.pinch_id]))
     g = float(grasped)
-    lift = g * np.clip((d.xipos[u.cup_id][2] - u._cup_rest_z) / 0.12, 0, 1)
+    rise = d.xipos[u.cup_id][2] - u._cup_rest_z
+    lift = g * np.clip(rise / 0.12, 0, 1)
+    if shaping == "lift_first":
+        lift = g * np.sqrt(np.clip(rise / 0.12, 0, 1))
     mouth = cup_p + cup_r[:, 2] * sc.CUP_HEIGHT
     gmouth = d.xpos[u.glass_id] + d.xmat[u.glass_id].reshape(3, 3)[:, 2] * sc.GLASS_HEIGHT
     dxy = np.linalg.norm(mouth[:2] - gmouth[:2])
@@ -325,36 +328,83 @@ def _terms_by_hand(u, prev: dict[str, float], grasped: bool) -> dict[str, float]
     tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(np.arccos(np.clip(cup_r[2, 2], -1, 1)) / 2.0, 1.0)
     c = count(u)
     spilled = c["spilled"]
+    grasped_term = g if shaping == "linear" else g * (0.5 + 0.5 * np.clip(rise / 0.02, 0, 1))
     return {
-        "reach": 0.1 * reach, "grasped": 0.2 * g, "lift": 0.3 * lift, "over": 0.3 * over,
+        "reach": 0.1 * reach, "grasped": 0.2 * grasped_term, "lift": 0.3 * lift, "over": 0.3 * over,
         "tilt": 0.3 * tilt, "in_glass": 1.0 * c["glass"], "pour": 10 * (c["glass"] - prev["glass"]),
         "spill": -10 * (spilled - prev["spilled"]), "cup_in_glass": -0.5 * float(u.cup_in_glass()),
         "_glass": c["glass"], "_spilled": spilled,
     }
 
 
-def test_reward_terms_follow_the_documented_formula_during_a_pour():
-    env, u = make(start_grasped_prob=1.0)
+@pytest.mark.parametrize("shaping, start_grasped", [("linear", 1.0), ("lift_first", 0.0)])
+def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start_grasped):
+    # "lift_first" from the table: the expert's grasp on the table, its lift through the
+    # 2 cm where the grasp term reaches full pay, the carry and the pour are all checked.
+    env, u = make(start_grasped_prob=start_grasped, reward_shaping=shaping)
     obs, info = env.reset(seed=6)
     expert = PourExpert()
     state, start = None, True
     prev = {"glass": 0.0, "spilled": 0.0}
-    checked, poured = 0, False
-    for _ in range(300):
+    checked, poured, grasp_pay = 0, False, set()
+    for _ in range(400):
         action, state = expert.predict(obs, state, episode_start=start)
         start = False
         obs, r, term, trunc, info = env.step(action)
-        want = _terms_by_hand(u, prev, info["grasped"])
+        want = _terms_by_hand(u, prev, info["grasped"], shaping)
         for k, v in info["reward_terms"].items():
             assert v == pytest.approx(want[k], abs=1e-9), (k, state[0].phase)
         assert r == pytest.approx(sum(v for k, v in want.items() if not k.startswith("_")))
         poured |= info["reward_terms"]["pour"] > 0
+        if info["grasped"]:
+            grasp_pay.add(round(info["reward_terms"]["grasped"], 3))
         prev = {"glass": want["_glass"], "spilled": want["_spilled"]}
         checked += 1
         if term or trunc:
             break
     assert poured and checked > 200
+    if shaping == "lift_first":  # both branches were met: on the table (half) and lifted (full)
+        assert 0.1 in grasp_pay and 0.2 in grasp_pay and len(grasp_pay) > 2
     env.close()
+
+
+def test_lift_first_pays_the_first_centimetre_more_than_a_hold_on_the_table():
+    # The same physical states (the expert's grasp on the table, then about 1 cm and 12 cm of lift)
+    # scored under both shapings: "lift_first" must make the first centimetre worth more than
+    # it was, and make holding on the table worth less, while the full lift pays the same.
+    rows = {}
+    for shaping in ("linear", "lift_first"):
+        env, u = make(reward_shaping=shaping)
+        obs, _ = env.reset(seed=6)
+        expert = PourExpert()
+        state, start, seen = None, True, {}
+        for _ in range(400):
+            action, state = expert.predict(obs, state, episode_start=start)
+            start = False
+            obs, r, term, trunc, info = env.step(action)
+            rise = u.data.xipos[u.cup_id][2] - u._cup_rest_z
+            t = info["reward_terms"]
+            paid = t["grasped"] + t["lift"]
+            if info["grasped"] and abs(rise) < 0.002:
+                seen.setdefault("table", paid)
+            if info["grasped"] and 0.006 < rise < 0.018:  # the first step in it (the expert lifts fast)
+                seen.setdefault("1cm", paid)
+            if info["grasped"] and rise > 0.12:
+                seen.setdefault("12cm", paid)
+            if term or trunc or len(seen) == 3:
+                break
+        env.close()
+        assert set(seen) == {"table", "1cm", "12cm"}, (shaping, seen)
+        rows[shaping] = seen
+    lin, new = rows["linear"], rows["lift_first"]
+    assert new["table"] < 0.6 * lin["table"]
+    assert new["1cm"] - new["table"] > 3 * (lin["1cm"] - lin["table"])
+    assert new["12cm"] == pytest.approx(lin["12cm"], abs=1e-6) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_unknown_reward_shaping_is_refused():
+    with pytest.raises(ValueError, match="reward_shaping"):
+        make(reward_shaping="cubic")
 
 
 def test_cup_in_glass_detects_touching_from_outside():
