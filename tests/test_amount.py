@@ -11,6 +11,7 @@ import pytest
 
 import envs
 from envs import scene as sc
+from envs.expert import expert_for
 from training.expert_runner import main as expert_main
 from training.expert_runner import run_episodes
 from tests.test_task_truth import ZERO, count, glass_fill, place_cup, place_particles, quat_tilt
@@ -214,3 +215,29 @@ def test_expert_cli_writes_the_runner_schema(tmp_path):
     assert {"cpu", "versions", "git_commit"} <= set(data["provenance"])
     assert "mujoco" in data["provenance"]["versions"]
     assert "NaN" not in path.read_text()
+
+
+def test_lift_first_keeps_the_upright_term_on_whether_the_cup_is_held():
+    # The amount task's "upright" term pays for holding the cup upright once enough is poured;
+    # under reward_shaping="lift_first" it must follow the grasp itself (both pads on the cup),
+    # not the grasp term's half pay while the cup is still on the table.
+    env, u = make(reward_shaping="lift_first")
+    obs, _ = env.reset(seed=6)
+    u.target_ml = u.tolerance_ml  # nothing poured is already "enough": upright pays from the grasp on
+    expert = expert_for(env)
+    state, start, on_table = None, True, 0
+    for _ in range(120):
+        action, state = expert.predict(obs, state, episode_start=start)
+        start = False
+        obs, _, term, trunc, info = env.step(action)
+        rise = u.data.xipos[u.cup_id][2] - u._cup_rest_z
+        if info["grasped"] and abs(rise) < 0.002:
+            t = info["reward_terms"]
+            tilt = np.arccos(np.clip(u.data.xmat[u.cup_id][8], -1, 1))
+            assert t["grasped"] < 0.15  # on the table: the grasp term's half pay
+            assert t["upright"] == pytest.approx(0.3 * (1 - min(tilt / 2.0, 1.0)), abs=1e-9)
+            on_table += 1
+        if term or trunc:
+            break
+    assert on_table >= 3
+    env.close()
