@@ -19,6 +19,12 @@ def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
     assert rep.closest_pinch_to_grasp_mm[0] < 20.0
     assert sum(rep.term_sums.values()) == pytest.approx(rep.episode_return, rel=1e-9, abs=1e-9)
     assert rep.term_sums["in_glass"] > 50 and rep.term_sums["grasped"] > 20
+    # The rise read off the simulator: the cup's bottom must clear the 70 mm glass to pour into
+    # it, so its highest rise is above that; averaged over the held steps (the grasp on the
+    # table and the descent included) it is lower, and positive.
+    assert 100 < rep.grasped_steps <= 400
+    assert rep.max_rise_mm[0] > 70.0
+    assert 10.0 < rep.mean_rise_while_grasped_mm < rep.max_rise_mm[0]
 
 
 def test_a_runs_newest_checkpoint_is_read_on_the_task_itself(tmp_path, capsys):

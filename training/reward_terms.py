@@ -35,7 +35,9 @@ __all__ = ["TermReport", "reward_terms", "policy_from_run", "main"]
 class TermReport:
     """Per episode (means over ``episodes``): each reward term's sum, the return, the closest
     pinch-to-grasp-point distance (mm) and the shares of episodes in which the cup was grasped,
-    lifted (the lift term above zero) and liquid reached the glass."""
+    lifted (the lift term above zero) and liquid reached the glass. Read from the simulator,
+    whatever the reward's shaping: the steps with the cup grasped, the cup's mean rise above
+    its rest height over those steps (mm) and each episode's highest rise (mm)."""
 
     episodes: int
     seeds: list[int]
@@ -45,6 +47,9 @@ class TermReport:
     grasped: float
     lifted: float
     poured: float
+    grasped_steps: float
+    mean_rise_while_grasped_mm: float
+    max_rise_mm: list[float]
 
 
 def policy_from_run(run: Path) -> LoadedPolicy:
@@ -79,11 +84,13 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
     env = make_env(meta.get("env_id", "envs:ViperXPour-v0"), meta.get("env_kwargs", {}), monitor=False)
     sums: list[dict[str, float]] = []
     closest, grasped, lifted, poured, returns = [], [], [], [], []
+    held_steps, rise_sum, max_rise = [], [], []
     sl = OBS_LAYOUT["pinch_to_grasp"]
     try:
         for s in range(seed, seed + episodes):
             acc: dict[str, float] = {}
-            seen = {"d": np.inf, "grasped": False, "lifted": False, "poured": False}
+            seen = {"d": np.inf, "grasped": False, "lifted": False, "poured": False,
+                    "held": 0, "rise_sum": 0.0, "max_rise": -np.inf}
 
             def on_step(env_, obs, action, reward, info, t):
                 state = obs if not isinstance(obs, dict) else obs["state"]
@@ -93,6 +100,12 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
                 seen["grasped"] |= bool(info.get("grasped", False))
                 seen["lifted"] |= info.get("reward_terms", {}).get("lift", 0.0) > 0
                 seen["poured"] |= float(info.get("fraction_in_glass", 0.0)) > 0
+                u = env_.unwrapped
+                rise = float(u.data.xipos[u.cup_id][2] - u._cup_rest_z)  # the COM above its rest, m
+                seen["max_rise"] = max(seen["max_rise"], rise)
+                if info.get("grasped", False):
+                    seen["held"] += 1
+                    seen["rise_sum"] += rise
 
             res = run_episode(env, policy, s, deterministic=True, on_step=on_step)
             sums.append(acc)
@@ -101,13 +114,19 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
             grasped.append(seen["grasped"])
             lifted.append(seen["lifted"])
             poured.append(seen["poured"])
+            held_steps.append(seen["held"])
+            rise_sum.append(seen["rise_sum"])
+            max_rise.append(round(seen["max_rise"] * 1000.0, 1))
     finally:
         env.close()
     keys = sorted({k for a in sums for k in a})
     return TermReport(episodes=episodes, seeds=list(range(seed, seed + episodes)),
                       term_sums={k: float(np.mean([a.get(k, 0.0) for a in sums])) for k in keys},
                       episode_return=float(np.mean(returns)), closest_pinch_to_grasp_mm=closest,
-                      grasped=float(np.mean(grasped)), lifted=float(np.mean(lifted)), poured=float(np.mean(poured)))
+                      grasped=float(np.mean(grasped)), lifted=float(np.mean(lifted)), poured=float(np.mean(poured)),
+                      grasped_steps=float(np.mean(held_steps)),
+                      mean_rise_while_grasped_mm=1000.0 * float(sum(rise_sum) / max(sum(held_steps), 1)),
+                      max_rise_mm=max_rise)
 
 
 def main(argv: list[str] | None = None) -> int:
