@@ -25,6 +25,20 @@ def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
     assert 100 < rep.grasped_steps <= 400
     assert rep.max_rise_mm[0] > 70.0
     assert 10.0 < rep.mean_rise_while_grasped_mm < rep.max_rise_mm[0]
+    # The same episode again, the cup's centre of mass read here against its height at reset.
+    from training.rollout import run_episode
+    from training.vec import make_env
+
+    policy = load_policy("sac_state_servo")
+    env = make_env(policy.meta.get("env_id", "envs:ViperXPour-v0"), policy.meta.get("env_kwargs", {}), monitor=False)
+    z, held = [], []
+    run_episode(env, policy, 10000, on_step=lambda e, o, a, r, info, t: (
+        z.append(float(e.unwrapped.data.xipos[e.unwrapped.cup_id][2])), held.append(bool(info.get("grasped")))))
+    env.close()
+    rise = (np.array(z) - z[0]) * 1000.0
+    assert rep.grasped_steps == sum(held)
+    assert rep.max_rise_mm[0] == pytest.approx(rise.max(), abs=0.1)
+    assert rep.mean_rise_while_grasped_mm == pytest.approx(rise[np.array(held)].mean(), abs=0.5)
 
 
 def test_a_runs_newest_checkpoint_is_read_on_the_task_itself(tmp_path, capsys):
