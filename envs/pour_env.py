@@ -89,7 +89,7 @@ IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touc
 #: pays half the grasp term while the cup is on the table and a concave lift term (the 2026-12
 #: change for RL from scratch, which held the cup on the table under "linear"; docs/training.md).
 REWARD_SHAPINGS = ("linear", "lift_first")
-OFF_TABLE_RISE = 0.02  # "lift_first": the grasp term is paid in full from this cup rise up, m
+OFF_TABLE_RISE = 0.02  # "lift_first": the grasp term is paid in full from this clearance up, m
 #: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
 RECORDED_INFO = {
     "fraction_in_glass": "liquid/fraction_in_glass",
@@ -172,9 +172,11 @@ class ViperXPourEnv(gym.Env):
     follow only liquid that has left the cup (moving the full cup into or over the glass
     raises none of them); ``cup_in_glass`` is 1 while the cup is in or touching the glass.
     These are the terms of ``reward_shaping="linear"`` (the default). With
-    ``reward_shaping="lift_first"``, ``grasped = [both pads touch] * (0.5 + 0.5 clip(rise /
-    0.02 m, 0, 1))`` (half while the cup is on the table) and ``lift = grasped_binary *
-    sqrt(clip(rise / 0.12 m, 0, 1))``; ``over`` follows that lift; the rest is unchanged.
+    ``reward_shaping="lift_first"``, ``grasped = [both pads touch] * (0.5 + 0.5 clip(c /
+    0.02 m, 0, 1))`` (half while the cup is on the table) and ``lift = [both pads touch] *
+    sqrt(clip(c / 0.12 m, 0, 1))``, with ``c`` the cup's clearance (:meth:`cup_clearance`:
+    the lowest point of its bottom rim above where the bottom rests, so tipping the cup onto
+    its edge earns nothing); ``over`` follows that lift; the rest is unchanged.
 
     **Success.** ``info["is_success"]``, judged at every step (a wrapper may truncate at
     any step): at least 80 % of the liquid in the glass, at most 10 % outside both
@@ -247,7 +249,8 @@ class ViperXPourEnv(gym.Env):
       the physics), and the ``liquid_observer`` argument to leave it out. The
       ``first_image`` argument (off by default; observations without it unchanged).
       The ``reward_shaping`` argument: "linear" (default) keeps every term as it was;
-      "lift_first" pays half the grasp term on the table and a concave lift term.
+      "lift_first" pays half the grasp term on the table and a concave lift term, both of the
+      cup's clearance off the table.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -434,6 +437,7 @@ class ViperXPourEnv(gym.Env):
         self._outside_mask = np.zeros(self.n_particles, dtype=bool)  # of the last _fractions()
         self._last_obs: Any = None
         self._cup_rest_z = 0.0
+        self._cup_floor_z = 0.0
         self._steps = 0
         self._warn0: list[int] | None = None  # set by reset(); step() before reset() is refused
 
@@ -483,6 +487,8 @@ class ViperXPourEnv(gym.Env):
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
             self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
+        # The cup bottom's height at rest (a grasped start is 0.1 m above its drawn spot).
+        self._cup_floor_z = float(d.xpos[self.cup_id][2]) - (0.1 if grasped else 0.0)
         self._fr = self._fractions()
         self._steps = 0
         self._first = None
@@ -628,6 +634,14 @@ class ViperXPourEnv(gym.Env):
         )
         return bool(inside.any())
 
+    def cup_clearance(self) -> float:
+        """How far the cup's lowest point (on its bottom rim) is above where the bottom rests on
+        the table, m; 0 for a cup tipped onto its edge, which raises its centre of mass."""
+        d = self.data
+        n_z = float(d.xmat[self.cup_id][8])  # the cup axis' vertical component
+        low = float(d.xpos[self.cup_id][2]) - sc.CUP_RADIUS * float(np.sqrt(max(0.0, 1.0 - n_z * n_z)))
+        return low - self._cup_floor_z
+
     def _glass_tilt(self) -> float:
         return float(np.arccos(np.clip(self.data.xmat[self.glass_id][8], -1.0, 1.0)))
 
@@ -656,9 +670,12 @@ class ViperXPourEnv(gym.Env):
         if self.reward_shaping == "lift_first":
             # Holding the cup on the table pays half the grasp term, and the lift term's square
             # root pays the first centimetre most (0.29 of it at 1 cm against 0.08 linearly),
-            # so a grasp that stays on the table is no longer the best risk-free return.
-            grasped_term = g * (0.5 + 0.5 * float(np.clip(rise / OFF_TABLE_RISE, 0, 1)))
-            lift = g * float(np.sqrt(up))
+            # so a grasp that stays on the table is no longer the best risk-free return. Both
+            # follow the cup's clearance off the table, not its centre of mass: PPO learned to
+            # tip the cup 32 deg onto its edge, which raises the centre of mass 8 mm.
+            clear = self.cup_clearance()
+            grasped_term = g * (0.5 + 0.5 * float(np.clip(clear / OFF_TABLE_RISE, 0, 1)))
+            lift = g * float(np.sqrt(np.clip(clear / LIFT_HEIGHT, 0, 1)))
         else:
             grasped_term, lift = g, g * up
         dxy = float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2]))

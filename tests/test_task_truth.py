@@ -310,6 +310,32 @@ def test_time_limit_truncates():
 
 
 # ----------------------------------------------------------------- reward
+def _rim_low_z(u) -> float:
+    """The lowest point of the cup's bottom rim (radius CUP_RADIUS about its origin), m."""
+    d = u.data
+    a = np.linspace(0, 2 * np.pi, 3600, endpoint=False)
+    rim = np.stack([sc.CUP_RADIUS * np.cos(a), sc.CUP_RADIUS * np.sin(a), 0 * a], axis=1)
+    return float((d.xpos[u.cup_id] + rim @ d.xmat[u.cup_id].reshape(3, 3).T)[:, 2].min())
+
+
+def test_cup_clearance_is_zero_on_its_edge_and_the_lift_when_upright():
+    # A cup tipped 30 deg onto its bottom edge raises its centre of mass but is not off the
+    # table; the same cup upright 3 cm up is 3 cm clear.
+    env, u = make(reward_shaping="lift_first")
+    env.reset(seed=2)
+    floor = float(u.data.xpos[u.cup_id][2])
+    x, y = u.data.xpos[u.cup_id][:2].copy()
+    com0 = float(u.data.xipos[u.cup_id][2])
+    th = np.radians(30)
+    place_cup(u, [x, y, floor + sc.CUP_RADIUS * np.sin(th)], quat_tilt(th))
+    assert _rim_low_z(u) == pytest.approx(floor, abs=2e-4)
+    assert u.cup_clearance() == pytest.approx(0.0, abs=2e-4)
+    assert u.data.xipos[u.cup_id][2] - com0 > 0.005  # what a centre-of-mass rise would have paid
+    place_cup(u, [x, y, floor + 0.03])
+    assert u.cup_clearance() == pytest.approx(0.03, abs=1e-9)
+    env.close()
+
+
 def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "linear") -> dict[str, float]:
     """The docstring's reward formula, evaluated here from MuJoCo's data."""
     d = u.data
@@ -319,7 +345,8 @@ def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "lin
     g = float(grasped)
     rise = d.xipos[u.cup_id][2] - u._cup_rest_z
     lift = g * np.clip(rise / 0.12, 0, 1)
-    if shaping == "lift_first":
+    if shaping == "lift_first":  # the clearance: the lowest of 3600 points on the bottom rim
+        rise = _rim_low_z(u) - u._cup_floor_z
         lift = g * np.sqrt(np.clip(rise / 0.12, 0, 1))
     mouth = cup_p + cup_r[:, 2] * sc.CUP_HEIGHT
     gmouth = d.xpos[u.glass_id] + d.xmat[u.glass_id].reshape(3, 3)[:, 2] * sc.GLASS_HEIGHT
@@ -337,7 +364,7 @@ def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "lin
     }
 
 
-@pytest.mark.parametrize("shaping, start_grasped", [("linear", 1.0), ("lift_first", 0.0)])
+@pytest.mark.parametrize("shaping, start_grasped", [("linear", 1.0), ("lift_first", 0.0), ("lift_first", 1.0)])
 def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start_grasped):
     # "lift_first" from the table: the expert's grasp on the table, its lift through the
     # 2 cm where the grasp term reaches full pay, the carry and the pour are all checked.
@@ -352,8 +379,9 @@ def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start
         start = False
         obs, r, term, trunc, info = env.step(action)
         want = _terms_by_hand(u, prev, info["grasped"], shaping)
+        tol = 1e-9 if shaping == "linear" else 1e-6  # the sampled rim is within 1e-8 m of the circle
         for k, v in info["reward_terms"].items():
-            assert v == pytest.approx(want[k], abs=1e-9), (k, state[0].phase)
+            assert v == pytest.approx(want[k], abs=tol), (k, state[0].phase)
         assert r == pytest.approx(sum(v for k, v in want.items() if not k.startswith("_")))
         poured |= info["reward_terms"]["pour"] > 0
         if info["grasped"]:
@@ -363,7 +391,7 @@ def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start
         if term or trunc:
             break
     assert poured and checked > 200
-    if shaping == "lift_first":  # both branches were met: on the table (half) and lifted (full)
+    if shaping == "lift_first" and not start_grasped:  # both branches met: on the table (half), lifted (full)
         assert 0.1 in grasp_pay and 0.2 in grasp_pay and len(grasp_pay) > 2
     env.close()
 
