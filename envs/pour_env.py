@@ -487,8 +487,9 @@ class ViperXPourEnv(gym.Env):
         self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
         if grasped:
             self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
-        # The cup bottom's height at rest (a grasped start is 0.1 m above its drawn spot).
-        self._cup_floor_z = float(d.xpos[self.cup_id][2]) - (0.1 if grasped else 0.0)
+        # Where the cup's bottom rests: measured on the table, or for a grasped start the table
+        # top its spot was drawn on (z = 0; the cup sits in the pads wherever they hold it).
+        self._cup_floor_z = 0.0 if grasped else float(d.xpos[self.cup_id][2])
         self._fr = self._fractions()
         self._steps = 0
         self._first = None

@@ -336,7 +336,8 @@ def test_cup_clearance_is_zero_on_its_edge_and_the_lift_when_upright():
     env.close()
 
 
-def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "linear") -> dict[str, float]:
+def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "linear",
+                   floor: float = 0.0) -> dict[str, float]:
     """The docstring's reward formula, evaluated here from MuJoCo's data."""
     d = u.data
     cup_p, cup_r = d.xpos[u.cup_id], d.xmat[u.cup_id].reshape(3, 3)
@@ -346,7 +347,7 @@ def _terms_by_hand(u, prev: dict[str, float], grasped: bool, shaping: str = "lin
     rise = d.xipos[u.cup_id][2] - u._cup_rest_z
     lift = g * np.clip(rise / 0.12, 0, 1)
     if shaping == "lift_first":  # the clearance: the lowest of 3600 points on the bottom rim
-        rise = _rim_low_z(u) - u._cup_floor_z
+        rise = _rim_low_z(u) - floor  # floor: where the test found the cup's bottom at rest
         lift = g * np.sqrt(np.clip(rise / 0.12, 0, 1))
     mouth = cup_p + cup_r[:, 2] * sc.CUP_HEIGHT
     gmouth = d.xpos[u.glass_id] + d.xmat[u.glass_id].reshape(3, 3)[:, 2] * sc.GLASS_HEIGHT
@@ -369,6 +370,11 @@ def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start
     # "lift_first" from the table: the expert's grasp on the table, its lift through the
     # 2 cm where the grasp term reaches full pay, the carry and the pour are all checked.
     env, u = make(start_grasped_prob=start_grasped, reward_shaping=shaping)
+    # The cup bottom's rest height, read from the same layout started on the table.
+    table, tu = make()
+    table.reset(seed=6)
+    floor = float(tu.data.xpos[tu.cup_id][2])
+    table.close()
     obs, info = env.reset(seed=6)
     expert = PourExpert()
     state, start = None, True
@@ -378,11 +384,14 @@ def test_reward_terms_follow_the_documented_formula_during_a_pour(shaping, start
         action, state = expert.predict(obs, state, episode_start=start)
         start = False
         obs, r, term, trunc, info = env.step(action)
-        want = _terms_by_hand(u, prev, info["grasped"], shaping)
-        tol = 1e-9 if shaping == "linear" else 1e-6  # the sampled rim is within 1e-8 m of the circle
+        want = _terms_by_hand(u, prev, info["grasped"], shaping, floor)
+        # The sampled rim is within 1e-8 m of the circle; a grasped start's floor is the table
+        # top (z = 0), 0.1 mm above where a cup settles on it (lift changes 1.5e-4 per 0.1 mm).
+        tol = 1e-9 if shaping == "linear" else 1e-6 if not start_grasped else 5e-4
         for k, v in info["reward_terms"].items():
             assert v == pytest.approx(want[k], abs=tol), (k, state[0].phase)
-        assert r == pytest.approx(sum(v for k, v in want.items() if not k.startswith("_")))
+        assert r == pytest.approx(sum(v for k, v in want.items() if not k.startswith("_")), abs=3 * tol)
+        assert r == pytest.approx(sum(info["reward_terms"].values()), abs=1e-12)
         poured |= info["reward_terms"]["pour"] > 0
         if info["grasped"]:
             grasp_pay.add(round(info["reward_terms"]["grasped"], 3))
