@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from envs.scene import CUP_RADIUS
 from training import reward_terms
 from training.policy_io import load_policy
 
@@ -31,14 +32,24 @@ def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
 
     policy = load_policy("sac_state_servo")
     env = make_env(policy.meta.get("env_id", "envs:ViperXPour-v0"), policy.meta.get("env_kwargs", {}), monitor=False)
-    z, held = [], []
-    run_episode(env, policy, 10000, on_step=lambda e, o, a, r, info, t: (
-        z.append(float(e.unwrapped.data.xipos[e.unwrapped.cup_id][2])), held.append(bool(info.get("grasped")))))
+    z, low, held = [], [], []
+
+    def hook(e, o, a, r, info, t):
+        d, cup = e.unwrapped.data, e.unwrapped.cup_id
+        z.append(float(d.xipos[cup][2]))
+        tilt = np.arccos(np.clip(d.xmat[cup][8], -1, 1))
+        low.append(float(d.xpos[cup][2] - CUP_RADIUS * np.sin(tilt)))  # the bottom rim's lowest point
+        held.append(bool(info.get("grasped")))
+
+    run_episode(env, policy, 10000, on_step=hook)
     env.close()
     rise = (np.array(z) - z[0]) * 1000.0
+    clear = (np.array(low) - low[0]) * 1000.0
     assert rep.grasped_steps == sum(held)
     assert rep.max_rise_mm[0] == pytest.approx(rise.max(), abs=0.1)
     assert rep.mean_rise_while_grasped_mm == pytest.approx(rise[np.array(held)].mean(), abs=0.5)
+    assert rep.max_clearance_mm[0] == pytest.approx(clear.max(), abs=0.1)
+    assert rep.mean_clearance_while_grasped_mm == pytest.approx(clear[np.array(held)].mean(), abs=0.5)
 
 
 def test_a_runs_newest_checkpoint_is_read_on_the_task_itself(tmp_path, capsys):

@@ -37,7 +37,9 @@ class TermReport:
     pinch-to-grasp-point distance (mm) and the shares of episodes in which the cup was grasped,
     lifted (the lift term above zero) and liquid reached the glass. Read from the simulator,
     whatever the reward's shaping: the steps with the cup grasped, the cup's mean rise above
-    its rest height over those steps (mm) and each episode's highest rise (mm)."""
+    its rest height over those steps (mm; its centre of mass) and each episode's highest rise
+    (mm), and the same for its clearance off the table (``cup_clearance``: a cup tipped onto
+    its edge rises but is not clear)."""
 
     episodes: int
     seeds: list[int]
@@ -50,6 +52,8 @@ class TermReport:
     grasped_steps: float
     mean_rise_while_grasped_mm: float
     max_rise_mm: list[float]
+    mean_clearance_while_grasped_mm: float
+    max_clearance_mm: list[float]
 
 
 def policy_from_run(run: Path) -> LoadedPolicy:
@@ -84,13 +88,13 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
     env = make_env(meta.get("env_id", "envs:ViperXPour-v0"), meta.get("env_kwargs", {}), monitor=False)
     sums: list[dict[str, float]] = []
     closest, grasped, lifted, poured, returns = [], [], [], [], []
-    held_steps, rise_sum, max_rise = [], [], []
+    held_steps, rise_sum, max_rise, clear_sum, max_clear = [], [], [], [], []
     sl = OBS_LAYOUT["pinch_to_grasp"]
     try:
         for s in range(seed, seed + episodes):
             acc: dict[str, float] = {}
             seen = {"d": np.inf, "grasped": False, "lifted": False, "poured": False,
-                    "held": 0, "rise_sum": 0.0, "max_rise": -np.inf}
+                    "held": 0, "rise_sum": 0.0, "max_rise": -np.inf, "clear_sum": 0.0, "max_clear": -np.inf}
 
             def on_step(env_, obs, action, reward, info, t):
                 state = obs if not isinstance(obs, dict) else obs["state"]
@@ -102,10 +106,13 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
                 seen["poured"] |= float(info.get("fraction_in_glass", 0.0)) > 0
                 u = env_.unwrapped
                 rise = float(u.data.xipos[u.cup_id][2] - u._cup_rest_z)  # the COM above its rest, m
+                clear = float(u.cup_clearance())
                 seen["max_rise"] = max(seen["max_rise"], rise)
+                seen["max_clear"] = max(seen["max_clear"], clear)
                 if info.get("grasped", False):
                     seen["held"] += 1
                     seen["rise_sum"] += rise
+                    seen["clear_sum"] += clear
 
             res = run_episode(env, policy, s, deterministic=True, on_step=on_step)
             sums.append(acc)
@@ -117,6 +124,8 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
             held_steps.append(seen["held"])
             rise_sum.append(seen["rise_sum"])
             max_rise.append(round(seen["max_rise"] * 1000.0, 1))
+            clear_sum.append(seen["clear_sum"])
+            max_clear.append(round(seen["max_clear"] * 1000.0, 1))
     finally:
         env.close()
     keys = sorted({k for a in sums for k in a})
@@ -126,7 +135,9 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
                       grasped=float(np.mean(grasped)), lifted=float(np.mean(lifted)), poured=float(np.mean(poured)),
                       grasped_steps=float(np.mean(held_steps)),
                       mean_rise_while_grasped_mm=1000.0 * float(sum(rise_sum) / max(sum(held_steps), 1)),
-                      max_rise_mm=max_rise)
+                      max_rise_mm=max_rise,
+                      mean_clearance_while_grasped_mm=1000.0 * float(sum(clear_sum) / max(sum(held_steps), 1)),
+                      max_clearance_mm=max_clear)
 
 
 def main(argv: list[str] | None = None) -> int:
