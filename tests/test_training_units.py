@@ -146,3 +146,12 @@ def test_curves_plot_from_evaluation_rows(tmp_path):
         plot_runs({"A": tmp_path / "a"}, tmp_path / "x.png", metric="return")
     with pytest.raises(FileNotFoundError, match="no evaluations file"):
         read_evaluations(tmp_path / "missing.csv")
+    # wall time on the x axis, in minutes of the run's own clock
+    from training.plot import curve_points
+
+    rows = read_evaluations(tmp_path / "a" / "evaluations.csv")
+    assert curve_points(rows, "success_rate", "wall_time") == ([1.0 / 60, 2.0 / 60], [0.4, 0.5])
+    assert curve_points(rows, "episode_return", "env_steps") == ([1000.0, 2000.0], [10.0, 12.0])
+    assert plot_runs({"A": tmp_path / "a"}, tmp_path / "w.png", x="wall_time").stat().st_size > 1000
+    with pytest.raises(ValueError, match="--x 'minutes'"):
+        plot_runs({"A": tmp_path / "a"}, tmp_path / "y.png", x="minutes")
