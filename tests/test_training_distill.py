@@ -116,7 +116,7 @@ def test_the_head_on_true_estimates_acts_as_the_state_policy():
     student_env = make_env(ENV_ID, distill.student_env_kwargs(req), monitor=False)
     try:
         model = distill._build_model(req, student_env, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim),
-                                     POUR_STATE_INDEX)
+                                     POUR_STATE_INDEX, distill.camera_projection(student_env, req.camera))
     finally:
         student_env.close()
     mean, var = distill._head_from_state_policy(model, shipped)

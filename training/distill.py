@@ -557,7 +557,8 @@ def head_features(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: Stat
     return estimated_features(ext, ds, idx, index)[0]
 
 
-def estimator_errors(ext: StateEstimator, ds: Dataset, idx: np.ndarray, index: StateIndex) -> dict[str, dict[str, float]]:
+def estimator_errors(ext: StateEstimator, ds: Dataset, idx: np.ndarray,
+                     index: StateIndex) -> dict[str, dict[str, float]]:
     """Held-out error of each position field's estimate: median and p95 of the 3-D error, mm."""
     _, est = estimated_features(ext, ds, idx, index)
     est_idx = list(index.estimated)
@@ -598,10 +599,11 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _build_model(req: DistillRequest, env, mean: np.ndarray, var: np.ndarray, index: StateIndex,
-                 held_cup: list[float] | None = None, full_below: float | None = None) -> SAC:
+                 proj: CameraProjection | None, held_cup: list[float] | None = None,
+                 full_below: float | None = None) -> SAC:
     """The student for the made student env ``env`` (:func:`student_env_kwargs`), its estimator
-    normalised with ``mean``/``var`` (``held_cup``, ``full_below``: see :class:`StateEstimator`)."""
-    proj = camera_projection(env, req.camera)
+    normalised with ``mean``/``var``; ``proj`` is that env's camera (:func:`camera_projection`);
+    ``held_cup``, ``full_below``: see :class:`StateEstimator`."""
     camera = None if proj is None or not req.lift else proj.rows()
     kwargs = {"state_mean": [float(x) for x in mean], "state_var": [float(x) for x in var],
               "proprio": list(index.proprio), "time": index.time, "estimated": list(index.estimated),
@@ -665,7 +667,8 @@ def _check_head_init(path: Path | None) -> None:
     obs_mode = meta.get("env_kwargs", {}).get("obs_mode")
     if obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
         raise ValueError(f"--head-init {path}: need a state policy with the time feature "
-                         f"(obs_mode 'state', time_feature true in {sibling(path, '.json')}), got obs_mode {obs_mode!r}")
+                         f"(obs_mode 'state', time_feature true in {sibling(path, '.json')}), "
+                         f"got obs_mode {obs_mode!r}")
 
 
 def check_request(req: DistillRequest) -> None:
@@ -765,7 +768,8 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
         before = read_meta(Path(req.resume))
         # What the resumed student cost before this run: the two wall times add up to the training's.
         resumed_from = {"policy": str(req.resume), "train_command": before.get("train_command"),
-                        "wall_time_s": before.get("wall_time_s"), "commit": before.get("provenance", {}).get("git_commit")}
+                        "wall_time_s": before.get("wall_time_s"),
+                        "commit": before.get("provenance", {}).get("git_commit")}
 
     def base_meta() -> dict[str, Any]:
         meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
@@ -817,13 +821,13 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
             labelled = np.concatenate([labelled, np.zeros(lay.steps, dtype=bool)])
             del lay
 
+        proj = camera_projection(student_env, req.camera)
         if req.resume is not None:
             # Go on from a saved student: its estimator's normalisation stays the one it learned with.
             model = load_policy(req.resume).model
         else:
-            model = _build_model(req, student_env, *_statistics(ds.teacher), index, held_cup=held_cup,
+            model = _build_model(req, student_env, *_statistics(ds.teacher), index, proj, held_cup=held_cup,
                                  full_below=full_below)
-        proj = camera_projection(student_env, req.camera)
         ext: StateEstimator = model.actor.features_extractor
         if req.head_init is not None:
             mean, var = _head_from_state_policy(model, Path(req.head_init))
@@ -967,7 +971,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--held-cup", action="store_true",
                     help="place the held cup from the pinch's kinematics through the expert's measured grasp")
     ap.add_argument("--held-full", action="store_true",
-                    help="with --held-cup: the held cup's liquid is all in it until it tilts to the measured pour onset")
+                    help="with --held-cup: the held cup's liquid is all in it until it tilts to the "
+                         "measured pour onset")
     ap.add_argument("--head-on", default=d.head_on,
                     help=f"what the head is cloned on: {', '.join(HEAD_INPUTS)} (the privileged state)")
     ap.add_argument("--head-episodes", type=int, default=d.head_episodes,
@@ -988,7 +993,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv: list[str] | None = None) -> DistillRequest:
     ns = build_parser().parse_args(argv)
-    command = "python -m training.distill " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    args = argv if argv is not None else sys.argv[1:]
+    command = "python -m training.distill " + " ".join(shlex.quote(a) for a in args)
     return DistillRequest(out=ns.out, controller=ns.controller, camera=ns.camera, image_size=ns.image_size,
                           episodes=ns.episodes, noise_std=ns.noise_std,
                           visual_randomization=not ns.no_visual_randomization, estimator_epochs=ns.estimator_epochs,
