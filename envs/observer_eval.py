@@ -95,7 +95,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
             start = False
             obs, _, term, trunc, info = env.step(action)
             done = term or trunc
-            rise = u.data.xipos[u.cup_id][2] - u._cup_rest_z
+            rise = u.cup_rise()
             if info["grasped"] and rise > LIFT_TRUTH:
                 lifted += 1
                 valid_lifted += bool(info["observed_liquid_valid"])

@@ -123,7 +123,7 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         v = self.liquid_ml
         poured = fr.in_glass * v
         fill = self._fill(fr)
-        upright = sh["held"] * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
+        upright = float(grasped) * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
         terms = {
             "reach": 0.1 * sh["reach"],
             "grasped": 0.2 * sh["grasped"],

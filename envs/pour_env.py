@@ -484,9 +484,8 @@ class ViperXPourEnv(gym.Env):
         if self.liquid_observer is not None:
             self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
-        self._cup_rest_z = 0.0 if grasped else float(d.xipos[self.cup_id][2])
-        if grasped:
-            self._cup_rest_z = float(d.xipos[self.cup_id][2]) - 0.1
+        # The centre of mass's rest height (a grasped start counts as 0.1 m up already).
+        self._cup_rest_z = float(d.xipos[self.cup_id][2]) - (0.1 if grasped else 0.0)
         # Where the cup's bottom rests: measured on the table, or for a grasped start the table
         # top its spot was drawn on (z = 0; the cup sits in the pads wherever they hold it).
         self._cup_floor_z = 0.0 if grasped else float(d.xpos[self.cup_id][2])
@@ -635,6 +634,10 @@ class ViperXPourEnv(gym.Env):
         )
         return bool(inside.any())
 
+    def cup_rise(self) -> float:
+        """How far the cup's centre of mass is above its rest height, m (what the linear lift pays)."""
+        return float(self.data.xipos[self.cup_id][2] - self._cup_rest_z)
+
     def cup_clearance(self) -> float:
         """How far the cup's lowest point (on its bottom rim) is above where the bottom rests on
         the table, m; 0 for a cup tipped onto its edge, which raises its centre of mass."""
@@ -661,13 +664,11 @@ class ViperXPourEnv(gym.Env):
 
     def _shaping(self, grasped: bool) -> dict[str, float]:
         """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1]) as
-        ``reward_shaping`` defines them, and ``held`` (1.0 while both pads touch the cup)."""
+        ``reward_shaping`` defines them."""
         d = self.data
         grasp, cup_mouth, glass_mouth, cup_mat = self._points()
         reach = 1.0 - np.tanh(10.0 * np.linalg.norm(grasp - d.site_xpos[self.pinch_id]))
         g = float(grasped)
-        rise = float(d.xipos[self.cup_id][2] - self._cup_rest_z)
-        up = float(np.clip(rise / LIFT_HEIGHT, 0, 1))
         if self.reward_shaping == "lift_first":
             # Holding the cup on the table pays half the grasp term, and the lift term's square
             # root pays the first centimetre most (0.29 of it at 1 cm against 0.08 linearly),
@@ -678,13 +679,12 @@ class ViperXPourEnv(gym.Env):
             grasped_term = g * (0.5 + 0.5 * float(np.clip(clear / OFF_TABLE_RISE, 0, 1)))
             lift = g * float(np.sqrt(np.clip(clear / LIFT_HEIGHT, 0, 1)))
         else:
-            grasped_term, lift = g, g * up
+            grasped_term, lift = g, g * float(np.clip(self.cup_rise() / LIFT_HEIGHT, 0, 1))
         dxy = float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2]))
         over = lift * (1.0 - np.tanh(10.0 * dxy))
         tilt_angle = float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0)))
         tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(tilt_angle / TILT_TARGET, 1.0)
-        return {"reach": float(reach), "grasped": grasped_term, "lift": lift, "over": float(over), "tilt": tilt,
-                "held": g}
+        return {"reach": float(reach), "grasped": grasped_term, "lift": lift, "over": float(over), "tilt": tilt}
 
     def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
         sh = self._shaping(grasped)

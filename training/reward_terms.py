@@ -105,8 +105,7 @@ def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermRepor
                 seen["lifted"] |= info.get("reward_terms", {}).get("lift", 0.0) > 0
                 seen["poured"] |= float(info.get("fraction_in_glass", 0.0)) > 0
                 u = env_.unwrapped
-                rise = float(u.data.xipos[u.cup_id][2] - u._cup_rest_z)  # the COM above its rest, m
-                clear = float(u.cup_clearance())
+                rise, clear = u.cup_rise(), u.cup_clearance()  # m
                 seen["max_rise"] = max(seen["max_rise"], rise)
                 seen["max_clear"] = max(seen["max_clear"], clear)
                 if info.get("grasped", False):
