@@ -120,6 +120,9 @@ class _Plan:
     # perception="camera" only:
     cup: np.ndarray | None = None  # (3,) the cup's estimated bottom centre before the grasp, m
     locate_tries: int = 0  # overview captures so far that missed an object
+    locating: bool = False  # an object was missed: look again at the next step
+    #: Why the expert gave up (an object missed LOCATE_TRIES times; it then stands still), or None.
+    perception_failed: str | None = None
     in_hand: tuple[np.ndarray, np.ndarray] | None = None  # cup bottom and axis, gripper frame
     located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
     weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
@@ -158,6 +161,9 @@ class PourExpert:
             cup ("look") and the wrist camera refines it; the held cup's pose is the
             grasp as made (the estimated cup in the gripper frame at the moment the
             gripper closed, centred between the pads) carried by the forward kinematics.
+            While the overview camera misses an object the arm holds still and looks
+            again; after :data:`LOCATE_TRIES` misses the expert gives up and stands still
+            for the rest of the episode (the plan's ``perception_failed`` says why).
         cameras: with ``perception="camera"``: an object whose ``locate(camera,
             objects)`` returns an :class:`envs.perception.SceneEstimate`
             (:class:`envs.perception.EnvCameras` for a made env).
@@ -383,6 +389,7 @@ class PourExpert:
         plan.located.update({f"overview/{k}": getattr(est, k).position.copy()
                              for k in ("cup", "glass") if getattr(est, k).found})
         if est.glass.found and (held or est.cup.found):
+            plan.locating = False
             plan.glass = est.glass.position.copy()
             plan.start_q = q.copy()
             plan.index = plan.k = 0
@@ -397,10 +404,19 @@ class PourExpert:
                 plan.segments = self._grasp_segments(q, plan.cup, look=True)
             return plan
         plan.locate_tries += 1
+        # Hold still where the episode started (not at the measured q, which would let the arm
+        # creep as it sags), with the gripper as it is (a held cup stays held).
+        hold, grip = plan.start_q.copy(), float(_obs(obs, "gripper_cmd")[0])
         if plan.locate_tries >= LOCATE_TRIES:  # give up: stand still for the episode
-            plan.segments, plan.replanned = [_Segment(q, 1.0, 10**6, "done")], True
+            missed = [f"{k} ({getattr(est, k).reason or 'not found'})"
+                      for k in (("glass",) if held else ("cup", "glass")) if not getattr(est, k).found]
+            plan.perception_failed = (f"overview camera missed the {' and the '.join(missed)} "
+                                      f"in {plan.locate_tries} captures")
+            plan.locating = False
+            plan.segments, plan.replanned = [_Segment(hold, grip, 10**6, "done")], True
         else:
-            plan.segments = [_Segment(q, _obs(obs, "gripper_cmd")[0], 1, "locate")]
+            plan.locating = True
+            plan.segments = [_Segment(hold, grip, 1, "locate")]
         plan.index = plan.k = 0
         return plan
 
@@ -446,7 +462,9 @@ class PourExpert:
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
         """One action (7,) float32 for one observation (42,) or (43,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
-        if self.perception == "camera" and (plan is None or plan.phase == "locate"):
+        # After a missed capture the one-step "locate" segment has ended (the plan reads
+        # "done"): look again while the plan says so.
+        if self.perception == "camera" and (plan is None or plan.locating):
             plan = self._plan_from_camera(obs, plan)
         if plan is None:
             if self._holding(obs):

@@ -8,6 +8,12 @@ summarised in the one runner schema (:func:`training.rollout.summarize`). The CL
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
     python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
+
+When things go wrong: an object the camera expert cannot find is part of the task (the
+expert looks again, gives up and stands still; the episode fails, its row's
+``perception_failed`` says why, and the run goes on). An exception in an episode is a bug:
+the run stops loudly (traceback, exit status 1), and ``--json`` still gets the finished
+episodes, marked ``"complete": false`` with the ``error`` (seed, type, message).
 """
 
 from __future__ import annotations
@@ -26,7 +32,17 @@ from envs.tasks import ENV_ID, ENV_IDS, TASK_ENV_IDS, task_of
 from outputs import VIDEO_SUFFIXES
 from training.rollout import EpisodeResult, run_episode, summarize
 
-__all__ = ["run_episodes", "record_episode", "summary_line", "main"]
+__all__ = ["run_episodes", "record_episode", "summary_line", "main", "RunAborted"]
+
+
+class RunAborted(RuntimeError):
+    """An episode raised: the run stopped there. ``summary`` is what the finished episodes
+    give (the runner schema with ``complete: False`` and ``error``: the seed, the exception's
+    type and message; only those keys when no episode finished); the exception is the cause."""
+
+    def __init__(self, message: str, summary: dict) -> None:
+        super().__init__(message)
+        self.summary = summary
 
 
 def _make_env(env_id: str, **kwargs: Any):
@@ -58,6 +74,11 @@ class _CameraExpertRun:  # a training.rollout.SeededPolicy
     def reseed(self, seed: int) -> None:
         self.expert.cameras.reseed(seed)
         self.plan = None
+
+    @property
+    def perception_failed(self) -> str | None:
+        """Why the expert gave up this episode (an object missed by the cameras), or None."""
+        return None if self.plan is None else self.plan.perception_failed
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         from envs.perception import without_object_state
@@ -108,7 +129,13 @@ def run_episodes(
     object and liquid entry set to NaN; the summary adds ``localisation_error_mm``
     (``{mean, median, p90, p95, max, n, n_missed}`` over the cup and glass estimates the
     expert planned from, a miss counting as ``envs.perception.MISS_MM``),
-    ``localisation_error_mm_by`` (each estimate) and a ``localisation_error_mm`` per row.
+    ``localisation_error_mm_by`` (each estimate) and a ``localisation_error_mm`` per row. An
+    object the cameras miss is not an error: the expert gives up and stands still, the episode
+    fails, and its row's ``perception_failed`` says why (None where it planned);
+    ``perception_failed_episodes`` counts them.
+
+    An exception in an episode (a bug, not a miss) stops the run: :class:`RunAborted` carries
+    the summary of the episodes before it (``complete: False``, ``error``), so they are not lost.
 
     ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
     ``rerun``: optional ``.rrd`` path (or an open recorder); the episodes are recorded there.
@@ -132,7 +159,8 @@ def run_episodes(
     camera = perception == "camera"
     expert = expert_for(env, perception=perception, estimator=estimator)
     policy = _CameraExpertRun(expert) if camera else expert
-    results, located, observer_err = [], [], []
+    results, located, failed, observer_err = [], [], [], []
+    error: dict | None = None
     seeds = range(seed, seed + episodes)
     if progress:
         from tqdm import tqdm
@@ -154,25 +182,36 @@ def run_episodes(
                     if info.get("observed_liquid_valid"):
                         observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
 
-            results.append(_with_tracking(run_episode(env, policy, s, on_step=on_step), env))
+            try:
+                result = _with_tracking(run_episode(env, policy, s, on_step=on_step), env)
+            except Exception as exc:  # a bug, not a perception miss (those end an episode as failed)
+                error, cause = {"seed": int(s), "type": type(exc).__name__, "message": str(exc)}, exc
+                break
+            results.append(result)
             if camera:
                 located.append(_localisation(policy.plan, truth, cup_on_table=truth["cup_on_table"]))
+                failed.append(policy.perception_failed)
         log.close()
     env.close()
     if camera:
         expert.cameras.close()
-    summary = summarize(results, meta={"runner": "envs.expert", "env_id": env_id, "controller": controller,
-                                       "env_kwargs": kwargs, "liquid_ml": env.unwrapped.liquid_ml,
-                                       "perception": perception, "estimator": estimator},
-                        provenance_at_start=started)
+    meta = {"runner": "envs.expert", "env_id": env_id, "controller": controller, "env_kwargs": kwargs,
+            "liquid_ml": env.unwrapped.liquid_ml, "perception": perception, "estimator": estimator}
+    if error is not None and not results:
+        summary = {**meta, "n_episodes": 0, "complete": False, "error": error}
+        raise RunAborted(f"episode seed {error['seed']} raised {error['type']}: {error['message']}",
+                         summary) from cause
+    summary = summarize(results, meta=meta, provenance_at_start=started)
     from outputs import error_stats
 
     summary["observer_error_ml"] = error_stats(observer_err)
     if camera:
         from envs.perception import error_stats_with_misses
 
-        for row, loc in zip(summary["per_episode"], located):
+        for row, loc, why in zip(summary["per_episode"], located, failed):
             row["localisation_error_mm"] = loc
+            row["perception_failed"] = why
+        summary["perception_failed_episodes"] = sum(why is not None for why in failed)
         summary["localisation_error_mm"] = error_stats_with_misses(
             [x[k] for x in located for k in ("planned/cup", "planned/glass") if k in x]
         )
@@ -181,6 +220,10 @@ def run_episodes(
             k: error_stats_with_misses([x[k] for x in located if k in x]) for k in keys
         }
         summary["perception_data"] = "simulated renders with a modelled depth noise (not a real camera)"
+    if error is not None:
+        summary.update(complete=False, error=error)
+        raise RunAborted(f"episode seed {error['seed']} raised {error['type']}: {error['message']} "
+                         f"(after {len(results)} finished episodes)", summary) from cause
     return summary
 
 
@@ -261,19 +304,23 @@ def summary_line(summary: dict) -> str:
         e = summary["localisation_error_mm"]
         line += (f" localisation median={e['median']:.2f} p95={e['p95']:.2f} mm"
                  f" missed={e['n_missed']}/{e['n']}")
+    if summary.get("perception_failed_episodes"):
+        line += f" perception_failed={summary['perception_failed_episodes']}/{summary['n_episodes']}"
     return line
 
 
 def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
+    from outputs.argtypes import seed_arg
     from recording import add_rerun_argument
 
     p = argparse.ArgumentParser(prog="python -m envs.expert",
                                 description="Run the model-based scripted expert on the pour tasks.")
     p.add_argument("--env", default=ENV_ID, choices=list(ENV_IDS), help="the task")
     p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the first episode (tune below 10000, report from 10000 on)")
+    p.add_argument("--seed", type=seed_arg, default=0,
+                   help="seed of the first episode, a non-negative integer (tune below 10000, report "
+                        "from 10000 on)")
     p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
     p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
@@ -310,7 +357,17 @@ def main(argv: list[str] | None = None) -> int:
                         **({"visual_randomization": True} if args.visual_randomization else {})} or None,
             env_id=args.env, perception=args.perception, estimator=args.estimator,
         )
-    except ValueError as exc:  # e.g. a particle count the cup cannot hold
+    except RunAborted as exc:
+        # A bug in an episode: loud (the traceback, exit 1), but the finished episodes are kept.
+        import traceback
+
+        traceback.print_exception(exc.__cause__ if exc.__cause__ is not None else exc)
+        print(f"error: {exc}", file=sys.stderr)
+        if args.json is not None:
+            write_json(args.json, exc.summary)
+            print(f"wrote {args.json} (partial: complete=false)", file=sys.stderr)
+        return 1
+    except ValueError as exc:  # e.g. a particle count the cup cannot hold (before any episode)
         p.error(str(exc))
     print(summary_line(summary))
     if args.json is not None:
