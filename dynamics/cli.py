@@ -41,10 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from outputs import OutputPathError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except dynamics.EOMError as exc:  # expected user errors: one clear line, no traceback
+    # Expected user errors: one clear line, no traceback. OutputPathError covers an output that
+    # could not be written after the work (OutputWriteError: a full disk, a folder gone).
+    except (dynamics.EOMError, OutputPathError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -5,9 +5,18 @@ from __future__ import annotations
 import argparse
 
 DEFAULT_MASSES = (0.05, 0.1, 0.2, 0.3, 0.5)
+#: The ranges of the flags, checked while parsing (before any work). Hold: the observer's
+#: 0.3 s fit window needs that much; move: one swing period; the upper ends bound the run
+#: (about 0.1 s of computing per simulated second and mass). Offset: a load the gripper holds.
+MAX_MASS_KG = 2.0
+HOLD_S = (0.3, 60.0)
+MOVE_S = (1.0, 300.0)
+MAX_OFFSET_M = 0.25
 
 
 def add_parser(sub) -> None:
+    from dynamics.identification.argtypes import finite_number
+
     p = sub.add_parser(
         "observe",
         help="the payload check: known masses at the gripper of the torque model, weighed by the observer",
@@ -15,12 +24,22 @@ def add_parser(sub) -> None:
                     "frame), hold still, then swing slowly; the momentum observer on the bare arm's EOM "
                     "(nominal friction) weighs it. Prints and writes the error vs mass table.",
     )
-    p.add_argument("--masses", type=float, nargs="+", default=list(DEFAULT_MASSES), metavar="KG",
-                   help="payload masses, kg (default 0.05 0.1 0.2 0.3 0.5)")
-    p.add_argument("--offset", type=float, nargs=3, default=[0.0, 0.0, -0.02], metavar=("X", "Y", "Z"),
-                   help="the payload's offset from the pinch site in its frame, m (default 0 0 -0.02)")
-    p.add_argument("--hold", type=float, default=1.0, help="seconds held still (default 1)")
-    p.add_argument("--move", type=float, default=3.0, help="seconds of slow swing (default 3)")
+    p.add_argument("--masses", type=finite_number("kg", low=0.0, low_open=True, high=MAX_MASS_KG), nargs="+",
+                   default=list(DEFAULT_MASSES), metavar="KG",
+                   help=f"payload masses, kg, each in (0, {MAX_MASS_KG:g}] (default 0.05 0.1 0.2 0.3 0.5)")
+    p.add_argument("--offset", type=finite_number("m", low=-MAX_OFFSET_M, high=MAX_OFFSET_M,
+                                                  why="a load held by the gripper"),
+                   nargs=3, default=[0.0, 0.0, -0.02], metavar=("X", "Y", "Z"),
+                   help=f"the payload's offset from the pinch site in its frame, m, each within "
+                        f"±{MAX_OFFSET_M:g} (default 0 0 -0.02)")
+    p.add_argument("--hold", type=finite_number(
+                       "s", low=HOLD_S[0], high=HOLD_S[1],
+                       why=f"at least the observer's {HOLD_S[0]:g} s fit window; the upper end bounds the run"),
+                   default=1.0, help=f"seconds held still, {HOLD_S[0]:g}..{HOLD_S[1]:g} (default 1)")
+    p.add_argument("--move", type=finite_number(
+                       "s", low=MOVE_S[0], high=MOVE_S[1],
+                       why="at least one slow swing; about 0.1 s of computing per second and mass"),
+                   default=3.0, help=f"seconds of slow swing, {MOVE_S[0]:g}..{MOVE_S[1]:g} (default 3)")
     p.add_argument("--no-frictionloss", action="store_true", help="zero the joints' dry friction")
     p.add_argument("--json", type=str, default=None, help="write the table here (.json; its folder must exist)")
     p.set_defaults(func=run_observe, parser=p)
@@ -35,12 +54,7 @@ def run_observe(args: argparse.Namespace) -> int:
     from outputs import check_cli_outputs, provenance, write_json
 
     parser = args.parser
-    check_cli_outputs(parser, [("--json", args.json, (".json",))])  # before any work
-    for m in args.masses:
-        if not 0.0 < m <= 2.0:
-            parser.error(f"--masses: each mass must be in (0, 2] kg, got {m}")
-    if args.hold < 0.3 or args.move < 1.0:
-        parser.error(f"--hold must be >= 0.3 s and --move >= 1 s, got {args.hold} and {args.move}")
+    check_cli_outputs(parser, [("--json", args.json, (".json",))])  # before any work (the numbers: argparse)
     started = provenance()
     eom = derive_eom()
     rows = []

@@ -92,8 +92,16 @@ def payload_trial(mass: float, offset: np.ndarray = (0.0, 0.0, -0.02), *, eom=No
     swinging (see the module docstring). ``seed`` varies the swing's phases."""
     from dynamics import derive_eom
 
-    eom = derive_eom() if eom is None else eom
     offset = np.asarray(offset, float)
+    # Refused up front: NaN would fail deep in a solve, and a huge duration would never end.
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise ValueError(f"offset must be 3 finite numbers, m, got {offset.tolist()}")
+    if not (np.isfinite(mass) and mass >= 0):
+        raise ValueError(f"mass must be a finite number >= 0 kg, got {mass!r}")
+    for name, v in (("hold", hold), ("move", move)):
+        if not (np.isfinite(v) and 0 < v <= 3600.0):
+            raise ValueError(f"{name} must be a finite number in (0, 3600] s, got {v!r}")
+    eom = derive_eom() if eom is None else eom
     m = payload_model(mass, offset, frictionloss=frictionloss)
     d = mujoco.MjData(m)
     joints = eom.joint_names

@@ -6,12 +6,17 @@ The bottom layer of the project: it imports nothing from ``assets``, ``dynamics`
 * :func:`check_output_path`: refuse an output path before any work starts.
 * :func:`check_output_dir`: the same for an output folder (created if missing).
 * :func:`write_json` / :func:`to_jsonable`: JSON without NaN or Infinity (they become null).
+* :func:`atomic_write`, :func:`save_npz_atomic`, :func:`write_text_atomic`, :func:`copy_atomic`,
+  :class:`AtomicOutput`: every file complete or absent (temporary file + rename); a failure is
+  one :class:`OutputWriteError` (``cannot write PATH: REASON``).
 * :func:`provenance`: CPU model, library versions and git commit of the machine that ran.
 * :func:`error_stats`: the one error-statistic schema ``{mean, median, p90, p95, max, n}``.
 * :func:`episode_summary`: the one runner summary (success_rate, n_episodes, seeds, statistics).
 * :func:`write_video`: the one video writer (MP4 or GIF by suffix).
 """
 
+from .atomic import (AtomicOutput, OutputWriteError, atomic_write, copy_atomic, save_npz_atomic,
+                     write_bytes_atomic, write_text_atomic)
 from .jsonio import to_jsonable, write_json
 from .paths import VIDEO_SUFFIXES, OutputPathError, check_cli_outputs, check_output_dir, check_output_path
 from .provenance import provenance
@@ -20,6 +25,13 @@ from .summary import episode_summary
 from .video import write_video
 
 __all__ = [
+    "AtomicOutput",
+    "atomic_write",
+    "copy_atomic",
+    "OutputWriteError",
+    "save_npz_atomic",
+    "write_bytes_atomic",
+    "write_text_atomic",
     "check_cli_outputs",
     "ERROR_STAT_KEYS",
     "OutputPathError",

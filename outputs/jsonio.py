@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -41,23 +40,16 @@ def to_jsonable(obj: Any) -> Any:
 def write_json(path: str | os.PathLike[str], obj: Any, indent: int = 2) -> Path:
     """Write ``obj`` (through :func:`to_jsonable`) to ``path`` atomically; return the path.
 
-    The file is written beside the target and renamed over it, so a reader never sees
-    half a file and an interrupted write leaves the old file (if any) intact.
+    The file is written beside the target and renamed over it (:func:`outputs.atomic.atomic_write`),
+    so a reader never sees half a file and an interrupted write leaves the old file (if any) intact.
+
+    Raises:
+        OutputWriteError: the file could not be written (an ``OSError`` too; names ``path``).
     """
+    from .atomic import atomic_write
+
     p = Path(path)
     text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text + "\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes files private; this is an ordinary output
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_write(p, "w") as f:
+        f.write(text + "\n")
     return p

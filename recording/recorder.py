@@ -18,10 +18,17 @@ and camera images are cleared there, so playing the file shows one robot at a ti
 every episode's plots stay. Data is buffered and sent in columns every ``chunk_steps``
 steps and when an episode or the recording closes; closing happens in ``__exit__`` too,
 so an exception or Ctrl-C still leaves a readable file with everything that ran.
+
+The file is complete or absent: rerun writes a temporary file beside the target
+(``.NAME.rrd.*.tmp.rrd``), renamed over it when the recording closes. If rerun could not
+write all of it (a full disk), the temporary file is removed and ``close`` raises
+:class:`outputs.OutputWriteError` (``cannot write PATH: REASON``); rerun itself also logs an
+``ERROR`` line to stderr. A hard kill (SIGKILL) leaves the data so far in the temporary file.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 import uuid
@@ -33,6 +40,8 @@ from typing import Any
 import mujoco
 import numpy as np
 import rerun as rr
+
+from outputs import AtomicOutput, OutputWriteError
 
 from .blueprint import EpisodeContents, default_blueprint
 from .interrupts import sigint_deferred
@@ -53,6 +62,23 @@ __all__ = [
 ]
 
 _NO_PLOT = EpisodePlot()
+
+
+def _rerun_reason(exc: BaseException, folder: Path) -> str:
+    """The user's reason from rerun's error text. A failure in rerun's writer thread reaches
+    Python only as "File-writer thread shut down prematurely" (its log line names the OS
+    error), so a folder with no free space left is reported as the full disk it is."""
+    text = str(exc)
+    for known in ("No space left on device", "File too large", "Permission denied", "Disk quota exceeded"):
+        if known in text:
+            return known
+    try:
+        st = os.statvfs(folder)
+        if st.f_bavail * st.f_frsize < 1 << 20:
+            return "No space left on device"
+    except OSError:
+        pass
+    return f"rerun could not write the recording ({text}; is the disk full?)"
 
 
 def _image_format(name: str, img: np.ndarray) -> rr.components.ImageFormat:
@@ -314,7 +340,10 @@ class Recorder:
         app_id: rerun application id (e.g. ``"viperx-pour-expert"``; characters other
             than letters, digits, ``-`` and ``_`` become ``-``).
         chunk_steps: steps buffered before they are sent (bounds memory and what a hard
-            kill can lose).
+            kill can lose from the temporary file).
+
+    Raises:
+        OutputWriteError: rerun cannot start the file (here) or finish it (``close``).
         meta: shown as a Markdown document at ``info`` (command line, seeds, ...).
     """
 
@@ -335,7 +364,15 @@ class Recorder:
         # rerun application ids are entry names: letters, digits, '-' and '_' only.
         self.app_id = re.sub(r"[^A-Za-z0-9_-]", "-", app_id) or "viperx-pour"
         self.stream = rr.RecordingStream(self.app_id, recording_id=uuid.uuid4())
-        self.stream.save(self.path)
+        # The stream goes to a temporary file beside the target, renamed over it when the
+        # recording is finished: a full disk or a failed write leaves no truncated .rrd (a hard
+        # kill leaves the data in the hidden ".NAME.rrd.*.tmp.rrd" beside it).
+        self._file = AtomicOutput(self.path)
+        try:
+            self.stream.save(self._file.tmp)
+        except RuntimeError as exc:  # rerun reports its file sink's OSError as RuntimeError
+            self._file.discard()
+            raise OutputWriteError(self.path, _rerun_reason(exc, self.path.parent)) from None
         #: Where the next episode or comparison starts on the two timelines.
         self.timeline = Timeline()
         self._episode: Episode | None = None
@@ -434,8 +471,30 @@ class Recorder:
                 )
         finally:
             self._closed = True
+            self._close_file(error)
+
+    def _close_file(self, error: BaseException | None) -> None:
+        """Flush the stream and rename the file into place; if rerun could not write all of it,
+        remove it and raise :class:`OutputWriteError` (only a warning while ``error`` is
+        already on its way out, so the run's own exception is not hidden)."""
+        try:
             self.stream.flush()
-            self.stream.disconnect()
+            failure = None
+        except RuntimeError as exc:  # rerun's file-writer thread stopped on a write error
+            failure = _rerun_reason(exc, self.path.parent)
+        self.stream.disconnect()
+        if failure is None:
+            try:
+                self._file.commit()
+                return
+            except OutputWriteError as exc:
+                failure = exc.reason
+        self._file.discard()
+        exc = OutputWriteError(self.path, failure)
+        if error is not None:
+            warnings.warn(str(exc), stacklevel=3)
+            return
+        raise exc
 
     def _send_blueprint(self) -> None:
         """The default layout (see :mod:`recording.blueprint`); never fatal to the data."""
