@@ -17,9 +17,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from .argtypes import auto_or_number
+from .argtypes import auto_or_number, bounded_int, finite_number
 
-__all__ = ["add_parser", "truth_paths"]
+__all__ = ["add_parser", "truth_paths", "MAX_LOG_S"]
+
+#: Longest log ``make-log`` makes, s: its 1 ms simulation holds about 1.3 MB per second of
+#: log in memory (3600 s: about 5 GB) and runs about 0.05 s per second of log on one core.
+MAX_LOG_S = 3600.0
 
 
 def truth_paths(out: Path) -> dict[str, Path]:
@@ -34,18 +38,29 @@ def add_parser(sub) -> None:
 
     g = sub.add_parser("make-log", help="a robot-like log of a seeded robot that differs from its model",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    g.add_argument("--robot-seed", type=int, required=True, help="which robot (masses, COMs, payload, friction)")
+    g.add_argument("--robot-seed", type=bounded_int(low=0), required=True,
+                   help="which robot (masses, COMs, payload, friction); >= 0")
     g.add_argument("--out", type=Path, required=True, help="the log, .npz (truth files go beside it)")
     g.add_argument("--model", type=Path, default=None, help="nominal MJCF (default: the shipped arm_torque)")
-    g.add_argument("--excitation-seed", type=int, default=None,
-                   help="excitation seed (default: the robot seed); another one gives a held-out log")
-    g.add_argument("--duration", type=float, default=60.0, help="log length, s")
-    g.add_argument("--rate", type=float, default=200.0, help="sample rate, Hz (100..500)")
-    g.add_argument("--jitter", type=float, default=0.05, help="σ of the sample-time jitter, fraction of the period")
-    g.add_argument("--delay", type=float, default=0.0, help="torque transport delay, s")
-    g.add_argument("--gain-error", type=float, default=0.0, help="per-joint torque gain error up to ± this %%")
-    g.add_argument("--candidates", type=int, default=24,
-                   help="excitations drawn; the one that pins the friction best is used")
+    g.add_argument("--excitation-seed", type=bounded_int(low=0), default=None,
+                   help="excitation seed, >= 0 (default: the robot seed); another one gives a held-out log")
+    # The ranges are SensorModel.check's and the simulation's; refused while parsing, before any work.
+    g.add_argument("--duration", type=finite_number(
+        "s", low=10.0, high=MAX_LOG_S,
+        why=f"at least one 10 s excitation period; at most {MAX_LOG_S:g} s, whose 1 ms simulation needs about "
+            f"{1.3e-3 * MAX_LOG_S:.0f} GB of memory"),
+        default=60.0, help=f"log length, s (10..{MAX_LOG_S:g}; about 1.3 MB of memory per second)")
+    g.add_argument("--rate", type=finite_number("Hz", low=100.0, high=500.0), default=200.0,
+                   help="sample rate, Hz (100..500)")
+    g.add_argument("--jitter", type=finite_number("of the period", low=0.0, high=0.3, high_open=True), default=0.05,
+                   help="σ of the sample-time jitter, fraction of the period ([0, 0.3))")
+    g.add_argument("--delay", type=finite_number("s", low=0.0, high=0.05), default=0.0,
+                   help="torque transport delay, s (0..0.05)")
+    g.add_argument("--gain-error", type=finite_number("%", low=0.0, high=20.0), default=0.0,
+                   help="per-joint torque gain error up to ± this %% (0..20)")
+    g.add_argument("--candidates", type=bounded_int(low=1, high=1000, what="excitations",
+                                                    why="each is scored in about 20 ms"), default=24,
+                   help="excitations drawn, 1..1000; the one that pins the friction best is used")
     g.add_argument("--unperturbed", action="store_true",
                    help="log the model file's own arm (no mass, COM, payload or friction change; same sensors)")
     g.set_defaults(func=_make_log_cmd, parser=g)
@@ -66,6 +81,21 @@ def add_parser(sub) -> None:
     f.set_defaults(func=_identify_cmd, parser=f)
 
 
+def _write_each(writes) -> list[str]:
+    """Run each zero-argument write; return the messages of those that failed (each already
+    printed as one ``error:`` line), so one output that cannot be written stops no other."""
+    from outputs import OutputWriteError
+
+    failed = []
+    for write in writes:
+        try:
+            write()
+        except OutputWriteError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            failed.append(str(exc))
+    return failed
+
+
 def _errors():
     from outputs import OutputPathError
 
@@ -76,9 +106,7 @@ def _errors():
 
 
 def _make_log_cmd(args) -> int:
-    import numpy as np
-
-    from outputs import check_cli_outputs, write_json
+    from outputs import check_cli_outputs, save_npz_atomic, write_json, write_text_atomic
 
     from .robot_log import SensorModel, make_log
 
@@ -87,8 +115,6 @@ def _make_log_cmd(args) -> int:
     check_cli_outputs(args.parser, [("--out", out, (".npz",)), ("--out (truth .json)", tp["json"], (".json",)),
                                     ("--out (truth .npz)", tp["npz"], (".npz",)),
                                     ("--out (robot .xml)", tp["xml"], (".xml",))])
-    if args.duration < 10:
-        args.parser.error(f"--duration must be at least 10 s (the excitation period), got {args.duration:g}")
     try:
         sensor = SensorModel(rate=args.rate, jitter=args.jitter, delay=args.delay, gain_pct=args.gain_error)
         sensor.check()
@@ -98,10 +124,16 @@ def _make_log_cmd(args) -> int:
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    np.savez(out, **r.log)
-    np.savez(tp["npz"], **r.truth_arrays)
-    tp["xml"].write_text(r.robot_xml)
-    write_json(tp["json"], {**r.truth, "log": str(out), "robot_xml": str(tp["xml"])})
+    # Each file complete or absent; one that cannot be written (a full disk) does not stop the
+    # others: the log first (identify needs only it), then its truth, each failure one line.
+    failed = _write_each([
+        lambda: save_npz_atomic(out, **r.log),
+        lambda: save_npz_atomic(tp["npz"], **r.truth_arrays),
+        lambda: write_text_atomic(tp["xml"], r.robot_xml),
+        lambda: write_json(tp["json"], {**r.truth, "log": str(out), "robot_xml": str(tp["xml"])}),
+    ])
+    if failed:
+        return 2
     print(f"log {out}: {len(r.log['t'])} samples, {args.duration:g} s at {args.rate:g} Hz; "
           f"excitation: condition number {r.truth['excitation']['cond']:.1f}, predicted worst friction "
           f"std {100 * max(map(max, r.truth['excitation']['predicted_rel_std'])):.1f} %; "
@@ -110,7 +142,9 @@ def _make_log_cmd(args) -> int:
 
 
 def _identify_cmd(args) -> int:
-    from outputs import check_cli_outputs, provenance, write_json
+    import tempfile
+
+    from outputs import OutputWriteError, check_cli_outputs, copy_atomic, provenance, write_json
 
     from .identify_pipeline import run_identification
 
@@ -121,19 +155,53 @@ def _identify_cmd(args) -> int:
     for flag, p in (("--data", args.data), ("--validate", args.validate), ("--model", args.model)):
         if p is not None and not Path(p).is_file():
             args.parser.error(f"{flag}: file not found: {p}")
-    try:
-        doc = run_identification(model=args.model, data=args.data, friction=args.friction,
-                                 inertial=args.inertial, delay=args.delay, cutoff=args.cutoff,
-                                 v_band=args.v_band, validate=args.validate,
-                                 write_model=args.write_model, plot=args.plot)
-    except _errors() as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    # The pipeline writes the model and the plot into a scratch folder (the validation reads the
+    # model from there); each is then copied to its target, complete or absent. So a target that
+    # cannot be written (a full disk) costs only that file, never the fit: the JSON is still
+    # written, with the results, and names the output that failed ("error" in its entry).
+    with tempfile.TemporaryDirectory(prefix="viperx-identify-") as scratch:
+        staged_model = Path(scratch) / "model.xml" if args.write_model is not None else None
+        staged_plot = Path(scratch) / "plot.png" if args.plot is not None else None
+        try:
+            doc = run_identification(model=args.model, data=args.data, friction=args.friction,
+                                     inertial=args.inertial, delay=args.delay, cutoff=args.cutoff,
+                                     v_band=args.v_band, validate=args.validate,
+                                     write_model=staged_model, plot=staged_plot)
+        except _errors() as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # the scratch folder itself (the system's temporary folder) is full
+            print(f"error: {OutputWriteError.from_os_error(exc.filename or scratch, exc)}", file=sys.stderr)
+            return 2
+        failed: list[str] = []
+        if staged_model is not None:
+            entry = doc.setdefault("written_model", {})
+            try:
+                copy_atomic(staged_model, args.write_model)
+                entry["path"] = str(args.write_model)
+            except OutputWriteError as exc:
+                entry.update(path=str(args.write_model), error=str(exc))
+                failed.append(str(exc))
+        if staged_plot is not None and "validation" in doc:
+            try:
+                copy_atomic(staged_plot, args.plot)
+                doc["validation"]["plot"] = str(args.plot)
+            except OutputWriteError as exc:
+                doc["validation"].update(plot=None, plot_error=str(exc))
+                failed.append(str(exc))
     doc["provenance"] = provenance()
-    write_json(args.json, doc)
+    json_written = True
+    try:
+        write_json(args.json, doc)
+    except OutputWriteError as exc:
+        failed.append(str(exc))
+        json_written = False
     _print(doc)
-    print(f"json: {args.json}")
-    return 0
+    for msg in failed:  # after the table, so they are the last lines the user sees
+        print(f"error: {msg}", file=sys.stderr)
+    if json_written:
+        print(f"json: {args.json}")
+    return 2 if failed else 0
 
 
 def _print(doc: dict) -> None:

@@ -60,6 +60,8 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
     ``pi`` (10 n,) identified link parameters (None: keep the nominal inertials);
     ``damping``, ``frictionloss`` (n,).
     """
+    from outputs import write_text_atomic
+
     from .trials import _resolve_path
 
     path = _resolve_path(nominal)
@@ -102,7 +104,7 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
     out = Path(out)
     xml = spec.to_xml()
     mujoco.MjModel.from_xml_string(xml)  # refuse to write a file MuJoCo would not load
-    out.write_text(xml)
+    write_text_atomic(out, xml)  # complete or absent: a full disk leaves no half model
     return info
 
 
