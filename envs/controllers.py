@@ -172,6 +172,19 @@ class ComputedTorqueController:
         self.substep_hook = None
         self.reset_stats()
 
+    def __getstate__(self) -> dict:
+        # The EOM runs compiled kernels (an extension module), which pickle cannot carry: a
+        # copy derives it again (blocking, from the cache: the same kernels, milliseconds).
+        state = self.__dict__.copy()
+        state["eom"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        from dynamics import derive_eom
+
+        self.__dict__.update(state)
+        self.eom = derive_eom(background=False)
+
     def reset_stats(self) -> None:
         self.track_sq_sum = 0.0
         self.track_count = 0

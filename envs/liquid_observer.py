@@ -260,6 +260,25 @@ class LiquidObserver:
         self.reading: LiquidReading | None = None
         env.controller.substep_hook = self._on_substep
 
+    def __getstate__(self) -> dict:
+        # The EOM runs compiled kernels (an extension module), which pickle cannot carry: the
+        # momentum observer goes without it and a copy derives it again (from the cache, ms).
+        state = self.__dict__.copy()
+        observer = self.observer.__dict__.copy()
+        observer["eom"] = None
+        state["observer"] = (type(self.observer), observer)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        from dynamics import derive_eom
+
+        cls, observer_state = state["observer"]
+        observer = cls.__new__(cls)
+        observer.__dict__.update(observer_state)
+        observer.eom = derive_eom()
+        self.__dict__.update(state)
+        self.observer = observer
+
     # ---------------------------------------------------------------- signals
     def _on_substep(self, data) -> None:
         k = self._nbuf

@@ -48,6 +48,7 @@ import numpy as np
 from scipy import ndimage, optimize
 
 from . import scene as sc
+from .gl import check_render_allowed
 
 __all__ = [
     "DepthNoise",
@@ -204,6 +205,7 @@ class RGBDCamera:
         self.width, self.height = int(width), int(height)
         self.noise = noise
         self.rng = np.random.default_rng(seed)
+        check_render_allowed("RGBDCamera")
         self._renderer = mujoco.Renderer(model, self.height, self.width)
         if calibration is None:
             calibration = (model.cam_pos.copy(), model.cam_quat.copy())

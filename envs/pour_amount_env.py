@@ -25,7 +25,9 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     :class:`envs.pour_env.ViperXPourEnv` (``ViperXPour-v0``), plus ``tolerance_ml``.
 
     **Goal.** Each reset draws a target uniformly between 25 % and 75 % of the cup's
-    liquid (25..75 ml of the default 100 ml), in millilitres.
+    liquid (25..75 ml of the default 100 ml), in millilitres. ``reset(options={"target_ml":
+    v})`` sets it instead (``v`` in that range, else refused; the seed's layout is unchanged);
+    other option keys are refused.
 
     **Observations.** As ``ViperXPour-v0`` with one more element at the end of the
     ``"state"`` vector (``Box(43,)``) and of the ``"rgb"`` ``proprio`` vector
@@ -67,10 +69,16 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     **Arguments.** Those of ``ViperXPour-v0`` plus ``tolerance_ml`` (10.0, ml; at least half
     a particle's share of the liquid, else most targets could not be hit).
 
-    **Version history.** v0: first version (2026-12).
+    **Version history.**
+
+    * v0: first version (2026-12).
+    * v0, revision (same id): ``reset(options={"target_ml": v})`` sets the episode's target
+      (it was silently ignored), bounded to the drawn range; unknown option keys are refused.
+      The argument checks and pickling of ``ViperXPour-v0``'s revision.
     """
 
     _KWARGS = ViperXPourEnv._KWARGS + ("tolerance_ml",)
+    RESET_OPTIONS = ("target_ml",)
     _EXTRA_FIELDS = (("target_ml", 1, "the target amount to pour, ml"),)
     env_id = AMOUNT_ENV_ID
 
@@ -95,8 +103,32 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         self._pour_over = False
 
     # ------------------------------------------------------------- task hooks
-    def _task_reset(self, rng: np.random.Generator) -> None:
+    def target_range_ml(self) -> tuple[float, float]:
+        """The targets this task draws and accepts, ml: :data:`TARGET_RANGE` of ``liquid_ml``."""
+        return TARGET_RANGE[0] * self.liquid_ml, TARGET_RANGE[1] * self.liquid_ml
+
+    def _check_options(self, options: Any) -> dict[str, Any]:
+        options = super()._check_options(options)
+        if "target_ml" in options:
+            v, (lo, hi) = options["target_ml"], self.target_range_ml()
+            if (
+                isinstance(v, (bool, np.bool_))
+                or not isinstance(v, (int, float, np.integer, np.floating))
+                or not lo <= float(v) <= hi  # NaN fails this too
+            ):
+                raise ValueError(
+                    f"{self.env_id}.reset: option target_ml must be a number of ml in [{lo:g}, {hi:g}] "
+                    f"({TARGET_RANGE[0]:.0%}..{TARGET_RANGE[1]:.0%} of liquid_ml={self.liquid_ml:g}), got {v!r}"
+                )
+            options["target_ml"] = float(v)
+        return options
+
+    def _task_reset(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        # Drawn even when the options set it: the layout and the visual draws that follow
+        # are those of the seed either way.
         self.target_ml = float(rng.uniform(*TARGET_RANGE) * self.liquid_ml)
+        if "target_ml" in options:
+            self.target_ml = options["target_ml"]
         self._pour_over = False
 
     def _extra_state(self) -> list[float]:

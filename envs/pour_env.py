@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -11,6 +12,7 @@ from gymnasium import spaces
 
 from . import scene as sc
 from .controllers import CONTROLLER_NAMES, make_controller
+from .gl import check_render_allowed
 from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
 from .liquid_observer import LiquidObserver
@@ -103,6 +105,13 @@ RECORDED_INFO = {
 #: The recording's tab for the observer: its estimate, the simulator's count and its validity.
 OBSERVER_TAB = "liquid observer (ml; valid 0/1)"
 RECORDED_TABS = {RECORDED_INFO[k]: OBSERVER_TAB for k in ("cup_ml", "observed_liquid_ml", "observed_liquid_valid")}
+
+
+#: MjData's counts of what is awake (MuJoCo's sleeping islands). MuJoCo's own pickling of
+#: an MjData restores its arrays but leaves these at "everything awake" while the arrays say
+#: some trees sleep, and the next mj_step stops ("contact between sleeping bodies"); the
+#: env's pickling carries them.
+_DATA_COUNTS = ("nbody_awake", "ntree_awake", "nv_awake", "nparent_awake", "nisland")
 
 
 def _geom_names(m: mujoco.MjModel) -> set[str]:
@@ -251,6 +260,11 @@ class ViperXPourEnv(gym.Env):
       The ``reward_shaping`` argument: "linear" (default) keeps every term as it was;
       "lift_first" pays half the grasp term on the table and a concave lift term, both of the
       cup's clearance off the table.
+      Argument checks: the boolean arguments (``ctc_friction_ff``, ``visual_randomization``,
+      ``liquid_observer``, ``first_image``) take only bools (a string such as "no" was truthy
+      and turned the option on); ``reset(options=...)`` refuses keys it does not know (this task
+      has none; they were ignored). The env can be pickled and deep-copied (a copy steps as
+      the original does). Observations, rewards and the physics are unchanged.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -260,6 +274,8 @@ class ViperXPourEnv(gym.Env):
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
         "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image", "reward_shaping",
     )
+    #: The keys ``reset(options=...)`` accepts (any other is refused); none for this task.
+    RESET_OPTIONS: tuple[str, ...] = ()
     #: Extra fields appended to the state (and proprio) vector by a task variant.
     _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
     #: The Gymnasium id this class is registered as (:mod:`envs.tasks`).
@@ -296,6 +312,9 @@ class ViperXPourEnv(gym.Env):
                 f"unknown argument(s) {sorted(unknown)} for {self.env_id}; valid ones: "
                 f"{', '.join(self._KWARGS)}"
             )
+        for name, v in (("ctc_friction_ff", ctc_friction_ff), ("visual_randomization", visual_randomization),
+                        ("liquid_observer", liquid_observer), ("first_image", first_image)):
+            _flag(name, v)
         _choice("obs_mode", obs_mode, OBS_MODES)
         _choice("controller", controller, CONTROLLER_NAMES)
         _choice("camera", camera, CAMERAS)
@@ -443,6 +462,7 @@ class ViperXPourEnv(gym.Env):
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        options = self._check_options(options)
         super().reset(seed=seed)
         m, d = self.model, self.data
         rng = self.np_random
@@ -456,7 +476,7 @@ class ViperXPourEnv(gym.Env):
         if grasped:
             q, cup_pos, finger = self._grasped_start(cup_pos, q)
             self.finger_cmd = -1.0
-        self._task_reset(rng)
+        self._task_reset(rng, options)
         if self.visual_randomization:
             self._visuals.apply(rng)  # the last draws of a reset
         # Reset after the model's look is set: MuJoCo computes the world body's camera
@@ -498,8 +518,23 @@ class ViperXPourEnv(gym.Env):
         info["start_grasped"] = grasped
         return obs, info
 
-    def _task_reset(self, rng: np.random.Generator) -> None:
-        """Hook for task variants: draw the episode's goal (called by ``reset``)."""
+    def _check_options(self, options: Any) -> dict[str, Any]:
+        """``reset``'s options, checked before any work: a mapping of :data:`RESET_OPTIONS` keys
+        (None or {} for none). Task variants check their values too."""
+        if options is None:
+            return {}
+        if not isinstance(options, Mapping):
+            raise ValueError(f"{self.env_id}.reset: options must be a dict or None, got {options!r}")
+        unknown = [k for k in options if k not in self.RESET_OPTIONS]
+        if unknown:
+            accepted = ", ".join(map(repr, self.RESET_OPTIONS)) or "none"
+            raise ValueError(f"{self.env_id}.reset: unknown option(s) {', '.join(map(repr, unknown))}; "
+                             f"accepted: {accepted}")
+        return dict(options)
+
+    def _task_reset(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        """Hook for task variants: draw the episode's goal (called by ``reset`` with its
+        checked ``options``)."""
 
     def _sample_layout(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         for _ in range(1000):
@@ -786,6 +821,7 @@ class ViperXPourEnv(gym.Env):
             # (llvmpipe) than the anti-aliased, finely tessellated render() context.
             vis.global_.offwidth, vis.global_.offheight, q.offsamples = w, h, 0
             q.numslices, q.numstacks, q.numquads = 6, 3, 1
+            check_render_allowed(f"{self.env_id} observation image")
             try:
                 self._obs_renderer = mujoco.Renderer(self.model, h, w)
             finally:
@@ -840,6 +876,7 @@ class ViperXPourEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
         if self._renderer is None:
+            check_render_allowed(f"{self.env_id} render()")
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
@@ -866,6 +903,21 @@ class ViperXPourEnv(gym.Env):
             series_title="reward & liquid", series_tabs=RECORDED_TABS,
         )
 
+    def __getstate__(self) -> dict[str, Any]:
+        """For ``pickle`` and ``copy.deepcopy``: everything (the MuJoCo model as randomised, the
+        simulator's state, the controller's, the liquid observer's, the seeded generator) but
+        the GL renderers, which the copy makes afresh on its first render."""
+        state = self.__dict__.copy()
+        state["_obs_renderer"] = state["_renderer"] = None
+        state["_data_counts"] = {k: int(getattr(self.data, k)) for k in _DATA_COUNTS if hasattr(self.data, k)}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        counts = state.pop("_data_counts", {})
+        self.__dict__.update(state)
+        for k, v in counts.items():
+            setattr(self.data, k, v)
+
     def close(self):
         for r in (self._obs_renderer, self._renderer):
             if r is not None:
@@ -877,6 +929,12 @@ def _copy_obs(obs: Any) -> Any:
     if isinstance(obs, dict):
         return {k: v.copy() for k, v in obs.items()}
     return obs.copy()
+
+
+def _flag(name: str, value: Any) -> None:
+    """A boolean argument must be a bool (or a NumPy bool): the string "no" or "False" is truthy."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
 
 
 def _choice(name: str, value: Any, valid: tuple[str, ...]) -> None:
