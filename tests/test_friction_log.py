@@ -93,7 +93,7 @@ def test_damaged_and_wrong_format_files(tmp_path):
         Trial.load(npy)
     text = tmp_path / "notes.npz"
     text.write_text("t,q0,q1\n0,1,2\n")
-    with pytest.raises(TrialError, match=r"notes.npz: not a readable .npz archive"):
+    with pytest.raises(TrialError, match=r"notes.npz: not an .npz archive; expected an .npz log .* t .*q .*tau"):
         Trial.load(text)
     obj = tmp_path / "obj.npz"
     np.savez(obj, **_arrays(), joint_names=np.array([{"a": 1}], dtype=object))

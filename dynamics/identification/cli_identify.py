@@ -76,8 +76,10 @@ def add_parser(sub) -> None:
     f.add_argument("--validate", type=Path, default=None, help="held-out log, .npz")
     f.add_argument("--plot", type=Path, default=None, help="held-out plot, .png (with --validate)")
     f.add_argument("--delay", type=auto_or_number("--delay", "s", high=0.2), default="auto", help="torque delay, s, or 'auto' (estimated)")
-    f.add_argument("--cutoff", type=float, default=None, help="filter cutoff, Hz (default: the documented rule)")
-    f.add_argument("--v-band", type=float, default=None, help="leave out |q̇| below this, rad/s (default 0.2)")
+    f.add_argument("--cutoff", type=finite_number("Hz", low=0.0, low_open=True), default=None,
+                   help="filter cutoff, Hz (default: the documented rule)")
+    f.add_argument("--v-band", type=finite_number("rad/s", low=0.0, why="the |q̇| below which rows are left out"),
+                   default=None, help="leave out |q̇| below this, rad/s (default 0.2; must lie below the log's speeds)")
     f.set_defaults(func=_identify_cmd, parser=f)
 
 
@@ -222,6 +224,14 @@ def _print(doc: dict) -> None:
         tab.add_row(*row)
     con = Console()
     con.print(tab)
+    seg = doc.get("segments")
+    if seg and seg["of"] > 1:
+        gaps = ", ".join(f"{g:.3g} s" for g in seg["gaps_s"])
+        used = ", ".join(f"{s['t0']:.2f}-{s['t1']:.2f} s" for s in seg["list"] if s["used"])
+        con.print(f"log split at {len(seg['gaps_s'])} gap(s) in t ({gaps}): {seg['count']} of {seg['of']} "
+                  f"segments fitted ({used}); {doc['log_length']['log_duration_s']:.1f} s of rows")
+    for w in (doc.get("written_model") or {}).get("warnings", []) + doc.get("model_warnings", []):
+        con.print(f"warning: {w}")
     if v:
         ol = "; ".join(f"driven by {k} {r['max_abs_dq_rad']:.4f} rad" for k, r in v["open_loop"].items())
         con.print(f"held-out torque NRMSE overall {100 * v['torque_nrmse']['overall']:.2f} %, "

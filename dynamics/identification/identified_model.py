@@ -68,6 +68,13 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
     spec = mujoco.MjSpec.from_file(str(path))
     mt = trial_model(path)
     info: dict = {"links": {}, "warnings": []}
+    damping, frictionloss = np.array(damping, float), np.array(frictionloss, float)
+    for what, v in (("damping", damping), ("frictionloss", frictionloss)):
+        # The fits bound friction at 0; a negative value reaching here (an asymmetric mean, a
+        # caller's own numbers) would make MuJoCo's joint a source of energy: written as 0.
+        for i in np.flatnonzero(v < 0):
+            info["warnings"].append(f"{joint_names[i]}: identified {what} {v[i]:.6g} is negative; written as 0")
+            v[i] = 0.0
     for i, name in enumerate(joint_names):
         jt = spec.joint(name)
         if jt is None:

@@ -11,11 +11,21 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 
 from .friction import get_model
 from .trials import Trial, TrialError, trial_model
 
-__all__ = ["load_log", "nominal_regressor", "run_identification", "result_doc", "open_loop_runs"]
+__all__ = ["load_log", "check_log", "nominal_regressor", "run_identification", "result_doc", "open_loop_runs",
+           "MIN_LOG_S", "Q_RANGE_MARGIN"]
+
+#: Shortest log ``identify`` takes, s: the fit's filter drops 2/f_c at each end (2 s at its
+#: lowest cutoff, 1 Hz) and its cutoff rule reads the spectrum of the motion in between.
+MIN_LOG_S = 5.0
+#: How far (rad) a logged position may lie outside the model's joint range: encoders read a
+#: little past the file's limits on a real arm; much further, the log is in other units or
+#: another joint order.
+Q_RANGE_MARGIN = 0.2
 
 
 def load_log(path: str | Path, joint_names: list[str]) -> Trial:
@@ -31,6 +41,44 @@ def load_log(path: str | Path, joint_names: list[str]) -> Trial:
     return tr
 
 
+def check_log(tr: Trial, path: str | Path, m, joint_names: list[str]) -> None:
+    """Refuse a log ``identify`` cannot fit (raises :class:`TrialError` naming file, field, joint, value).
+
+    Checks: at least :data:`MIN_LOG_S` s; ``q`` inside each limited joint's range of the
+    trial model ``m`` within :data:`Q_RANGE_MARGIN` rad (a hint when it fits in degrees);
+    ``tau`` not constant on any joint (an unconnected or unscaled torque channel).
+    """
+    t = tr.t
+    span = float(t[-1] - t[0])
+    if span < MIN_LOG_S:
+        need = int(np.ceil(MIN_LOG_S / tr.dt)) + 1
+        raise TrialError(f"{path}: 't' spans {span:.3g} s ({len(t)} samples); identify needs a log of at least "
+                         f"{MIN_LOG_S:g} s ({need} samples at its {1000 * tr.dt:.3g} ms step)")
+    for i, name in enumerate(joint_names):
+        jid = m.joint(name).id
+        q = tr.q[:, i]
+        if m.jnt_limited[jid]:
+            lo, hi = (float(v) for v in m.jnt_range[jid])
+            out = (q < lo - Q_RANGE_MARGIN) | (q > hi + Q_RANGE_MARGIN)
+            if out.any():
+                k = int(np.argmax(out))
+                deg = np.deg2rad(tr.q)
+                hint = ""
+                ranges = [m.jnt_range[m.joint(n).id] for n in joint_names]
+                # Degrees: beyond a full turn somewhere (no joint here turns that far), and inside
+                # every range once converted (a single glitch also fits once converted: no hint).
+                if np.abs(tr.q).max() > 2 * np.pi and all(
+                        (deg[:, j] >= r[0] - Q_RANGE_MARGIN).all() and (deg[:, j] <= r[1] + Q_RANGE_MARGIN).all()
+                        for j, r in enumerate(ranges)):
+                    hint = "; the log fits the ranges in degrees: store q in radians (numpy.deg2rad)"
+                raise TrialError(f"{path}: 'q' of joint {name!r} is {float(q[k]):.4g} at sample {k}, outside its "
+                                 f"range [{lo:.4g}, {hi:.4g}] rad by more than {Q_RANGE_MARGIN:g} rad{hint}")
+        tau = tr.tau[:, i]
+        if float(np.ptp(tau)) == 0.0:
+            raise TrialError(f"{path}: 'tau' of joint {name!r} is constant ({float(tau[0]):.4g} N·m in all "
+                             f"{len(tau)} samples): no torque signal to fit (a channel not logged or not scaled?)")
+
+
 def nominal_regressor(model: str | Path | None):
     """(trial model, regressor) of the nominal MJCF (fingers welded as in the trials)."""
     from dynamics.eom.chain import extract_chain
@@ -42,6 +90,8 @@ def nominal_regressor(model: str | Path | None):
 
 def result_doc(ident, reg) -> dict:
     """The identification part of the JSON document (see docs/identify.md)."""
+    from .log_filter import GAP_FACTOR
+
     model = ident.model
     joints = {}
     for i, name in enumerate(ident.joint_names):
@@ -57,7 +107,14 @@ def result_doc(ident, reg) -> dict:
                               "power lies (max over joints), clipped to [1 Hz, 0.2 fs]; Butterworth "
                               "order 4, filtfilt"},
            "residual_rms_per_joint": dict(zip(ident.joint_names, ident.sigma.tolist())),
-           "rows_used": ident.info.get("rows"), "v_band_rad_s": ident.info.get("v_band")}
+           "rows_used": ident.info.get("rows"), "v_band_rad_s": ident.info.get("v_band"),
+           "rows_per_joint": dict(zip(ident.joint_names, ident.info.get("rows_per_joint", []))),
+           "segments": {"count": sum(s["used"] for s in ident.info.get("segments", [])),
+                        "of": len(ident.info.get("segments", [])), "list": ident.info.get("segments", []),
+                        "gaps_s": ident.info.get("gaps_s", []),
+                        "rule": f"the log is split where a step of t exceeds {GAP_FACTOR:g} x its median step "
+                                "(log_filter.GAP_FACTOR); each segment is resampled and filtered on its own, "
+                                "a segment too short for the filter's edges is not used"}}
     from .inertial_id import recommended_duration
 
     rec = recommended_duration(ident)
@@ -112,15 +169,36 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     bad input (named file and field).
     """
     from .identified_model import write_model as _write
-    from .inertial_id import DEFAULT_V_BAND, identify, predict, validation_states
+    from .inertial_id import DEFAULT_V_BAND, check_band_rows, identify, predict, validation_states
 
     t0 = time.perf_counter()
-    reg = regressor or nominal_regressor(model)[1]
-    tr = load_log(data, reg.joint_names)
-    held = load_log(validate, reg.joint_names) if validate is not None else None
+    band = DEFAULT_V_BAND if v_band is None else float(v_band)
+    if not (np.isfinite(band) and band >= 0):
+        raise TrialError(f"v_band must be a finite speed >= 0 rad/s, got {v_band!r}")
     fm = get_model(friction)
-    ident = identify(tr.t, tr.q, tr.tau, reg, fm, inertial=inertial, delay=delay, cutoff=cutoff,
-                     v_band=DEFAULT_V_BAND if v_band is None else v_band)
+    # The logs are checked against the model's joints before the regressor is built.
+    m = trial_model(model)
+    names = [m.joint(j).name for j in range(m.njnt)]
+    tr = load_log(data, names)
+    check_log(tr, data, m, names)
+    # The loader's q̇ (logged, or differences of q) before any filtering: a band above the log's
+    # speeds is refused here, in milliseconds, not after the fit.
+    try:
+        check_band_rows(tr.qd, band, names, where=f"{data}: with --v-band {band:g}, ")
+    except ValueError as exc:
+        raise TrialError(str(exc)) from None
+    held = load_log(validate, names) if validate is not None else None
+    if held is not None:
+        check_log(held, validate, m, names)
+    reg = regressor or nominal_regressor(model)[1]
+    if list(reg.joint_names) != names:
+        raise TrialError(f"the regressor's joints {list(reg.joint_names)} differ from the model's {names}")
+    try:
+        ident = identify(tr.t, tr.q, tr.tau, reg, fm, inertial=inertial, delay=delay, cutoff=cutoff, v_band=band)
+    except TrialError:
+        raise
+    except ValueError as exc:  # the filter's and the fit's checks know no file name
+        raise TrialError(f"{data}: {exc}") from None
     doc = {"model": str(model or "arm_torque"), "data": str(data), **result_doc(ident, reg),
            "identify_wall_s": ident.info["wall_s"]}
     with tempfile.TemporaryDirectory() as tmp:

@@ -40,18 +40,40 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import least_squares, minimize_scalar
+from scipy.optimize import least_squares, lsq_linear, minimize_scalar
 
 from .friction import FrictionModel, Stribeck
-from .log_filter import Filtered, filter_log, lowpass
+from .log_filter import Filtered, filter_log
 from .regressor import NP, Regressor
 
 __all__ = ["BaseParams", "base_parameters", "Identified", "identify", "estimate_delay", "friction_lsq",
            "friction_fit", "stribeck_velocity", "recommended_duration", "REL_STD_GOAL",
            "physical_solution", "excitation_score", "ExcitationScore", "friction_columns", "predict",
-           "validation_states"]
+           "validation_states", "MIN_BAND_SAMPLES", "REGRESSOR_CHUNK", "check_band_rows"]
 
 DEFAULT_V_BAND = 0.2  # rad/s (see the module docstring, step 1)
+#: Rows each joint needs above the band in each direction: fewer leave its slope and Coulomb
+#: level to a handful of samples (``fit-friction`` asks for the model's k each way; the pooled
+#: fit shares its rows with the base parameters, so it asks for more).
+MIN_BAND_SAMPLES = 20
+#: States per regressor evaluation when only ``Y π`` is needed: the (rows, n, 10 n) block is
+#: contracted at once, so the memory does not grow with the log beyond its (N, n) signals.
+REGRESSOR_CHUNK = 4096
+
+
+def check_band_rows(qd: np.ndarray, v_band: float, joint_names: list[str], *, where: str = "",
+                    minimum: int = MIN_BAND_SAMPLES) -> None:
+    """Raise ``ValueError`` naming the joint if fewer than ``minimum`` samples of ``qd`` (N, n),
+    rad/s, lie above ``v_band`` in either direction."""
+    for i, name in enumerate(joint_names):
+        v = qd[:, i]
+        npos, nneg = int(np.sum(v >= v_band)), int(np.sum(v <= -v_band))
+        if npos < minimum or nneg < minimum:
+            top = float(np.max(np.abs(v))) if v.size else 0.0
+            raise ValueError(
+                f"{where}joint {name!r} has {npos} samples with q̇ >= {v_band:g} rad/s and {nneg} with "
+                f"q̇ <= -{v_band:g} rad/s (its largest |q̇| is {top:.3g} rad/s); the fit needs at least "
+                f"{minimum} each way: move it both ways faster than the band, or lower --v-band")
 
 
 @dataclass
@@ -150,24 +172,40 @@ def _solve(G: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _Columns:
-    """Filtered, trimmed columns of one log: ``Y`` (N, n, P), ``tau``, ``qd``, ``arm`` (N, n)."""
+    """Filtered, trimmed columns of one log: ``Y`` (N, n, P) (None when built for one ``π``),
+    ``Ypi`` = ``Y π`` (N, n) for that ``π`` (None otherwise), ``tau``, ``qd``, ``qdd`` (N, n)."""
 
     filt: Filtered
-    Y: np.ndarray
+    Y: np.ndarray | None
     tau: np.ndarray  # filtered torque minus the filtered armature term
     qd: np.ndarray
     qdd: np.ndarray
     t: np.ndarray
+    Ypi: np.ndarray | None = None
+
+
+def _regressor_times(reg: Regressor, q, qd, qdd, pi: np.ndarray) -> np.ndarray:
+    """``Y(q, q̇, q̈) π`` (N, n), evaluated :data:`REGRESSOR_CHUNK` states at a time."""
+    out = np.empty(q.shape)
+    for a in range(0, len(q), REGRESSOR_CHUNK):
+        s = slice(a, a + REGRESSOR_CHUNK)
+        out[s] = reg(q[s], qd[s], qdd[s]) @ pi
+    return out
 
 
 def _columns(t, q, tau, reg: Regressor, *, cutoff=None, delay=0.0, max_delay=0.0,
-             factor: float | None = None) -> _Columns:
+             factor: float | None = None, pi: np.ndarray | None = None) -> _Columns:
+    """The log's filtered columns; with ``pi`` only ``Y π`` (the filter is linear, so filtering
+    ``Y π`` equals filtering ``Y`` and then contracting, and the (N, n, 10 n) ``Y`` is never built)."""
     kw = {} if factor is None else {"factor": factor}
     filt = filter_log(t, q, tau, cutoff=cutoff, delay=delay, tail=max_delay, **kw)
-    Y = filt.parallel(reg(filt.q, filt.qd, filt.qdd))
+    if pi is None:
+        Y, Ypi = filt.parallel(reg(filt.q, filt.qd, filt.qdd)), None
+    else:
+        Y, Ypi = None, filt.parallel(_regressor_times(reg, filt.q, filt.qd, filt.qdd, np.asarray(pi, float)))
     arm = filt.parallel(reg.armature * filt.qdd)
     k = filt.keep
-    return _Columns(filt, Y, filt.tau[k] - arm, filt.qd[k], filt.qdd[k], filt.t[k])
+    return _Columns(filt, Y, filt.tau[k] - arm, filt.qd[k], filt.qdd[k], filt.t[k], Ypi)
 
 
 def _friction_filtered(cols: _Columns, model: FrictionModel, vs=None) -> np.ndarray:
@@ -179,12 +217,12 @@ def estimate_delay(t, q, tau, reg: Regressor, model: FrictionModel, *, max_delay
                    cutoff=None, v_band: float = DEFAULT_V_BAND, inertial: bool = True,
                    base: BaseParams | None = None) -> tuple[float, dict]:
     """Torque transport delay (s) minimising the least-squares residual; (delay, info)."""
-    cols = _columns(t, q, tau, reg, cutoff=cutoff, max_delay=max_delay)
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, max_delay=max_delay, pi=None if inertial else reg.nominal)
     vs = np.full(reg.n, 0.1) if isinstance(model, Stribeck) else None
     Ff = _friction_filtered(cols, model, vs)
     mask = np.abs(cols.qd) >= v_band
-    Yb = cols.Y[..., base.ind] if inertial else cols.Y[..., :0]
-    offset = 0.0 if inertial else np.einsum("nip,p->ni", cols.Y, reg.nominal)
+    Yb = cols.Y[..., base.ind] if inertial else np.zeros((len(cols.t), reg.n, 0))
+    offset = 0.0 if inertial else cols.Ypi
     scale = 1.0 / np.maximum(np.std(cols.tau, 0), 1e-9)  # joints on a comparable footing
     X = [_design(Yb, Ff, mask, i) * scale[i] for i in range(reg.n)]
     G = sum(x.T @ x for x in X)
@@ -195,7 +233,7 @@ def estimate_delay(t, q, tau, reg: Regressor, model: FrictionModel, *, max_delay
     rss = []
     for d in grid:
         tau_d = np.stack([np.interp(filt.t + d, raw_t, tau[:, i]) for i in range(tau.shape[1])], 1)
-        y = (lowpass(tau_d, filt.ba)[filt.keep] - arm - offset) * scale
+        y = (filt.parallel(tau_d) - arm - offset) * scale
         ys = [y[mask[:, i], i] for i in range(reg.n)]
         b = sum(x.T @ yi for x, yi in zip(X, ys))
         rss.append(float(sum(yi @ yi for yi in ys) - b @ _solve(G, b)))
@@ -262,9 +300,27 @@ def _wls(ne: _Normal, inflate: float = 1.0):
     return x, std, sig, cond, (Gw, bw, yyw)
 
 
+def _nonneg_solve(G: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``argmin ||W x − y||²`` subject to ``x ≥ 0`` from the normal equations ``G = WᵀW``,
+    ``b = Wᵀy`` (scipy ``lsq_linear`` on ``R x ≈ qy``, ``RᵀR = G`` over G's non-null
+    eigenvectors). Equals the unconstrained solution whenever that one is non-negative."""
+    x = _solve(G, b)
+    if np.all(x >= 0):
+        return x
+    lam, V = np.linalg.eigh(G)
+    ok = lam > 1e-12 * max(lam.max(), 1e-300)
+    R = np.sqrt(lam[ok])[:, None] * V[:, ok].T
+    qy = (V[:, ok].T @ b) / np.sqrt(lam[ok])
+    return lsq_linear(R, qy, bounds=(0.0, np.inf), method="bvls").x
+
+
 def friction_lsq(y: np.ndarray, Phi: np.ndarray, mask: np.ndarray, inflate: float = 1.0):
     """The friction-only least squares: residual torques ``y`` (N, n) = ``Φ`` (N, n, k) φ on
-    the rows ``mask`` (N, n) (OLS, then each joint's rows weighted by 1/σ_joint).
+    the rows ``mask`` (N, n) (OLS, then each joint's rows weighted by 1/σ_joint), every
+    coefficient bounded below by 0 (a negative slope or Coulomb level is not physical, and
+    MuJoCo would integrate it as a source of energy; the inertial fit's friction has the same
+    bound). The standard deviations are those of the unconstrained problem: a coefficient at
+    its bound 0 is "not told from zero" (:func:`recommended_duration`).
 
     The joints' problems are independent, so each is solved on its own (one pooled solve
     would mix weights 1/σ² that differ by orders of magnitude between joints, e.g. on
@@ -277,7 +333,8 @@ def friction_lsq(y: np.ndarray, Phi: np.ndarray, mask: np.ndarray, inflate: floa
     phi, std, sig, ev = np.zeros((n, k)), np.zeros((n, k)), np.zeros(n), []
     for i in range(n):
         ne = _normal(np.zeros((N, 1, 0)), Phi[:, i:i + 1], y[:, i:i + 1], mask[:, i:i + 1])
-        phi[i], std[i], sig[i:i + 1], _, (Gw, _, _) = _wls(ne, inflate)
+        _, std[i], sig[i:i + 1], _, (Gw, bw, _) = _wls(ne, inflate)
+        phi[i] = _nonneg_solve(Gw, bw)
         dn = 1.0 / np.sqrt(np.maximum(np.diag(Gw), 1e-300))
         ev.extend(np.linalg.eigvalsh(dn[:, None] * Gw * dn[None, :]))
     cond = float(np.sqrt(max(ev) / max(min(ev), 1e-300)))
@@ -456,8 +513,9 @@ def _fit_once(cols: _Columns, reg: Regressor, model: FrictionModel, base: BasePa
     mask = np.abs(cols.qd) >= v_band
     # Residual correlation after filtering: ~2 f_c independent samples per second.
     inflate = float(np.sqrt(max(1.0, 1.0 / (2 * cols.filt.cutoff * cols.filt.dt))))
+    check_band_rows(cols.qd, v_band, list(reg.joint_names), where="after filtering, ")
     if not inertial:
-        y0 = cols.tau - np.einsum("nip,p->ni", cols.Y, reg.nominal)
+        y0 = cols.tau - (cols.Ypi if cols.Y is None else np.einsum("nip,p->ni", cols.Y, reg.nominal))
         phi, std, sig, cond = friction_fit(y0, cols.filt.qd, model, mask, v_band=v_band,
                                            columns=cols.filt.parallel, inflate=inflate)
         return {"x": phi.ravel(), "std": std.ravel(), "sigma": sig, "cond": cond, "nb": 0, "k": phi.shape[1],
@@ -491,14 +549,16 @@ def identify(t: np.ndarray, q: np.ndarray, tau: np.ndarray, reg: Regressor, mode
     (:func:`estimate_delay`); ``cutoff`` Hz overrides the filter rule.
     """
     t0 = time.perf_counter()
-    base = base or base_parameters(reg)
+    if inertial:  # the friction-only fit has no base parameters to find
+        base = base or base_parameters(reg)
     info: dict = {}
     if delay == "auto":
         delay, dinfo = estimate_delay(t, q, tau, reg, model, max_delay=max_delay, cutoff=cutoff,
                                       v_band=v_band, inertial=inertial, base=base)
         info["delay_search"] = dinfo
     delay = float(delay)
-    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=delay, max_delay=max_delay)
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=delay, max_delay=max_delay,
+                    pi=None if inertial else reg.nominal)
     vs = None
     if isinstance(model, Stribeck) and inertial:
         # One v_s shared by the joints (they share the base parameters); friction only, each
@@ -521,7 +581,8 @@ def identify(t: np.ndarray, q: np.ndarray, tau: np.ndarray, reg: Regressor, mode
         delay=delay, cutoff_hz=cols.filt.cutoff, excitation_hz=cols.filt.excitation_hz,
         sigma=fit["sigma"], friction_std=phi_std,
         info={**info, "rows": fit["rows"], "samples": int(len(cols.t)), "v_band": v_band,
-              "duration_s": float(cols.t[-1] - cols.t[0]),
+              "duration_s": cols.filt.duration_s, "segments": cols.filt.segments,
+              "gaps_s": cols.filt.gaps_s, "rows_per_joint": (np.abs(cols.qd) >= v_band).sum(0).tolist(),
               "physical": fit.get("physical"), "wall_s": time.perf_counter() - t0})
     return res
 
@@ -572,13 +633,13 @@ def predict(ident: Identified, reg: Regressor, t, q, tau, *, cutoff: float | Non
     """
     from .log_filter import TORQUE_CHECK_FACTOR
 
-    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=ident.delay, factor=TORQUE_CHECK_FACTOR)
+    cols = _columns(t, q, tau, reg, cutoff=cutoff, delay=ident.delay, factor=TORQUE_CHECK_FACTOR, pi=ident.pi)
     model = ident.model
     vs = ident.friction[:, 3] if isinstance(model, Stribeck) else None
     Ff = _friction_filtered(cols, model, vs)
     k = Ff.shape[2]
     arm = cols.filt.tau[cols.filt.keep] - cols.tau
-    tau_hat = np.einsum("nip,p->ni", cols.Y, ident.pi) + np.einsum("nik,ik->ni", Ff, ident.friction[:, :k]) + arm
+    tau_hat = cols.Ypi + np.einsum("nik,ik->ni", Ff, ident.friction[:, :k]) + arm
     meas = cols.filt.tau[cols.filt.keep]
     err = tau_hat - meas
     nrmse = np.sqrt(np.mean(err**2, 0)) / np.maximum(np.sqrt(np.mean(meas**2, 0)), 1e-12)
@@ -596,11 +657,13 @@ def validation_states(t, q, tau, *, delay: float, cutoff: float | None = None) -
     and the trajectory it is compared with. The torque (``tau``, delay-corrected) goes through
     the same filter. Returns ``t (N,)``, ``q``, ``qd``, ``tau`` (N, n) and ``cutoff_hz``; the
     same for every model validated on the log (the identified ones and the true robot's).
+    A log split at gaps gives its first segment used (an open-loop run cannot cross a gap).
     """
     from .log_filter import STATE_CUTOFF_FACTOR
 
     f = filter_log(t, q, tau, cutoff=cutoff, delay=delay, factor=STATE_CUTOFF_FACTOR)
-    k = f.keep
+    s = f.grid_segments[0]
+    k = slice(s.start + f.edge, s.stop - f.edge)
     return {"t": f.t[k], "q": f.q[k], "qd": f.qd[k], "tau": f.tau[k], "cutoff_hz": f.cutoff}
 
 

@@ -124,6 +124,14 @@ class Trial:
         path = Path(path)
         if not path.is_file():
             raise TrialError(f"trial file not found: {path}")
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+        # numpy reads any file that is neither a zip nor an .npy as a pickle, and then says
+        # "pickled data": a text or CSV log would be reported as objects.
+        if magic[:2] != b"PK" and magic != b"\x93NUMPY":
+            kind = "an empty file" if not magic else "not an .npz archive"
+            raise TrialError(f"{path}: {kind}; expected an .npz log (numpy.savez) with arrays t (s), "
+                             "q (rad) and tau (N·m)")
         try:
             z = np.load(path, allow_pickle=False)
         except Exception as exc:  # text, pickles, truncated archives: numpy raises many types
