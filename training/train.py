@@ -39,14 +39,16 @@ from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
-from training import ALGOS, POUR_ENV_ID
+from outputs import to_jsonable
+from training import ALGOS, POUR_ENV_ID, argtypes
 from training.callbacks import Evaluator, TrainerCallback
 from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.config import check_algo, load_config
 from training.experts import expert_factory_for
 from training.plot import plot_curve
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
-from training.vec import close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env, obs_space_signature, task_kwargs
+from training.vec import (check_env, close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env,
+                          obs_space_signature, task_kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="envs per worker process (default: the config's vec_env when neither this nor "
                          "--n-envs is given, else 1); ppo.json's 8 envs, 4 per worker, keep two processes on "
                          "a 2-core machine")
-    ap.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
+    ap.add_argument("--seed", type=argtypes.seed, default=None, help="training seed (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/sac_state")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     ap.add_argument("--config", type=Path, default=None, help="config file (default training/configs/ALGO.json)")
@@ -161,6 +163,7 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
     if args["steps"] < 0 or args["n_envs"] < 1:
         raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
+    argtypes.check_seed(args["seed"], "--seed")
     args.setdefault("envs_per_worker", 1)  # runs saved before the option
     if args["envs_per_worker"] < 1:
         raise ValueError(f"--envs-per-worker must be >= 1, got {args['envs_per_worker']}")
@@ -257,7 +260,6 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
     ``evaluations.csv``)."""
     args = resolve_args(ns)
     run_dir: Path = ns.out
-    run_dir.mkdir(parents=True, exist_ok=True)
     cfg = load_config(args["algo"], args["config"], args["overrides"])
     torch.set_num_threads(1)
     progress = ns.progress
@@ -267,12 +269,16 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
         # Checked before any env starts: the scripted expert reads the state vector only.
         raise ValueError(f"demos need obs_mode='state' (the expert reads the state vector), got "
                          f"--obs {args['obs']}; pass --set demos.expert_episodes=0 for image policies")
+    # One env in this process before any worker starts: a bad --env-id or env_kwargs is refused
+    # with the env's own message instead of a worker's broken pipe.
+    check_env(env_id, env_kwargs)
     candidates = checkpoint_candidates(run_dir) if ns.resume else []
     if ns.resume and not candidates:
         raise FileNotFoundError(f"--resume: {run_dir} has no checkpoint yet (interrupted before the first "
                                 f"one); start it again without --resume")
     command = "python -m training.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if Path(sys.argv[0]).stem in ("train", "__main__") else None
+    run_dir.mkdir(parents=True, exist_ok=True)
     if not ns.resume:
         atomic_write_json(run_dir / "run.json", {"args": args, "config": cfg, "command": command,
                                                   "env_kwargs": env_kwargs})
@@ -466,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\ninterrupted before the first checkpoint (during expert demos / cloning): nothing to resume; "
               "run the same command again", file=sys.stderr)
         return 130
-    print(json.dumps(summary, indent=2))
+    print(json.dumps(to_jsonable(summary), indent=2))
     return 130 if summary["status"] == "interrupted" else 0
 
 

@@ -118,7 +118,7 @@ def make_env(env_id: str = POUR_ENV_ID, env_kwargs: dict | None = None, reward_s
     try:
         env = gym.make(env_id, **kwargs)
     except gym.error.Error as exc:
-        raise ValueError(f"could not make env {env_id!r} with kwargs {kwargs}: {exc}") from None
+        raise EnvMakeError(f"could not make env {env_id!r} with kwargs {kwargs}: {exc}") from None
     if time_feature:
         if env.spec is None or env.spec.max_episode_steps is None:
             raise ValueError(f"time_feature needs an env with a step limit; {env_id!r} has none")
@@ -129,6 +129,23 @@ def make_env(env_id: str = POUR_ENV_ID, env_kwargs: dict | None = None, reward_s
         # The pour env's outcome keys go into the Monitor's episode records (stand-in envs lack them).
         env = Monitor(env, info_keywords=INFO_KEYS if is_pour_env(env_id) else ())
     return env
+
+
+class EnvMakeError(ValueError):
+    """Gymnasium could not make the env (an unregistered id, a bad wrapper argument)."""
+
+
+def check_env(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """Make one env in this process and close it, so that an unregistered id or a keyword the env
+    refuses fails here with the env's own message; in a worker process it surfaces only as the
+    trainer's broken pipe (``ConnectionResetError``)."""
+    try:
+        env = make_env(env_id, env_kwargs, monitor=False)
+    except EnvMakeError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"env_kwargs {env_kwargs} for {env_id}: {exc}") from None
+    env.close()
 
 
 def _worker_env_fn(env_id: str, env_kwargs: dict, reward_scale: float, seed: int) -> Callable[[], gym.Env]:
