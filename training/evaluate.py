@@ -19,12 +19,12 @@ import numpy as np
 import torch
 
 from envs.controllers import CONTROLLER_NAMES
-from envs.pour_env import FIRST_IMAGE
+from envs.pour_env import FIRST_IMAGE, OBS_MODES
 from outputs import VIDEO_SUFFIXES, OutputPathError, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
-from training import POUR_ENV_ID
+from training import POUR_ENV_ID, argtypes
 from training.experts import expert_factory_for
-from training.policy_io import check_policy_matches_env, load_policy, resolve_policy_path
+from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
 from training.vec import env_kwargs_for, episode_plot, is_pour_env, make_env
 
@@ -49,12 +49,25 @@ def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool =
     return env, env_id, kwargs
 
 
-def _check_obs_mode(meta: dict, obs: str | None) -> None:
-    """Refuse a requested observation mode other than the policy's before any env is built."""
+def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | None = None) -> None:
+    """Refuse, before any env is built, an unknown observation mode or controller, and one other than
+    the policy's: a policy acts for the controller it was trained with (its action means a servo
+    target or a torque), so another one scores nothing and says nothing."""
+    if obs is not None and obs not in OBS_MODES:
+        raise ValueError(f"--obs {obs!r}: unknown observation mode; choose one of {', '.join(OBS_MODES)}")
+    if controller is not None and controller not in CONTROLLER_NAMES:
+        raise ValueError(f"--controller {controller!r}: unknown controller; choose one of "
+                         f"{', '.join(CONTROLLER_NAMES)}")
     trained = meta.get("env_kwargs", {}).get("obs_mode")
     if obs is not None and trained is not None and obs != trained:
-        raise ValueError(f"observation mode mismatch: the policy was trained with obs_mode={trained!r}"
-                         f" but obs_mode={obs!r} was asked for")
+        raise ValueError(f"--obs {obs!r}: observation mode mismatch: the policy was trained with "
+                         f"obs_mode={trained!r}; leave --obs out "
+                         f"or pass --obs {trained}")
+    trained_controller = meta.get("env_kwargs", {}).get("controller")
+    if controller is not None and trained_controller is not None and controller != trained_controller:
+        raise ValueError(f"--controller {controller!r}: the policy was trained with controller="
+                         f"{trained_controller!r} and acts only for it; leave --controller out or pass "
+                         f"--controller {trained_controller}")
 
 
 def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000, obs: str | None = None,
@@ -65,7 +78,7 @@ def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000,
     as ``visual_randomization``; a mismatched observation mode is refused). Returns the summary
     dict of :func:`training.rollout.summarize`."""
     policy = load_policy(path)
-    _check_obs_mode(policy.meta, obs)
+    _check_mode_and_controller(policy.meta, obs, controller)
     env, _, kwargs = _env_for(policy.meta, obs, controller, env_extra=env_extra)
     try:
         check_policy_matches_env(policy, kwargs, env.observation_space)
@@ -108,7 +121,7 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
 
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     policy = load_policy(policy_path)
-    _check_obs_mode(policy.meta, obs)
+    _check_mode_and_controller(policy.meta, obs, controller)
     env, _, kwargs = _env_for(policy.meta, obs, controller, render=True)
     frames: list[np.ndarray] = []
 
@@ -150,9 +163,11 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
     (who -> runner summary), ``env_extra``, ``provenance``."""
     from outputs import paired_success_difference, provenance
 
+    argtypes.check_seed(seed, "--seed")
     others = [w for w in compare if w not in BASELINES]
-    for w in others:  # a missing file is refused before any episode runs
-        resolve_policy_path(w)
+    _check_mode_and_controller(read_meta(resolve_policy_path(policy)), obs, controller)
+    for w in others:  # a missing file or another controller is refused before any episode runs
+        _check_mode_and_controller(read_meta(resolve_policy_path(w)), None, controller)
     with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
         results = {"trained": evaluate_policy_file(policy, episodes, seed, obs, controller,
                                                    on_step=step_hook(rec, plot_for=episode_plot),
@@ -181,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", required=True, help="policy zip (or the name of a shipped one)")
     ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="first evaluation seed (unseen in training)")
+    ap.add_argument("--seed", type=argtypes.seed, default=DEFAULT_SEED,
+                    help="first evaluation seed (unseen in training)")
     ap.add_argument("--obs", default=None, help="observation mode (default: the policy's)")
     ap.add_argument("--controller", default=None, help=f"{' or '.join(CONTROLLER_NAMES)} (default: the policy's)")
     ap.add_argument("--compare", default="random,expert",
