@@ -310,3 +310,12 @@ def test_friction_only_fit_contracts_the_regressor_in_chunks(log):
     ref_fit = inertial_id.identify(a["t"], a["q"], a["tau"], reg, get_model("coulomb-viscous"), inertial=False,
                                    delay=0.0)
     np.testing.assert_allclose(ref_fit.friction, phi, rtol=1e-9, atol=1e-12)
+
+
+def test_inertial_fit_too_large_for_memory_refused_up_front(tmp_path, capsys, log, monkeypatch):
+    from dynamics.identification import identify_pipeline
+
+    monkeypatch.setattr(identify_pipeline, "available_memory", lambda: 1e6)  # 1 MB left
+    line = _refused(tmp_path, capsys, "--data", log["path"], "--inertial",
+                    match=r"base.npz: --inertial on \d+ samples needs about [\d.]+ GB .*GB available")
+    assert "drop --inertial" in line

@@ -17,7 +17,7 @@ from .friction import get_model
 from .trials import Trial, TrialError, trial_model
 
 __all__ = ["load_log", "check_log", "nominal_regressor", "run_identification", "result_doc", "open_loop_runs",
-           "MIN_LOG_S", "Q_RANGE_MARGIN"]
+           "MIN_LOG_S", "Q_RANGE_MARGIN", "INERTIAL_BYTES_PER_SAMPLE", "available_memory"]
 
 #: Shortest log ``identify`` takes, s: the fit's filter drops 2/f_c at each end (2 s at its
 #: lowest cutoff, 1 Hz) and its cutoff rule reads the spectrum of the motion in between.
@@ -26,6 +26,21 @@ MIN_LOG_S = 5.0
 #: little past the file's limits on a real arm; much further, the log is in other units or
 #: another joint order.
 Q_RANGE_MARGIN = 0.2
+#: Peak memory of ``--inertial`` per log sample, bytes: its (N, 6, 60) regressor, filtered, and
+#: the design matrices (measured: 2.07 GB at 150 000 samples, 0.3 GB of it the process itself).
+INERTIAL_BYTES_PER_SAMPLE = 12_000
+
+
+def available_memory() -> float | None:
+    """Bytes the kernel reports as available (``MemAvailable``), None where it does not say."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def load_log(path: str | Path, joint_names: list[str]) -> Trial:
@@ -190,6 +205,13 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     held = load_log(validate, names) if validate is not None else None
     if held is not None:
         check_log(held, validate, m, names)
+    avail = available_memory()
+    need = INERTIAL_BYTES_PER_SAMPLE * len(tr)
+    if inertial and avail is not None and need > avail:
+        raise TrialError(f"{data}: --inertial on {len(tr)} samples needs about {need / 1e9:.1f} GB "
+                         f"({INERTIAL_BYTES_PER_SAMPLE / 1e3:.0f} kB per sample for its (N, 6, 60) regressor), "
+                         f"{avail / 1e9:.1f} GB available: fit a shorter part of the log, or drop --inertial "
+                         "(the friction-only fit holds no regressor of that size)")
     reg = regressor or nominal_regressor(model)[1]
     if list(reg.joint_names) != names:
         raise TrialError(f"the regressor's joints {list(reg.joint_names)} differ from the model's {names}")
