@@ -56,8 +56,8 @@ from tqdm.auto import tqdm
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import CAMERAS, FIRST_IMAGE, OBS_LAYOUT
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
-from outputs import OutputPathError, check_output_path, provenance
-from training import POUR_ENV_ID, demos
+from outputs import OutputPathError, check_output_path, provenance, to_jsonable
+from training import POUR_ENV_ID, argtypes, demos
 from training.experts import expert_factory_for
 from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, PinchKinematics, StateEstimator,
                                    StateIndex, held_gate,
@@ -622,7 +622,9 @@ def _check_resume(req: DistillRequest) -> None:
     path = Path(req.resume)
     if req.head_init is not None:
         raise ValueError("--resume and --head-init contradict each other: a resumed student keeps its own head")
-    meta = read_meta(path) if path.is_file() else {}
+    if not path.is_file():
+        raise FileNotFoundError(f"--resume {path}: no such file (give an image student's policy.zip)")
+    meta = read_meta(path)
     kw = meta.get("env_kwargs", {})
     if kw.get("obs_mode") != "rgb" or "distill" not in meta:
         raise ValueError(f"--resume {path}: not an image student of training.distill "
@@ -663,7 +665,9 @@ def _head_from_state_policy(model: SAC, path: Path) -> tuple[np.ndarray, np.ndar
 def _check_head_init(path: Path | None) -> None:
     if path is None:
         return
-    meta = read_meta(path) if path.is_file() else {}
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"--head-init {path}: no such file (give a state policy's zip)")
+    meta = read_meta(path)
     obs_mode = meta.get("env_kwargs", {}).get("obs_mode")
     if obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
         raise ValueError(f"--head-init {path}: need a state policy with the time feature "
@@ -673,6 +677,11 @@ def _check_head_init(path: Path | None) -> None:
 
 def check_request(req: DistillRequest) -> None:
     """Refuse bad settings before any env starts (messages name the option and the value)."""
+    for name in ("noise_std", "estimator_fraction", "learning_rate", "anchor_weight", "dagger_beta", "grasp_weight",
+                 "layout_grasped"):
+        argtypes.check_finite(getattr(req, name), f"--{name.replace('_', '-')}")
+    for name in ("seed", "eval_seed"):
+        argtypes.check_seed(getattr(req, name), f"--{name.replace('_', '-')}")
     if req.controller not in CONTROLLER_NAMES:
         raise ValueError(f"--controller {req.controller!r}: choose one of {', '.join(CONTROLLER_NAMES)}")
     if req.camera not in CAMERAS:
@@ -880,7 +889,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
                 kept[label] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
                 eval_s += time.monotonic() - te
             row["wall_time_s"] = time.monotonic() - t0
-            print(json.dumps(row), flush=True)
+            print(json.dumps(to_jsonable(row)), flush=True)
             return row
 
         stages.append(fit(req.estimator_epochs, req.head_epochs, "bc"))
@@ -942,17 +951,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--camera", default=d.camera, help=f"observation camera: {', '.join(CAMERAS)}")
     ap.add_argument("--image-size", type=int, default=d.image_size, help="square image side, px")
     ap.add_argument("--episodes", type=int, default=d.episodes, help="expert (DART) episodes")
-    ap.add_argument("--noise-std", type=float, default=d.noise_std, help="DART action noise (action units)")
+    ap.add_argument("--noise-std", type=argtypes.finite_float, default=d.noise_std, help="DART action noise (action units)")
     ap.add_argument("--no-visual-randomization", action="store_true",
                     help="collect without visual_randomization (on by default)")
     ap.add_argument("--estimator-epochs", type=int, default=d.estimator_epochs)
-    ap.add_argument("--estimator-fraction", type=float, default=d.estimator_fraction,
+    ap.add_argument("--estimator-fraction", type=argtypes.finite_float, default=d.estimator_fraction,
                     help="share of the training frames each estimator epoch visits (0, 1]")
     ap.add_argument("--head-epochs", type=int, default=d.head_epochs)
     ap.add_argument("--batch-size", type=int, default=d.batch_size)
-    ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    ap.add_argument("--learning-rate", type=argtypes.finite_float, default=d.learning_rate)
     ap.add_argument("--keypoints", type=int, default=d.keypoints, help="CNN keypoint channels")
-    ap.add_argument("--anchor-weight", type=float, default=d.anchor_weight,
+    ap.add_argument("--anchor-weight", type=argtypes.finite_float, default=d.anchor_weight,
                     help="weight of the anchor loss (the first keypoints on the cup and the glass); 0: off")
     ap.add_argument("--no-lift", action="store_true",
                     help="estimate the objects' positions by the MLP alone, not from the anchors' rays")
@@ -961,9 +970,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--head-init", type=Path, default=None, help="start the head from this state policy zip")
     ap.add_argument("--dagger-iterations", type=int, default=d.dagger_iterations)
     ap.add_argument("--dagger-episodes", type=int, default=d.dagger_episodes)
-    ap.add_argument("--dagger-beta", type=float, default=d.dagger_beta)
+    ap.add_argument("--dagger-beta", type=argtypes.finite_float, default=d.dagger_beta)
     ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="estimator epochs per DAgger fit")
-    ap.add_argument("--grasp-weight", type=float, default=d.grasp_weight,
+    ap.add_argument("--grasp-weight", type=argtypes.finite_float, default=d.grasp_weight,
                     help="how much likelier a grasp-moment frame is drawn into an estimator epoch (needs "
                          "--estimator-fraction < 1)")
     ap.add_argument("--first-image", action="store_true",
@@ -981,12 +990,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="extra scenes for the estimator only: a reset and a random sweep of the arm each")
     ap.add_argument("--layout-steps", type=int, default=d.layout_steps, help="steps of each layout scene's sweep")
     ap.add_argument("--layout-every", type=int, default=d.layout_every, help="keep every k-th frame of a sweep")
-    ap.add_argument("--layout-grasped", type=float, default=d.layout_grasped,
+    ap.add_argument("--layout-grasped", type=argtypes.finite_float, default=d.layout_grasped,
                     help="share of layout scenes that start with the cup in the gripper")
     ap.add_argument("--n-envs", type=int, default=d.n_envs)
-    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--seed", type=argtypes.seed, default=d.seed)
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="tuning-seed episodes at the end")
-    ap.add_argument("--eval-seed", type=int, default=d.eval_seed)
+    ap.add_argument("--eval-seed", type=argtypes.seed, default=d.eval_seed)
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -1019,8 +1028,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({"policy": str(res.policy), "wall_time_s": res.wall_time_s, "eval": res.eval,
-                      "estimator_val_mm": res.estimator_val_mm}, indent=2))
+    print(json.dumps(to_jsonable({"policy": str(res.policy), "wall_time_s": res.wall_time_s, "eval": res.eval,
+                                  "estimator_val_mm": res.estimator_val_mm}), indent=2))
     return 0
 
 

@@ -51,7 +51,8 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
-from outputs import OutputPathError, check_output_dir, provenance
+from outputs import OutputPathError, check_output_dir, provenance, to_jsonable
+from training import argtypes
 from training.callbacks import Evaluator
 from training.checkpoint import Checkpoint, latest_checkpoint
 from training.config import CONFIG_DIR, apply_override
@@ -108,9 +109,9 @@ def _check_method(path: Path, name: str, m: dict[str, Any]) -> None:
             raise ValueError(f"{where}.{k} must be an integer >= {0 if k == 'critic_warmup_steps' else 1}, "
                              f"got {m[k]!r}")
     q = m["q_clip"]
-    if q is not None and not (isinstance(q, list) and len(q) == 2 and all(isinstance(v, (int, float)) for v in q)
-                              and q[0] < q[1]):
-        raise ValueError(f"{where}.q_clip must be null or [low, high] with low < high, got {q!r}")
+    if q is not None and not (isinstance(q, list) and len(q) == 2
+                              and all(isinstance(v, (int, float)) and np.isfinite(v) for v in q) and q[0] < q[1]):
+        raise ValueError(f"{where}.q_clip must be null or [low, high], finite with low < high, got {q!r}")
 
 
 class FineTuneSAC(SAC):
@@ -303,6 +304,9 @@ class _Schedule(BaseCallback):
 def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any], Checkpoint]:
     """Refuse bad input before any work: (the method's settings, the start run's run.json, its
     newest checkpoint)."""
+    argtypes.check_finite(req.minutes, "--minutes")
+    argtypes.check_seed(req.seed, "--seed")
+    argtypes.check_seed(req.eval_seed, "--eval-seed")
     methods = load_methods(req.config, list(req.overrides))
     if req.method not in methods:
         raise ValueError(f"--method {req.method!r}: {req.config} has {', '.join(methods)}")
@@ -422,13 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--start", type=Path, required=True, help="training.train SAC run folder (cloned, with demos)")
     ap.add_argument("--method", required=True, help="a method of --config (its 'methods' block)")
     ap.add_argument("--out", type=Path, required=True, help="new run folder")
-    ap.add_argument("--minutes", type=float, default=d.minutes, help="wall-time budget of the fine-tuning")
+    ap.add_argument("--minutes", type=argtypes.finite_float, default=d.minutes, help="wall-time budget of the fine-tuning")
     ap.add_argument("--steps", type=int, default=d.steps, help="RL env steps at most")
     ap.add_argument("--n-envs", type=int, default=d.n_envs)
-    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--seed", type=argtypes.seed, default=d.seed)
     ap.add_argument("--eval-freq", type=int, default=d.eval_freq, help="RL steps between evaluations")
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    ap.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first tuning seed")
+    ap.add_argument("--eval-seed", type=argtypes.seed, default=d.eval_seed, help="first tuning seed")
     ap.add_argument("--config", type=Path, default=d.config)
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="METHOD.KEY=VALUE")
     return ap
@@ -447,8 +451,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     best = max(res.rows, key=lambda r: r["success_rate"])
-    print(json.dumps({"best": str(res.best), "best_success": best["success_rate"], "rl_steps": res.rl_steps,
-                      "wall_time_s": round(res.wall_time_s, 1)}, indent=2))
+    print(json.dumps(to_jsonable({"best": str(res.best), "best_success": best["success_rate"],
+                                  "rl_steps": res.rl_steps, "wall_time_s": round(res.wall_time_s, 1)}), indent=2))
     return 0
 
 

@@ -14,11 +14,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
+from outputs import write_json
 from training.config import check_algo
 from training.vec import obs_space_signature
 
@@ -52,17 +52,10 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    """Write ``obj`` as JSON through :func:`outputs.write_json` (atomic; NaN and infinities become
+    null, so every reader can parse it), creating the folder first."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, obj)
 
 
 def save_model_atomic(model: BaseAlgorithm, path: Path) -> None:
