@@ -22,7 +22,7 @@ import numpy as np
 import torch as th
 
 from envs.pour_env import OBS_LAYOUT
-from training import POUR_ENV_ID
+from training import POUR_ENV_ID, argtypes
 from training.image_policy import StateEstimator, student_obs
 from training.policy_io import load_policy
 from training.vec import make_env
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.estimate_check", description=__doc__.split("\n")[0])
     p.add_argument("--policy", required=True, help="an image policy zip (training.distill's policy.zip)")
     p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--seed", type=int, default=6000, help="first episode seed")
+    p.add_argument("--seed", type=argtypes.seed, default=6000, help="first episode seed")
     p.add_argument("--visual-randomization", action="store_true")
     p.add_argument("--json", type=Path, default=None, help="write the rows here (.json; its folder must exist)")
     args = p.parse_args(argv)

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from envs.pour_env import OBS_LAYOUT
-from outputs import OutputPathError, check_output_path, provenance, write_json
+from outputs import OutputPathError, check_output_path, provenance, to_jsonable, write_json
+from training import argtypes
 from training.checkpoint import latest_checkpoint
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, load_policy, read_vecnormalize
 from training.rollout import run_episode
@@ -146,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     src.add_argument("--policy", help="a saved policy zip (or a shipped name)")
     src.add_argument("--run", type=Path, help="a training.train run folder: its newest checkpoint")
     ap.add_argument("--episodes", type=int, default=5)
-    ap.add_argument("--seed", type=int, default=8000, help="first seed")
+    ap.add_argument("--seed", type=argtypes.seed, default=8000, help="first seed")
     ap.add_argument("--json", type=Path, default=None, help="write the report here (.json)")
     a = ap.parse_args(argv)
     try:
@@ -161,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     doc = dict(asdict(report), source=str(a.run or a.policy), checkpoint=policy.meta.get("checkpoint"),
                rl_timesteps=policy.meta.get("rl_timesteps"), provenance=provenance())
-    print(json.dumps({k: v for k, v in doc.items() if k != "provenance"}, indent=2))
+    print(json.dumps(to_jsonable({k: v for k, v in doc.items() if k != "provenance"}), indent=2))
     if a.json is not None:
         write_json(a.json, doc)
     return 0
