@@ -5,7 +5,9 @@ refused before any trial trains. Skipped where Optuna (the ``sweep`` extra) is n
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -151,6 +153,8 @@ def test_search_space_builds_every_algorithm(tmp_path):
     (["--set", "hyperparameters.nope"], "--config/--set: override 'hyperparameters.nope'"),
     (["--write-best", "EXISTING"], "already exists; it is never overwritten"),
     (["--write-best", "best.yaml"], "--write-best path must end in .json"),
+    (["--set", "env_kwargs.n_particles=0"], "--env-id/--set env_kwargs: env_kwargs"),
+    (["--set", "normalize.clip_obs=0"], "normalize.clip_obs must be a finite number > 0, got 0"),
 ])
 def test_bad_input_is_refused_before_work(tmp_path, capsys, monkeypatch, argv, needle):
     monkeypatch.chdir(tmp_path)
@@ -183,3 +187,57 @@ def test_without_optuna_the_sweep_says_how_to_install_it(tmp_path, capsys, monke
     err = capsys.readouterr().err
     assert rc == 2 and "pip install -e '.[sweep]'" in err and "Traceback" not in err
     assert not (tmp_path / "runs").exists() and not (tmp_path / "s.log").exists()  # nothing made
+
+
+@pytest.mark.parametrize("name, url_of, make, needle", [
+    ("notes.log", str, lambda p: p.write_text("my notes\nline two\n"), "is not an Optuna journal"),
+    ("half.log", str, lambda p: p.write_text('{"op_code": 0'), "is not an Optuna journal"),
+    ("notes.db", lambda p: f"sqlite:///{p}", lambda p: p.write_text("my notes\n"), "is not an SQLite database"),
+    ("other.db", lambda p: f"sqlite:///{p}", lambda p: _other_sqlite(p), "an SQLite database of something else"),
+])
+def test_a_storage_file_that_is_not_optunas_is_refused_and_left_alone(tmp_path, capsys, name, url_of, make, needle):
+    path = tmp_path / name
+    make(path)
+    before = path.read_bytes()
+    rc = main(_cli(tmp_path, url_of(path), "notes"))
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and str(path) in err and "Traceback" not in err
+    assert path.read_bytes() == before  # not one byte appended
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+
+
+def _other_sqlite(path: Path) -> None:
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE mine (x)")
+    con.commit()
+    con.close()
+
+
+def _join(url: str, barrier, results) -> None:
+    barrier.wait()  # every process opens the new file at the same moment
+    try:
+        study = optuna.create_study(storage=open_storage(url), study_name="race", load_if_exists=True)
+        results.put(("joined", study._study_id))
+    except Exception as exc:  # noqa: BLE001 - the failure itself is what the test reports
+        results.put(("failed", f"{type(exc).__name__}: {exc}"))
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork (cheap children)")
+def test_processes_starting_together_on_a_new_sqlite_file_all_join(tmp_path):
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # The parent opens one database first so that the children share its imports (SQLAlchemy,
+    # Alembic): each then spends its time in the schema creation that races.
+    open_storage(f"sqlite:///{tmp_path / 'warm.db'}")
+    ctx = multiprocessing.get_context("fork")
+    for rnd in range(4):
+        url = f"sqlite:///{tmp_path / f'race{rnd}.db'}"
+        barrier, results = ctx.Barrier(4), ctx.Queue()
+        procs = [ctx.Process(target=_join, args=(url, barrier, results)) for _ in range(4)]
+        for p in procs:
+            p.start()
+        got = [results.get(timeout=120) for _ in procs]
+        for p in procs:
+            p.join(timeout=60)
+        assert [g[0] for g in got] == ["joined"] * 4, (rnd, got)
+        assert len({g[1] for g in got}) == 1  # one study, which every process joined
+        assert len(optuna.get_all_study_summaries(open_storage(url))) == 1

@@ -25,10 +25,13 @@ never overwritten. Optuna is an optional extra: ``pip install -e '.[sweep]'``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import random
 import signal
 import socket
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,9 +41,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
 from outputs import OutputPathError, check_output_dir, check_output_path, to_jsonable
-from training import POUR_ENV_ID
+from training import POUR_ENV_ID, argtypes
 from training.config import OPTIONAL_KEYS, REQUIRED_KEYS, check_algo, load_config
 from training.sweep_space import override_keys, overrides_for, sample, search_space
+from training.vec import check_env, env_kwargs_for
 
 #: Journal-file suffix, as the RL Zoo uses it (``--storage logs/study.log``).
 JOURNAL_SUFFIX = ".log"
@@ -130,9 +134,19 @@ def check_request(req: SweepRequest) -> SweepRequest:
         raise SweepError(f"--set {', '.join(sweep_owned)}: the sweep sets the evaluation itself "
                          f"(--tune-seed, --eval-episodes, --report-every)")
     try:  # a typo in --set or a broken --config is refused now, not in the first trial
-        load_config(algo, req.config, list(req.overrides))
+        cfg = load_config(algo, req.config, list(req.overrides))
     except (ValueError, FileNotFoundError) as exc:
         raise SweepError(f"--config/--set: {exc}") from None
+    for flag, value in (("--seed", req.seed), ("--tune-seed", req.tune_seed), ("--sampler-seed", req.sampler_seed)):
+        if value is not None:
+            try:
+                argtypes.check_seed(value, flag)
+            except ValueError as exc:
+                raise SweepError(str(exc)) from None
+    try:
+        check_env(req.env_id, env_kwargs_for(req.env_id, req.obs, req.controller, cfg["env_kwargs"]))
+    except ValueError as exc:
+        raise SweepError(f"--env-id/--set env_kwargs: {exc}") from None
     if not search_space(algo, override_keys(req.overrides)):
         raise SweepError(f"--set fixes every searched {algo} parameter; nothing is left to sweep")
     write_best = None
@@ -168,23 +182,108 @@ def _redacted(url: str) -> str:
         return url
 
 
-def open_storage(url: str):
-    """The Optuna storage for ``--storage``: a journal file (``*.log``) or a database URL."""
+#: The first bytes of every SQLite database file.
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: Keys of every record in an Optuna journal file (one JSON object a line).
+JOURNAL_KEYS = ("op_code", "worker_id")
+
+
+def _refuse_foreign_file(path: Path, kind: str) -> None:
+    """Refuse an existing ``--storage`` file that is not an Optuna store of ``kind`` ("journal" or
+    "sqlite"), before Optuna opens it: Optuna would append to any file (a user's notes) or add its
+    tables to another program's database. An empty file is a new store. The file is only read."""
+    if path.is_dir():
+        raise SweepError(f"--storage {str(path)!r} is a folder, not a {kind} file")
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    if kind == "sqlite":
+        with path.open("rb") as f:
+            magic = f.read(len(SQLITE_MAGIC))
+        if magic != SQLITE_MAGIC:
+            raise SweepError(f"--storage {str(path)!r} exists and is not an SQLite database; it is left as it "
+                             f"is (choose another file)")
+        import sqlite3
+
+        try:  # read-only: even a look must not change the file
+            con = sqlite3.connect(f"{path.absolute().as_uri()}?mode=ro", uri=True)
+            try:
+                tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            finally:
+                con.close()
+        except sqlite3.Error as exc:
+            raise SweepError(f"--storage {str(path)!r}: cannot read the SQLite database ({exc})") from None
+        if tables and "studies" not in tables:
+            raise SweepError(f"--storage {str(path)!r} is an SQLite database of something else (tables "
+                             f"{', '.join(sorted(tables)[:5])}), not an Optuna study; it is left as it is")
+        return
+    line = b""
+    for _ in range(10):  # another process may be writing the journal's first record right now
+        with path.open("rb") as f:
+            line = f.readline(1 << 20)
+        if line.endswith(b"\n"):
+            break
+        time.sleep(0.1)
+    try:
+        record = json.loads(line)
+    except ValueError:
+        record = None
+    if not (isinstance(record, dict) and all(k in record for k in JOURNAL_KEYS)):
+        raise SweepError(f"--storage {str(path)!r} exists and is not an Optuna journal (its first line is not a "
+                         f"journal record); it is left as it is (choose another file)")
+
+
+@contextlib.contextmanager
+def _creation_lock(db: Path):
+    """Hold an exclusive lock on ``DB.lock`` beside an SQLite database: processes that start
+    together on a new file would otherwise each create Optuna's tables, and all but one fail on a
+    UNIQUE constraint or "table already exists"."""
+    import fcntl
+
+    with open(db.with_name(db.name + ".lock"), "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _rdb_storage(url: str, tries: int = 5):
+    """``RDBStorage(url)``, retried with backoff while another process creates the same schema
+    (a database server, where no file lock reaches the other machines)."""
     import optuna
+    from sqlalchemy.exc import IntegrityError, OperationalError
+
+    for attempt in range(tries):
+        try:
+            return optuna.storages.RDBStorage(url)
+        except (IntegrityError, OperationalError):
+            if attempt == tries - 1:
+                raise
+            time.sleep(0.1 * 2**attempt * (1.0 + random.random()))
+    raise AssertionError("unreachable")
+
+
+def open_storage(url: str):
+    """The Optuna storage for ``--storage``: a journal file (``*.log``) or a database URL. An
+    existing file that is not an Optuna store is refused unread by Optuna and left unchanged."""
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     if "://" in url:
         scheme = url.split("://", 1)[0]
+        db = None
         if scheme.startswith("sqlite"):
-            db = url.split("://", 1)[1][1:]  # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db
-            if not db or db == ":memory:":
+            name = url.split("://", 1)[1][1:]  # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db
+            if not name or name == ":memory:":
                 raise SweepError(f"--storage {url!r}: an in-memory SQLite database cannot be shared; "
                                  f"give a file, e.g. sqlite:///sweep.db")
-            if not Path(db).expanduser().absolute().parent.is_dir():
-                raise SweepError(f"--storage {url!r}: folder {str(Path(db).parent)!r} does not exist")
+            db = Path(name).expanduser().absolute()
+            if not db.parent.is_dir():
+                raise SweepError(f"--storage {url!r}: folder {str(Path(name).parent)!r} does not exist")
+            _refuse_foreign_file(db, "sqlite")
         try:
-            return optuna.storages.RDBStorage(url)
+            with _creation_lock(db) if db is not None else contextlib.nullcontext():
+                return _rdb_storage(url)
         except Exception as exc:  # noqa: BLE001 - SQLAlchemy/drivers raise many types for a bad URL
             raise SweepError(f"--storage {_redacted(url)!r}: cannot open the database "
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
@@ -193,6 +292,7 @@ def open_storage(url: str):
             path = check_output_path(url, what="--storage", suffixes=(JOURNAL_SUFFIX,))
         except OutputPathError as exc:
             raise SweepError(str(exc)) from None
+        _refuse_foreign_file(Path(path), "journal")
         return JournalStorage(JournalFileBackend(str(path)))
     raise SweepError(f"--storage {url!r} is neither a journal file (ending in {JOURNAL_SUFFIX}) nor a "
                      f"database URL (sqlite:///PATH.db, postgresql://USER@HOST/DB, mysql://USER@HOST/DB)")
@@ -358,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--study-name", required=True, help="study to create or join")
     ap.add_argument("--steps", type=int, default=20_000, help="RL env steps per trial (default 20000)")
     ap.add_argument("--n-envs", type=int, default=2, help="SubprocVecEnv workers per trial (default 2)")
-    ap.add_argument("--seed", type=int, default=0, help="training seed of every trial (default 0)")
+    ap.add_argument("--seed", type=argtypes.seed, default=0, help="training seed of every trial (default 0)")
     ap.add_argument("--obs", default="state", help=f"{', '.join(OBS_MODES)} (default state)")
     ap.add_argument("--controller", default="servo", help=f"{', '.join(CONTROLLER_NAMES)} (default servo)")
     ap.add_argument("--env-id", default=POUR_ENV_ID)
@@ -367,12 +467,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hold a config value fixed in every trial (its key is not searched); repeatable")
     ap.add_argument("--out", type=Path, default=None, help="folder for the trials' runs (default runs/sweeps/STUDY)")
     ap.add_argument("--eval-episodes", type=int, default=10, help="tuning episodes per evaluation (default 10)")
-    ap.add_argument("--tune-seed", type=int, default=DEFAULT_TUNE_SEED,
+    ap.add_argument("--tune-seed", type=argtypes.seed, default=DEFAULT_TUNE_SEED,
                     help=f"first tuning seed (default {DEFAULT_TUNE_SEED})")
     ap.add_argument("--report-every", type=int, default=None, help="RL steps between pruning reports "
                                                                     "(default steps/4)")
     ap.add_argument("--pruner", default="median", help="median (Optuna's MedianPruner) or none")
-    ap.add_argument("--sampler-seed", type=int, default=None, help="TPE sampler seed (default: fresh; give "
+    ap.add_argument("--sampler-seed", type=argtypes.seed, default=None, help="TPE sampler seed (default: fresh; give "
                                                                     "each process its own)")
     ap.add_argument("--write-best", type=Path, default=None, help="write the best trial as a config (new .json)")
     ap.add_argument("--device", default="cpu")
