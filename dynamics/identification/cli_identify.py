@@ -21,9 +21,11 @@ from .argtypes import auto_or_number, bounded_int, finite_number
 
 __all__ = ["add_parser", "truth_paths", "MAX_LOG_S"]
 
-#: Longest log ``make-log`` makes, s: its 1 ms simulation holds about 1.3 MB per second of
-#: log in memory (3600 s: about 5 GB) and runs about 0.05 s per second of log on one core.
+#: Longest log ``make-log`` makes, s: its 1 ms simulation holds about 1.25 MB per second of
+#: log in memory (3600 s: about 4.5 GB; measured 0.64 GB peak for 300 s at 500 Hz) and runs
+#: about 0.12 s per second of log on one core (3600 s: about 7 minutes).
 MAX_LOG_S = 3600.0
+_MB_PER_LOG_S = 1.25
 
 
 def truth_paths(out: Path) -> dict[str, Path]:
@@ -48,8 +50,9 @@ def add_parser(sub) -> None:
     g.add_argument("--duration", type=finite_number(
         "s", low=10.0, high=MAX_LOG_S,
         why=f"at least one 10 s excitation period; at most {MAX_LOG_S:g} s, whose 1 ms simulation needs about "
-            f"{1.3e-3 * MAX_LOG_S:.0f} GB of memory"),
-        default=60.0, help=f"log length, s (10..{MAX_LOG_S:g}; about 1.3 MB of memory per second)")
+            f"{_MB_PER_LOG_S * MAX_LOG_S / 1000:.1f} GB of memory"),
+        default=60.0, help=f"log length, s (10..{MAX_LOG_S:g}; about {_MB_PER_LOG_S:g} MB of memory and 0.12 s "
+                           f"of computing per second of log)")
     g.add_argument("--rate", type=finite_number("Hz", low=100.0, high=500.0), default=200.0,
                    help="sample rate, Hz (100..500)")
     g.add_argument("--jitter", type=finite_number("of the period", low=0.0, high=0.3, high_open=True), default=0.05,
