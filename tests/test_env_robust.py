@@ -214,18 +214,8 @@ def test_negative_seed_is_refused_before_any_work(monkeypatch, capsys):
             ex.main(["--seed", bad])
         err = capsys.readouterr().err.strip().splitlines()
         assert e.value.code == 2 and not ran
-        assert err[-1].startswith("python -m envs.expert: error: argument --seed: must be a non-negative integer")
-        assert bad in err[-1] and "Traceback" not in "\n".join(err)
-
-
-def test_seed_arg():
-    import argparse
-
-    from outputs.argtypes import seed_arg
-
-    assert seed_arg("0") == 0 and seed_arg("10188") == 10188
-    with pytest.raises(argparse.ArgumentTypeError, match="SeedSequence"):
-        seed_arg("-1")
+        assert err[-1] == f"python -m envs.expert: error: argument --seed: must be an integer in 0..{2**31 - 1}, got '{bad}'"
+        assert "Traceback" not in "\n".join(err)
 
 
 # ------------------------------------------------------ fork after EGL (D13)

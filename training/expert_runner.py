@@ -311,14 +311,14 @@ def summary_line(summary: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
-    from outputs.argtypes import seed_arg
     from recording import add_rerun_argument
+    from training import argtypes
 
     p = argparse.ArgumentParser(prog="python -m envs.expert",
                                 description="Run the model-based scripted expert on the pour tasks.")
     p.add_argument("--env", default=ENV_ID, choices=list(ENV_IDS), help="the task")
     p.add_argument("--episodes", type=int, default=10, help="number of seeded episodes")
-    p.add_argument("--seed", type=seed_arg, default=0,
+    p.add_argument("--seed", type=argtypes.seed, default=0,
                    help="seed of the first episode, a non-negative integer (tune below 10000, report "
                         "from 10000 on)")
     p.add_argument("--controller", default="servo", choices=list(CONTROLLER_NAMES))
