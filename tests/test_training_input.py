@@ -57,7 +57,8 @@ def _one_line_error(capsys) -> str:
     (["--set", "env_kwargs.bogus=1"], ["unknown argument(s) ['bogus']"]),
     (["--env-id", "bogus-v0"], ["'bogus-v0'", "doesn't exist"]),
     (["--seed", "-1"], ["argument --seed", "got '-1'"]),
-])
+], ids=["clip_obs", "bc_batch_size", "eval_episodes", "expert_episodes", "lr_nan", "bc_lr_inf", "eval_seed",
+        "hyper_name", "n_particles", "env_kwarg_name", "env_id", "seed"])
 def test_train_refuses_bad_values_before_any_work(tmp_path, capsys, no_work, argv, needles):
     out = tmp_path / "run"
     try:

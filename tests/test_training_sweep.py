@@ -241,3 +241,46 @@ def test_processes_starting_together_on_a_new_sqlite_file_all_join(tmp_path):
         assert [g[0] for g in got] == ["joined"] * 4, (rnd, got)
         assert len({g[1] for g in got}) == 1  # one study, which every process joined
         assert len(optuna.get_all_study_summaries(open_storage(url))) == 1
+
+
+def test_the_sqlite_schema_is_created_under_a_lock_beside_the_database(tmp_path):
+    """A process that finds the lock held waits for it before it opens (creates) the database."""
+    import threading
+
+    from training.sweep import _creation_lock
+
+    db = tmp_path / "locked.db"
+    opened = []
+    with _creation_lock(db):
+        t = threading.Thread(target=lambda: opened.append(open_storage(f"sqlite:///{db}")))
+        t.start()
+        t.join(timeout=1.0)
+        assert t.is_alive() and not opened and not db.exists()  # waiting, nothing created yet
+    t.join(timeout=60)
+    assert opened and db.is_file() and (tmp_path / "locked.db.lock").is_file()
+
+
+def test_database_creation_is_retried_while_another_process_creates_it(monkeypatch):
+    """Where no file lock reaches (a database server), a creation race is retried with backoff."""
+    from sqlalchemy.exc import IntegrityError
+
+    from training import sweep
+
+    calls = []
+
+    def flaky(url):
+        calls.append(url)
+        if len(calls) < 3:
+            raise IntegrityError("INSERT INTO alembic_version", {}, Exception("UNIQUE constraint failed"))
+        return "storage"
+
+    monkeypatch.setattr(optuna.storages, "RDBStorage", flaky)
+    monkeypatch.setattr(sweep.time, "sleep", lambda s: None)
+    assert sweep._rdb_storage("postgresql://h/db") == "storage" and len(calls) == 3
+
+    def always(url):
+        raise IntegrityError("INSERT INTO alembic_version", {}, Exception("UNIQUE constraint failed"))
+
+    monkeypatch.setattr(optuna.storages, "RDBStorage", always)
+    with pytest.raises(IntegrityError):  # a lasting failure is reported, not retried forever
+        sweep._rdb_storage("postgresql://h/db", tries=2)
