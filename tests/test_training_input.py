@@ -198,4 +198,18 @@ def test_evaluate_refuses_another_controller_than_the_policys(capsys, no_work, c
     assert evaluate.main(["--policy", "sac_state_servo", "--episodes", "1", "--controller", "ctc",
                           "--compare", compare]) == 2
     err = _one_line_error(capsys)
-    assert "--controller 'ctc': the policy was trained with controller='servo'" in err
+    assert "--controller 'ctc': the policy sac_state_servo was trained with controller='servo'" in err
+
+
+def test_evaluate_refuses_a_compared_policy_of_another_controller_before_any_episode(tmp_path, capsys, no_work):
+    from training.policy_io import POLICY_DIR
+
+    for suffix in (".zip", ".vecnormalize.pkl"):
+        (tmp_path / f"torque{suffix}").write_bytes((POLICY_DIR / f"sac_state_servo{suffix}").read_bytes())
+    meta = json.loads((POLICY_DIR / "sac_state_servo.json").read_text())
+    meta["env_kwargs"]["controller"] = "ctc"
+    (tmp_path / "torque.json").write_text(json.dumps(meta))
+    assert evaluate.main(["--policy", "sac_state_servo", "--episodes", "1", "--controller", "servo",
+                          "--compare", str(tmp_path / "torque.zip")]) == 2
+    assert (f"--controller 'servo': the compared policy {tmp_path / 'torque.zip'} was trained with controller='ctc'"
+            in _one_line_error(capsys))

@@ -951,7 +951,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--camera", default=d.camera, help=f"observation camera: {', '.join(CAMERAS)}")
     ap.add_argument("--image-size", type=int, default=d.image_size, help="square image side, px")
     ap.add_argument("--episodes", type=int, default=d.episodes, help="expert (DART) episodes")
-    ap.add_argument("--noise-std", type=argtypes.finite_float, default=d.noise_std, help="DART action noise (action units)")
+    ap.add_argument("--noise-std", type=argtypes.finite_float, default=d.noise_std,
+                    help="DART action noise (action units)")
     ap.add_argument("--no-visual-randomization", action="store_true",
                     help="collect without visual_randomization (on by default)")
     ap.add_argument("--estimator-epochs", type=int, default=d.estimator_epochs)

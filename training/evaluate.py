@@ -49,7 +49,8 @@ def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool =
     return env, env_id, kwargs
 
 
-def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | None = None) -> None:
+def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | None = None,
+                               what: str = "the policy") -> None:
     """Refuse, before any env is built, an unknown observation mode or controller, and one other than
     the policy's: a policy acts for the controller it was trained with (its action means a servo
     target or a torque), so another one scores nothing and says nothing."""
@@ -60,12 +61,12 @@ def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | No
                          f"{', '.join(CONTROLLER_NAMES)}")
     trained = meta.get("env_kwargs", {}).get("obs_mode")
     if obs is not None and trained is not None and obs != trained:
-        raise ValueError(f"--obs {obs!r}: observation mode mismatch: the policy was trained with "
+        raise ValueError(f"--obs {obs!r}: observation mode mismatch: {what} was trained with "
                          f"obs_mode={trained!r}; leave --obs out "
                          f"or pass --obs {trained}")
     trained_controller = meta.get("env_kwargs", {}).get("controller")
     if controller is not None and trained_controller is not None and controller != trained_controller:
-        raise ValueError(f"--controller {controller!r}: the policy was trained with controller="
+        raise ValueError(f"--controller {controller!r}: {what} was trained with controller="
                          f"{trained_controller!r} and acts only for it; leave --controller out or pass "
                          f"--controller {trained_controller}")
 
@@ -165,9 +166,9 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
 
     argtypes.check_seed(seed, "--seed")
     others = [w for w in compare if w not in BASELINES]
-    _check_mode_and_controller(read_meta(resolve_policy_path(policy)), obs, controller)
+    _check_mode_and_controller(read_meta(resolve_policy_path(policy)), obs, controller, f"the policy {policy}")
     for w in others:  # a missing file or another controller is refused before any episode runs
-        _check_mode_and_controller(read_meta(resolve_policy_path(w)), None, controller)
+        _check_mode_and_controller(read_meta(resolve_policy_path(w)), None, controller, f"the compared policy {w}")
     with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
         results = {"trained": evaluate_policy_file(policy, episodes, seed, obs, controller,
                                                    on_step=step_hook(rec, plot_for=episode_plot),

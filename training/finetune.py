@@ -426,7 +426,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--start", type=Path, required=True, help="training.train SAC run folder (cloned, with demos)")
     ap.add_argument("--method", required=True, help="a method of --config (its 'methods' block)")
     ap.add_argument("--out", type=Path, required=True, help="new run folder")
-    ap.add_argument("--minutes", type=argtypes.finite_float, default=d.minutes, help="wall-time budget of the fine-tuning")
+    ap.add_argument("--minutes", type=argtypes.finite_float, default=d.minutes,
+                    help="wall-time budget of the fine-tuning")
     ap.add_argument("--steps", type=int, default=d.steps, help="RL env steps at most")
     ap.add_argument("--n-envs", type=int, default=d.n_envs)
     ap.add_argument("--seed", type=argtypes.seed, default=d.seed)
