@@ -249,6 +249,7 @@ def test_rerun_full_disk_mid_run_is_one_line_and_no_file(tmp_path):
     assert out.returncode == 2, out.stderr[-3000:]
     assert f"error: cannot write {rrd}: " in out.stderr and "Traceback" not in out.stderr
     assert [n for n in _names(tmp_path) if "rrd" in n] == []  # no truncated recording, no temporary
+    assert "rerun recording:" not in out.stdout  # never announced as written when it was not
 
 
 # ---------------------------------------------------------------- numbers refused while parsing
@@ -347,3 +348,29 @@ def test_payload_trial_refuses_non_finite_before_work(monkeypatch):
                       ({"hold": float("nan")}, "hold must be a finite"), ({"move": 1e9}, "move must be a finite")):
         with pytest.raises(ValueError, match=match):
             payload_trial(0.1, **kw)
+
+
+# ---------------------------------------------------------------- simulate --save, Trial.save
+def test_trial_save_full_disk_leaves_no_partial_log(tmp_path, monkeypatch):
+    from dynamics.identification.trials import Trial
+
+    t = np.arange(5) * 0.01
+    z = np.zeros((5, 2))
+    trial = Trial(t=t, q=z, qd=z, qdd=z, tau=z, joint_names=["a", "b"], dt=0.01)
+    assert trial.save(tmp_path / "ok").name == "ok.npz"  # numpy's rule: .npz appended
+    np.testing.assert_array_equal(np.load(tmp_path / "ok.npz")["t"], t)
+    _disk_full_for(monkeypatch, "trial.npz")
+    with pytest.raises(OutputWriteError, match="No space left on device"):
+        trial.save(tmp_path / "trial.npz")
+    assert _names(tmp_path) == ["ok.npz"]
+
+
+def test_simulate_save_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
+    from dynamics.cli import main
+
+    _disk_full_for(monkeypatch, "sim.npz")
+    rc = main(["simulate", "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "plots"),
+               "--save", str(tmp_path / "sim.npz")])
+    assert rc == 2
+    _one_error(capsys.readouterr().err, tmp_path / "sim.npz")
+    assert "sim.npz" not in " ".join(_names(tmp_path))

@@ -162,7 +162,11 @@ def _simulate_cmd(args) -> int:
     if _guard(lambda a: check_outputs(a, save=True), args):
         return 2
     with open_recording(args.rerun, "viperx-pour-dynamics") as rec:
-        return _guard(lambda a: _simulate(a, rec), args)
+        rc = _guard(lambda a: _simulate(a, rec), args)
+    # Said only once the recording is closed: a failed write raises there, and then no file exists.
+    if rc == 0 and args.rerun is not None:
+        print(f"rerun recording: {args.rerun} (open it with: rerun {args.rerun})")
+    return rc
 
 
 def _simulate(args, recorder) -> int:
@@ -296,8 +300,10 @@ def _simulate_outputs(res: SimulateResult, args) -> Path | None:
     """Write what the simulate command's options ask for (npz, plot, JSON); the plot's path."""
     mj, sim = res.mujoco, res.eom
     if args.save:
-        np.savez(args.save, **mj.arrays(), **{f"eom_{k}": v for k, v in sim.arrays().items()},
-                 joint_names=np.array(res.joint_names), dt=np.array(mj.dt))
+        from outputs import save_npz_atomic
+
+        save_npz_atomic(args.save, **mj.arrays(), **{f"eom_{k}": v for k, v in sim.arrays().items()},
+                        joint_names=np.array(res.joint_names), dt=np.array(mj.dt))
     plot = None
     if not args.no_plots:
         from .friction_report import plot_heldout
@@ -328,8 +334,6 @@ def _print_simulate(res: SimulateResult, args, plot: Path | None) -> int:
     con.print(f"EOM simulation wall time {res.eom_wall_s:.2f} s")
     if plot is not None:
         con.print(f"plot: {plot}")
-    if getattr(args, "rerun", None) is not None:
-        con.print(f"rerun recording: {args.rerun} (open it with: rerun {args.rerun})")
     return 0
 
 

@@ -99,12 +99,16 @@ class Trial:
         return out
 
     def save(self, path: str | Path) -> Path:
-        """Write the trial to an ``.npz`` file (arrays + joint names + dt)."""
+        """Write the trial to an ``.npz`` file (arrays + joint names + dt), atomically: a failed
+        write leaves no partial file. ``.npz`` is appended to a path without it, as numpy does."""
+        from outputs import save_npz_atomic
+
         path = Path(path)
+        if path.suffix != ".npz":
+            path = Path(f"{path}.npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **self.arrays(), joint_names=np.array(self.joint_names),
-                 dt=np.array(self.dt))
-        return path
+        return save_npz_atomic(path, **self.arrays(), joint_names=np.array(self.joint_names),
+                               dt=np.array(self.dt))
 
     @classmethod
     def load(cls, path: str | Path) -> "Trial":
