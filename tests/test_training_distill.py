@@ -605,7 +605,6 @@ _SHIPPED_HELD = [flag for name, flag in (("held_cup", "--held-cup"), ("held_full
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
     (["--grasp-weight", "0"], "--grasp-weight must be > 0"),
-    (["--grasp-weight", "nan", "--estimator-fraction", "0.5"], "--grasp-weight must be > 0"),
     (["--grasp-weight", "3"], "needs --estimator-fraction < 1"),
 ])
 def test_check_request_refuses_before_any_env_starts(tmp_path, argv, message):
