@@ -374,3 +374,24 @@ def test_simulate_save_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
     assert rc == 2
     _one_error(capsys.readouterr().err, tmp_path / "sim.npz")
     assert "sim.npz" not in " ".join(_names(tmp_path))
+
+
+def test_expert_rerun_full_disk_keeps_the_episodes_and_their_json(tmp_path):
+    """The recording fails when it is finished: the episode ran, so its JSON is still written
+    (naming the failure), the one error line is the recording's, and no partial .rrd is left."""
+    rrd, js = tmp_path / "ex.rrd", tmp_path / "ex.json"
+
+    def limit():  # a 4 MB recording cannot grow past 500 kB; the 3 kB JSON can be written
+        resource.setrlimit(resource.RLIMIT_FSIZE, (500_000, resource.RLIM_INFINITY))
+
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-m", "envs.expert", "--episodes", "1", "--seed", "3",
+                          "--json", str(js), "--rerun", str(rrd)],
+                         capture_output=True, text=True, cwd=ROOT, env=env, preexec_fn=limit, timeout=300)
+    assert out.returncode == 2, out.stderr[-3000:]
+    assert f"error: cannot write {rrd}: " in out.stderr and "Traceback" not in out.stderr
+    doc = json.loads(js.read_text())
+    assert doc["n_episodes"] == 1 and doc["success_rate"] == 1.0  # the episode itself poured
+    assert doc["rerun_error"].startswith(f"cannot write {rrd}: ")
+    assert [n for n in _names(tmp_path) if "rrd" in n] == []
+    assert f"wrote {rrd}" not in out.stdout

@@ -146,7 +146,7 @@ def run_episodes(
     ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
     ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
     """
-    from outputs import provenance
+    from outputs import OutputWriteError, provenance
     from recording import open_recording, trial_logger
 
     started = provenance()
@@ -166,39 +166,46 @@ def run_episodes(
         from tqdm import tqdm
 
         seeds = tqdm(seeds, desc=f"expert ({controller})", unit="ep")
-    with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
-        log = trial_logger(rec, env, plot=env.unwrapped.recording_plot())
-        for s in seeds:
-            truth: dict = {}
+    rerun_error: str | None = None
+    try:
+        with open_recording(rerun, "viperx-pour-expert", meta={"controller": controller, "env_id": env_id}) as rec:
+            log = trial_logger(rec, env, plot=env.unwrapped.recording_plot())
+            for s in seeds:
+                truth: dict = {}
 
-            def on_step(env_, obs, action, reward, info, t, s=s):
-                if t == 0:
-                    log.reset(obs, info, meta={"seed": s, "controller": controller})
-                    u = env_.unwrapped  # the judge's truth (never shown to the camera expert)
-                    truth.update(cup=u.data.xpos[u.cup_id].copy(), glass=u.data.xpos[u.glass_id].copy(),
-                                 cup_on_table=not info.get("start_grasped", False))
-                else:
-                    log.step(obs, action, reward, info)
-                    if info.get("observed_liquid_valid"):
-                        observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
+                def on_step(env_, obs, action, reward, info, t, s=s):
+                    if t == 0:
+                        log.reset(obs, info, meta={"seed": s, "controller": controller})
+                        u = env_.unwrapped  # the judge's truth (never shown to the camera expert)
+                        truth.update(cup=u.data.xpos[u.cup_id].copy(), glass=u.data.xpos[u.glass_id].copy(),
+                                     cup_on_table=not info.get("start_grasped", False))
+                    else:
+                        log.step(obs, action, reward, info)
+                        if info.get("observed_liquid_valid"):
+                            observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
 
-            try:
-                result = _with_tracking(run_episode(env, policy, s, on_step=on_step), env)
-            except Exception as exc:  # a bug, not a perception miss (those end an episode as failed)
-                error, cause = {"seed": int(s), "type": type(exc).__name__, "message": str(exc)}, exc
-                break
-            results.append(result)
-            if camera:
-                located.append(_localisation(policy.plan, truth, cup_on_table=truth["cup_on_table"]))
-                failed.append(policy.perception_failed)
-        log.close()
+                try:
+                    result = _with_tracking(run_episode(env, policy, s, on_step=on_step), env)
+                except Exception as exc:  # a bug, not a perception miss (those end an episode as failed)
+                    error, cause = {"seed": int(s), "type": type(exc).__name__, "message": str(exc)}, exc
+                    break
+                results.append(result)
+                if camera:
+                    located.append(_localisation(policy.plan, truth, cup_on_table=truth["cup_on_table"]))
+                    failed.append(policy.perception_failed)
+            log.close()
+    except OutputWriteError as exc:  # the recording could not be written when it was closed
+        if not results and error is None:
+            raise
+        rerun_error = str(exc)  # the episodes still count: said in the summary, the run goes on
     env.close()
     if camera:
         expert.cameras.close()
     meta = {"runner": "envs.expert", "env_id": env_id, "controller": controller, "env_kwargs": kwargs,
             "liquid_ml": env.unwrapped.liquid_ml, "perception": perception, "estimator": estimator}
     if error is not None and not results:
-        summary = {**meta, "n_episodes": 0, "complete": False, "error": error}
+        summary = {**meta, "n_episodes": 0, "complete": False, "error": error,
+                   **({"rerun_error": rerun_error} if rerun_error else {})}
         raise RunAborted(f"episode seed {error['seed']} raised {error['type']}: {error['message']}",
                          summary) from cause
     summary = summarize(results, meta=meta, provenance_at_start=started)
@@ -220,6 +227,8 @@ def run_episodes(
             k: error_stats_with_misses([x[k] for x in located if k in x]) for k in keys
         }
         summary["perception_data"] = "simulated renders with a modelled depth noise (not a real camera)"
+    if rerun_error is not None:
+        summary["rerun_error"] = rerun_error
     if error is not None:
         summary.update(complete=False, error=error)
         raise RunAborted(f"episode seed {error['seed']} raised {error['type']}: {error['message']} "
@@ -363,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
 
         traceback.print_exception(exc.__cause__ if exc.__cause__ is not None else exc)
         print(f"error: {exc}", file=sys.stderr)
+        if exc.summary.get("rerun_error"):
+            print(f"error: {exc.summary['rerun_error']}", file=sys.stderr)
         if args.json is not None:
             write_json(args.json, exc.summary)
             print(f"wrote {args.json} (partial: complete=false)", file=sys.stderr)
@@ -377,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
         res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env,
                              perception=args.perception)
         print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
+    if summary.get("rerun_error"):  # the episodes and their JSON stand; the recording does not
+        print(f"error: {summary['rerun_error']}", file=sys.stderr)
+        return 2
     if args.rerun is not None:
         print(f"wrote {args.rerun} (open it with: rerun {args.rerun})")
     return 0
