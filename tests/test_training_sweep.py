@@ -203,7 +203,7 @@ def test_a_storage_file_that_is_not_optunas_is_refused_and_left_alone(tmp_path, 
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and str(path) in err and "Traceback" not in err
     assert path.read_bytes() == before  # not one byte appended
-    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+    assert not (tmp_path / "runs").exists()
 
 
 def _other_sqlite(path: Path) -> None:

@@ -149,6 +149,7 @@ def check_request(req: SweepRequest) -> SweepRequest:
         raise SweepError(f"--env-id/--set env_kwargs: {exc}") from None
     if not search_space(algo, override_keys(req.overrides)):
         raise SweepError(f"--set fixes every searched {algo} parameter; nothing is left to sweep")
+    check_storage(req.storage)  # before --out is made: a refused storage leaves nothing behind
     write_best = None
     if req.write_best is not None:
         write_best = _check_new_json(req.write_best, "--write-best")
@@ -263,39 +264,48 @@ def _rdb_storage(url: str, tries: int = 5):
     raise AssertionError("unreachable")
 
 
-def open_storage(url: str):
-    """The Optuna storage for ``--storage``: a journal file (``*.log``) or a database URL. An
-    existing file that is not an Optuna store is refused unread by Optuna and left unchanged."""
-    from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend
-
+def check_storage(url: str) -> tuple[str, Path | None]:
+    """Check ``--storage`` without opening it: ``("journal", path)``, ``("sqlite", path)`` or
+    ``("database", None)``. An existing file that is not an Optuna store of its kind is refused
+    (:func:`_refuse_foreign_file`), so the sweep never writes into it."""
     if "://" in url:
-        scheme = url.split("://", 1)[0]
-        db = None
-        if scheme.startswith("sqlite"):
-            name = url.split("://", 1)[1][1:]  # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db
-            if not name or name == ":memory:":
-                raise SweepError(f"--storage {url!r}: an in-memory SQLite database cannot be shared; "
-                                 f"give a file, e.g. sqlite:///sweep.db")
-            db = Path(name).expanduser().absolute()
-            if not db.parent.is_dir():
-                raise SweepError(f"--storage {url!r}: folder {str(Path(name).parent)!r} does not exist")
-            _refuse_foreign_file(db, "sqlite")
-        try:
-            with _creation_lock(db) if db is not None else contextlib.nullcontext():
-                return _rdb_storage(url)
-        except Exception as exc:  # noqa: BLE001 - SQLAlchemy/drivers raise many types for a bad URL
-            raise SweepError(f"--storage {_redacted(url)!r}: cannot open the database "
-                             f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        if not url.split("://", 1)[0].startswith("sqlite"):
+            return "database", None
+        name = url.split("://", 1)[1][1:]  # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db
+        if not name or name == ":memory:":
+            raise SweepError(f"--storage {url!r}: an in-memory SQLite database cannot be shared; "
+                             f"give a file, e.g. sqlite:///sweep.db")
+        db = Path(name).expanduser().absolute()
+        if not db.parent.is_dir():
+            raise SweepError(f"--storage {url!r}: folder {str(Path(name).parent)!r} does not exist")
+        _refuse_foreign_file(db, "sqlite")
+        return "sqlite", db
     if url.endswith(JOURNAL_SUFFIX):
         try:
             path = check_output_path(url, what="--storage", suffixes=(JOURNAL_SUFFIX,))
         except OutputPathError as exc:
             raise SweepError(str(exc)) from None
         _refuse_foreign_file(Path(path), "journal")
-        return JournalStorage(JournalFileBackend(str(path)))
+        return "journal", Path(path)
     raise SweepError(f"--storage {url!r} is neither a journal file (ending in {JOURNAL_SUFFIX}) nor a "
                      f"database URL (sqlite:///PATH.db, postgresql://USER@HOST/DB, mysql://USER@HOST/DB)")
+
+
+def open_storage(url: str):
+    """The Optuna storage for ``--storage`` (checked by :func:`check_storage` first): a journal
+    file (``*.log``) or a database URL."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    kind, path = check_storage(url)
+    if kind == "journal":
+        return JournalStorage(JournalFileBackend(str(path)))
+    try:
+        with _creation_lock(path) if kind == "sqlite" else contextlib.nullcontext():
+            return _rdb_storage(url)
+    except Exception as exc:  # noqa: BLE001 - SQLAlchemy/drivers raise many types for a bad URL
+        raise SweepError(f"--storage {_redacted(url)!r}: cannot open the database "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
 
 
 def _shared_settings(req: SweepRequest) -> dict[str, Any]:
