@@ -15,7 +15,7 @@ MAX_OFFSET_M = 0.25
 
 
 def add_parser(sub) -> None:
-    from dynamics.identification.argtypes import finite_number
+    from outputs.argtypes import finite_number
 
     p = sub.add_parser(
         "observe",

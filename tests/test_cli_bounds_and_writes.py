@@ -327,7 +327,7 @@ def test_good_numbers_still_parse():
 def test_finite_number_one_sided_refuses_infinity():
     import argparse
 
-    from dynamics.identification.argtypes import finite_number
+    from outputs.argtypes import finite_number
 
     parse = finite_number("s", low=0.0)
     assert parse("1e300") == 1e300
@@ -395,3 +395,17 @@ def test_expert_rerun_full_disk_keeps_the_episodes_and_their_json(tmp_path):
     assert doc["rerun_error"].startswith(f"cannot write {rrd}: ")
     assert [n for n in _names(tmp_path) if "rrd" in n] == []
     assert f"wrote {rrd}" not in out.stdout
+
+
+@pytest.mark.parametrize("argv", [
+    ["fit-friction", "--seed", "-1"], ["fit-friction", "--heldout-seed", "-1"], ["simulate", "--seed", "-1"],
+    ["make-log", "--robot-seed", str(2**31), "--out", "x.npz"],
+])
+def test_dynamics_seeds_are_the_one_seed_type(argv, capsys):
+    """Every seed flag of ``python -m dynamics`` goes through outputs.argtypes.seed."""
+    from dynamics.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert f"must be an integer in 0..{2**31 - 1}, got '{argv[2]}'" in capsys.readouterr().err

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from training import ALGOS
-from training.argtypes import SEED_LIMIT
+from outputs.argtypes import SEED_LIMIT
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 

@@ -56,8 +56,8 @@ from tqdm.auto import tqdm
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import CAMERAS, FIRST_IMAGE, OBS_LAYOUT
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
-from outputs import OutputPathError, check_output_path, provenance, to_jsonable
-from training import POUR_ENV_ID, argtypes, demos
+from outputs import OutputPathError, argtypes, check_output_path, provenance, to_jsonable
+from training import POUR_ENV_ID, demos
 from training.experts import expert_factory_for
 from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, PinchKinematics, StateEstimator,
                                    StateIndex, held_gate,

@@ -22,7 +22,8 @@ import numpy as np
 import torch as th
 
 from envs.pour_env import OBS_LAYOUT
-from training import POUR_ENV_ID, argtypes
+from outputs import argtypes
+from training import POUR_ENV_ID
 from training.image_policy import StateEstimator, student_obs
 from training.policy_io import load_policy
 from training.vec import make_env

@@ -20,9 +20,9 @@ import torch
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import FIRST_IMAGE, OBS_MODES
-from outputs import VIDEO_SUFFIXES, OutputPathError, check_output_path, write_json
+from outputs import VIDEO_SUFFIXES, OutputPathError, argtypes, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
-from training import POUR_ENV_ID, argtypes
+from training import POUR_ENV_ID
 from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode

@@ -321,7 +321,7 @@ def summary_line(summary: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
     from recording import add_rerun_argument
-    from training import argtypes
+    from outputs import argtypes
 
     p = argparse.ArgumentParser(prog="python -m envs.expert",
                                 description="Run the model-based scripted expert on the pour tasks.")

@@ -52,7 +52,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
 from outputs import OutputPathError, check_output_dir, provenance, to_jsonable
-from training import argtypes
+from outputs import argtypes
 from training.callbacks import Evaluator
 from training.checkpoint import Checkpoint, latest_checkpoint
 from training.config import CONFIG_DIR, apply_override

@@ -23,7 +23,7 @@ import numpy as np
 
 from envs.pour_env import OBS_LAYOUT
 from outputs import OutputPathError, check_output_path, provenance, to_jsonable, write_json
-from training import argtypes
+from outputs import argtypes
 from training.checkpoint import latest_checkpoint
 from training.policy_io import ALGO_CLASSES, LoadedPolicy, load_policy, read_vecnormalize
 from training.rollout import run_episode

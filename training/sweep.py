@@ -40,8 +40,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
-from outputs import OutputPathError, check_output_dir, check_output_path, to_jsonable
-from training import POUR_ENV_ID, argtypes
+from outputs import OutputPathError, argtypes, check_output_dir, check_output_path, to_jsonable
+from training import POUR_ENV_ID
 from training.config import OPTIONAL_KEYS, REQUIRED_KEYS, check_algo, load_config
 from training.sweep_space import override_keys, overrides_for, sample, search_space
 from training.vec import check_env, env_kwargs_for

@@ -39,8 +39,8 @@ from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
-from outputs import to_jsonable
-from training import ALGOS, POUR_ENV_ID, argtypes
+from outputs import argtypes, to_jsonable
+from training import ALGOS, POUR_ENV_ID
 from training.callbacks import Evaluator, TrainerCallback
 from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.config import check_algo, load_config

@@ -24,6 +24,8 @@ import numpy as np
 
 from dynamics.eom.derive import BACKENDS
 
+from outputs.argtypes import seed
+
 from .argtypes import auto_or_number
 
 if TYPE_CHECKING:  # annotations only: the CLI imports the heavy modules when it runs
@@ -93,7 +95,7 @@ def add_parser(sub) -> None:
     s = sub.add_parser("simulate", help="EOM + friction vs MuJoCo under the same torques",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(s)
-    s.add_argument("--seed", type=int, default=1, help="excitation seed of the torque profile")
+    s.add_argument("--seed", type=seed, default=1, help="excitation seed of the torque profile")
     s.add_argument("--duration", type=float, default=5.0, help="trial length, s")
     s.add_argument("--friction", default="coulomb-viscous", choices=list(MODELS))
     s.add_argument("--params", default="truth",
@@ -116,9 +118,9 @@ def add_parser(sub) -> None:
     _common(f)
     f.add_argument("--method", default="lsq", choices=list(METHODS) + ["all"])
     f.add_argument("--friction", default="coulomb-viscous", choices=list(MODELS) + ["all"])
-    f.add_argument("--seed", type=int, default=0, help="excitation seed of the fitting trial")
+    f.add_argument("--seed", type=seed, default=0, help="excitation seed of the fitting trial")
     f.add_argument("--duration", type=float, default=10.0, help="fitting trial length, s")
-    f.add_argument("--heldout-seed", type=int, default=1, help="seed of the held-out trial")
+    f.add_argument("--heldout-seed", type=seed, default=1, help="seed of the held-out trial")
     f.add_argument("--heldout-duration", type=float, default=5.0, help="held-out length, s")
     f.add_argument("--data", type=Path, default=None,
                    help="fit this recorded trial (.npz: q, qd, qdd, tau, t or dt) instead")

@@ -17,7 +17,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .argtypes import auto_or_number, bounded_int, finite_number
+from outputs.argtypes import bounded_int, finite_number, seed
+
+from .argtypes import auto_or_number
 
 __all__ = ["add_parser", "truth_paths", "MAX_LOG_S"]
 
@@ -40,11 +42,11 @@ def add_parser(sub) -> None:
 
     g = sub.add_parser("make-log", help="a robot-like log of a seeded robot that differs from its model",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    g.add_argument("--robot-seed", type=bounded_int(low=0), required=True,
+    g.add_argument("--robot-seed", type=seed, required=True,
                    help="which robot (masses, COMs, payload, friction); >= 0")
     g.add_argument("--out", type=Path, required=True, help="the log, .npz (truth files go beside it)")
     g.add_argument("--model", type=Path, default=None, help="nominal MJCF (default: the shipped arm_torque)")
-    g.add_argument("--excitation-seed", type=bounded_int(low=0), default=None,
+    g.add_argument("--excitation-seed", type=seed, default=None,
                    help="excitation seed, >= 0 (default: the robot seed); another one gives a held-out log")
     # The ranges are SensorModel.check's and the simulation's; refused while parsing, before any work.
     g.add_argument("--duration", type=finite_number(
