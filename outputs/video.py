@@ -4,11 +4,13 @@ written the same way everywhere."""
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import AtomicOutput, OutputWriteError, write_bytes_atomic
 from .paths import VIDEO_SUFFIXES
 
 __all__ = ["write_video"]
@@ -23,7 +25,10 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], *, fps: int) -> 
     ``.mp4``: H.264 through imageio-ffmpeg, sizes rounded up to a multiple of 8 (ffmpeg's macro
     block; the renders used here, 640×480 by default, already are). ``.gif``: every
     :data:`GIF_STRIDE`-th frame, looping. The caller checks ``path`` before the work
-    (:func:`outputs.check_output_path` with ``suffixes=VIDEO_SUFFIXES``)."""
+    (:func:`outputs.check_output_path` with ``suffixes=VIDEO_SUFFIXES``).
+
+    Raises:
+        OutputWriteError: the file could not be written; no partial video is left."""
     import imageio.v2 as imageio
 
     path = Path(path)
@@ -32,9 +37,29 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], *, fps: int) -> 
         raise ValueError(f"{path}: a video must end in {' or '.join(VIDEO_SUFFIXES)}")
     if not frames:
         raise ValueError(f"{path}: no frames to write")
+    frames = list(frames)
     if suffix == ".gif":
-        # imageio's Pillow writer takes the frame duration in milliseconds.
-        imageio.mimsave(path, list(frames)[::GIF_STRIDE], duration=1000.0 * GIF_STRIDE / fps, loop=0)
-    else:
-        imageio.mimsave(path, list(frames), fps=fps, macro_block_size=8)
+        # Encoded in memory and written by us: Pillow's own file writes swallow a full disk and
+        # leave a truncated GIF. imageio's Pillow writer takes the frame duration in milliseconds.
+        buf = io.BytesIO()
+        imageio.mimsave(buf, frames[::GIF_STRIDE], format="GIF", duration=1000.0 * GIF_STRIDE / fps, loop=0)
+        write_bytes_atomic(path, buf.getvalue())
+        return path
+    # ffmpeg writes the MP4 itself, and its write errors never reach Python: the file is read
+    # back (frames counted) before it is renamed over the target, so a full disk leaves nothing.
+    with AtomicOutput(path) as out:
+        imageio.mimsave(out.tmp, frames, fps=fps, macro_block_size=8)
+        _check_complete(out.tmp, n_frames=len(frames), target=path)
     return path
+
+
+def _check_complete(tmp: Path, *, n_frames: int, target: Path) -> None:
+    """Raise :class:`OutputWriteError` for ``target`` unless the MP4 ``tmp`` decodes to ``n_frames``."""
+    import imageio_ffmpeg
+
+    try:
+        n, _ = imageio_ffmpeg.count_frames_and_secs(str(tmp))
+    except (RuntimeError, OSError):
+        n = -1
+    if n != n_frames:
+        raise OutputWriteError(target, "the encoder could not write the whole video (is the disk full?)")

@@ -409,3 +409,52 @@ def test_dynamics_seeds_are_the_one_seed_type(argv, capsys):
         main(argv)
     assert e.value.code == 2
     assert f"must be an integer in 0..{2**31 - 1}, got '{argv[2]}'" in capsys.readouterr().err
+
+
+VIDEO_CHILD = """
+import resource, sys
+from pathlib import Path
+import numpy as np
+from outputs import OutputWriteError, write_video
+rng = np.random.default_rng(0)
+frames = [rng.integers(0, 255, (96, 96, 3), dtype=np.uint8) for _ in range(40)]
+write_video(Path(sys.argv[1]) / ("ok" + sys.argv[2]), frames[:4], fps=5)
+resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, resource.RLIM_INFINITY))  # then the disk is full
+try:
+    write_video(Path(sys.argv[1]) / ("v" + sys.argv[2]), frames, fps=5)
+except OutputWriteError as exc:
+    print(exc)
+"""
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_video_full_disk_leaves_no_partial_video(tmp_path, suffix):
+    """Pillow and ffmpeg both swallow a failed write (a truncated file, no exception): the one
+    video writer must notice, say so and leave nothing."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-c", VIDEO_CHILD, str(tmp_path), suffix], capture_output=True,
+                         text=True, cwd=ROOT, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.startswith(f"cannot write {tmp_path / ('v' + suffix)}: "), (out.stdout, out.stderr[-2000:])
+    assert _names(tmp_path) == [f"ok{suffix}"]  # no truncated video, no temporary
+
+
+def test_evaluate_rerun_full_disk_keeps_the_results_json(tmp_path):
+    """The recording fails as it is finished: the evaluation's JSON is still written, with the
+    failure in it; one error line, exit 2, no partial .rrd."""
+    rrd, js = tmp_path / "ev.rrd", tmp_path / "ev.json"
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, resource.RLIM_INFINITY))
+
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-m", "training.evaluate", "--policy", "sac_state_servo", "--episodes", "1",
+                          "--seed", "10000", "--json", str(js), "--rerun", str(rrd)],
+                         capture_output=True, text=True, cwd=ROOT, env=env, preexec_fn=limit, timeout=300)
+    assert out.returncode == 2, out.stderr[-3000:]
+    assert f"error: cannot write {rrd}: " in out.stderr and "Traceback" not in out.stderr
+    doc = json.loads(js.read_text())
+    assert doc["results"]["trained"]["n_episodes"] == 1
+    assert doc["rerun_error"].startswith(f"cannot write {rrd}: ")
+    assert [n for n in _names(tmp_path) if "rrd" in n] == []
+    assert "rerun recording:" not in out.stdout

@@ -20,7 +20,7 @@ import torch
 
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import FIRST_IMAGE, OBS_MODES
-from outputs import VIDEO_SUFFIXES, OutputPathError, argtypes, check_output_path, write_json
+from outputs import VIDEO_SUFFIXES, OutputPathError, OutputWriteError, argtypes, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
 from training import POUR_ENV_ID
 from training.experts import expert_factory_for
@@ -169,10 +169,17 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
     _check_mode_and_controller(read_meta(resolve_policy_path(policy)), obs, controller, f"the policy {policy}")
     for w in others:  # a missing file or another controller is refused before any episode runs
         _check_mode_and_controller(read_meta(resolve_policy_path(w)), None, controller, f"the compared policy {w}")
-    with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
-        results = {"trained": evaluate_policy_file(policy, episodes, seed, obs, controller,
-                                                   on_step=step_hook(rec, plot_for=episode_plot),
-                                                   progress=progress, env_extra=env_extra)}
+    results: dict[str, Any] = {}
+    rerun_error: str | None = None
+    try:
+        with open_recording(rerun, "viperx-pour-evaluate", meta={"policy": policy}) as rec:
+            results["trained"] = evaluate_policy_file(policy, episodes, seed, obs, controller,
+                                                      on_step=step_hook(rec, plot_for=episode_plot),
+                                                      progress=progress, env_extra=env_extra)
+    except OutputWriteError as exc:  # the recording failed as it was finished: the episodes still count
+        if "trained" not in results:
+            raise
+        rerun_error = str(exc)
     meta = load_policy(policy).meta
     for who in compare:
         if who in BASELINES:
@@ -189,7 +196,8 @@ def run_evaluation(*, policy: str | Path, episodes: int, seed: int, obs: str | N
     paired = {f"{a} - {b}": paired_success_difference(results[a]["per_episode"], results[b]["per_episode"])
               for i, a in enumerate(names) for b in names[i + 1:]}
     return {"policy": str(policy), "n_episodes": episodes, "seeds": list(range(seed, seed + episodes)),
-            "results": results, "paired": paired, "env_extra": dict(env_extra or {}), "provenance": provenance()}
+            "results": results, "paired": paired, "env_extra": dict(env_extra or {}), "provenance": provenance(),
+            **({"rerun_error": rerun_error} if rerun_error else {})}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -228,22 +236,31 @@ def main(argv: list[str] | None = None) -> int:
                                 controller=a.controller, rerun=a.rerun,
                                 compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()),
                                 env_extra={"visual_randomization": True} if a.visual_randomization else None)
-        if a.video is not None:
-            print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if a.rerun is not None:
-        print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
     print(f"{a.episodes} episodes, seeds {a.seed}..{a.seed + a.episodes - 1}")
     print(format_table(report["results"]))
     for who, p in report["paired"].items():
         print(f"{who}: success {p['difference']:+.3f}, paired {p['level']:.0%} interval "
               f"[{p['ci'][0]:+.3f}, {p['ci'][1]:+.3f}] over {p['n']} seeds")
+    # The results first: a recording or a video that cannot be written must not cost them.
     if a.json is not None:
         write_json(a.json, report)
         print(f"wrote {a.json}")
-    return 0
+    rc = 0
+    if "rerun_error" in report:
+        print(f"error: {report['rerun_error']}", file=sys.stderr)
+        rc = 2
+    elif a.rerun is not None:
+        print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
+    if a.video is not None:
+        try:
+            print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
+        except (ValueError, OSError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            rc = 2
+    return rc
 
 
 if __name__ == "__main__":
