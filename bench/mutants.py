@@ -47,8 +47,9 @@ MUTANTS = (
            "fr.in_glass >= SUCCESS_GLASS and not cup_in_glass"),
     Mutant("terminate", "an env that never terminates", "envs/pour_env.py",
            "return obs, reward, reason is not None, False, info", "return obs, reward, False, False, info"),
-    Mutant("sign", "the sign of the pour reward term flipped", "envs/pour_env.py",
-           '"pour": 10.0 * (fr.in_glass - self._fr.in_glass)', '"pour": -10.0 * (fr.in_glass - self._fr.in_glass)'),
+    Mutant("sign", "the sign of the pour reward term flipped", "envs/reward.py",
+           '"pour": cfg.reward_pour_weight * (fr.in_glass - prev.in_glass)',
+           '"pour": -cfg.reward_pour_weight * (fr.in_glass - prev.in_glass)'),
     Mutant("loophole", "the old count: liquid in the cup counts as in the glass when the cup is in it",
            "envs/liquid.py",
            "in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height) & ~in_cup",
@@ -78,8 +79,8 @@ def _tracked_files() -> list[str]:
 
 def _copy_tree(dst: Path) -> None:
     files = _tracked_files()
-    # Untracked new task files (a change not yet committed) travel too.
-    for extra in ("envs", "tests", "outputs"):
+    # Untracked new modules (a change not yet committed, in any package the tests import) travel too.
+    for extra in ("assets", "dynamics", "envs", "training", "recording", "outputs", "tests"):
         for p in (ROOT / extra).rglob("*.py"):
             rel = str(p.relative_to(ROOT))
             if rel not in files:

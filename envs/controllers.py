@@ -22,7 +22,11 @@ finger target, and advance the physics by ``n_substeps`` MuJoCo steps.
   0.7 rad/s. With ``friction_ff=True`` (the default) the controller therefore adds the
   model's joint friction as a feed-forward on the *reference* velocity:
   ``tau_f = b qd* + f_c tanh(qd* / 0.05 rad/s)`` (``b`` = ``dof_damping``, ``f_c`` =
-  ``dof_frictionloss`` of the MJCF, the project's ground truth).
+  ``dof_frictionloss`` of the believed arm's MJCF).
+
+The computed-torque controller's EOM and friction are those of the arm it *believes*
+(:class:`envs.vx300s.RobotModel`, default the shipped arm); the joints it reads and the
+actuators it drives are the simulated arm's (:class:`envs.vx300s.ArmHandles` of the env's model).
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from typing import Protocol
 
 import mujoco
 import numpy as np
+
+from .vx300s import ArmHandles, RobotModel
 
 __all__ = [
     "Controller", "Tracking", "ServoController", "ComputedTorqueController", "CONTROLLERS", "CONTROLLER_NAMES",
@@ -88,8 +94,10 @@ class ServoController:
     name = "servo"
     compensates_dynamics = False
 
-    def __init__(self, model: mujoco.MjModel) -> None:
+    def __init__(self, model: mujoco.MjModel, arm: ArmHandles) -> None:
         self.model = model
+        self.arm_actuators = arm.arm_actuators
+        self.gripper_actuator = arm.gripper_actuator
         #: Called with ``data`` after every physics step when set (e.g. a torque observer).
         self.substep_hook = None
 
@@ -100,8 +108,8 @@ class ServoController:
         return None
 
     def reset(self, data: mujoco.MjData, target: np.ndarray, finger: float) -> None:
-        data.ctrl[:6] = target
-        data.ctrl[6] = finger
+        data.ctrl[self.arm_actuators] = target
+        data.ctrl[self.gripper_actuator] = finger
 
     def step(
         self,
@@ -111,8 +119,8 @@ class ServoController:
         finger: float,
         n_substeps: int,
     ) -> None:
-        data.ctrl[:6] = target
-        data.ctrl[6] = finger
+        data.ctrl[self.arm_actuators] = target
+        data.ctrl[self.gripper_actuator] = finger
         if self.substep_hook is None:
             mujoco.mj_step(self.model, data, nstep=n_substeps)
             return
@@ -135,12 +143,16 @@ class ComputedTorqueController:
     def __init__(
         self,
         model: mujoco.MjModel,
-        arm_dofs: np.ndarray,
-        arm_qpos: np.ndarray,
+        arm: ArmHandles,
+        *,
+        belief: RobotModel | None = None,
         friction_ff: bool = True,
     ) -> None:
+        """``model`` and ``arm``: the simulated arm (read and driven); ``belief``: the arm whose
+        EOM and friction the torques are computed from (default the shipped arm)."""
+        self.belief = RobotModel.shipped(arm.spec) if belief is None else belief
         try:
-            from dynamics import derive_eom
+            import dynamics  # noqa: F401
         except ImportError as exc:  # dynamics is part of this project; say what is missing
             raise RuntimeError(
                 "controller='ctc' needs the project's EOM (dynamics.derive_eom), which could "
@@ -150,22 +162,23 @@ class ComputedTorqueController:
         # Blocking build: an episode must not depend on whether the compiled kernels arrived
         # mid-episode (NumPy and C differ by ~1e-15, which a contact-rich rollout amplifies),
         # so a seeded episode is the same on a cold and a warm cache.
-        self.eom = derive_eom(background=False)
-        # The env's arm joints, read from its model: the EOM's vectors must be in their order.
-        expected = tuple(model.joint(int(model.dof_jntid[d])).name for d in arm_dofs)
+        self.eom = self.belief.eom(background=False)
+        # The simulated arm's joints: the EOM's vectors must be in their order.
+        expected = tuple(model.joint(int(j)).name for j in arm.arm_joints)
         if tuple(self.eom.joint_names) != expected:
             raise RuntimeError(
                 f"EOM joints {tuple(self.eom.joint_names)} differ from the arm's {expected}"
             )
-        self.dofs = np.asarray(arm_dofs)
-        self.qadr = np.asarray(arm_qpos)
-        self.finger_qadr = model.joint("left_finger").qposadr[0]
-        self.finger_dof = model.joint("left_finger").dofadr[0]
+        self.dofs = arm.arm_dofs
+        self.qadr = arm.arm_qpos
+        self.arm_actuators = arm.arm_actuators
+        self.gripper_actuator = arm.gripper_actuator
+        self.finger_qadr = arm.finger_qpos[0]
+        self.finger_dof = arm.finger_dofs[0]
         self.kp = CTC_OMEGA**2
         self.kd = 2.0 * CTC_OMEGA
         self.friction_ff = bool(friction_ff)
-        self.damping = model.dof_damping[self.dofs].copy()
-        self.frictionloss = model.dof_frictionloss[self.dofs].copy()
+        self.damping, self.frictionloss = self.belief.joint_friction()
         self.lo = model.actuator_ctrlrange[:, 0].copy()
         self.hi = model.actuator_ctrlrange[:, 1].copy()
         #: Called with ``data`` after every physics step when set (e.g. a torque observer).
@@ -180,10 +193,8 @@ class ComputedTorqueController:
         return state
 
     def __setstate__(self, state: dict) -> None:
-        from dynamics import derive_eom
-
         self.__dict__.update(state)
-        self.eom = derive_eom(background=False)
+        self.eom = self.belief.eom(background=False)
 
     def reset_stats(self) -> None:
         self.track_sq_sum = 0.0
@@ -223,8 +234,8 @@ class ComputedTorqueController:
             q = data.qpos[self.qadr]
             qd = data.qvel[self.dofs]
             tau = self.torque(q, qd, q_ref, qd_ref)
-            data.ctrl[:6] = tau
-            data.ctrl[6] = GRIPPER_KP * (finger - data.qpos[self.finger_qadr])
+            data.ctrl[self.arm_actuators] = tau
+            data.ctrl[self.gripper_actuator] = GRIPPER_KP * (finger - data.qpos[self.finger_qadr])
             np.clip(data.ctrl, self.lo, self.hi, out=data.ctrl)
             mujoco.mj_step(m, data)
             if self.substep_hook is not None:
@@ -248,12 +259,13 @@ CONTROLLERS: dict[str, type[Controller]] = {"servo": ServoController, "ctc": Com
 CONTROLLER_NAMES = tuple(CONTROLLERS)
 
 
-def make_controller(name: str, model: mujoco.MjModel, arm_dofs: np.ndarray, arm_qpos: np.ndarray, *,
+def make_controller(name: str, model: mujoco.MjModel, arm: ArmHandles, *, belief: RobotModel | None = None,
                     friction_ff: bool = True) -> Controller:
-    """The controller ``name`` for ``model``'s arm (dof and qpos addresses of the six joints);
-    ``friction_ff`` is the computed-torque controller's friction feed-forward."""
+    """The controller ``name`` for the simulated arm ``arm`` in ``model``; ``belief`` is the arm a
+    model-based controller believes (default the shipped arm), ``friction_ff`` the
+    computed-torque controller's friction feed-forward."""
     if name == "servo":
-        return ServoController(model)
+        return ServoController(model, arm)
     if name == "ctc":
-        return ComputedTorqueController(model, arm_dofs, arm_qpos, friction_ff=friction_ff)
+        return ComputedTorqueController(model, arm, belief=belief, friction_ff=friction_ff)
     raise ValueError(f"unknown controller {name!r}; valid values: {', '.join(map(repr, CONTROLLER_NAMES))}")

@@ -51,7 +51,6 @@ is run as a program, so importing the expert never imports ``training``;
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -59,9 +58,14 @@ import numpy as np
 
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
-from .pour_env import CONTROL_DT as DT, GRASP_HEIGHT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
+from .pour_env import CONTROL_DT as DT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
 from .controllers import CONTROLLER_NAMES, CONTROLLERS
 from .tasks import TASKS
+from .expert_plan import _Plan, _Segment
+from .expert_metering import DITHER_AMP, DITHER_PERIOD, METER_FROM, MeteringMixin
+from .vx300s import RobotModel
+
+GRASP_HEIGHT = sc.GRASP_HEIGHT
 
 __all__ = ["PourExpert", "expert_for"]
 
@@ -71,16 +75,6 @@ LIP_CLEARANCE = 0.045  # lowest lip height above the glass rim, m (the lower fin
 LIP_BACK = 0.035  # lip aimed this far back from the glass axis (toward the cup body), m
 POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
 LEAD_ML = 6.0  # amount task: liquid that still leaves the cup once it is turned back, ml
-METER_FROM = 1.2  # amount task: tilt from which the flow is metered, rad
-METER_UP = 0.12  # amount task: tilt rate while nothing flows, rad/s
-METER_BACK = 0.4  # amount task: tilt back-off rate while the flow is too strong, rad/s
-METER_FLOW = 2.5  # amount task: most liquid to leave the cup in one step, ml
-METER_STOP = 1.0  # amount task: tilt rate when turning back at the target, rad/s
-WEIGH_WINDOW = 10  # torque estimator: the mean of this many env steps' readings (a dither period) ...
-FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
-FLOW_STILL = 0.6  # torque estimator: less flow than this (ml per step) counts as none
-DITHER_AMP = 0.008  # torque estimator: shoulder dither while metering, rad ...
-DITHER_PERIOD = 10  # ... over this many env steps (0.4 s)
 TORQUE_LEAD_ML = 12.0  # torque estimator: the lead (the weighed liquid lags the pour)
 #: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
 ESTIMATORS = ("privileged", "torque")
@@ -94,53 +88,11 @@ LOCATE_TRIES = 5  # perception="camera": overview captures before the expert giv
 WRIST_MAX_SHIFT = 0.03  # a wrist estimate further than this from the overview's is not used, m
 
 
-@dataclass
-class _Segment:
-    q: np.ndarray  # (6,) joint waypoint at the end of the segment
-    gripper: float  # gripper command during the segment
-    steps: int  # duration, env steps (>= 1)
-    name: str
-    settle: bool = False  # at the end, wait (up to SETTLE_MAX steps) until the joints arrive
-
-
-@dataclass
-class _Plan:
-    segments: list[_Segment] = field(default_factory=list)
-    index: int = 0
-    k: int = 0
-    start_q: np.ndarray | None = None
-    integral: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    replanned: bool = False
-    glass: np.ndarray | None = None
-    upright: np.ndarray | None = None  # (6,) the carry pose over the glass, cup upright
-    stopped: bool = False  # amount task: the pour was cut short at the target
-    prev_left: float = 0.0  # amount task: liquid out of the cup at the last step, ml
-    tilt_table: np.ndarray | None = None  # (len(tilts), 6) joint waypoints of the tilt
-    theta: float = 0.0  # amount task: the tilt reference while metering, rad
-    # perception="camera" only:
-    cup: np.ndarray | None = None  # (3,) the cup's estimated bottom centre before the grasp, m
-    locate_tries: int = 0  # overview captures so far that missed an object
-    locating: bool = False  # an object was missed: look again at the next step
-    #: Why the expert gave up (an object missed LOCATE_TRIES times; it then stands still), or None.
-    perception_failed: str | None = None
-    in_hand: tuple[np.ndarray, np.ndarray] | None = None  # cup bottom and axis, gripper frame
-    located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
-    weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
-    full_ml: float | None = None  # torque estimator: the cup's liquid weighed during the carry, ml
-    left_hist: list = field(default_factory=list)  # torque estimator: liquid out of the cup per step, ml
-
-    @property
-    def phase(self) -> str:
-        if self.index >= len(self.segments):
-            return "done"
-        return self.segments[self.index].name
-
-
 def _obs(obs: np.ndarray, key: str) -> np.ndarray:
     return np.asarray(obs[OBS_LAYOUT[key]], dtype=np.float64)
 
 
-class PourExpert:
+class PourExpert(MeteringMixin):
     """Scripted grasp-and-pour policy with an SB3-style ``predict``.
 
     Args:
@@ -172,6 +124,8 @@ class PourExpert:
             arm's momentum observer (:mod:`envs.liquid_observer`, joint readings only), read
             through ``liquid_source()`` (a :class:`envs.liquid_observer.LiquidReading`), the
             cup weighed during the carry and then watched as it empties (one env at a time).
+        belief: the arm the plan's IK and the servo feed-forward are computed on
+            (:class:`envs.vx300s.RobotModel`; default the shipped arm).
     """
 
     def __init__(
@@ -187,6 +141,7 @@ class PourExpert:
         cameras: Any = None,
         estimator: str = "privileged",
         liquid_source: Any = None,
+        belief: RobotModel | None = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -217,7 +172,7 @@ class PourExpert:
         self.estimator = estimator
         self.liquid_source = liquid_source
         self.obs_dim = STATE_DIM + (1 if task == "amount" else 0)
-        self.ik = ArmIK()
+        self.ik = ArmIK(belief=belief)
         self.speed = speed
         self.tilt_max = tilt_max
         self._tilts = np.concatenate(
@@ -527,79 +482,6 @@ class PourExpert:
                     self._grasp_made(obs, plan)
         return action.astype(np.float32), plan
 
-    def _q_at(self, plan: _Plan, theta: float) -> np.ndarray:
-        """Joint waypoint (6,) of the planned tilt at cup tilt ``theta``, rad (interpolated)."""
-        tab = plan.tilt_table
-        return np.array([np.interp(theta, self._tilts, tab[:, j]) for j in range(tab.shape[1])])
-
-    def _meter(self, obs: np.ndarray, plan: _Plan) -> tuple[np.ndarray, np.ndarray]:
-        """Amount task: the tilt follows the flow; ``(q_des, qd_des)`` for this step.
-
-        Liquid that has left the cup (in the glass, in flight or spilled) is
-        ``(1 - fraction in cup) * liquid_ml``. The tilt reference rises while nothing
-        flows, holds while a thin stream runs and backs off when more than
-        :data:`METER_FLOW` ml left in the last step, so the liquid leaves in small
-        portions. Once ``target - lead_ml`` has left, the cup turns back upright (what
-        leaves while it turns is the lead) and the plan continues with "return".
-        """
-        if self.estimator == "torque":
-            # The weighed liquid is a median over a few steps, and the flow its change over
-            # FLOW_SPAN steps: a per-step difference of the estimate would make the tilt chatter
-            # (and the chatter the estimate).
-            left = self._left_weighed(plan)
-            plan.left_hist.append(left)
-            past = plan.left_hist[-FLOW_SPAN - 1] if len(plan.left_hist) > FLOW_SPAN else plan.left_hist[0]
-            flow = (left - past) / FLOW_SPAN
-        else:
-            left = (1.0 - float(_obs(obs, "fractions")[1])) * self.liquid_ml
-            flow = left - plan.prev_left
-        plan.prev_left = left
-        target = float(obs[self.obs_dim - 1])
-        if left >= target - self.lead_ml:
-            plan.stopped = True
-        if plan.stopped:
-            # Turn back at full speed (a smoothstep start would pour on), then return.
-            rate = -METER_STOP
-            if plan.theta + rate * DT <= METER_FROM - 0.3:
-                here = self._q_at(plan, plan.theta)
-                back = self._seg("return", here, plan.upright, -1.0, min_steps=8)
-                plan.segments = plan.segments[: plan.index] + [
-                    _Segment(here, -1.0, 1, "return"), back, _Segment(plan.upright, -1.0, 1000, "done"),
-                ]
-                plan.k = 0
-                return here, np.zeros(6)
-        elif flow <= (FLOW_STILL if self.estimator == "torque" else 1e-6):
-            rate = METER_UP
-        elif self.estimator != "torque" and flow > min(METER_FLOW, 0.2 * (target - left)):
-            # A thinner stream as the target comes near. (The weighed flow is too coarse and
-            # too late for this: the torque estimator holds the tilt while liquid runs.)
-            rate = -METER_BACK
-        else:
-            rate = 0.0
-        theta = float(np.clip(plan.theta + rate * DT, 0.0, self.tilt_max))
-        q_des = self._q_at(plan, theta)
-        qd_des = (q_des - self._q_at(plan, plan.theta)) / DT
-        plan.theta = theta
-        return q_des, qd_des
-
-    def _weigh(self, plan: _Plan) -> None:
-        """Torque estimator: keep the observer's valid reading of this step, ml."""
-        r = self.liquid_source()
-        if r is not None and r.valid:
-            plan.weighed.append(float(r.liquid_ml))
-
-    def _left_weighed(self, plan: _Plan) -> float:
-        """Torque estimator: liquid out of the cup, ml: the carry's weight less the mean of
-        the last :data:`WEIGH_WINDOW` readings (one dither period: the per-step estimate
-        swings with the dither and jumps as the stream starts and stops)."""
-        if plan.full_ml is None:
-            plan.full_ml = float(np.median(plan.weighed)) if plan.weighed else self.liquid_ml
-            plan.weighed = []
-        self._weigh(plan)
-        if not plan.weighed:
-            return 0.0
-        return plan.full_ml - float(np.mean(plan.weighed[-WEIGH_WINDOW:]))
-
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """SB3-style: ``(action, state)`` for one observation (D,) or a batch (n, D).
 
@@ -652,7 +534,7 @@ def expert_for(env: Any, perception: str = "state", cameras: Any = None,
                          "env was made without (liquid_observer=False)")
     source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
-                      estimator=estimator, liquid_source=source)
+                      estimator=estimator, liquid_source=source, belief=getattr(u, "belief", None))
 
 if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI at its old name (see the docstring)
     from training.expert_runner import main

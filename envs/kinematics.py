@@ -1,7 +1,8 @@
 """Inverse kinematics of the vx300s pinch site with MuJoCo's Jacobians.
 
-:class:`ArmIK` owns a private ``MjModel``/``MjData`` of the bare arm (``assets`` variant
-``"arm"``), so solving never touches a simulation's state. The solver is damped least
+:class:`ArmIK` owns a private ``MjModel``/``MjData`` of the bare arm it believes (the servo
+arm of an :class:`envs.vx300s.RobotModel`, default the shipped one), so solving never touches a
+simulation's state. The solver is damped least
 squares on the six arm joints, with a 6-D task error (pinch position, m, and orientation
 as a rotation vector from :func:`mujoco.mju_subQuat`, rad) and joint-range clamping.
 """
@@ -11,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from assets import ARM_JOINTS, load_model
+from .vx300s import ARM_JOINTS, ArmHandles, RobotModel
 
 __all__ = ["ARM_JOINTS", "ArmIK", "quat_from_yaw_tilt", "rotmat"]
 
@@ -41,17 +42,20 @@ class ArmIK:
 
     Args:
         damping: Levenberg-Marquardt damping lambda (added as lambda^2 I), unitless.
+        belief: the arm whose kinematics are solved (default the shipped arm).
     """
 
-    def __init__(self, damping: float = 1e-2) -> None:
-        self.model = load_model("arm")
+    def __init__(self, damping: float = 1e-2, *, belief: RobotModel | None = None) -> None:
+        self.belief = RobotModel.shipped() if belief is None else belief
+        self.model = self.belief.servo_model()
         self.data = mujoco.MjData(self.model)
-        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("home").id)
-        self.site = self.model.site("pinch").id
-        self.qadr = np.array([self.model.joint(j).qposadr[0] for j in ARM_JOINTS])
-        self.dadr = np.array([self.model.joint(j).dofadr[0] for j in ARM_JOINTS])
-        self.lo = np.array([self.model.joint(j).range[0] for j in ARM_JOINTS])
-        self.hi = np.array([self.model.joint(j).range[1] for j in ARM_JOINTS])
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(self.belief.spec.home_key).id)
+        self.arm = ArmHandles.from_model(self.model, self.belief.spec)
+        self.site = self.arm.pinch_site
+        self.qadr = self.arm.arm_qpos
+        self.dadr = self.arm.arm_dofs
+        self.lo = self.arm.joint_lo
+        self.hi = self.arm.joint_hi
         self.damping = damping
         self._jacp = np.zeros((3, self.model.nv))
         self._jacr = np.zeros((3, self.model.nv))

@@ -68,11 +68,12 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadModel, PayloadTracker,
-                               PourMassFilter, estimate_payload, joint_sigma, nominal_friction)
+from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadTracker, PourMassFilter,
+                               estimate_payload, joint_sigma)
 from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
 
 from . import scene as sc
+from .vx300s import ArmHandles, RobotModel
 
 __all__ = ["LiquidObserver", "LiquidReading", "JointSensor", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
 
@@ -162,13 +163,11 @@ def nominal_com(env: Any) -> np.ndarray:
     (at reset), relative to the grasp point ``GRASP_HEIGHT`` up the cup's axis (the pinch
     frame's z axis is the cup's axis in a level side grasp).
     """
-    from .pour_env import GRASP_HEIGHT
-
     cup = env.model.body("cup").id
     m_cup = float(env.model.body_mass[cup])
     m_liq = env.params.particle_mass * env.n_particles
-    z = (m_cup * env.model.body_ipos[cup][2] + m_liq * float(np.mean(env._settled[:, 2]))) / (m_cup + m_liq)
-    return np.array([0.0, 0.0, z - GRASP_HEIGHT])
+    z = (m_cup * env.model.body_ipos[cup][2] + m_liq * float(np.mean(env.settled_liquid[:, 2]))) / (m_cup + m_liq)
+    return np.array([0.0, 0.0, z - sc.GRASP_HEIGHT])
 
 
 def pour_onset(env: Any) -> float:
@@ -181,7 +180,7 @@ def pour_onset(env: Any) -> float:
     liquid that first leaves at a larger tilt (62-71 degrees on the tuning seeds), so this is
     a conservative bound: 29 degrees for the 100 ml task.
     """
-    h = float(np.max(env._settled[:, 2])) + float(env.particle_radius)
+    h = float(np.max(env.settled_liquid[:, 2])) + float(env.particle_radius)
     return float(np.arctan2(max(sc.CUP_HEIGHT - h, 0.0), sc.CUP_INNER_RADIUS))
 
 
@@ -189,23 +188,25 @@ class LiquidObserver:
     """The env-side observer: attach to a pour env's controller, read joint signals only.
 
     Args:
-        env: the (unwrapped) pour env; its ``controller.substep_hook`` is taken.
+        env: the (unwrapped) pour env; its ``controller.substep_hook`` is taken, and its
+            simulated arm (``env.arm``, :class:`envs.vx300s.ArmHandles`) is what is read.
         gain: observer gain, 1/s.
-        friction: ``(FrictionModel, params)``, or ``None`` for the MJCF's nominal friction.
+        friction: ``(FrictionModel, params)``, or ``None`` for the believed arm's MJCF friction.
+        belief: the arm the observer believes (its EOM, friction, payload kinematics, gripper
+            limits; :class:`envs.vx300s.RobotModel`); default the env's ``belief``.
     """
 
     def __init__(self, env: Any, *, gain: float = OBSERVER_GAIN, friction=None,
                  com_prior_std: float = COM_PRIOR_STD, com_track: bool = False,
                  com_horizon: float = COM_HORIZON, inertial: bool = True,
                  sensor: JointSensor | None = None, sliding: float = SLIDING_FRICTION,
-                 lagged_regressor: bool | None = None, pour_filter: bool | None = None) -> None:
-        from dynamics import derive_eom
-
-        from .kinematics import ARM_JOINTS
-        from .pour_env import FINGER_CLOSED, FINGER_OPEN, GRASP_HEIGHT
-
+                 lagged_regressor: bool | None = None, pour_filter: bool | None = None,
+                 belief: RobotModel | None = None) -> None:
         m = env.model
         self.env = env
+        self.belief = env.belief if belief is None else belief
+        spec = self.belief.spec
+        arm: ArmHandles = env.arm
         self.com_prior_std, self.com_track, self.inertial = float(com_prior_std), bool(com_track), bool(inertial)
         self.sliding = float(sliding)
         # Both default to on with robot-like readings (the slow, noisy observer) and off with
@@ -214,22 +215,22 @@ class LiquidObserver:
         if pour_filter is None:
             pour_filter = sensor is not None
         self.dt = float(m.opt.timestep)
-        self.arm_qpos = np.asarray(env.arm_qpos)
-        self.arm_dofs = np.asarray(env.arm_dofs)
-        self.finger_qpos = np.asarray(env.finger_qpos)
-        self.finger_dof = m.joint("left_finger").dofadr[0]
-        self.finger_lo = FINGER_CLOSED + GAP_MIN
-        self.finger_hi = FINGER_OPEN - GAP_OPEN_MARGIN
-        self.lift_z = GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
+        self.arm_qpos = arm.arm_qpos
+        self.arm_dofs = arm.arm_dofs
+        self.finger_qpos = arm.finger_qpos
+        self.finger_dof = arm.finger_dofs[0]
+        self.finger_lo = spec.finger_closed + GAP_MIN
+        self.finger_hi = spec.finger_open - GAP_OPEN_MARGIN
+        self.lift_z = sc.GRASP_HEIGHT + LIFT_MIN  # the table top is at z = 0
         if friction is None:
-            fm, fp = nominal_friction(joints=ARM_JOINTS)
+            fm, fp = self.belief.friction()
             friction = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
         self.friction = friction
         self.v_stick = STICK_WIDTHS * np.broadcast_to(np.asarray(self.friction[0].v_eps, float), (6,))
         self.coulomb = self.friction[0].coulomb_level(self.friction[1])
         # With robot-like readings the viscous friction is integrated from the encoder's
         # positions: the coarse velocity unit's error would not average out (see MomentumObserver).
-        self.observer = MomentumObserver(derive_eom(), gain=gain, friction=self.friction,
+        self.observer = MomentumObserver(self.belief.eom(), gain=gain, friction=self.friction,
                                          viscous_from_positions=sensor is not None)
         self.sensor = sensor
         if sensor is not None:
@@ -242,7 +243,7 @@ class LiquidObserver:
             self.noise_sigma = sensor.torque_noise * np.asarray(lim, float) * np.sqrt(a / (2.0 - a))
         else:
             self.noise_sigma = np.zeros(6)
-        self.payload = PayloadModel()
+        self.payload = self.belief.payload()
         k = float(self.observer.gain[0])
         self.pour_onset = pour_onset(env)
         self.mass_filter = (PourMassFilter(onset=self.pour_onset, rate=POUR_RATE, hold=POUR_HOLD_TAUS / k, lag=k,
@@ -270,12 +271,10 @@ class LiquidObserver:
         return state
 
     def __setstate__(self, state: dict) -> None:
-        from dynamics import derive_eom
-
         cls, observer_state = state["observer"]
         observer = cls.__new__(cls)
         observer.__dict__.update(observer_state)
-        observer.eom = derive_eom()
+        observer.eom = state["belief"].eom()
         self.__dict__.update(state)
         self.observer = observer
 

@@ -7,7 +7,8 @@ from typing import Any
 import numpy as np
 
 from .liquid import Fractions
-from .pour_env import TILT_TARGET, ViperXPourEnv
+from .pour_env import ViperXPourEnv
+from .reward import TILT_TARGET, AmountRewardConfig
 from .tasks import AMOUNT_ENV_ID
 
 __all__ = ["ViperXPourAmountEnv", "TARGET_RANGE", "POUR_OVER_TILT", "FLIGHT_SPEED"]
@@ -146,28 +147,32 @@ class ViperXPourAmountEnv(ViperXPourEnv):
             fr.left_cup > 0.0 and self._cup_tilt() < POUR_OVER_TILT and not self._in_flight()
         )
 
+    def _reward_config(self, reward_shaping: str) -> AmountRewardConfig:
+        return AmountRewardConfig(reward_shaping=reward_shaping)
+
     def _fill(self, fr: Fractions) -> float:
         p, t = fr.in_glass * self.liquid_ml, self.target_ml
         return 1.0 - min(abs(p - t), t) / t
 
     def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
+        cfg = self.reward_config
         sh = self._shaping(grasped)
         v = self.liquid_ml
         poured = fr.in_glass * v
         fill = self._fill(fr)
         upright = float(grasped) * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
         terms = {
-            "reach": 0.1 * sh["reach"],
-            "grasped": 0.2 * sh["grasped"],
-            "lift": 0.3 * sh["lift"],
-            "over": 0.3 * sh["over"],
-            "tilt": 0.3 * sh["tilt"] * float(poured < self.target_ml),
-            "upright": 0.3 * upright * float(poured >= self.target_ml - self.tolerance_ml),
-            "fill": 1.0 * fill,
-            "pour": 10.0 * (fill - self._fill(self._fr)),  # self._fr: the last step's fractions
-            "spill": -10.0 * (fr.outside - self._fr.outside),
-            "cup_in_glass": -0.5 * float(cup_in_glass),
-            "success": 1.0 * float(self._is_success(fr, cup_in_glass)),
+            "reach": cfg.reward_reach_weight * sh["reach"],
+            "grasped": cfg.reward_grasp_weight * sh["grasped"],
+            "lift": cfg.reward_lift_weight * sh["lift"],
+            "over": cfg.reward_over_weight * sh["over"],
+            "tilt": cfg.reward_tilt_weight * sh["tilt"] * float(poured < self.target_ml),
+            "upright": cfg.reward_upright_weight * upright * float(poured >= self.target_ml - self.tolerance_ml),
+            "fill": cfg.reward_fill_weight * fill,
+            "pour": cfg.reward_pour_weight * (fill - self._fill(self._fr)),  # self._fr: the last step's fractions
+            "spill": -cfg.reward_spill_weight * (fr.outside - self._fr.outside),
+            "cup_in_glass": -cfg.reward_cup_in_glass_weight * float(cup_in_glass),
+            "success": cfg.reward_success_weight * float(self._is_success(fr, cup_in_glass)),
         }
         return float(sum(terms.values())), terms
 

@@ -11,74 +11,29 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .controllers import CONTROLLER_NAMES, make_controller
+from .arguments import RENDER_CAMERAS, RENDER_MODES, check_arguments  # noqa: F401  (RENDER_CAMERAS: re-exported)
+from .controllers import make_controller
 from .gl import check_render_allowed
-from .kinematics import ARM_JOINTS, ArmIK, quat_from_yaw_tilt
+from .kinematics import ArmIK, quat_from_yaw_tilt
 from .liquid import Fractions, fractions_of, inside_container, liquid_masks
 from .liquid_observer import LiquidObserver
+from .obs_render import ObservationCamera, hidden_liquid_geoms
+from .observation import CAMERAS, FIRST_IMAGE, OBS_MODES, STATE_FIELDS, ObsLayout, observation_space  # noqa: F401
+from .reward import REWARD_SHAPINGS, RewardConfig, pour_terms, shaping_terms  # noqa: F401
 from .tasks import ENV_ID, task_of
 from .visuals import VisualRandomizer
+from .vx300s import ACTION_DIM, ARM_ACTION, FINGER_OPEN, GRIPPER_ACTION, HOME, PAD_INSET, VX300S, ArmHandles, RobotModel
+
+# Re-exported from their homes, where code that imported them from here still finds them.
+from .observation import OBS_LAYOUT, PROPRIO_DIM, PROPRIO_FIELDS, PROPRIO_LAYOUT, STATE_DIM, layout  # noqa: F401,E402
+from .reward import IN_GLASS_PENALTY, LIFT_HEIGHT, OFF_TABLE_RISE, TILT_TARGET  # noqa: F401,E402
+from .scene import GRASP_HEIGHT  # noqa: F401,E402
+from .vx300s import FINGER_CLOSED  # noqa: F401,E402
 
 __all__ = ["ViperXPourEnv", "FIRST_IMAGE", "OBS_LAYOUT", "PROPRIO_LAYOUT", "STATE_FIELDS", "PROPRIO_FIELDS", "layout"]
 
-#: The "state" observation, in order: (name, size, meaning). Slices and sizes follow.
-STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
-    ("qpos", 6, "arm joint angles, rad (ARM_JOINTS order)"),
-    ("qvel", 6, "arm joint velocities, rad/s"),
-    ("gripper_gap", 1, "distance between the finger pads, m"),
-    ("pinch_pos", 3, "pinch site (between the pads), world, m"),
-    ("cup_pos", 3, "cup bottom centre, world, m"),
-    ("cup_quat", 4, "cup orientation, w x y z"),
-    ("glass_pos", 3, "glass bottom centre, world, m"),
-    ("fractions", 3, "liquid in glass, in cup, spilled (each 0..1)"),
-    ("target_offset", 6, "joint targets minus joint angles, rad"),
-    ("gripper_cmd", 1, "last gripper command, -1 closed .. +1 open"),
-    ("pinch_to_grasp", 3, "cup grasp point minus pinch position, m"),
-    ("cup_mouth_to_glass", 3, "glass mouth minus cup mouth, m"),
-)
-#: The "proprio" vector of the "rgb" observation: the fields a real arm measures.
-PROPRIO_FIELDS: tuple[str, ...] = ("qpos", "qvel", "gripper_gap", "target_offset", "gripper_cmd")
-
-
-def layout(fields: tuple[tuple[str, int, str], ...]) -> dict[str, slice]:
-    """Index ranges of a flat vector made of ``fields`` (name, size, meaning), in order."""
-    out, i = {}, 0
-    for name, size, _ in fields:
-        out[name] = slice(i, i + size)
-        i += size
-    return out
-
-
-def _sizes(fields) -> dict[str, int]:
-    return {name: size for name, size, _ in fields}
-
-
-def _sub_layout(fields, names: tuple[str, ...]) -> tuple[tuple[str, int, str], ...]:
-    by_name = {f[0]: f for f in fields}
-    return tuple(by_name[n] for n in names)
-
-
-#: Index ranges of the "state" observation (a flat float32 vector of length STATE_DIM).
-OBS_LAYOUT: dict[str, slice] = layout(STATE_FIELDS)
-STATE_DIM = sum(_sizes(STATE_FIELDS).values())
-#: Index ranges of the "proprio" vector of the "rgb" observation (length PROPRIO_DIM).
-PROPRIO_LAYOUT: dict[str, slice] = layout(_sub_layout(STATE_FIELDS, PROPRIO_FIELDS))
-PROPRIO_DIM = sum(_sizes(_sub_layout(STATE_FIELDS, PROPRIO_FIELDS)).values())
-
-OBS_MODES = ("state", "rgb", "state+rgb")
-CAMERAS = ("overview", "wrist_cam")
-FIRST_IMAGE = "first_image"  # the observation key (and the argument) of the reset's image
-RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
-RENDER_MODES = ("rgb_array", "depth_array")
-
 FRAME_SKIP = 10  # physics steps per env step
 CONTROL_DT = sc.SceneParams.timestep * FRAME_SKIP  # env control period, s (0.04: 25 Hz)
-HOME = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0])
-FINGER_OPEN, FINGER_CLOSED = 0.057, 0.021  # left finger joint, m
-PAD_INSET = 0.008  # pad inner face is this far inside the finger joint position, m
-GRASP_HEIGHT = 0.05  # grasp point above the cup bottom, m (the pads centre; near the loaded COM)
-LIFT_HEIGHT = 0.12  # cup lift that earns the full lift term, m
-TILT_TARGET = 2.0  # cup tilt (rad from upright) that earns the full tilt term
 MAX_DELTA = 0.04  # joint target change per env step at |action| = 1, rad
 MAX_LEAD = 0.25  # targets stay within this of the measured joint angles, rad
 SUCCESS_GLASS = 0.8  # success: at least this fraction of the liquid in the glass ...
@@ -86,12 +41,6 @@ SUCCESS_OUTSIDE = 0.1  # ... and at most this fraction in neither container
 SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside (spilled)
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
-IN_GLASS_PENALTY = 0.5  # reward per step taken away while the cup is in or touching the glass
-#: Reward shapings (``reward_shaping=``): "linear", the v0 terms as first written; "lift_first"
-#: pays half the grasp term while the cup is on the table and a concave lift term (the 2026-12
-#: change for RL from scratch, which held the cup on the table under "linear"; docs/training.md).
-REWARD_SHAPINGS = ("linear", "lift_first")
-OFF_TABLE_RISE = 0.02  # "lift_first": the grasp term is paid in full from this clearance up, m
 #: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
 RECORDED_INFO = {
     "fraction_in_glass": "liquid/fraction_in_glass",
@@ -112,10 +61,6 @@ RECORDED_TABS = {RECORDED_INFO[k]: OBSERVER_TAB for k in ("cup_ml", "observed_li
 #: some trees sleep, and the next mj_step stops ("contact between sleeping bodies"); the
 #: env's pickling carries them.
 _DATA_COUNTS = ("nbody_awake", "ntree_awake", "nv_awake", "nparent_awake", "nisland")
-
-
-def _geom_names(m: mujoco.MjModel) -> set[str]:
-    return {m.geom(i).name for i in range(m.ngeom)}
 
 
 class ViperXPourEnv(gym.Env):
@@ -307,39 +252,14 @@ class ViperXPourEnv(gym.Env):
         reward_shaping: str = "linear",
         **unknown: Any,
     ) -> None:
-        if unknown:
-            raise ValueError(
-                f"unknown argument(s) {sorted(unknown)} for {self.env_id}; valid ones: "
-                f"{', '.join(self._KWARGS)}"
-            )
-        for name, v in (("ctc_friction_ff", ctc_friction_ff), ("visual_randomization", visual_randomization),
-                        ("liquid_observer", liquid_observer), ("first_image", first_image)):
-            _flag(name, v)
-        _choice("obs_mode", obs_mode, OBS_MODES)
-        _choice("controller", controller, CONTROLLER_NAMES)
-        _choice("camera", camera, CAMERAS)
-        _choice("render_camera", render_camera, RENDER_CAMERAS)
-        _choice("reward_shaping", reward_shaping, REWARD_SHAPINGS)
-        if render_mode is not None:
-            _choice("render_mode", render_mode, RENDER_MODES)
-        if isinstance(image_size, (int, np.integer)):
-            image_size = (int(image_size), int(image_size))
-        if (
-            not isinstance(image_size, (tuple, list))
-            or len(image_size) != 2
-            or not all(isinstance(v, (int, np.integer)) and 8 <= v <= 1024 for v in image_size)
-        ):
-            raise ValueError(f"image_size must be an int or (H, W) in 8..1024, got {image_size!r}")
-        if first_image and obs_mode == "state":
-            raise ValueError("first_image=True needs an image obs_mode ('rgb' or 'state+rgb'), got obs_mode='state'")
-        sc.check_liquid(n_particles, liquid_ml)
-        if not 0.0 <= float(start_grasped_prob) <= 1.0:
-            raise ValueError(f"start_grasped_prob must be in [0, 1], got {start_grasped_prob!r}")
-        if not 0.0 <= float(reset_noise) <= 0.2:
-            raise ValueError(f"reset_noise must be in [0, 0.2] rad, got {reset_noise!r}")
-        for name, v in (("render_width", render_width), ("render_height", render_height)):
-            if not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
-                raise ValueError(f"{name} must be an integer in 16..4096, got {v!r}")
+        image_size = check_arguments(
+            self.env_id, self._KWARGS, unknown, obs_mode=obs_mode, controller=controller, render_mode=render_mode,
+            n_particles=n_particles, liquid_ml=liquid_ml, image_size=image_size, camera=camera,
+            render_width=render_width, render_height=render_height, render_camera=render_camera,
+            reset_noise=reset_noise, start_grasped_prob=start_grasped_prob, ctc_friction_ff=ctc_friction_ff,
+            visual_randomization=visual_randomization, liquid_observer=liquid_observer, first_image=first_image,
+            reward_shaping=reward_shaping,
+        )
 
         self.obs_mode = obs_mode
         self.controller_name = controller
@@ -353,6 +273,7 @@ class ViperXPourEnv(gym.Env):
         self.reset_noise = float(reset_noise)
         self.start_grasped_prob = float(start_grasped_prob)
         self.reward_shaping = reward_shaping
+        self.reward_config = self._reward_config(reward_shaping)
         self.frame_skip = FRAME_SKIP
 
         self.params = sc.SceneParams(
@@ -360,7 +281,6 @@ class ViperXPourEnv(gym.Env):
         )
         self.liquid = sc.liquid(self.params)
         self.particle_radius = self.liquid.radius
-        self._settled = self.liquid.points
         self.model = sc.build_model(self.params)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -369,33 +289,33 @@ class ViperXPourEnv(gym.Env):
         m.vis.global_.offheight = max(m.vis.global_.offheight, self.render_height, self.image_size[0])
         self.dt = m.opt.timestep * self.frame_skip
 
-        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in ARM_JOINTS])
-        self.arm_dofs = np.array([m.joint(j).dofadr[0] for j in ARM_JOINTS])
-        self.lo = m.jnt_range[[m.joint(j).id for j in ARM_JOINTS], 0].copy()
-        self.hi = m.jnt_range[[m.joint(j).id for j in ARM_JOINTS], 1].copy()
-        self.finger_qpos = np.array([m.joint("left_finger").qposadr[0], m.joint("right_finger").qposadr[0]])
+        #: The simulated arm: its ids in the model this env steps.
+        self.arm = ArmHandles.from_model(m, VX300S)
+        #: The arm the controller, the liquid observer and the expert believe (its own MjModels,
+        #: never this env's); the shipped arm.
+        self.belief = RobotModel.shipped(VX300S)
+        self.arm_qpos = self.arm.arm_qpos
+        self.arm_dofs = self.arm.arm_dofs
+        self.lo = self.arm.joint_lo
+        self.hi = self.arm.joint_hi
+        self.finger_qpos = self.arm.finger_qpos
         self.cup_id = m.body("cup").id
         self.glass_id = m.body("glass").id
         self.cup_qpos = m.joint("cup_free").qposadr[0]
         self.glass_qpos = m.joint("glass_free").qposadr[0]
-        self.pinch_id = m.site("pinch").id
+        self.pinch_id = self.arm.pinch_site
         self.particle_ids = np.array([m.body(f"liquid_{i}").id for i in range(self.n_particles)])
         self.particle_qpos = np.array([m.joint(f"liquid_{i}_x").qposadr[0] for i in range(self.n_particles)])
         self.particle_dofs = np.array([m.joint(f"liquid_{i}_x").dofadr[0] for i in range(self.n_particles)])
         self.cup_geoms = np.flatnonzero(m.geom_bodyid == self.cup_id)
         self._particle_geoms = np.array([m.geom(f"liquid_{i}").id for i in range(self.n_particles)])
-        self._obs_cam_id = m.camera(camera).id
-        #: Geoms left out of every observation image: the floor, seen only beyond the table's
-        #: far edge, cost a third of an 84x84 render on llvmpipe (a textured, lit plane
-        #: behind everything); there the image shows the clear colour instead, as it does for
-        #: the sky (skybox off).
-        self._obs_static_hidden = np.array([m.geom("floor").id]) if "floor" in _geom_names(m) else np.zeros(0, int)
+        self._obs_camera = ObservationCamera(m, camera, self.image_size, f"{self.env_id} observation image")
         #: Leave the particles that the observation camera cannot see out of its render
         #: (the image is the same; see _hidden_liquid_geoms).
         self.cull_hidden_liquid = True
         self._is_cup_geom = m.geom_bodyid == self.cup_id
         self._is_glass_geom = m.geom_bodyid == self.glass_id
-        self.pad_geoms = (m.geom("left_finger_pad").id, m.geom("right_finger_pad").id)
+        self.pad_geoms = self.arm.pad_geoms
         # Points of the cup (its frame) that must stay out of the glass: bottom and mouth
         # centres and eight points on each of their outer rims.
         ang = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
@@ -410,7 +330,7 @@ class ViperXPourEnv(gym.Env):
             mujoco.mjtWarning.mjWARN_BADQVEL,
         )
         self.controller = make_controller(
-            controller, m, self.arm_dofs, self.arm_qpos, friction_ff=bool(ctc_friction_ff)
+            controller, m, self.arm, belief=self.belief, friction_ff=bool(ctc_friction_ff)
         )
         # info["observed_liquid_ml"], from joint readings only; it reads the physics and
         # changes none of it, so leaving it out changes no observation, reward or step.
@@ -421,34 +341,17 @@ class ViperXPourEnv(gym.Env):
         #: The MJCF's camera poses in their bodies (positions (ncam, 3), quaternions (ncam, 4)):
         #: the cameras' calibration, unchanged by visual_randomization.
         self.nominal_cameras = self._visuals.nominal_cameras
-        self._obs_renderer: mujoco.Renderer | None = None
         self._renderer: mujoco.Renderer | None = None
 
-        self.state_fields = STATE_FIELDS + self._EXTRA_FIELDS
-        self.obs_layout = layout(self.state_fields)
-        self.state_dim = sum(_sizes(self.state_fields).values())
-        proprio_fields = _sub_layout(self.state_fields, PROPRIO_FIELDS + tuple(f[0] for f in self._EXTRA_FIELDS))
-        self.proprio_layout = layout(proprio_fields)
-        self.proprio_dim = sum(_sizes(proprio_fields).values())
-        self._proprio_index = np.concatenate(
-            [np.arange(self.obs_layout[f[0]].start, self.obs_layout[f[0]].stop) for f in proprio_fields]
-        )
-
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
-        state_space = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
-        image_space = spaces.Box(0, 255, (*self.image_size, 3), np.uint8)
-        if obs_mode == "state":
-            self.observation_space = state_space
-        elif obs_mode == "rgb":
-            self.observation_space = spaces.Dict(
-                {"image": image_space, "proprio": spaces.Box(-np.inf, np.inf, (self.proprio_dim,), np.float32)}
-            )
-        else:
-            self.observation_space = spaces.Dict({"image": image_space, "state": state_space})
+        lay = ObsLayout.for_task(self._EXTRA_FIELDS)
+        self.state_fields = lay.state_fields
+        self.obs_layout, self.state_dim = lay.obs_layout, lay.state_dim
+        self.proprio_layout, self.proprio_dim = lay.proprio_layout, lay.proprio_dim
+        self._proprio_index = lay.proprio_index
+        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self.first_image = bool(first_image)
+        self.observation_space = observation_space(obs_mode, lay, self.image_size, self.first_image)
         self._first: np.ndarray | None = None  # the reset's image, with first_image
-        if self.first_image:
-            self.observation_space = spaces.Dict({**self.observation_space.spaces, FIRST_IMAGE: image_space})
 
         self.target = HOME.copy()
         self.finger_cmd = 1.0
@@ -490,7 +393,7 @@ class ViperXPourEnv(gym.Env):
         # The settled liquid, turned with the cup.
         c, s_ = np.cos(cup_yaw), np.sin(cup_yaw)
         rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        pts = self._settled @ rz.T + cup_pos
+        pts = self.settled_liquid @ rz.T + cup_pos
         for adr, p in zip(self.particle_qpos, pts):
             d.qpos[adr : adr + 3] = p
         self.target = q.copy()
@@ -559,10 +462,10 @@ class ViperXPourEnv(gym.Env):
         if self._ik is None:
             self._ik = ArmIK()
         yaw = float(np.arctan2(cup_pos[1], cup_pos[0]))
-        grasp = cup_pos + np.array([0.0, 0.0, GRASP_HEIGHT + 0.1])
+        grasp = cup_pos + np.array([0.0, 0.0, sc.GRASP_HEIGHT + 0.1])
         q, _ = self._ik.solve(grasp, quat_from_yaw_tilt(yaw), q_seed)
         pinch, _ = self._ik.fk(q)
-        new_cup = pinch - np.array([0.0, 0.0, GRASP_HEIGHT])
+        new_cup = pinch - np.array([0.0, 0.0, sc.GRASP_HEIGHT])
         finger = sc.CUP_RADIUS + PAD_INSET - 0.0005  # pads just pressing on the wall
         return q, new_cup, finger
 
@@ -571,17 +474,17 @@ class ViperXPourEnv(gym.Env):
         if self._warn0 is None:
             raise RuntimeError(f"{self.env_id}: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != (7,):
-            raise ValueError(f"action must have shape (7,), got {a.shape}")
+        if a.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains non-finite values: {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
         d = self.data
         prev = self.target.copy()
         q = d.qpos[self.arm_qpos]
-        target = np.clip(prev + MAX_DELTA * a[:6], self.lo, self.hi)
+        target = np.clip(prev + MAX_DELTA * a[ARM_ACTION], self.lo, self.hi)
         self.target = np.clip(target, q - MAX_LEAD, q + MAX_LEAD)
-        self.finger_cmd = float(a[6])
+        self.finger_cmd = float(a[GRIPPER_ACTION])
         self.controller.step(d, prev, self.target, self._finger_target(), self.frame_skip)
         self._steps += 1
 
@@ -619,7 +522,7 @@ class ViperXPourEnv(gym.Env):
         return None
 
     def _finger_target(self) -> float:
-        return FINGER_CLOSED + 0.5 * (self.finger_cmd + 1.0) * (FINGER_OPEN - FINGER_CLOSED)
+        return self.arm.spec.finger_target(self.finger_cmd)
 
     def _unstable(self) -> bool:
         d = self.data
@@ -628,6 +531,12 @@ class ViperXPourEnv(gym.Env):
         return not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
 
     # ------------------------------------------------------------ quantities
+    @property
+    def settled_liquid(self) -> np.ndarray:
+        """The liquid's particle centres at rest in the upright cup, (n_particles, 3) m in the
+        cup's frame (what each reset places, turned with the cup)."""
+        return self.liquid.points
+
     def _fractions(self) -> Fractions:
         """The liquid's fractions now; keeps the particles' "outside" mask for this step."""
         d = self.data
@@ -691,49 +600,35 @@ class ViperXPourEnv(gym.Env):
         d = self.data
         cup_mat = d.xmat[self.cup_id].reshape(3, 3)
         cup_pos = d.xpos[self.cup_id]
-        grasp = cup_pos + cup_mat[:, 2] * GRASP_HEIGHT
+        grasp = cup_pos + cup_mat[:, 2] * sc.GRASP_HEIGHT
         cup_mouth = cup_pos + cup_mat[:, 2] * sc.CUP_HEIGHT
         glass_mat = d.xmat[self.glass_id].reshape(3, 3)
         glass_mouth = d.xpos[self.glass_id] + glass_mat[:, 2] * sc.GLASS_HEIGHT
         return grasp, cup_mouth, glass_mouth, cup_mat
 
+    def _reward_config(self, reward_shaping: str) -> RewardConfig:
+        """Hook for task variants: the reward's weights and shaping."""
+        return RewardConfig(reward_shaping=reward_shaping)
+
     def _shaping(self, grasped: bool) -> dict[str, float]:
         """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1]) as
-        ``reward_shaping`` defines them."""
+        ``reward_shaping`` defines them (:func:`envs.reward.shaping_terms`)."""
         d = self.data
         grasp, cup_mouth, glass_mouth, cup_mat = self._points()
-        reach = 1.0 - np.tanh(10.0 * np.linalg.norm(grasp - d.site_xpos[self.pinch_id]))
-        g = float(grasped)
-        if self.reward_shaping == "lift_first":
-            # Holding the cup on the table pays half the grasp term, and the lift term's square
-            # root pays the first centimetre most (0.29 of it at 1 cm against 0.08 linearly),
-            # so a grasp that stays on the table is no longer the best risk-free return. Both
-            # follow the cup's clearance off the table, not its centre of mass: PPO learned to
-            # tip the cup 32 deg onto its edge, which raises the centre of mass 8 mm.
-            clear = self.cup_clearance()
-            grasped_term = g * (0.5 + 0.5 * float(np.clip(clear / OFF_TABLE_RISE, 0, 1)))
-            lift = g * float(np.sqrt(np.clip(clear / LIFT_HEIGHT, 0, 1)))
-        else:
-            grasped_term, lift = g, g * float(np.clip(self.cup_rise() / LIFT_HEIGHT, 0, 1))
-        dxy = float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2]))
-        over = lift * (1.0 - np.tanh(10.0 * dxy))
-        tilt_angle = float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0)))
-        tilt = g * float(dxy < sc.GLASS_INNER_RADIUS) * min(tilt_angle / TILT_TARGET, 1.0)
-        return {"reach": float(reach), "grasped": grasped_term, "lift": lift, "over": float(over), "tilt": tilt}
+        lift_first = self.reward_config.reward_shaping == "lift_first"
+        return shaping_terms(
+            self.reward_config.reward_shaping,
+            reach_dist=np.linalg.norm(grasp - d.site_xpos[self.pinch_id]),
+            grasped=grasped,
+            rise=0.0 if lift_first else self.cup_rise(),
+            clearance=self.cup_clearance() if lift_first else 0.0,
+            dxy=float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2])),
+            tilt_angle=float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0))),
+            glass_inner_radius=sc.GLASS_INNER_RADIUS,
+        )
 
     def _reward(self, fr: Fractions, grasped: bool, cup_in_glass: bool) -> tuple[float, dict[str, float]]:
-        sh = self._shaping(grasped)
-        terms = {
-            "reach": 0.1 * sh["reach"],
-            "grasped": 0.2 * sh["grasped"],
-            "lift": 0.3 * sh["lift"],
-            "over": 0.3 * sh["over"],
-            "tilt": 0.3 * sh["tilt"],
-            "in_glass": 1.0 * fr.in_glass,
-            "pour": 10.0 * (fr.in_glass - self._fr.in_glass),
-            "spill": -10.0 * (fr.spilled - self._fr.spilled),
-            "cup_in_glass": -IN_GLASS_PENALTY * float(cup_in_glass),
-        }
+        terms = pour_terms(self.reward_config, self._shaping(grasped), fr, self._fr, cup_in_glass)
         return float(sum(terms.values())), terms
 
     def _is_success(self, fr: Fractions, cup_in_glass: bool) -> bool:
@@ -768,7 +663,7 @@ class ViperXPourEnv(gym.Env):
         q = d.qpos[self.arm_qpos]
         grasp, cup_mouth, glass_mouth, _ = self._points()
         pinch = d.site_xpos[self.pinch_id]
-        gap = 2.0 * (d.qpos[self.finger_qpos[0]] - PAD_INSET)
+        gap = self.arm.spec.pad_gap(d.qpos[self.finger_qpos[0]])
         values = {
             "qpos": q,
             "qvel": d.qvel[self.arm_dofs],
@@ -807,69 +702,18 @@ class ViperXPourEnv(gym.Env):
 
     # -------------------------------------------------------------- rendering
     def _camera_image(self) -> np.ndarray:
-        if self._obs_renderer is None:
-            h, w = self.image_size
-            vis = self.model.vis
-            q = vis.quality
-            saved = (vis.global_.offwidth, vis.global_.offheight, q.offsamples,
-                     q.numslices, q.numstacks, q.numquads)
-            # The GL context takes its offscreen buffer size and its primitive meshes
-            # from the model when it is made. For small observation images: a buffer of
-            # the image's size without multisampling, and coarse spheres/cylinders
-            # (invisible at 84 px: a 6.6 mm sphere is 1-2 px wide; 6 slices x 3 stacks
-            # cost a quarter of 10 x 6 per sphere) render several times faster on a software GL
-            # (llvmpipe) than the anti-aliased, finely tessellated render() context.
-            vis.global_.offwidth, vis.global_.offheight, q.offsamples = w, h, 0
-            q.numslices, q.numstacks, q.numquads = 6, 3, 1
-            check_render_allowed(f"{self.env_id} observation image")
-            try:
-                self._obs_renderer = mujoco.Renderer(self.model, h, w)
-            finally:
-                (vis.global_.offwidth, vis.global_.offheight, q.offsamples,
-                 q.numslices, q.numstacks, q.numquads) = saved
-            # Shadows and the floor's reflection cost more than the rest of a small
-            # render, and the skybox and haze a tenth each (measured on llvmpipe);
-            # observations go without them (the background is then the clear colour).
-            flags = self._obs_renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-            flags[mujoco.mjtRndFlag.mjRND_HAZE] = 0
-        m = self.model
         hidden = self._hidden_liquid_geoms() if self.cull_hidden_liquid else np.zeros(0, dtype=int)
-        hidden = np.concatenate([hidden, self._obs_static_hidden]).astype(int)
-        alpha = m.geom_rgba[hidden, 3].copy()
-        m.geom_rgba[hidden, 3] = 0.0  # update_scene leaves out geoms of alpha 0
-        try:
-            self._obs_renderer.update_scene(self.data, camera=self.camera)
-        finally:
-            m.geom_rgba[hidden, 3] = alpha
-        return self._obs_renderer.render().copy()
+        return self._obs_camera.render(self.data, hidden)
 
     def _hidden_liquid_geoms(self) -> np.ndarray:
-        """Geom ids of the particles that the observation camera cannot see: inside the
-        (opaque) cup, below its rim, and not in view through its mouth.
-
-        Every ray from the camera to a sphere of radius r inside the cup crosses the mouth's
-        plane within r of where the ray to its centre does; if that point is more than r
-        outside the mouth's opening, all of the sphere's rays meet the cup wall first. A
-        camera below the mouth's plane sees nothing inside. So leaving these spheres out
-        renders the same image, at the cost of the spheres that are seen.
-        """
+        """Geom ids of the particles that the observation camera cannot see (inside the cup;
+        :func:`envs.obs_render.hidden_liquid_geoms`)."""
         d = self.data
-        cam = d.cam_xpos[self._obs_cam_id]
-        rot, c = d.xmat[self.cup_id].reshape(3, 3), d.xpos[self.cup_id]
-        r, h, rin = self.particle_radius, sc.CUP_HEIGHT, sc.CUP_INNER_RADIUS
-        eye = rot.T @ (cam - c)
-        pts = (d.xpos[self.particle_ids] - c) @ rot
-        # Centre within the inner radius: a sphere pressed into the 4 mm wall (soft contact,
-        # under 1 mm) hides the part that is in it.
-        inside = (np.hypot(pts[:, 0], pts[:, 1]) < rin) & (pts[:, 2] > 0.0) & (pts[:, 2] + r < h)
-        if eye[2] > h:
-            t = (eye[2] - h) / (eye[2] - pts[:, 2])  # where the ray to the centre meets the mouth plane
-            at_mouth = eye[:2] + t[:, None] * (pts[:, :2] - eye[:2])
-            inside &= np.hypot(at_mouth[:, 0], at_mouth[:, 1]) > rin + r
-        return self._particle_geoms[inside]
+        return hidden_liquid_geoms(
+            d.cam_xpos[self._obs_camera.camera_id], d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
+            d.xpos[self.particle_ids], self._particle_geoms,
+            radius=self.particle_radius, cup_height=sc.CUP_HEIGHT, cup_inner_radius=sc.CUP_INNER_RADIUS,
+        )
 
     def render(self):
         if self.render_mode is None:
@@ -908,7 +752,7 @@ class ViperXPourEnv(gym.Env):
         simulator's state, the controller's, the liquid observer's, the seeded generator) but
         the GL renderers, which the copy makes afresh on its first render."""
         state = self.__dict__.copy()
-        state["_obs_renderer"] = state["_renderer"] = None
+        state["_renderer"] = None
         state["_data_counts"] = {k: int(getattr(self.data, k)) for k in _DATA_COUNTS if hasattr(self.data, k)}
         return state
 
@@ -919,24 +763,13 @@ class ViperXPourEnv(gym.Env):
             setattr(self.data, k, v)
 
     def close(self):
-        for r in (self._obs_renderer, self._renderer):
-            if r is not None:
-                r.close()
-        self._obs_renderer = self._renderer = None
+        self._obs_camera.close()
+        if self._renderer is not None:
+            self._renderer.close()
+        self._renderer = None
 
 
 def _copy_obs(obs: Any) -> Any:
     if isinstance(obs, dict):
         return {k: v.copy() for k, v in obs.items()}
     return obs.copy()
-
-
-def _flag(name: str, value: Any) -> None:
-    """A boolean argument must be a bool (or a NumPy bool): the string "no" or "False" is truthy."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
-
-
-def _choice(name: str, value: Any, valid: tuple[str, ...]) -> None:
-    if value not in valid:
-        raise ValueError(f"unknown {name} {value!r}; valid values: {', '.join(map(repr, valid))}")

@@ -34,6 +34,7 @@ __all__ = [
     "CUP_RADIUS",
     "CUP_INNER_RADIUS",
     "CUP_HEIGHT",
+    "GRASP_HEIGHT",
     "GLASS_RADIUS",
     "GLASS_INNER_RADIUS",
     "GLASS_HEIGHT",
@@ -60,6 +61,7 @@ CUP_INNER_RADIUS = CUP_RADIUS - CUP_WALL
 CUP_HEIGHT = 0.085
 CUP_BOTTOM = 0.006  # bottom plate thickness, m
 CUP_MASS = 0.06  # kg (walls + bottom)
+GRASP_HEIGHT = 0.05  # the cup's grasp point above its bottom, m (where the pads centre; near the loaded COM)
 
 GLASS_RADIUS = 0.05
 GLASS_WALL = 0.005

@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import ast
 import re
+import sys
 from pathlib import Path
 
 import mujoco
+import numpy as np
 import pytest
 
 from assets import ARM_JOINTS, load_model
@@ -180,3 +182,166 @@ def test_readme_layout_matches_the_tree():
     packages = {p.parent.name + "/" for p in REPO.glob("*/__init__.py")} - {"build/"}
     assert packages <= set(rows), f"packages missing from the README layout: {sorted(packages - set(rows))}"
     assert {f"{p}/" for p in PACKAGES} <= set(rows)
+
+
+# ------------------------------------------------------------------ the rooms of envs/
+#: The longest a module in these packages may be, lines.
+MAX_MODULE_LINES = 600
+SIZE_CHECKED = ("envs",)
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def internal_imports(path: Path, package: str) -> set[str]:
+    """The modules of ``package`` that the file at ``path`` imports anywhere in it (inside
+    functions too; its module-level ``__main__`` block left out), relative imports resolved."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    script = {id(n) for block in tree.body if _is_main_block(block) for n in ast.walk(block)}
+    here = _module_name(path).split(".")
+    base = here if path.name == "__init__.py" else here[:-1]
+    known = {_module_name(p) for p in _modules(package)}
+    out = set()
+    for node in ast.walk(tree):
+        if id(node) in script:
+            continue
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            root = base[: len(base) - node.level + 1] if node.level else []
+            mod = ".".join(root + ([node.module] if node.module else []))
+            # ``from . import scene`` names a module; ``from .scene import X`` names one too.
+            names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in names:
+            while name and name not in known:
+                name = name.rpartition(".")[0]
+            if name and name != _module_name(path):
+                out.add(name)
+    return out
+
+
+def import_cycles(package: str) -> list[list[str]]:
+    """Every cycle in the import graph among ``package``'s modules (lazy imports count), each
+    as the modules around it; a package's ``__init__`` importing its own modules is no cycle
+    (Python runs it first), so edges into the package itself are left out."""
+    graph = {_module_name(p): internal_imports(p, package) - {package} for p in _modules(package)}
+    cycles, state = [], {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    return cycles
+
+
+#: Modules still over the limit, and why; each is dropped once it is cut (a test checks that it
+#: still is over, so the list cannot go stale).
+OVERSIZED = {
+    "envs/pour_env.py": "the task class: its Gymnasium docstring (150 lines), the scene's queries "
+                        "(cup in glass, grasp, clearance) and the reset's placement are still in it",
+}
+
+
+def oversized_modules(package: str, limit: int = MAX_MODULE_LINES) -> list[str]:
+    return [f"{p.relative_to(REPO).as_posix()}: {n} lines"
+            for p in _modules(package) if (n := len(p.read_text().splitlines())) > limit]
+
+
+@pytest.mark.parametrize("package", SIZE_CHECKED)
+def test_no_module_is_over_the_size_limit(package):
+    assert [m for m in oversized_modules(package) if m.split(":")[0] not in OVERSIZED] == []
+
+
+def test_each_size_exception_is_still_needed():
+    over = {m.split(":")[0] for package in SIZE_CHECKED for m in oversized_modules(package)}
+    assert set(OVERSIZED) <= over, f"no longer over {MAX_MODULE_LINES} lines: {sorted(set(OVERSIZED) - over)}"
+
+
+def test_no_import_cycle_in_envs():
+    assert import_cycles("envs") == []
+
+
+def test_the_cycle_check_sees_a_lazy_cycle(tmp_path, monkeypatch):
+    """A cycle closed by an import inside a function, relative or absolute, is found."""
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from .a import A\n")
+    (pkg / "a.py").write_text("from . import b\nA = 1\n")
+    (pkg / "b.py").write_text("def f():\n    from .c import C\n")
+    (pkg / "c.py").write_text("def g():\n    import pkg.a\n")
+    (pkg / "d.py").write_text("from .a import A\n")
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    assert import_cycles("pkg") == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
+    (pkg / "big.py").write_text("x = 1\n" * (MAX_MODULE_LINES + 1))
+    assert oversized_modules("pkg") == [f"pkg/big.py: {MAX_MODULE_LINES + 1} lines"]
+
+
+def test_arm_handles_are_mujocos_ids():
+    """ArmHandles.from_model finds in the scene what MuJoCo's own name lookup finds."""
+    from envs import scene as sc
+    from envs.vx300s import VX300S, ArmHandles
+
+    m = sc.build_model(sc.SceneParams())
+    h = ArmHandles.from_model(m)
+    obj = mujoco.mjtObj
+    ids = lambda kind, names: [mujoco.mj_name2id(m, kind, n) for n in names]  # noqa: E731
+    assert list(h.arm_joints) == ids(obj.mjOBJ_JOINT, VX300S.arm_joints)
+    assert list(h.arm_qpos) == [m.jnt_qposadr[j] for j in ids(obj.mjOBJ_JOINT, VX300S.arm_joints)]
+    assert list(h.arm_dofs) == [m.jnt_dofadr[j] for j in ids(obj.mjOBJ_JOINT, VX300S.arm_joints)]
+    assert list(h.arm_actuators) == ids(obj.mjOBJ_ACTUATOR, VX300S.arm_joints)
+    assert h.gripper_actuator == mujoco.mj_name2id(m, obj.mjOBJ_ACTUATOR, "gripper")
+    assert list(h.finger_joints) == ids(obj.mjOBJ_JOINT, ("left_finger", "right_finger"))
+    assert list(h.finger_qpos) == [m.jnt_qposadr[j] for j in ids(obj.mjOBJ_JOINT, ("left_finger", "right_finger"))]
+    assert list(h.finger_bodies) == ids(obj.mjOBJ_BODY, ("left_finger_link", "right_finger_link"))
+    assert list(h.pad_geoms) == ids(obj.mjOBJ_GEOM, ("left_finger_pad", "right_finger_pad"))
+    assert h.pinch_site == mujoco.mj_name2id(m, obj.mjOBJ_SITE, "pinch")
+    assert np.array_equal(h.joint_lo, m.jnt_range[h.arm_joints, 0])
+    assert -1 not in [*h.arm_joints, *h.arm_actuators, *h.finger_bodies, *h.pad_geoms]
+
+
+def test_a_model_without_the_arm_is_refused_naming_what_is_missing():
+    from envs.vx300s import VX300S, ArmHandles
+
+    spec = mujoco.MjSpec.from_file(str(__import__("assets").model_path("arm")))
+    spec.delete(spec.site("pinch"))
+    with pytest.raises(ValueError, match="no site 'pinch'"):
+        ArmHandles.from_model(spec.compile(), VX300S)
+
+
+def test_the_believed_arm_is_the_shipped_file_and_not_the_simulated_model():
+    """The env steps its own scene; the controller, observer and expert believe the shipped arm
+    file through models of their own."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from assets import model_path
+    from envs.expert import expert_for
+    from envs.vx300s import RobotModel
+
+    env = gym.make("ViperXPour-v0")
+    try:
+        u = env.unwrapped
+        assert u.belief == RobotModel.shipped()
+        assert u.belief.servo_path == model_path("arm") and u.belief.torque_path == model_path("arm_torque")
+        expert = expert_for(env)
+        assert expert.ik.belief is u.belief and u.liquid_observer.belief is u.belief
+        believed = [expert.ik.model, u.liquid_observer.payload.model]
+        assert all(b is not u.model for b in believed)
+        assert believed[0] is not believed[1]
+        assert u.belief.servo_model() is not u.belief.servo_model()  # a fresh model each time
+    finally:
+        env.close()

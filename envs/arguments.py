@@ -1,0 +1,70 @@
+"""The pour envs' constructor arguments, checked before any work (each message names the argument)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import scene as sc
+from .controllers import CONTROLLER_NAMES
+from .observation import CAMERAS, OBS_MODES
+from .reward import REWARD_SHAPINGS
+
+__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice"]
+
+RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
+RENDER_MODES = ("rgb_array", "depth_array")
+
+
+def check_flag(name: str, value: Any) -> None:
+    """A boolean argument must be a bool (or a NumPy bool): the string "no" or "False" is truthy."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+
+
+def check_choice(name: str, value: Any, valid: tuple[str, ...]) -> None:
+    if value not in valid:
+        raise ValueError(f"unknown {name} {value!r}; valid values: {', '.join(map(repr, valid))}")
+
+
+def check_arguments(
+    env_id: str, valid: tuple[str, ...], unknown: dict[str, Any], *, obs_mode: str, controller: str,
+    render_mode: str | None, n_particles: int, liquid_ml: float, image_size: Any, camera: str,
+    render_width: int, render_height: int, render_camera: str, reset_noise: float, start_grasped_prob: float,
+    ctc_friction_ff: bool, visual_randomization: bool, liquid_observer: bool, first_image: bool,
+    reward_shaping: str,
+) -> tuple[int, int]:
+    """Check ``ViperXPour-v0``'s arguments (``unknown``: any others, refused naming ``valid``);
+    returns ``image_size`` as (H, W)."""
+    if unknown:
+        raise ValueError(f"unknown argument(s) {sorted(unknown)} for {env_id}; valid ones: {', '.join(valid)}")
+    for name, v in (("ctc_friction_ff", ctc_friction_ff), ("visual_randomization", visual_randomization),
+                    ("liquid_observer", liquid_observer), ("first_image", first_image)):
+        check_flag(name, v)
+    check_choice("obs_mode", obs_mode, OBS_MODES)
+    check_choice("controller", controller, CONTROLLER_NAMES)
+    check_choice("camera", camera, CAMERAS)
+    check_choice("render_camera", render_camera, RENDER_CAMERAS)
+    check_choice("reward_shaping", reward_shaping, REWARD_SHAPINGS)
+    if render_mode is not None:
+        check_choice("render_mode", render_mode, RENDER_MODES)
+    if isinstance(image_size, (int, np.integer)):
+        image_size = (int(image_size), int(image_size))
+    if (
+        not isinstance(image_size, (tuple, list))
+        or len(image_size) != 2
+        or not all(isinstance(v, (int, np.integer)) and 8 <= v <= 1024 for v in image_size)
+    ):
+        raise ValueError(f"image_size must be an int or (H, W) in 8..1024, got {image_size!r}")
+    if first_image and obs_mode == "state":
+        raise ValueError("first_image=True needs an image obs_mode ('rgb' or 'state+rgb'), got obs_mode='state'")
+    sc.check_liquid(n_particles, liquid_ml)
+    if not 0.0 <= float(start_grasped_prob) <= 1.0:
+        raise ValueError(f"start_grasped_prob must be in [0, 1], got {start_grasped_prob!r}")
+    if not 0.0 <= float(reset_noise) <= 0.2:
+        raise ValueError(f"reset_noise must be in [0, 0.2] rad, got {reset_noise!r}")
+    for name, v in (("render_width", render_width), ("render_height", render_height)):
+        if not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
+            raise ValueError(f"{name} must be an integer in 16..4096, got {v!r}")
+    return (int(image_size[0]), int(image_size[1]))
