@@ -18,6 +18,8 @@ from envs.expert import PourExpert
 from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics, SpatialSoftArgmax, StateEstimator,
                                    arm_chain_of, relative_vectors, student_obs)
 from training.policy_io import POLICY_DIR, load_policy
+from training.env_spec import EnvSpec
+from training.minibatch import minibatch_fit
 from training.vec import make_env
 
 th.set_num_threads(1)
@@ -113,7 +115,7 @@ def test_the_head_on_true_estimates_acts_as_the_state_policy():
     shipped = POLICY_DIR / "sac_state_servo.zip"
     req = distill.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
     state_policy = load_policy(shipped)
-    student_env = make_env(ENV_ID, distill.student_env_kwargs(req), monitor=False)
+    student_env = distill.student_spec(req).make(monitor=False)
     try:
         model = distill._build_model(req, student_env, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim),
                                      POUR_STATE_INDEX, distill.camera_projection(student_env, req.camera))
@@ -282,6 +284,7 @@ def _memory_estimator(space: gym.spaces.Dict | None = None) -> StateEstimator:
 
 @pytest.mark.parametrize("argv, message", [
     (["--camera", "ceiling"], "--camera 'ceiling'"),
+    (["--controller", "pid"], "--controller 'pid': unknown controller"),
     (["--episodes", "0"], "--episodes must be >= 1"),
     (["--image-size", "8"], "--image-size must be >= 16"),
     (["--dagger-beta", "1.5"], "--dagger-beta must be in"),
@@ -481,7 +484,7 @@ def test_the_relative_vectors_are_the_envs():
 def test_layout_scenes_vary_the_objects_and_sweep_the_arm():
     """Each layout scene is a new layout (the cup elsewhere), its arm moves away from home during
     the sweep, and the grasped share follows --layout-grasped (all or none here)."""
-    kw = {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True}
+    kw = EnvSpec(ENV_ID, obs_mode="state+rgb", env_kwargs={"image_size": 16}, time_feature=True)
     ds = distill.collect_layouts(kw, layouts=4, steps=10, every=5, grasped=0.0, seed=11, progress=False)
     assert ds.images.shape == (12, 16, 16, 3) and list(ds.episode) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
     cup = ds.teacher[:, OBS_LAYOUT["cup_pos"]]
@@ -651,8 +654,8 @@ def test_weighted_epochs_draw_the_heavier_frames_more_often():
     weights = np.where(pool < 100, 4.0, 1.0)
     for w in (None, weights):
         drawn.clear()
-        distill._minibatch_fit([p], pool, loss_of, epochs=5, batch_size=50, lr=1e-3, fraction=0.2,
-                               desc="t", progress=False, weights=w)
+        minibatch_fit([p], pool, loss_of, epochs=5, batch_size=50, lr=1e-3, fraction=0.2,
+                      desc="t", progress=False, weights=w)
         got = np.concatenate(drawn)
         assert len(got) == 5 * 200 and all(len(np.unique(d)) == len(d) for d in drawn)
         share = np.mean(got < 100)

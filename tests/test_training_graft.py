@@ -8,7 +8,7 @@ import torch as th
 
 from training import distill, graft
 from training.policy_io import POLICY_DIR, load_policy
-from training.vec import make_env
+from training.env_spec import EnvSpec
 
 th.set_num_threads(1)
 STATE = POLICY_DIR / "sac_state_servo.zip"
@@ -25,7 +25,7 @@ def test_the_graft_acts_as_the_state_policy_on_the_students_estimate(tmp_path, c
     ext.register_forward_hook(lambda m, a, o: seen.append(o.detach()))
     std, mean = ext.std.numpy().copy(), ext.mean.numpy().copy()
     grafted = graft.graft_head(student=out / "policy.zip", head=STATE)
-    env = make_env(student.meta["env_id"], student.meta["env_kwargs"], monitor=False)
+    env = EnvSpec.from_meta(student.meta).make(monitor=False)
     try:
         obs, _ = env.reset(seed=3)
         for _ in range(5):

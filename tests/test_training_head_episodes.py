@@ -26,8 +26,8 @@ def test_a_head_only_episode_is_the_image_episode_of_the_same_scene():
     every one of the 400 steps: the grasp, the held cup and the liquid fractions included."""
     req = distill.DistillRequest(out=None, head_on="state", head_episodes=1, noise_std=0.0, n_envs=1)
     teacher, actions, episodes, success = distill.collect_head_episodes(req)
-    venv = make_vec_env(ENV_ID, dict(distill._teacher_env_kwargs(req), image_size=16, visual_randomization=False),
-                        1, distill.HEAD_SEED)
+    venv = make_vec_env(distill.teacher_spec(req).replace(image_size=16, visual_randomization=False),
+                        n_envs=1, seed=distill.HEAD_SEED)
     try:
         expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
         raw = demos.collect(venv, lambda: distill._ExpertOnState(expert()), 1, noise_std=0.0, replay=False,

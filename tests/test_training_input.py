@@ -133,6 +133,28 @@ def test_requests_from_python_check_their_seeds_too(tmp_path):
     assert argtypes.check_seed(0, "--seed") == 0 and argtypes.check_seed(2**31 - 1, "--seed") == 2**31 - 1
 
 
+@pytest.mark.parametrize("field, value, message", [
+    ("n_envs", 0, "--n-envs must be an integer >= 1, got 0"),
+    ("seed", -1, "--seed must be an integer in 0.."),
+])
+def test_every_request_checks_the_shared_fields_in_one_place(tmp_path, field, value, message):
+    """The four requests share their seed and env count (training.request.RunRequest) and refuse
+    a bad one with the same message, before any work."""
+    bad = {field: value}
+    calls = [
+        lambda: train.resolve_args(train.TrainRequest(out=tmp_path / "t", **bad)),
+        lambda: sweep.check_request(sweep.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
+                                                       study_name="x", out=tmp_path / "r", **bad)),
+        lambda: distill.check_request(distill.DistillRequest(out=tmp_path / "d", **bad)),
+        lambda: finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "f",
+                                                                **bad)),
+    ]
+    for call in calls:
+        with pytest.raises(ValueError, match=message):
+            call()
+    assert not any((tmp_path / name).exists() for name in ("t", "s.log", "r", "d", "f"))
+
+
 # --- NaN and infinite floats: refused at argparse time; JSON never holds NaN -----------------------
 
 @pytest.mark.parametrize("flag", ["--noise-std", "--learning-rate", "--estimator-fraction", "--anchor-weight",

@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from training.checkpoint import latest_checkpoint
 from training.policy_io import load_policy
 from training.train import parse_args, run_training
-from training.vec import make_env
+from training.env_spec import EnvSpec
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -84,7 +84,7 @@ def test_smoke_train_interrupt_resume_and_act(tmp_path, algo):
     policy = load_policy(run / "final" / "model.zip")
     assert policy.meta["algo"] == algo and policy.vecnorm is not None
     assert policy.meta["env_kwargs"]["obs_mode"] == "state"
-    env = make_env(policy.meta["env_id"], policy.meta["env_kwargs"], monitor=False)
+    env = EnvSpec.from_meta(policy.meta).make(monitor=False)
     obs, _ = env.reset(seed=0)
     for _ in range(5):
         action, _ = policy.predict(obs)
@@ -162,7 +162,7 @@ def test_rgb_observations_train_a_cnn_policy(tmp_path):
     assert out["status"] == "done" and out["rl_timesteps"] >= 60
     policy = load_policy(run / "final" / "model.zip")
     assert "image" in policy.observation_space.spaces and "time" in policy.observation_space.spaces
-    env = make_env(policy.meta["env_id"], policy.meta["env_kwargs"], monitor=False)
+    env = EnvSpec.from_meta(policy.meta).make(monitor=False)
     obs, _ = env.reset(seed=1)
     assert obs["image"].shape == (48, 48, 3) and obs["image"].dtype == np.uint8
     action, _ = policy.predict(obs)

@@ -28,10 +28,10 @@ def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
     assert 10.0 < rep.mean_rise_while_grasped_mm < rep.max_rise_mm[0]
     # The same episode again, the cup's centre of mass read here against its height at reset.
     from training.rollout import run_episode
-    from training.vec import make_env
+    from training.env_spec import EnvSpec
 
     policy = load_policy("sac_state_servo")
-    env = make_env(policy.meta.get("env_id", "envs:ViperXPour-v0"), policy.meta.get("env_kwargs", {}), monitor=False)
+    env = EnvSpec.from_meta(policy.meta).make(monitor=False)
     z, low, held = [], [], []
 
     def hook(e, o, a, r, info, t):

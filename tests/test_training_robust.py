@@ -142,7 +142,7 @@ def test_train_cli_bad_override_type_gives_a_message(tmp_path, capsys):
 def test_same_command_again_after_a_demo_stage_interrupt_uses_the_same_seeds(tmp_path, monkeypatch):
     seeds = []
 
-    def fake_vec_env(env_id, env_kwargs, n_envs, seed, reward_scale, envs_per_worker=1):
+    def fake_vec_env(env, env_kwargs=None, n_envs=1, seed=0, reward_scale=1.0, envs_per_worker=1):
         seeds.append(seed)
         raise KeyboardInterrupt  # as if Ctrl-C arrived during the expert demos
 

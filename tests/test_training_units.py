@@ -101,7 +101,7 @@ def test_train_cli_bad_arguments(tmp_path, capsys):
     assert train.main(["--algo", "a2c", "--out", str(tmp_path / "a")]) == 2
     assert "unknown algorithm 'a2c'; choose one of sac, ppo, td3" in capsys.readouterr().err
     assert train.main(["--obs", "depth", "--out", str(tmp_path / "b")]) == 2
-    assert "unknown observation mode 'depth'" in capsys.readouterr().err
+    assert "--obs 'depth': unknown observation mode" in capsys.readouterr().err
     assert train.main(["--out", str(tmp_path / "c"), "--resume"]) == 2
     assert "run.json not found" in capsys.readouterr().err
     assert train.main(["--obs", "rgb", "--steps", "0", "--out", str(tmp_path / "d"), "--no-progress",

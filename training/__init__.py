@@ -18,7 +18,7 @@ Modules (data flows top to bottom):
 """
 
 from envs.tasks import ENV_ID as _ENV_ID
+from training.algos import ALGOS  # noqa: F401 - the algorithm names, re-exported
 
-ALGOS: tuple[str, ...] = ("sac", "ppo", "td3")
 #: The default training env; the ``envs:`` prefix makes a fresh worker process import ``envs``.
 POUR_ENV_ID = f"envs:{_ENV_ID}"

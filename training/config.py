@@ -9,8 +9,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from training import ALGOS
 from outputs.argtypes import SEED_LIMIT
+from training.algos import algo_class, check_algo  # noqa: F401 - check_algo is imported from here too
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -23,14 +23,6 @@ OPTIONAL_KEYS = ("about", "action_noise_std", "vec_env")
 VEC_ENV_KEYS = ("n_envs", "envs_per_worker")
 DEMO_KEYS = ("expert_episodes", "expert_noise_std", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
              "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")
-
-
-def check_algo(algo: str) -> str:
-    """Return ``algo`` lower-cased, or raise ``ValueError`` listing the known algorithms."""
-    name = str(algo).lower()
-    if name not in ALGOS:
-        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-    return name
 
 
 def config_path(algo: str) -> Path:
@@ -199,9 +191,7 @@ def check_values(algo: str, cfg: dict[str, Any], where: str) -> None:
 
 def _check_hyperparameter_names(algo: str, hyper: dict[str, Any], where: str) -> None:
     """A key SB3's constructor does not take would fail only once the env workers run."""
-    from stable_baselines3 import PPO, SAC, TD3
-
-    cls = {"sac": SAC, "ppo": PPO, "td3": TD3}[algo]
+    cls = algo_class(algo)
     taken = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "seed", "device",
                                                                 "verbose", "policy_kwargs"}
     unknown = sorted(set(hyper) - taken)

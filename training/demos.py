@@ -29,6 +29,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
+from training.minibatch import minibatch_fit
+
 Obs = np.ndarray | dict[str, np.ndarray]
 
 
@@ -197,39 +199,23 @@ def behaviour_clone(model: BaseAlgorithm, obs: Obs, actions: np.ndarray, epochs:
     policy = model.policy
     policy.set_training_mode(True)
     params = list(model.actor.parameters()) if isinstance(model, (SAC, TD3)) else list(policy.parameters())
-    opt = th.optim.Adam(params, lr=lr)
-    n = _obs_len(obs)
-    # Cosine decay to 5 % of lr over the whole fit: large steps first, then a fine fit of the
-    # expert's steep (high-gain) feedback law.
-    total_steps = epochs * int(np.ceil(n / batch_size))
-    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total_steps, 1), eta_min=0.05 * lr)
     target_all = np.clip(actions.astype(np.float32), -1.0, 1.0)
-    rng = np.random.default_rng(0)
-    mse_epoch = float("nan")
-    for _ in tqdm(range(epochs), desc=desc, unit="epoch"):
-        perm = rng.permutation(n)
-        total, count = 0.0, 0
-        for s in range(0, n, batch_size):
-            idx = perm[s:s + batch_size]
-            obs_t, _ = policy.obs_to_tensor(_obs_take(obs, idx))
-            target = th.as_tensor(target_all[idx], device=policy.device)
-            if isinstance(model, TD3):
-                pred = model.actor(obs_t)
-                mse = F.mse_loss(pred, target)
-                loss = mse
-            else:
-                pred, dist = _stochastic_parts(model, obs_t)
-                mse = F.mse_loss(pred, target)
-                # Tanh-squashed targets must stay inside (-1, 1) for a finite log-likelihood.
-                log_prob = dist.log_prob(th.clamp(target, -0.97, 0.97))
-                loss = mse + nll_weight * (-log_prob.mean() / target.shape[1])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += mse.item() * len(idx)
-            count += len(idx)
-        mse_epoch = total / max(count, 1)
+
+    def loss_of(idx: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
+        obs_t, _ = policy.obs_to_tensor(_obs_take(obs, idx))
+        target = th.as_tensor(target_all[idx], device=policy.device)
+        if isinstance(model, TD3):
+            mse = F.mse_loss(model.actor(obs_t), target)
+            return mse, mse
+        pred, dist = _stochastic_parts(model, obs_t)
+        mse = F.mse_loss(pred, target)
+        # Tanh-squashed targets must stay inside (-1, 1) for a finite log-likelihood.
+        log_prob = dist.log_prob(th.clamp(target, -0.97, 0.97))
+        return mse + nll_weight * (-log_prob.mean() / target.shape[1]), mse
+
+    # The cosine decay's fine end fits the expert's steep (high-gain) feedback law.
+    mse_epoch = minibatch_fit(params, np.arange(_obs_len(obs)), loss_of, epochs=epochs, batch_size=batch_size,
+                              lr=lr, seed=0, desc=desc, sort_batches=False)
     if isinstance(model, TD3):
         model.actor_target.load_state_dict(model.actor.state_dict())
     policy.set_training_mode(False)

@@ -58,16 +58,19 @@ from envs.pour_env import CAMERAS, FIRST_IMAGE, OBS_LAYOUT
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
 from outputs import OutputPathError, argtypes, check_output_path, provenance, to_jsonable
 from training import POUR_ENV_ID, demos
+from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, PinchKinematics, StateEstimator,
                                    StateIndex, held_gate,
                                    arm_chain_of, copy_actor_head, image_tensor, quat_z_axis, student_obs,
                                    vecnorm_std)
+from training.minibatch import minibatch_fit
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
+from training.request import RunRequest
 from training.rollout import evaluate_episodes
-from training.vec import close_vec_env, make_env, make_vec_env
+from training.vec import close_vec_env, make_vec_env
 
-__all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student_env_kwargs", "main"]
+__all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student_spec", "teacher_spec", "main"]
 
 #: The layout scenes' first seed (plus --seed): far from the expert's (from --seed) and the evaluations' seeds.
 LAYOUT_SEED = 100_000
@@ -84,8 +87,8 @@ GRASP_LIFT = 0.05
 POSITION_FIELDS = ("cup_pos", "glass_pos", "pinch_to_grasp", "cup_mouth_to_glass")
 
 
-@dataclass(frozen=True)
-class DistillRequest:
+@dataclass(frozen=True, kw_only=True)
+class DistillRequest(RunRequest):
     """What to distil (the ``python -m training.distill`` options as keywords).
 
     Sizes in pixels, noise in action units (the env's [-1, 1] actions), seeds are episode seeds.
@@ -122,8 +125,6 @@ class DistillRequest:
     layout_steps: int = 15
     layout_every: int = 5
     layout_grasped: float = 0.3
-    n_envs: int = 2
-    seed: int = 0
     eval_episodes: int = 20
     eval_seed: int = 6000
     progress: bool = True
@@ -194,18 +195,24 @@ class DistillResult:
     stages: list[dict[str, Any]] = field(default_factory=list)
 
 
-def student_env_kwargs(req: DistillRequest) -> dict[str, Any]:
+def student_spec(req: DistillRequest) -> EnvSpec:
     """The env the student acts in (and is evaluated in): the plain ``"rgb"`` observation (with
-    ``first_image``, the reset's image too)."""
-    kwargs = {"obs_mode": "rgb", "controller": req.controller, "camera": req.camera,
-              "image_size": req.image_size, "time_feature": True}
+    ``first_image``, the reset's image too) and the time feature."""
+    kwargs: dict[str, Any] = {"camera": req.camera, "image_size": req.image_size}
     if req.first_image:
         kwargs[FIRST_IMAGE] = True
-    return kwargs
+    return EnvSpec(POUR_ENV_ID, obs_mode="rgb", controller=req.controller, env_kwargs=kwargs, time_feature=True)
 
 
-def _teacher_env_kwargs(req: DistillRequest) -> dict[str, Any]:
-    return dict(student_env_kwargs(req), obs_mode="state+rgb", visual_randomization=req.visual_randomization)
+def teacher_spec(req: DistillRequest) -> EnvSpec:
+    """The env the expert's episodes are collected in: the student's with the state beside the
+    image and (by default) visual randomisation."""
+    return student_spec(req).replace(obs_mode="state+rgb", visual_randomization=req.visual_randomization)
+
+
+def head_spec(req: DistillRequest) -> EnvSpec:
+    """The env of the head-only expert episodes: the state observation with the time feature."""
+    return EnvSpec(POUR_ENV_ID, obs_mode="state", controller=req.controller, time_feature=True)
 
 
 class _ExpertOnState:
@@ -255,7 +262,7 @@ def _dataset(t: demos.Transitions, memory: bool = False) -> Dataset:
                    episode=ep.reshape(-1), memory=memory)
 
 
-def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, every: int, grasped: float,
+def collect_layouts(spec: EnvSpec, *, layouts: int, steps: int, every: int, grasped: float,
                     seed: int, progress: bool = True) -> Dataset:
     """Estimator-only frames of ``layouts`` fresh scenes (no expert; the actions are zeros, unused).
 
@@ -264,8 +271,8 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
     scene here is an env reset (seed ``seed + k``; with probability ``grasped`` the cup starts in
     the gripper) and ``steps`` steps of one random constant action, so that the arm sweeps up to
     ``0.04 * steps`` rad per joint in a random direction; every ``every``-th frame is kept, the
-    first included. ``env_kwargs``: the teacher's (``"state+rgb"``, with the time feature)."""
-    env = make_env(POUR_ENV_ID, dict(env_kwargs, start_grasped_prob=grasped), monitor=False)
+    first included. ``spec``: the teacher's (``"state+rgb"``, with the time feature)."""
+    env = spec.replace(start_grasped_prob=grasped).make(monitor=False)
     rng = np.random.default_rng(seed)
     images, teacher, episode = [], [], []
     try:
@@ -286,7 +293,7 @@ def collect_layouts(env_kwargs: dict[str, Any], *, layouts: int, steps: int, eve
         env.close()
     return Dataset(images=np.stack(images), teacher=np.stack(teacher),
                    actions=np.zeros((len(images), 7), np.float32), episode=np.asarray(episode, dtype=np.int64),
-                   memory=bool(env_kwargs.get(FIRST_IMAGE, False)))
+                   memory=bool(spec.env_kwargs.get(FIRST_IMAGE, False)))
 
 
 class HeadEpisodes(NamedTuple):
@@ -304,10 +311,10 @@ class HeadEpisodes(NamedTuple):
 def collect_head_episodes(req: DistillRequest) -> HeadEpisodes:
     """``req.head_episodes`` expert (DART) episodes in ``obs_mode="state"`` (same controller, the time
     feature, env seeds from ``HEAD_SEED + req.seed``)."""
-    kwargs = {"obs_mode": "state", "controller": req.controller, "time_feature": True}
-    venv = make_vec_env(POUR_ENV_ID, kwargs, req.n_envs, HEAD_SEED + req.seed)
+    spec = head_spec(req)
+    venv = make_vec_env(spec, n_envs=req.n_envs, seed=HEAD_SEED + req.seed)
     try:
-        raw = demos.collect(venv, expert_factory_for(kwargs), req.head_episodes, noise_std=req.noise_std,
+        raw = demos.collect(venv, expert_factory_for(spec.flat_kwargs(), spec.env_id), req.head_episodes, noise_std=req.noise_std,
                             seed=HEAD_SEED + req.seed, desc=f"head-only expert demos (noise {req.noise_std})",
                             replay=False)
     finally:
@@ -452,41 +459,6 @@ def _normalised(ext: StateEstimator, teacher: np.ndarray) -> th.Tensor:
     return th.clamp(z, -ext.clip, ext.clip)
 
 
-def _minibatch_fit(params: list[th.nn.Parameter], pool: np.ndarray, loss_of: Callable[[np.ndarray], th.Tensor], *,
-                   epochs: int, batch_size: int, lr: float, fraction: float = 1.0, seed: int = 0,
-                   desc: str, progress: bool, log_epochs: bool = False, weights: np.ndarray | None = None) -> float:
-    """Adam with a cosine decay to 5 % of ``lr`` over minibatches of ``pool`` (step indices,
-    sorted within a batch for cache-friendly gathers); each epoch draws a fresh random
-    ``fraction`` of the pool, each entry with a chance proportional to ``weights`` (one > 0 per
-    pool entry; None: all equal). ``loss_of(idx)`` is a batch's mean loss. Returns the last
-    epoch's mean loss."""
-    per_epoch = max(1, int(round(fraction * len(pool))))
-    opt = th.optim.Adam(params, lr=lr)
-    total = epochs * int(np.ceil(per_epoch / batch_size))
-    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1), eta_min=0.05 * lr)
-    rng = np.random.default_rng(seed)
-    loss_epoch = float("nan")
-    for epoch in tqdm(range(epochs), desc=desc, unit="epoch", disable=not progress):
-        if weights is None or len(pool) == 0:
-            perm = rng.permutation(pool)[:per_epoch]
-        else:
-            perm = rng.choice(pool, size=per_epoch, replace=False, p=weights / weights.sum())
-        tot, cnt = 0.0, 0
-        for s in range(0, len(perm), batch_size):
-            idx = np.sort(perm[s:s + batch_size])
-            loss = loss_of(idx)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            tot += loss.item() * len(idx)
-            cnt += len(idx)
-        loss_epoch = tot / max(cnt, 1)
-        if log_epochs:
-            print(f"{desc} epoch {epoch + 1}/{epochs}: train MSE {loss_epoch:.4f}", flush=True)
-    return loss_epoch
-
-
 def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epochs: int, batch_size: int,
                   lr: float, index: StateIndex, seed: int = 0, progress: bool = True,
                   fraction: float = 1.0, anchors: np.ndarray | None = None, anchor_weight: float = 0.0,
@@ -523,7 +495,7 @@ def fit_estimator(ext: StateEstimator, ds: Dataset, train_idx: np.ndarray, epoch
         return loss
 
     ext.train()
-    loss = _minibatch_fit(list(ext.parameters()), train_idx, loss_of, epochs=epochs, batch_size=batch_size, lr=lr,
+    loss = minibatch_fit(list(ext.parameters()), train_idx, loss_of, epochs=epochs, batch_size=batch_size, lr=lr,
                           fraction=fraction, seed=seed, desc="estimator", progress=progress,
                           log_epochs=not progress, weights=weights)
     ext.eval()
@@ -585,7 +557,7 @@ def fit_head(model: SAC, features: th.Tensor, actions: np.ndarray, epochs: int, 
 
     actor.train()
     # An MLP on vectors: larger batches cost nothing here.
-    mse = _minibatch_fit(list(actor.latent_pi.parameters()) + list(actor.mu.parameters()), np.arange(len(features)),
+    mse = minibatch_fit(list(actor.latent_pi.parameters()) + list(actor.mu.parameters()), np.arange(len(features)),
                          loss_of, epochs=epochs, batch_size=max(batch_size, 256), lr=lr, seed=seed, desc="head",
                          progress=progress)
     actor.eval()
@@ -601,7 +573,7 @@ def _statistics(teacher: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _build_model(req: DistillRequest, env, mean: np.ndarray, var: np.ndarray, index: StateIndex,
                  proj: CameraProjection | None, held_cup: list[float] | None = None,
                  full_below: float | None = None) -> SAC:
-    """The student for the made student env ``env`` (:func:`student_env_kwargs`), its estimator
+    """The student for the made student env ``env`` (:func:`student_spec`), its estimator
     normalised with ``mean``/``var``; ``proj`` is that env's camera (:func:`camera_projection`);
     ``held_cup``, ``full_below``: see :class:`StateEstimator`."""
     camera = None if proj is None or not req.lift else proj.rows()
@@ -625,10 +597,11 @@ def _check_resume(req: DistillRequest) -> None:
     if not path.is_file():
         raise FileNotFoundError(f"--resume {path}: no such file (give an image student's policy.zip)")
     meta = read_meta(path)
-    kw = meta.get("env_kwargs", {})
-    if kw.get("obs_mode") != "rgb" or "distill" not in meta:
+    theirs = EnvSpec.from_meta(meta)
+    if theirs.obs_mode != "rgb" or "distill" not in meta:
         raise ValueError(f"--resume {path}: not an image student of training.distill "
-                         f"({sibling(path, '.json')} has obs_mode {kw.get('obs_mode')!r})")
+                         f"({sibling(path, '.json')} has obs_mode {theirs.obs_mode!r})")
+    kw = theirs.kwargs()
     for name, want in (("camera", req.camera), ("image_size", req.image_size), ("controller", req.controller)):
         if kw.get(name) != want:
             raise ValueError(f"--resume {path}: its env_kwargs.{name} is {kw.get(name)!r} in "
@@ -667,12 +640,11 @@ def _check_head_init(path: Path | None) -> None:
         return
     if not Path(path).is_file():
         raise FileNotFoundError(f"--head-init {path}: no such file (give a state policy's zip)")
-    meta = read_meta(path)
-    obs_mode = meta.get("env_kwargs", {}).get("obs_mode")
-    if obs_mode != "state" or not meta.get("env_kwargs", {}).get("time_feature"):
+    spec = EnvSpec.from_meta(read_meta(path))
+    if spec.obs_mode != "state" or not spec.time_feature:
         raise ValueError(f"--head-init {path}: need a state policy with the time feature "
                          f"(obs_mode 'state', time_feature true in {sibling(path, '.json')}), "
-                         f"got obs_mode {obs_mode!r}")
+                         f"got obs_mode {spec.obs_mode!r}")
 
 
 def check_request(req: DistillRequest) -> None:
@@ -680,13 +652,12 @@ def check_request(req: DistillRequest) -> None:
     for name in ("noise_std", "estimator_fraction", "learning_rate", "anchor_weight", "dagger_beta", "grasp_weight",
                  "layout_grasped"):
         argtypes.check_finite(getattr(req, name), f"--{name.replace('_', '-')}")
-    for name in ("seed", "eval_seed"):
-        argtypes.check_seed(getattr(req, name), f"--{name.replace('_', '-')}")
-    if req.controller not in CONTROLLER_NAMES:
-        raise ValueError(f"--controller {req.controller!r}: choose one of {', '.join(CONTROLLER_NAMES)}")
+    req.check_run_fields()
+    argtypes.check_seed(req.eval_seed, "--eval-seed")
+    student_spec(req).check_fields({"controller": "--controller"})
     if req.camera not in CAMERAS:
         raise ValueError(f"--camera {req.camera!r}: choose one of {', '.join(CAMERAS)}")
-    for name in ("episodes", "image_size", "batch_size", "n_envs"):
+    for name in ("episodes", "image_size", "batch_size"):
         if getattr(req, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(req, name)}")
     if req.keypoints < len(ANCHORS):
@@ -751,7 +722,7 @@ def run_distill(req: DistillRequest) -> DistillResult:
     check_request(req)
     _check_run_folder(Path(req.out))
     # The student's own env, made once: its spaces, its arm chain and camera, and its evaluations.
-    student_env = make_env(POUR_ENV_ID, student_env_kwargs(req), monitor=False)
+    student_env = student_spec(req).make(monitor=False)
     try:
         return _run(req, student_env)
     finally:
@@ -767,7 +738,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
     index = POUR_STATE_INDEX
     t0 = time.monotonic()
     prov = provenance()  # the code as the run starts
-    venv = make_vec_env(POUR_ENV_ID, _teacher_env_kwargs(req), req.n_envs, req.seed)
+    venv = make_vec_env(teacher_spec(req), n_envs=req.n_envs, seed=req.seed)
     stages: list[dict[str, Any]] = []
     collect_s = fit_s = eval_s = 0.0
     selected: str | None = None
@@ -781,7 +752,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
                         "commit": before.get("provenance", {}).get("git_commit")}
 
     def base_meta() -> dict[str, Any]:
-        meta = {"algo": "sac", "env_id": POUR_ENV_ID, "env_kwargs": student_env_kwargs(req), "seed": req.seed,
+        meta = {"algo": "sac", **student_spec(req).to_meta(), "seed": req.seed,
                 "observation_space": "Dict(image, proprio, time)", "train_command": req.command,
                 "distill": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(req).items()},
                 "stages": list(stages)}
@@ -820,7 +791,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
                            "expert_success": head_only.success, "env_seed": HEAD_SEED + req.seed})
         if req.layouts:
             tc = time.monotonic()
-            lay = collect_layouts(_teacher_env_kwargs(req), layouts=req.layouts, steps=req.layout_steps,
+            lay = collect_layouts(teacher_spec(req), layouts=req.layouts, steps=req.layout_steps,
                                   every=req.layout_every, grasped=req.layout_grasped, seed=LAYOUT_SEED + req.seed,
                                   progress=req.progress)
             collect_s += time.monotonic() - tc

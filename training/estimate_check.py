@@ -23,10 +23,9 @@ import torch as th
 
 from envs.pour_env import OBS_LAYOUT
 from outputs import argtypes
-from training import POUR_ENV_ID
+from training.env_spec import EnvSpec
 from training.image_policy import StateEstimator, student_obs
 from training.policy_io import load_policy
-from training.vec import make_env
 
 __all__ = ["EpisodeCheck", "check_policy", "main"]
 
@@ -55,8 +54,8 @@ def check_policy(*, policy: str | Path, seeds: range, visual_randomization: bool
     if not isinstance(ext, StateEstimator):
         raise ValueError(f"{policy}: not an image student (its features extractor is {type(ext).__name__}, "
                          "not training.image_policy.StateEstimator)")
-    kw = dict(lp.meta.get("env_kwargs", {}), obs_mode="state+rgb", visual_randomization=visual_randomization)
-    env = make_env(lp.meta.get("env_id", POUR_ENV_ID), kw, monitor=False)
+    spec = EnvSpec.from_meta(lp.meta).replace(obs_mode="state+rgb", visual_randomization=visual_randomization)
+    env = spec.validate().make(monitor=False)
     std, mean = ext.std.numpy(), ext.mean.numpy()
     # The estimate is read off the policy's own forward pass (one CNN pass a step, and exactly the
     # features its action came from).

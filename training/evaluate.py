@@ -19,34 +19,37 @@ import numpy as np
 import torch
 
 from envs.controllers import CONTROLLER_NAMES
-from envs.pour_env import FIRST_IMAGE, OBS_MODES
+from envs.pour_env import FIRST_IMAGE
 from outputs import VIDEO_SUFFIXES, OutputPathError, OutputWriteError, argtypes, check_output_path, write_json
 from recording import add_rerun_argument, open_recording, step_hook
-from training import POUR_ENV_ID
+from training.env_spec import CLI_NAMES, EnvSpec
 from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
 from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
-from training.vec import env_kwargs_for, episode_plot, is_pour_env, make_env
+from training.vec import episode_plot
 
 WHO = ("trained", "random", "expert")
 BASELINES = ("random", "expert")
 DEFAULT_SEED = 1000  # the first evaluation seed: unseen in training
 
 
+def _spec_for(meta: dict, obs: str | None, controller: str | None,
+              env_extra: dict[str, Any] | None = None) -> EnvSpec:
+    """The env a policy was trained for (its metadata's spec), with ``obs``/``controller`` and the
+    env arguments ``env_extra`` changed where given (a stand-in env takes none of them)."""
+    spec = EnvSpec.from_meta(meta)
+    if not spec.is_pour:
+        return spec
+    changes = {k: v for k, v in (("obs_mode", obs), ("controller", controller)) if v is not None}
+    spec = spec.replace(**changes, **(env_extra or {}))
+    # An image-mode option: the expert beside an image policy reads the state.
+    return spec.without(FIRST_IMAGE) if spec.obs_mode == "state" else spec
+
+
 def _env_for(meta: dict, obs: str | None, controller: str | None, render: bool = False,
              env_extra: dict[str, Any] | None = None):
-    env_id = meta.get("env_id", POUR_ENV_ID)
-    kwargs = dict(meta.get("env_kwargs", {}))
-    if is_pour_env(env_id):
-        if obs is not None:
-            kwargs["obs_mode"] = obs
-        if controller is not None:
-            kwargs["controller"] = controller
-        kwargs.update(env_extra or {})
-        if kwargs.get("obs_mode", "state") == "state":
-            kwargs.pop(FIRST_IMAGE, None)  # an image-mode option (the expert beside an image policy reads the state)
-    env = make_env(env_id, kwargs, monitor=False, render_mode="rgb_array" if render else None)
-    return env, env_id, kwargs
+    spec = _spec_for(meta, obs, controller, env_extra)
+    return spec.make(monitor=False, render_mode="rgb_array" if render else None), spec
 
 
 def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | None = None,
@@ -54,21 +57,15 @@ def _check_mode_and_controller(meta: dict, obs: str | None, controller: str | No
     """Refuse, before any env is built, an unknown observation mode or controller, and one other than
     the policy's: a policy acts for the controller it was trained with (its action means a servo
     target or a torque), so another one scores nothing and says nothing."""
-    if obs is not None and obs not in OBS_MODES:
-        raise ValueError(f"--obs {obs!r}: unknown observation mode; choose one of {', '.join(OBS_MODES)}")
-    if controller is not None and controller not in CONTROLLER_NAMES:
-        raise ValueError(f"--controller {controller!r}: unknown controller; choose one of "
-                         f"{', '.join(CONTROLLER_NAMES)}")
-    trained = meta.get("env_kwargs", {}).get("obs_mode")
-    if obs is not None and trained is not None and obs != trained:
+    trained = EnvSpec.from_meta(meta)
+    asked = _spec_for(meta, obs, controller).check_fields(CLI_NAMES)
+    if obs is not None and trained.obs_mode is not None and asked.obs_mode != trained.obs_mode:
         raise ValueError(f"--obs {obs!r}: observation mode mismatch: {what} was trained with "
-                         f"obs_mode={trained!r}; leave --obs out "
-                         f"or pass --obs {trained}")
-    trained_controller = meta.get("env_kwargs", {}).get("controller")
-    if controller is not None and trained_controller is not None and controller != trained_controller:
+                         f"obs_mode={trained.obs_mode!r}; leave --obs out or pass --obs {trained.obs_mode}")
+    if controller is not None and trained.controller is not None and asked.controller != trained.controller:
         raise ValueError(f"--controller {controller!r}: {what} was trained with controller="
-                         f"{trained_controller!r} and acts only for it; leave --controller out or pass "
-                         f"--controller {trained_controller}")
+                         f"{trained.controller!r} and acts only for it; leave --controller out or pass "
+                         f"--controller {trained.controller}")
 
 
 def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000, obs: str | None = None,
@@ -80,9 +77,9 @@ def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000,
     dict of :func:`training.rollout.summarize`."""
     policy = load_policy(path)
     _check_mode_and_controller(policy.meta, obs, controller)
-    env, _, kwargs = _env_for(policy.meta, obs, controller, env_extra=env_extra)
+    env, _ = _env_for(policy.meta, obs, controller, env_extra=env_extra)
     try:
-        check_policy_matches_env(policy, kwargs, env.observation_space)
+        check_policy_matches_env(policy, env.observation_space)
         return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress,
                                  desc="trained", on_step=on_step)
     finally:
@@ -93,18 +90,18 @@ def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str |
                       controller: str | None = None, progress: bool = False,
                       env_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """The random policy or the scripted expert on the same env and seeds."""
-    env, env_id, kwargs = _env_for(meta, obs, controller, env_extra=env_extra)
+    env, spec = _env_for(meta, obs, controller, env_extra=env_extra)
     try:
         if who == "random":
             policy = RandomPolicy(env.action_space)
         elif who == "expert":
-            if not is_pour_env(env_id):
-                raise ValueError(f"env {env_id!r} has no expert")
+            if not spec.is_pour:
+                raise ValueError(f"env {spec.env_id!r} has no expert")
             # The expert reads the state: on an image policy's env it runs in "state" mode, same scenes.
-            if kwargs.get("obs_mode", "state") != "state":
+            if spec.obs_mode != "state":
                 env.close()
-                env, env_id, kwargs = _env_for(meta, "state", controller, env_extra=env_extra)
-            policy = expert_factory_for(kwargs, env_id)()
+                env, spec = _env_for(meta, "state", controller, env_extra=env_extra)
+            policy = expert_factory_for(spec.flat_kwargs(), spec.env_id)()
         else:
             raise ValueError(f"unknown baseline {who!r}; choose random or expert")
         return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress, desc=who)
@@ -123,14 +120,14 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     policy = load_policy(policy_path)
     _check_mode_and_controller(policy.meta, obs, controller)
-    env, _, kwargs = _env_for(policy.meta, obs, controller, render=True)
+    env, _ = _env_for(policy.meta, obs, controller, render=True)
     frames: list[np.ndarray] = []
 
     def grab(env_, *_):
         frames.append(np.asarray(env_.render()))
 
     try:
-        check_policy_matches_env(policy, kwargs, env.observation_space)
+        check_policy_matches_env(policy, env.observation_space)
         run_episode(env, policy, seed, on_step=grab)
     finally:
         env.close()

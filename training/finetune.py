@@ -56,8 +56,10 @@ from outputs import argtypes
 from training.callbacks import Evaluator
 from training.checkpoint import Checkpoint, latest_checkpoint
 from training.config import CONFIG_DIR, apply_override
+from training.env_spec import EnvSpec
 from training.policy_io import atomic_write_json, read_vecnormalize, save_policy
-from training.vec import close_vec_env, make_env, make_vec_env, task_kwargs
+from training.request import RunRequest
+from training.vec import close_vec_env, make_vec_env
 
 __all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "load_methods", "run_finetune", "main"]
 
@@ -253,8 +255,8 @@ class FineTuneSAC(SAC):
             self.frozen_actor = False
 
 
-@dataclass(frozen=True)
-class FineTuneRequest:
+@dataclass(frozen=True, kw_only=True)
+class FineTuneRequest(RunRequest):
     """What to fine-tune (the ``python -m training.finetune`` options as keywords). Seeds: the
     tuning seeds start at ``eval_seed`` (kept apart from the training run's seeds and from the
     seeds a final comparison uses)."""
@@ -264,8 +266,6 @@ class FineTuneRequest:
     out: Path
     minutes: float = 60.0
     steps: int = 10_000_000
-    n_envs: int = 2
-    seed: int = 0
     eval_freq: int = 10_000
     eval_episodes: int = 20
     eval_seed: int = 7000
@@ -301,11 +301,11 @@ class _Schedule(BaseCallback):
         return time.monotonic() < self.deadline
 
 
-def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any], Checkpoint]:
+def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any], Checkpoint, EnvSpec]:
     """Refuse bad input before any work: (the method's settings, the start run's run.json, its
-    newest checkpoint)."""
+    newest checkpoint, its env with the curriculum options: one made and closed)."""
     argtypes.check_finite(req.minutes, "--minutes")
-    argtypes.check_seed(req.seed, "--seed")
+    req.check_run_fields()
     argtypes.check_seed(req.eval_seed, "--eval-seed")
     methods = load_methods(req.config, list(req.overrides))
     if req.method not in methods:
@@ -323,6 +323,10 @@ def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any],
     for key in ("env_kwargs", "config"):
         if not isinstance(saved.get(key), dict):
             raise ValueError(f"--start {req.start}: {run_json} has no {key!r} object")
+    try:
+        spec = EnvSpec.from_meta(saved).validate()
+    except ValueError as exc:
+        raise ValueError(f"--start {req.start}: {run_json}: {exc}") from None
     ckpt = latest_checkpoint(Path(req.start))
     if ckpt is None or not ckpt.replay_buffer.is_file():
         raise FileNotFoundError(f"--start {req.start}: no checkpoint with a replay buffer of demonstrations")
@@ -340,24 +344,24 @@ def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any],
         check_output_dir(out, what="--out")  # last: it creates the folder
     except OutputPathError as exc:
         raise ValueError(str(exc)) from None
-    return methods[req.method], saved, ckpt
+    return methods[req.method], saved, ckpt, spec
 
 
 def run_finetune(req: FineTuneRequest) -> FineTuneResult:
     """Fine-tune as ``req`` asks (see the module docstring); writes ``OUT/evaluations.csv``,
     ``OUT/best/model.zip``, ``OUT/final/model.zip`` and ``OUT/summary.json``."""
-    method, saved, ckpt = check_request(req)
+    method, saved, ckpt, train_spec = check_request(req)
     th.set_num_threads(1)
     out = Path(req.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     prov = provenance()
 
-    env_id, train_kwargs = saved["args"]["env_id"], dict(saved["env_kwargs"])
-    env_kwargs = task_kwargs(train_kwargs)
+    spec = train_spec.task()
     # Online episodes from seeds far from the start run's (its demos came from seed 0 on).
     env_seed = req.seed + 50_000
-    venv = make_vec_env(env_id, train_kwargs, req.n_envs, env_seed, float(saved["config"].get("reward_scale", 1.0)))
+    venv = make_vec_env(train_spec, n_envs=req.n_envs, seed=env_seed,
+                        reward_scale=float(saved["config"].get("reward_scale", 1.0)))
     try:
         vecnorm = read_vecnormalize(ckpt.vecnormalize)
         vecnorm.set_venv(venv)
@@ -382,11 +386,11 @@ def run_finetune(req: FineTuneRequest) -> FineTuneResult:
         model.learning_starts = 0
         model.set_random_seed(req.seed)  # also reseeds the env ...
         venv.seed(env_seed)  # ... so back to the online episodes' own seeds
-        meta = {"algo": "sac", "env_id": env_id, "env_kwargs": env_kwargs, "train_env_kwargs": train_kwargs,
+        meta = {"algo": "sac", **spec.to_meta(), "train_env_kwargs": train_spec.kwargs(),
                 "seed": req.seed,
                 "train_command": req.command, "finetune": {"method": req.method, "settings": method,
                                                            "start": str(req.start)}}
-        evaluator = Evaluator(out, lambda: make_env(env_id, env_kwargs, monitor=False), req.eval_episodes,
+        evaluator = Evaluator(out, lambda: spec.make(monitor=False), req.eval_episodes,
                               req.eval_seed, meta)
         rows: list[dict[str, Any]] = []
 

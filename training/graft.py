@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from training.env_spec import EnvSpec
 from training.image_policy import StateEstimator, copy_actor_head, vecnorm_std
 from training.policy_io import LoadedPolicy, load_policy, save_policy
 
@@ -36,7 +37,7 @@ def graft_head(*, student: str | Path, head: str | Path) -> LoadedPolicy:
     if ext.lift is not None:
         raise ValueError(f"--student {student}: its estimator lifts anchors onto the table (--lift); the graft "
                          "rescales the objects' MLP alone, so it takes --no-lift students only")
-    if hd.vecnorm is None or hd.meta.get("env_kwargs", {}).get("obs_mode") != "state":
+    if hd.vecnorm is None or EnvSpec.from_meta(hd.meta).obs_mode != "state":
         raise ValueError(f"--head {head}: not a state policy with observation statistics")
     mean = np.asarray(hd.vecnorm.obs_rms.mean, np.float32)
     std = vecnorm_std(hd.vecnorm.obs_rms.var)

@@ -14,15 +14,13 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from outputs import write_json
-from training.config import check_algo
+from training.algos import ALGOS, algo_class, check_algo
 from training.vec import obs_space_signature
 
-ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "ppo": PPO, "td3": TD3}
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 #: The shipped policies: from the state vector, and from the camera image + proprioception.
 STATE_POLICY = POLICY_DIR / "sac_state_servo.zip"
@@ -134,11 +132,11 @@ def load_policy(path: str | Path, algo: str | None = None, device: str = "cpu") 
     p = resolve_policy_path(path)
     meta = read_meta(p)
     algo = algo or meta.get("algo")
-    names = [check_algo(algo)] if algo else list(ALGO_CLASSES)
+    names = [check_algo(algo)] if algo else list(ALGOS)
     model, errors = None, []
     for name in names:
         try:
-            model = ALGO_CLASSES[name].load(p, device=device)
+            model = algo_class(name).load(p, device=device)
             meta.setdefault("algo", name)
             break
         except Exception as exc:  # noqa: BLE001 - report every attempt below
@@ -200,13 +198,9 @@ def _channel_first(space):
     return one(space)
 
 
-def check_policy_matches_env(policy: LoadedPolicy, env_kwargs: dict, observation_space) -> None:
-    """Refuse to run a policy on an env whose observation mode/space it was not trained for."""
-    trained_mode = policy.meta.get("env_kwargs", {}).get("obs_mode")
-    mode = env_kwargs.get("obs_mode")
-    if trained_mode is not None and mode is not None and trained_mode != mode:
-        raise ValueError(f"observation mode mismatch: the policy was trained with obs_mode={trained_mode!r}"
-                         f" but the env uses obs_mode={mode!r}")
+def check_policy_matches_env(policy: LoadedPolicy, observation_space) -> None:
+    """Refuse to run a policy on an env whose observation space it was not trained for (the
+    observation mode is compared where the env is chosen: ``training.evaluate``)."""
     want = obs_space_signature(policy.observation_space)
     got = obs_space_signature(_channel_first(observation_space))
     if want != got:

@@ -25,9 +25,10 @@ from envs.pour_env import OBS_LAYOUT
 from outputs import OutputPathError, check_output_path, provenance, to_jsonable, write_json
 from outputs import argtypes
 from training.checkpoint import latest_checkpoint
-from training.policy_io import ALGO_CLASSES, LoadedPolicy, load_policy, read_vecnormalize
+from training.algos import algo_class
+from training.policy_io import LoadedPolicy, load_policy, read_vecnormalize
 from training.rollout import run_episode
-from training.vec import make_env, task_kwargs
+from training.env_spec import EnvSpec
 
 __all__ = ["TermReport", "reward_terms", "policy_from_run", "main"]
 
@@ -68,13 +69,12 @@ def policy_from_run(run: Path) -> LoadedPolicy:
     if ckpt is None:
         raise FileNotFoundError(f"--run {run}: no checkpoint yet")
     algo = saved["args"]["algo"]
-    model = ALGO_CLASSES[algo].load(ckpt.model, device="cpu")
+    model = algo_class(algo).load(ckpt.model, device="cpu")
     vecnorm = None
     if ckpt.vecnormalize.is_file():
         vecnorm = read_vecnormalize(ckpt.vecnormalize)
         vecnorm.training = False
-    kwargs = task_kwargs(saved["env_kwargs"])
-    meta = {"algo": algo, "env_id": saved["args"]["env_id"], "env_kwargs": kwargs,
+    meta = {"algo": algo, **EnvSpec.from_meta(saved).task().to_meta(),
             "checkpoint": str(ckpt.folder), "rl_timesteps": ckpt.num_timesteps}
     return LoadedPolicy(model, vecnorm, meta)
 
@@ -82,11 +82,11 @@ def policy_from_run(run: Path) -> LoadedPolicy:
 def reward_terms(policy: LoadedPolicy, *, episodes: int, seed: int) -> TermReport:
     """Run ``policy`` (deterministic) on seeds ``seed..seed+episodes-1`` in its own env (state
     observations: the pinch-to-grasp vector is read off them) and sum the reward terms."""
-    meta = policy.meta
-    if meta.get("env_kwargs", {}).get("obs_mode", "state") != "state":
+    spec = EnvSpec.from_meta(policy.meta)
+    if spec.obs_mode != "state":
         raise ValueError("reward_terms reads the pinch-to-grasp vector from state observations; "
-                         f"the policy's env_kwargs.obs_mode is {meta['env_kwargs']['obs_mode']!r}")
-    env = make_env(meta.get("env_id", "envs:ViperXPour-v0"), meta.get("env_kwargs", {}), monitor=False)
+                         f"the policy's env_kwargs.obs_mode is {spec.obs_mode!r}")
+    env = spec.make(monitor=False)
     sums: list[dict[str, float]] = []
     closest, grasped, lifted, poured, returns = [], [], [], [], []
     held_steps, rise_sum, max_rise, clear_sum, max_clear = [], [], [], [], []

@@ -43,8 +43,9 @@ from envs.pour_env import OBS_MODES
 from outputs import OutputPathError, argtypes, check_output_dir, check_output_path, to_jsonable
 from training import POUR_ENV_ID
 from training.config import OPTIONAL_KEYS, REQUIRED_KEYS, check_algo, load_config
+from training.env_spec import CLI_NAMES, EnvSpec, EnvSpecError
+from training.request import RunRequest
 from training.sweep_space import override_keys, overrides_for, sample, search_space
-from training.vec import check_env, env_kwargs_for
 
 #: Journal-file suffix, as the RL Zoo uses it (``--storage logs/study.log``).
 JOURNAL_SUFFIX = ".log"
@@ -60,8 +61,8 @@ class SweepError(ValueError):
     """A sweep request that cannot run (the message names the option and its value)."""
 
 
-@dataclass(frozen=True)
-class SweepRequest:
+@dataclass(frozen=True, kw_only=True)
+class SweepRequest(RunRequest):
     """The ``python -m training.sweep`` options as keywords (see the module docstring).
 
     ``steps``: RL env steps per trial; ``report_every``: RL steps between pruning reports (None:
@@ -75,8 +76,6 @@ class SweepRequest:
     storage: str
     study_name: str
     steps: int = 20_000
-    n_envs: int = 2
-    seed: int = 0
     obs: str = "state"
     controller: str = "servo"
     env_id: str = POUR_ENV_ID
@@ -114,7 +113,11 @@ def check_request(req: SweepRequest) -> SweepRequest:
         algo = check_algo(req.algo)
     except ValueError as exc:
         raise SweepError(f"--algo: {exc}") from None
-    for flag, value, low in (("--trials", req.trials, 1), ("--steps", req.steps, 1), ("--n-envs", req.n_envs, 1),
+    try:
+        req.check_run_fields()
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+    for flag, value, low in (("--trials", req.trials, 1), ("--steps", req.steps, 1),
                              ("--eval-episodes", req.eval_episodes, 1)):
         if value < low:
             raise SweepError(f"{flag} must be >= {low}, got {value}")
@@ -122,11 +125,6 @@ def check_request(req: SweepRequest) -> SweepRequest:
         raise SweepError(f"--report-every must be >= 1, got {req.report_every}")
     if not req.study_name.strip():
         raise SweepError(f"--study-name must not be empty, got {req.study_name!r}")
-    if req.obs not in OBS_MODES:
-        raise SweepError(f"--obs: unknown observation mode {req.obs!r}; choose one of {', '.join(OBS_MODES)}")
-    if req.controller not in CONTROLLER_NAMES:
-        raise SweepError(f"--controller: unknown controller {req.controller!r}; "
-                         f"choose one of {', '.join(CONTROLLER_NAMES)}")
     if req.pruner not in ("median", "none"):
         raise SweepError(f"--pruner must be median or none, got {req.pruner!r}")
     sweep_owned = sorted(k for k in override_keys(req.overrides) if k.startswith("eval."))
@@ -137,16 +135,17 @@ def check_request(req: SweepRequest) -> SweepRequest:
         cfg = load_config(algo, req.config, list(req.overrides))
     except (ValueError, FileNotFoundError) as exc:
         raise SweepError(f"--config/--set: {exc}") from None
-    for flag, value in (("--seed", req.seed), ("--tune-seed", req.tune_seed), ("--sampler-seed", req.sampler_seed)):
+    for flag, value in (("--tune-seed", req.tune_seed), ("--sampler-seed", req.sampler_seed)):
         if value is not None:
             try:
                 argtypes.check_seed(value, flag)
             except ValueError as exc:
                 raise SweepError(str(exc)) from None
-    try:
-        check_env(req.env_id, env_kwargs_for(req.env_id, req.obs, req.controller, cfg["env_kwargs"]))
-    except ValueError as exc:
-        raise SweepError(f"--env-id/--set env_kwargs: {exc}") from None
+    try:  # the trials' env, checked once here (each trial's run_training builds the same spec)
+        EnvSpec.for_run(req.env_id, req.obs, req.controller, cfg["env_kwargs"]).validate(CLI_NAMES)
+    except EnvSpecError as exc:  # --obs and --controller are named in the message itself
+        where = "--env-id/--set env_kwargs: " if exc.field in ("env_id", "env_kwargs") else ""
+        raise SweepError(f"{where}{exc}") from None
     if not search_space(algo, override_keys(req.overrides)):
         raise SweepError(f"--set fixes every searched {algo} parameter; nothing is left to sweep")
     check_storage(req.storage)  # before --out is made: a refused storage leaves nothing behind

@@ -23,7 +23,7 @@ import shlex
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -40,15 +40,17 @@ from stable_baselines3.common.vec_env import VecNormalize, VecTransposeImage
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
 from outputs import argtypes, to_jsonable
-from training import ALGOS, POUR_ENV_ID
+from training import POUR_ENV_ID
+from training.algos import ALGOS, algo_class
 from training.callbacks import Evaluator, TrainerCallback
 from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.config import check_algo, load_config
 from training.experts import expert_factory_for
 from training.plot import plot_curve
-from training.policy_io import ALGO_CLASSES, LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
-from training.vec import (check_env, close_vec_env, env_kwargs_for, is_pour_env, make_env, make_vec_env,
-                          obs_space_signature, task_kwargs)
+from training.env_spec import CLI_NAMES, EnvSpec
+from training.policy_io import LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
+from training.request import RunRequest
+from training.vec import close_vec_env, make_vec_env, obs_space_signature
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,8 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-@dataclass(frozen=True)
-class TrainRequest:
+@dataclass(frozen=True, kw_only=True)
+class TrainRequest(RunRequest):
     """What to train (the ``python -m training.train`` options as keywords).
 
     ``None`` means the default for a fresh run (:data:`DEFAULTS`) or the saved value on
@@ -157,13 +159,9 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         vec = load_config(check_algo(args["algo"]), args["config"], args["overrides"]).get("vec_env", {})
         args["n_envs"], args["envs_per_worker"] = vec_env_sizes(vec, given.get("n_envs"), given.get("envs_per_worker"))
     args["algo"] = check_algo(args["algo"])
-    if args["obs"] not in OBS_MODES:
-        raise ValueError(f"unknown observation mode {args['obs']!r}; choose one of {', '.join(OBS_MODES)}")
-    if args["controller"] not in CONTROLLER_NAMES:
-        raise ValueError(f"unknown controller {args['controller']!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
-    if args["steps"] < 0 or args["n_envs"] < 1:
-        raise ValueError(f"--steps must be >= 0 and --n-envs >= 1 (got {args['steps']}, {args['n_envs']})")
-    argtypes.check_seed(args["seed"], "--seed")
+    replace(ns, seed=args["seed"], n_envs=args["n_envs"]).check_run_fields()
+    if args["steps"] < 0:
+        raise ValueError(f"--steps must be >= 0, got {args['steps']}")
     args.setdefault("envs_per_worker", 1)  # runs saved before the option
     if args["envs_per_worker"] < 1:
         raise ValueError(f"--envs-per-worker must be >= 1, got {args['envs_per_worker']}")
@@ -171,7 +169,7 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
 
 
 def _make_model(algo: str, cfg: dict, env, seed: int, device: str) -> BaseAlgorithm:
-    cls = ALGO_CLASSES[algo]
+    cls = algo_class(algo)
     policy = cfg["policy"]
     if policy == "auto":
         policy = "MultiInputPolicy" if hasattr(env.observation_space, "spaces") else "MlpPolicy"
@@ -211,7 +209,7 @@ def _load_one(ckpt: Checkpoint, cfg: dict, venv, algo: str, device: str):
     vecnorm = _make_vecnorm(cfg, venv, ckpt.vecnormalize)
     env = vecnorm if vecnorm is not None else venv
     try:
-        model = ALGO_CLASSES[algo].load(ckpt.model, env=env, device=device)
+        model = algo_class(algo).load(ckpt.model, env=env, device=device)
     except Exception as exc:  # noqa: BLE001 - SB3 raises many types on a damaged or foreign zip
         raise CheckpointError(f"{ckpt.model} cannot be loaded as {algo} ({type(exc).__name__}: {exc})") from None
     if isinstance(model, OffPolicyAlgorithm):
@@ -263,15 +261,15 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
     cfg = load_config(args["algo"], args["config"], args["overrides"])
     torch.set_num_threads(1)
     progress = ns.progress
-    algo, env_id = args["algo"], args["env_id"]
-    env_kwargs = env_kwargs_for(env_id, args["obs"], args["controller"], cfg["env_kwargs"])
-    if cfg["demos"]["expert_episodes"] > 0 and is_pour_env(env_id) and args["obs"] != "state":
-        # Checked before any env starts: the scripted expert reads the state vector only.
+    algo = args["algo"]
+    # Checked once, one env made in this process before any worker starts: a bad --obs,
+    # --controller, --env-id or env_kwargs is refused with the env's own message instead of a
+    # worker's broken pipe.
+    spec = EnvSpec.for_run(args["env_id"], args["obs"], args["controller"], cfg["env_kwargs"]).validate(CLI_NAMES)
+    if cfg["demos"]["expert_episodes"] > 0 and spec.is_pour and spec.obs_mode != "state":
+        # The scripted expert reads the state vector only.
         raise ValueError(f"demos need obs_mode='state' (the expert reads the state vector), got "
-                         f"--obs {args['obs']}; pass --set demos.expert_episodes=0 for image policies")
-    # One env in this process before any worker starts: a bad --env-id or env_kwargs is refused
-    # with the env's own message instead of a worker's broken pipe.
-    check_env(env_id, env_kwargs)
+                         f"--obs {spec.obs_mode}; pass --set demos.expert_episodes=0 for image policies")
     candidates = checkpoint_candidates(run_dir) if ns.resume else []
     if ns.resume and not candidates:
         raise FileNotFoundError(f"--resume: {run_dir} has no checkpoint yet (interrupted before the first "
@@ -281,14 +279,14 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
     run_dir.mkdir(parents=True, exist_ok=True)
     if not ns.resume:
         atomic_write_json(run_dir / "run.json", {"args": args, "config": cfg, "command": command,
-                                                  "env_kwargs": env_kwargs})
+                                                  **spec.to_meta()})
     session = len(list((run_dir / "sb3_logs").glob("session_*"))) if (run_dir / "sb3_logs").is_dir() else 0
     # A resumed session gets fresh env seeds (it must not replay the episodes already seen); a
     # fresh start, e.g. "the same command again" after an interrupt before the first checkpoint,
     # is the same run and gets the same seeds.
     env_seed = args["seed"] + (1000 * session if ns.resume else 0)
 
-    venv = make_vec_env(env_id, env_kwargs, args["n_envs"], env_seed, cfg["reward_scale"],
+    venv = make_vec_env(spec, n_envs=args["n_envs"], seed=env_seed, reward_scale=cfg["reward_scale"],
                         envs_per_worker=args["envs_per_worker"])
     if is_image_space(venv.observation_space) or any(
             is_image_space(sp) for sp in getattr(venv.observation_space, "spaces", {}).values()):
@@ -313,13 +311,13 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
         # A curriculum start (e.g. the cup already in the gripper) is for training only: the
         # evaluations, the best policy kept and its metadata (what training.evaluate runs) are the
         # task itself.
-        eval_kwargs = task_kwargs(env_kwargs)
-        meta = {"algo": algo, "env_id": env_id, "env_kwargs": eval_kwargs, "seed": args["seed"],
+        eval_spec = spec.task()
+        meta = {"algo": algo, **eval_spec.to_meta(), "seed": args["seed"],
                 "observation_space": obs_space_signature(model.observation_space),
                 "train_command": command, "config": cfg}
-        if eval_kwargs != env_kwargs:
-            meta["train_env_kwargs"] = env_kwargs
-        evaluator = Evaluator(run_dir, lambda: make_env(env_id, eval_kwargs, monitor=False),
+        if eval_spec != spec:
+            meta["train_env_kwargs"] = spec.kwargs()
+        evaluator = Evaluator(run_dir, lambda: eval_spec.make(monitor=False),
                               cfg["eval"]["episodes"], cfg["eval"]["seed"], meta, on_row=on_evaluation)
         t0 = time.monotonic()
         wall0 = float(state.get("wall_time_s", 0.0))
@@ -330,7 +328,7 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
         old_term = signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
         try:
             if ckpt is None:
-                demos_used = _demo_stage(model, cfg, venv, vecnorm, env_kwargs, env_id, evaluator, state,
+                demos_used = _demo_stage(model, cfg, venv, vecnorm, spec, evaluator, state,
                                          lambda: wall0 + time.monotonic() - t0)
                 state["demos_used"] = demos_used
                 save_checkpoint(run_dir, model, vecnorm, bookkeeping(), keep=cfg["checkpoint"]["keep"])
@@ -395,18 +393,18 @@ def _last_eval_steps(evaluator: Evaluator) -> int | None:
     return int(rows[-1]["env_steps_total"]) if rows else None
 
 
-def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | None, env_kwargs: dict,
-                env_id: str, evaluator: Evaluator, state: dict, wall_time) -> bool:
+def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | None, spec: EnvSpec,
+                evaluator: Evaluator, state: dict, wall_time) -> bool:
     """Expert demos -> BC -> DAgger -> replay prefill + critic warm-up. Returns whether demos were used."""
     from training import demos
 
     d = cfg["demos"]
     if d["expert_episodes"] <= 0:
         return False
-    if not is_pour_env(env_id):
-        raise ValueError(f"demos need the pour env's expert; env {env_id!r} has none "
+    if not spec.is_pour:
+        raise ValueError(f"demos need the pour env's expert; env {spec.env_id!r} has none "
                          f"(set demos.expert_episodes=0)")
-    factory = expert_factory_for(env_kwargs, env_id)
+    factory = expert_factory_for(spec.flat_kwargs(), spec.env_id)
     data = [demos.collect(venv, factory, d["expert_episodes"], noise_std=d["expert_noise_std"],
                           desc=f"expert demos (noise {d['expert_noise_std']})")]
     state["demo_summary"]["expert"] = {"episodes": data[0].episodes, "successes": data[0].successes,
