@@ -32,20 +32,14 @@ environment is carried
 in the returned ``state`` (pass it back, with ``episode_start``, as SB3's evaluation
 does).
 
-Its runner, video writer and CLI live with the other runners
-(:mod:`training.expert_runner`); ``python -m envs.expert`` runs that CLI::
+Its runner, video writer and CLI live in :mod:`envs.expert_runner`; ``python -m envs.expert``
+runs that CLI::
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
     python -m envs.expert --env ViperXPourAmount-v0 --estimator torque --episodes 50 --seed 10000 --json out/torque.json
     python -m envs.expert --episodes 1 --video out/pour.mp4 --still out/pour.png
     python -m envs.expert --perception camera --episodes 50 --seed 10000 --json out/camera.json
-
-The ``if __name__ == "__main__":`` block at the end is the one place where ``envs`` imports
-``training``: the entry point keeps its published name ``envs.expert``, which can only be a file
-here, while the runner it starts sits above ``envs`` in the layering. It runs only when this file
-is run as a program, so importing the expert never imports ``training``;
-``tests/test_structure.py`` (``SCRIPT_EXCEPTIONS``) allows exactly this block and nothing else.
 """
 
 from __future__ import annotations
@@ -517,13 +511,26 @@ class PourExpert(MeteringMixin):
         return (actions[0] if single else actions), out_state
 
 
-def expert_for(env: Any, perception: str = "state", cameras: Any = None,
-               estimator: str = "privileged") -> PourExpert:
-    """The expert for a made pour env (its task, controller and liquid volume).
+def expert_for(env: Any = None, perception: str = "state", cameras: Any = None,
+               estimator: str = "privileged", *, env_id: str | None = None,
+               env_kwargs: dict[str, Any] | None = None) -> PourExpert:
+    """The expert for a pour env: a made one (``env``: its task, controller, liquid volume and the
+    arm it believes) or, for an env made elsewhere (a vector env's workers), one described by its
+    id and ``gymnasium.make`` arguments (``env_id``, ``env_kwargs``; the state expert only).
 
     ``perception="camera"``: the expert sees the env through ``cameras`` (made here,
     :class:`envs.perception.EnvCameras`, when not given). ``estimator="torque"``: the amount
     task's expert weighs the liquid with this env's liquid observer."""
+    if env is None:
+        from .tasks import task_of
+
+        if env_id is None:
+            raise TypeError("expert_for needs a made env or the env_id of one")
+        if perception != "state" or estimator != "privileged":
+            raise ValueError(f"perception={perception!r}, estimator={estimator!r} read a made env; give env")
+        # The expert's arguments that are the env's too, by the same names (the expert's defaults are the env's).
+        shared = {k: v for k, v in (env_kwargs or {}).items() if k in ("controller", "liquid_ml")}
+        return PourExpert(task=task_of(env_id), **shared)
     u = env.unwrapped
     if perception == "camera" and cameras is None:
         from .perception import EnvCameras
@@ -536,7 +543,8 @@ def expert_for(env: Any, perception: str = "state", cameras: Any = None,
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
                       estimator=estimator, liquid_source=source, belief=getattr(u, "belief", None))
 
-if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI at its old name (see the docstring)
-    from training.expert_runner import main
+
+if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI at its published name
+    from .expert_runner import main
 
     sys.exit(main())

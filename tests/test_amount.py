@@ -12,8 +12,8 @@ import pytest
 import envs
 from envs import scene as sc
 from envs.expert import expert_for
-from training.expert_runner import main as expert_main
-from training.expert_runner import run_episodes
+from envs.expert_runner import main as expert_main
+from envs.expert_runner import run_episodes
 from tests.test_task_truth import ZERO, count, glass_fill, place_cup, place_particles, quat_tilt
 
 AWAY = np.array([0.15, -0.45, 0.0])  # a free spot on the table for the cup

@@ -150,7 +150,7 @@ def test_a_miss_then_a_good_frame_expert_looks_again_and_plans(state_env):
 
 
 def test_missed_seed_fails_in_the_run_the_run_goes_on_and_the_json_says_why(tmp_path, capsys, monkeypatch):
-    from training.expert_runner import main
+    from envs.expert_runner import main
 
     # The seed still reproduces: with visual randomisation the overview camera misses its glass;
     # the expert gives up and stands still (two tries here; the run below makes all of them).
@@ -182,7 +182,7 @@ def test_missed_seed_fails_in_the_run_the_run_goes_on_and_the_json_says_why(tmp_
 # ---------------------------------------------------------------- the runner
 def test_a_bug_in_one_episode_keeps_the_finished_ones(tmp_path, monkeypatch, capsys):
     from envs.expert import PourExpert
-    from training.expert_runner import main
+    from envs.expert_runner import main
 
     plan_pour = PourExpert.plan_pour
     calls = {"n": 0}
@@ -205,7 +205,7 @@ def test_a_bug_in_one_episode_keeps_the_finished_ones(tmp_path, monkeypatch, cap
 
 
 def test_negative_seed_is_refused_before_any_work(monkeypatch, capsys):
-    import training.expert_runner as ex
+    import envs.expert_runner as ex
 
     ran = []
     monkeypatch.setattr(ex, "run_episodes", lambda *a, **k: ran.append(1))

@@ -10,7 +10,7 @@ import pytest
 
 import envs  # noqa: F401  (registers the env)
 from envs.expert import PourExpert
-from training.expert_runner import main, record_episode, run_episodes
+from envs.expert_runner import main, record_episode, run_episodes
 from envs.kinematics import ArmIK, quat_from_yaw_tilt
 
 
@@ -91,7 +91,7 @@ def test_cli_rejects_bad_arguments():
     ("--video", "missing_folder/x.mp4", "folder does not exist"),
 ])
 def test_cli_refuses_bad_output_paths_before_any_episode(tmp_path, monkeypatch, capsys, flag, value, match):
-    import training.expert_runner as ex
+    import envs.expert_runner as ex
 
     monkeypatch.chdir(tmp_path)
     ran = []

@@ -489,7 +489,7 @@ def test_torque_expert_ignores_the_liquid_fractions():
 
 def test_torque_estimator_is_refused_where_it_cannot_work():
     from envs.expert import PourExpert
-    from training.expert_runner import main
+    from envs.expert_runner import main
 
     with pytest.raises(ValueError, match="liquid_source"):
         PourExpert("servo", task="amount", estimator="torque")

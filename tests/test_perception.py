@@ -159,7 +159,7 @@ def test_calibrated_pose_is_the_cameras_pose_and_randomisation_moves_only_the_re
 def test_cli_camera_json_carries_success_and_localisation(tmp_path):
     import json
 
-    from training.expert_runner import main
+    from envs.expert_runner import main
 
     out = tmp_path / "camera.json"
     assert main(["--perception", "camera", "--episodes", "1", "--seed", "3", "--json", str(out)]) == 0

@@ -34,7 +34,7 @@ def expert_recording(tmp_path_factory):
     import gymnasium as gym
 
     import envs  # noqa: F401
-    from training.expert_runner import run_episodes
+    from envs.expert_runner import run_episodes
 
     path = tmp_path_factory.mktemp("expert") / "expert.rrd"
     summary = run_episodes(1, seed=EXPERT_SEED, controller="servo", progress=False, rerun=path)

@@ -2,14 +2,7 @@
 
 Imports run one way: assets -> dynamics -> envs -> training, with recording below everything it
 draws (it is handed what to draw). The check walks every module's AST, so an import inside a
-function counts as much as one at the top.
-
-The one allowed exception is :data:`SCRIPT_EXCEPTIONS`: the module-level
-``if __name__ == "__main__":`` block of ``envs/expert.py``. ``python -m envs.expert`` is a
-published entry point, but the runner and CLI it starts live in ``training`` (above ``envs``),
-and an entry point named ``envs.expert`` can only be a file under ``envs``. The block runs only
-when the file is run as a program, so no library code depends on it. Every other
-``__main__`` block is held to the layering like the rest of its file.
+function, or in a ``__main__`` block, counts as much as one at the top: there is no exception.
 """
 
 from __future__ import annotations
@@ -39,24 +32,17 @@ FORBIDDEN = {
 }
 
 
-#: file -> (package its ``__main__`` block may import although the layering forbids it, why).
-SCRIPT_EXCEPTIONS = {
-    "envs/expert.py": ("training", "python -m envs.expert runs training.expert_runner.main (the entry point's old name)"),
-}
-
 
 def _package_of(module: str) -> str:
     return module.split(".", 1)[0]
 
 
 def imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
-    """(line, top-level package) of every import in the file at ``path`` (relative ones resolved)."""
+    """(line, top-level package) of every import in the file at ``path`` (relative ones resolved),
+    its ``__main__`` block included."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    script = {id(n) for block in tree.body if _is_main_block(block) for n in ast.walk(block)}
     out = []
     for node in ast.walk(tree):
-        if id(node) in script:
-            continue
         if isinstance(node, ast.Import):
             out += [(node.lineno, _package_of(a.name)) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -64,21 +50,6 @@ def imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
                 out.append((node.lineno, package))
             elif node.module:
                 out.append((node.lineno, _package_of(node.module)))
-    return out
-
-
-def script_imported_packages(path: Path, package: str) -> list[tuple[int, str]]:
-    """(line, top-level package) of every import inside the file's module-level ``__main__`` block."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    out = []
-    for block in tree.body:
-        if not _is_main_block(block):
-            continue
-        for node in ast.walk(block):
-            if isinstance(node, ast.Import):
-                out += [(node.lineno, _package_of(a.name)) for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                out.append((node.lineno, package if node.level else _package_of(node.module or "")))
     return out
 
 
@@ -103,13 +74,9 @@ def layering_violations() -> list[str]:
     for package, forbidden in FORBIDDEN.items():
         for path in _modules(package):
             rel = path.relative_to(REPO).as_posix()
-            allowed = SCRIPT_EXCEPTIONS.get(rel, (None,))[0]
             for line, imported in imported_packages(path, package):
                 if imported in forbidden:
                     bad.append(f"{rel}:{line} imports {imported}")
-            for line, imported in script_imported_packages(path, package):
-                if imported in forbidden and imported != allowed:
-                    bad.append(f"{rel}:{line} imports {imported} (in its __main__ block)")
     return bad
 
 
@@ -118,21 +85,11 @@ def test_imports_run_one_way():
 
 
 def test_the_layering_check_sees_a_violation(tmp_path):
-    """The walker finds imports at any depth, absolute and inside functions."""
+    """The walker finds imports at any depth, absolute, inside functions and in a ``__main__`` block."""
     f = tmp_path / "m.py"
     f.write_text("import numpy\n\ndef g():\n    from dynamics.identification.trials import trial_model\n    import envs.scene\n"
                  "\nif __name__ == '__main__':\n    import training\n")
-    assert sorted(p for _, p in imported_packages(f, "recording")) == ["dynamics", "envs", "numpy"]
-
-
-def test_the_one_script_exception_is_still_needed():
-    """envs/expert.py is the only file whose ``__main__`` block may import upward, and it does
-    (so the exception is dropped once the entry point no longer needs it)."""
-    assert list(SCRIPT_EXCEPTIONS) == ["envs/expert.py"]
-    for rel, (allowed, _why) in SCRIPT_EXCEPTIONS.items():
-        package = rel.split("/", 1)[0]
-        assert allowed in {p for _, p in script_imported_packages(REPO / rel, package)}, rel
-        assert allowed in FORBIDDEN[package], rel
+    assert sorted(p for _, p in imported_packages(f, "recording")) == ["dynamics", "envs", "numpy", "training"]
 
 
 def test_every_package_is_checked():

@@ -19,6 +19,7 @@ from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics
                                    arm_chain_of, relative_vectors, student_obs)
 from training.policy_io import POLICY_DIR, load_policy
 from training.env_spec import EnvSpec
+from training.experts import expert_factory_for
 from training.minibatch import minibatch_fit
 from training.vec import make_env
 
@@ -236,7 +237,7 @@ def test_collected_first_images_are_what_the_env_showed():
           "liquid_observer": False}
     venv = make_vec_env(ENV_ID, kw, 2, 0)
     try:
-        expert = distill.expert_factory_for({"obs_mode": "state", "controller": "servo"})
+        expert = expert_factory_for(EnvSpec(controller="servo"))
         raw = distill.demos.collect(venv, lambda: distill._ExpertOnState(expert()), 3, replay=False)
     finally:
         close_vec_env(venv)

@@ -11,6 +11,7 @@ import torch as th
 
 from envs.pour_env import OBS_LAYOUT
 from training import demos, distill
+from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.vec import close_vec_env, make_vec_env
 
@@ -29,7 +30,7 @@ def test_a_head_only_episode_is_the_image_episode_of_the_same_scene():
     venv = make_vec_env(distill.teacher_spec(req).replace(image_size=16, visual_randomization=False),
                         n_envs=1, seed=distill.HEAD_SEED)
     try:
-        expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
+        expert = expert_factory_for(EnvSpec(controller=req.controller))
         raw = demos.collect(venv, lambda: distill._ExpertOnState(expert()), 1, noise_std=0.0, replay=False,
                             keep=distill.KEPT_KEYS)
     finally:

@@ -15,8 +15,9 @@ import torch
 from stable_baselines3 import SAC
 
 import envs  # noqa: F401  (registers ViperXPour-v0)
+from envs import rollout
 from outputs import argtypes
-from training import demos, distill, estimate_check, evaluate, finetune, reward_terms, rollout, sweep, train
+from training import demos, distill, estimate_check, evaluate, finetune, reward_terms, sweep, train
 from training.config import load_config
 from training.policy_io import save_policy
 

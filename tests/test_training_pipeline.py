@@ -171,11 +171,11 @@ def test_rgb_observations_train_a_cnn_policy(tmp_path):
 
 
 def test_run_episode_reseeds_a_seeded_policy():
-    """A policy with its own randomness (training.rollout.SeededPolicy) is reseeded with the
+    """A policy with its own randomness (envs.rollout.SeededPolicy) is reseeded with the
     episode's seed, so the same seed repeats its actions and another seed does not."""
     import gymnasium as gym
 
-    from training.rollout import RandomPolicy, SeededPolicy, run_episode
+    from envs.rollout import RandomPolicy, SeededPolicy, run_episode
 
     class Still(gym.Env):  # three steps of nothing: only the policy's actions vary
         observation_space = gym.spaces.Box(-1.0, 1.0, (1,))

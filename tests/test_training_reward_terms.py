@@ -27,7 +27,7 @@ def test_the_shipped_policy_reaches_grasps_lifts_and_pours():
     assert rep.max_rise_mm[0] > 70.0
     assert 10.0 < rep.mean_rise_while_grasped_mm < rep.max_rise_mm[0]
     # The same episode again, the cup's centre of mass read here against its height at reset.
-    from training.rollout import run_episode
+    from envs.rollout import run_episode
     from training.env_spec import EnvSpec
 
     policy = load_policy("sac_state_servo")

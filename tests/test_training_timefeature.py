@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import envs
+from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.vec import make_env
 
@@ -18,7 +19,7 @@ def test_time_feature_counts_down_and_expert_ignores_it():
     o2, _ = timed.reset(seed=5)
     np.testing.assert_array_equal(o1, o2[:-1])
     assert o2[-1] == 1.0
-    expert_plain, expert_timed = expert_factory_for({})(), expert_factory_for({"time_feature": True})()
+    expert_plain, expert_timed = expert_factory_for(EnvSpec())(), expert_factory_for(EnvSpec(time_feature=True))()
     s1 = s2 = None
     for t in range(1, 4):
         a1, s1 = expert_plain.predict(o1, s1, episode_start=np.array([t == 1]))

@@ -128,7 +128,7 @@ def stage_expert(out: Path) -> dict:
     drawn amount (ViperXPourAmount-v0, JSON)."""
     from envs.tasks import AMOUNT_ENV_ID
     from outputs import write_json
-    from training.expert_runner import record_episode, run_episodes, summary_line
+    from envs.expert_runner import record_episode, run_episodes, summary_line
 
     res = run_episodes(1, seed=0, progress=False, rerun=out / "expert.rrd")
     console.print(summary_line(res))

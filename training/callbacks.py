@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from training.checkpoint import save_checkpoint
 from training.policy_io import LoadedPolicy, save_policy
-from training.rollout import evaluate_episodes
+from envs.rollout import evaluate_episodes
 
 EVAL_FIELDS = ("phase", "env_steps_total", "rl_timesteps", "wall_time_s", "episodes", "success_rate",
                "fraction_in_glass", "fraction_spilled", "episode_return", "episode_length")

@@ -67,7 +67,7 @@ from training.image_policy import (ANCHORS, POUR_STATE_INDEX, CameraProjection, 
 from training.minibatch import minibatch_fit
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy, sibling
 from training.request import RunRequest
-from training.rollout import evaluate_episodes
+from envs.rollout import evaluate_episodes
 from training.vec import close_vec_env, make_vec_env
 
 __all__ = ["DistillRequest", "DistillResult", "Dataset", "run_distill", "student_spec", "teacher_spec", "main"]
@@ -314,7 +314,7 @@ def collect_head_episodes(req: DistillRequest) -> HeadEpisodes:
     spec = head_spec(req)
     venv = make_vec_env(spec, n_envs=req.n_envs, seed=HEAD_SEED + req.seed)
     try:
-        raw = demos.collect(venv, expert_factory_for(spec.flat_kwargs(), spec.env_id), req.head_episodes, noise_std=req.noise_std,
+        raw = demos.collect(venv, expert_factory_for(spec), req.head_episodes, noise_std=req.noise_std,
                             seed=HEAD_SEED + req.seed, desc=f"head-only expert demos (noise {req.noise_std})",
                             replay=False)
     finally:
@@ -761,7 +761,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
         return meta
 
     try:
-        expert = expert_factory_for({"obs_mode": "state", "controller": req.controller})
+        expert = expert_factory_for(EnvSpec(controller=req.controller))
         factory = lambda: _ExpertOnState(expert())  # noqa: E731
         tc = time.monotonic()
         raw = demos.collect(venv, factory, req.episodes, noise_std=req.noise_std, seed=req.seed,

@@ -141,8 +141,8 @@ class EnvSpec:
         return out
 
     def flat_kwargs(self) -> dict[str, Any]:
-        """:meth:`kwargs` with ``time_feature`` among them: the layout of old metadata, which the
-        expert factory (:func:`training.experts.expert_factory_for`) still reads."""
+        """:meth:`kwargs` with ``time_feature`` among them: the layout of old metadata, for callers
+        outside ``training`` that pass flat dicts (:func:`training.vec.env_kwargs_for`)."""
         return dict(self.kwargs(), time_feature=self.time_feature)
 
     def replace(self, **changes: Any) -> "EnvSpec":

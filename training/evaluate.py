@@ -25,7 +25,7 @@ from recording import add_rerun_argument, open_recording, step_hook
 from training.env_spec import CLI_NAMES, EnvSpec
 from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
-from training.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
+from envs.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
 from training.vec import episode_plot
 
 WHO = ("trained", "random", "expert")
@@ -74,7 +74,7 @@ def evaluate_policy_file(path: str | Path, episodes: int = 10, seed: int = 1000,
     """Evaluate the policy at ``path`` for ``episodes`` episodes (seeds ``seed..``) in the env it was
     trained for (``obs``/``controller`` override the env kwargs, ``env_extra`` adds env kwargs such
     as ``visual_randomization``; a mismatched observation mode is refused). Returns the summary
-    dict of :func:`training.rollout.summarize`."""
+    dict of :func:`envs.rollout.summarize`."""
     policy = load_policy(path)
     _check_mode_and_controller(policy.meta, obs, controller)
     env, _ = _env_for(policy.meta, obs, controller, env_extra=env_extra)
@@ -101,7 +101,7 @@ def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str |
             if spec.obs_mode != "state":
                 env.close()
                 env, spec = _env_for(meta, "state", controller, env_extra=env_extra)
-            policy = expert_factory_for(spec.flat_kwargs(), spec.env_id)()
+            policy = expert_factory_for(spec)()
         else:
             raise ValueError(f"unknown baseline {who!r}; choose random or expert")
         return evaluate_episodes(env, policy, range(seed, seed + episodes), progress=progress, desc=who)

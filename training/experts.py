@@ -1,4 +1,5 @@
-"""The scripted expert as a policy for training and evaluation (below both: each imports this)."""
+"""The scripted expert as a policy for training and evaluation: :func:`envs.expert.expert_for` for
+an :class:`training.env_spec.EnvSpec`, with the spec's wrappers undone."""
 
 from __future__ import annotations
 
@@ -6,26 +7,23 @@ from typing import Any, Callable
 
 import numpy as np
 
-from training import POUR_ENV_ID
+from training.env_spec import EnvSpec
 
 __all__ = ["expert_factory_for"]
 
 
-def expert_factory_for(env_kwargs: dict[str, Any], env_id: str = POUR_ENV_ID) -> Callable[[], Any]:
-    """A zero-argument constructor of the scripted expert for the pour env ``env_id``
-    (``ViperXPour-v0`` or ``ViperXPourAmount-v0``) made with ``env_kwargs``."""
-    from envs.expert import PourExpert  # imported lazily: stand-in envs have no expert
-    from envs.tasks import task_of
+def expert_factory_for(spec: EnvSpec) -> Callable[[], Any]:
+    """A zero-argument constructor of the scripted expert for the pour env of ``spec``
+    (``ViperXPour-v0`` or ``ViperXPourAmount-v0``), for envs made elsewhere (vector workers)."""
+    from envs.expert import expert_for  # imported lazily: stand-in envs have no expert
 
-    if env_kwargs.get("obs_mode", "state") != "state":
+    if spec.obs_mode != "state":
         raise ValueError(f"the expert reads the 'state' observation; demos need obs_mode='state', "
-                         f"got {env_kwargs.get('obs_mode')!r}")
-    kwargs: dict[str, Any] = {"controller": env_kwargs.get("controller", "servo"), "task": task_of(env_id)}
-    if "liquid_ml" in env_kwargs:
-        kwargs["liquid_ml"] = env_kwargs["liquid_ml"]
-    if env_kwargs.get("time_feature"):
-        return lambda: _StripTimeFeature(PourExpert(**kwargs))
-    return lambda: PourExpert(**kwargs)
+                         f"got {spec.obs_mode!r}")
+    env_id, kwargs = spec.env_id, spec.kwargs()
+    if spec.time_feature:
+        return lambda: _StripTimeFeature(expert_for(env_id=env_id, env_kwargs=kwargs))
+    return lambda: expert_for(env_id=env_id, env_kwargs=kwargs)
 
 
 class _StripTimeFeature:

@@ -27,7 +27,7 @@ from outputs import argtypes
 from training.checkpoint import latest_checkpoint
 from training.algos import algo_class
 from training.policy_io import LoadedPolicy, load_policy, read_vecnormalize
-from training.rollout import run_episode
+from envs.rollout import run_episode
 from training.env_spec import EnvSpec
 
 __all__ = ["TermReport", "reward_terms", "policy_from_run", "main"]

@@ -404,7 +404,7 @@ def _demo_stage(model: BaseAlgorithm, cfg: dict, venv, vecnorm: VecNormalize | N
     if not spec.is_pour:
         raise ValueError(f"demos need the pour env's expert; env {spec.env_id!r} has none "
                          f"(set demos.expert_episodes=0)")
-    factory = expert_factory_for(spec.flat_kwargs(), spec.env_id)
+    factory = expert_factory_for(spec)
     data = [demos.collect(venv, factory, d["expert_episodes"], noise_std=d["expert_noise_std"],
                           desc=f"expert demos (noise {d['expert_noise_std']})")]
     state["demo_summary"]["expert"] = {"episodes": data[0].episodes, "successes": data[0].successes,

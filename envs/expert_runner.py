@@ -1,8 +1,8 @@
 """Running the scripted expert (:class:`envs.expert.PourExpert`): episodes, a video, the CLI.
 
-The episodes go through the one rollout loop (:func:`training.rollout.run_episode`) and are
-summarised in the one runner schema (:func:`training.rollout.summarize`). The CLI is
-``python -m envs.expert`` (also ``python -m training.expert_runner``)::
+The episodes go through the one rollout loop (:func:`envs.rollout.run_episode`) and are
+summarised in the one runner schema (:func:`envs.rollout.summarize`). The CLI is
+``python -m envs.expert`` (also ``python -m envs.expert_runner``)::
 
     python -m envs.expert --episodes 50 --seed 10000 --controller servo --json out/expert.json
     python -m envs.expert --env ViperXPourAmount-v0 --episodes 50 --seed 10000 --json out/amount.json
@@ -26,11 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from envs.controllers import CONTROLLER_NAMES
-from envs.expert import ESTIMATORS, PERCEPTION_MODES, expert_for
-from envs.tasks import ENV_ID, ENV_IDS, TASK_ENV_IDS, task_of
 from outputs import VIDEO_SUFFIXES
-from training.rollout import EpisodeResult, run_episode, summarize
+
+from .controllers import CONTROLLER_NAMES
+from .expert import ESTIMATORS, PERCEPTION_MODES, expert_for
+from .rollout import EpisodeResult, run_episode, summarize
+from .tasks import ENV_ID, ENV_IDS, TASK_ENV_IDS, task_of
 
 __all__ = ["run_episodes", "record_episode", "summary_line", "main", "RunAborted"]
 
@@ -48,8 +49,6 @@ class RunAborted(RuntimeError):
 def _make_env(env_id: str, **kwargs: Any):
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the pour envs)
-
     task_of(env_id)  # an unknown id is refused with the valid ones
     return gym.make(env_id, **kwargs)
 
@@ -62,7 +61,7 @@ def _with_tracking(result: EpisodeResult, env: Any) -> EpisodeResult:
     return dataclasses.replace(result, tracking_rms_rad=tracking.rms_rad, tracking_max_rad=tracking.max_rad)
 
 
-class _CameraExpertRun:  # a training.rollout.SeededPolicy
+class _CameraExpertRun:  # an envs.rollout.SeededPolicy
     """The camera expert as the runner drives it: it is shown observations with every object
     and liquid entry set to NaN (:func:`envs.perception.without_object_state`), its camera
     noise is reseeded per episode, and its last plan is kept (for its estimates)."""
@@ -141,7 +140,7 @@ def run_episodes(
     ``rerun``: optional ``.rrd`` path (or an open recorder); the episodes are recorded there.
     ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
 
-    Returns the runner summary (:func:`training.rollout.summarize`): ``success_rate`` in
+    Returns the runner summary (:func:`envs.rollout.summarize`): ``success_rate`` in
     [0, 1], ``n_episodes``, ``seeds``, statistics such as ``poured_ml``, ``spilled_ml``,
     ``abs_error_ml`` (amount task) and ``tracking_rms_rad`` (``"ctc"``) as
     ``{mean, median, p90, p95, max, n}``, ``provenance`` and ``per_episode`` rows.
