@@ -3,7 +3,7 @@
     python -m bench.bench_image_estimator --json docs/results/image_estimator_ablation.json
 
 Each variant trains a fresh :class:`training.image_policy.StateEstimator` on ``--scenes`` layout
-scenes (:func:`training.distill.collect_layouts`: a reset each, no arm sweep, the cup on the
+scenes (:func:`training.imitation.distill_data.collect_layouts`: a reset each, no arm sweep, the cup on the
 table, visual randomisation on unless the variant says otherwise) for ``--epochs`` epochs, and is
 scored on ``--val-scenes`` other scenes (always with visual randomisation): the median and 95th
 percentile of the cup's and the glass's position error (mm) and the anchor keypoints' image error
@@ -53,38 +53,39 @@ VARIANTS = (
 
 def _scenes(v: Variant, scenes: int, seed: int, randomization: bool):
     from training import distill
+    from training.imitation import distill_data, distill_request
 
-    req = distill.DistillRequest(out=Path("."), image_size=v.image_size, camera=v.camera,
-                                 visual_randomization=randomization)
-    return distill.collect_layouts(distill._teacher_env_kwargs(req), layouts=scenes, steps=0, every=1, grasped=0.0,
-                                   seed=seed, progress=False)
+    req = distill_request.DistillRequest(out=Path("."), image_size=v.image_size, camera=v.camera,
+                                         visual_randomization=randomization)
+    return distill_data.collect_layouts(distill._teacher_env_kwargs(req), layouts=scenes, steps=0, every=1,
+                                        grasped=0.0, seed=seed, progress=False)
 
 
 def run_variant(v: Variant, *, scenes: int, val_scenes: int, epochs: int, seed: int) -> dict[str, Any]:
     import torch as th
 
-    from training import distill
     from training.image_policy import POUR_STATE_INDEX as idx
+    from training.imitation import distill_data, distill_fits, distill_labels, distill_request
 
     th.manual_seed(0)
     train = _scenes(v, scenes, seed, v.train_randomization)
     val = _scenes(v, val_scenes, seed + scenes, True)
-    ds = distill.Dataset.concat([train, val])
+    ds = distill_data.Dataset.concat([train, val])
     rows_train, rows_val = np.arange(train.steps), np.arange(train.steps, ds.steps)
-    req = distill.DistillRequest(out=Path("."), image_size=v.image_size, camera=v.camera, lift=v.lift)
-    model, proj = distill._build_model(req, *distill._statistics(train.teacher), idx)
+    req = distill_request.DistillRequest(out=Path("."), image_size=v.image_size, camera=v.camera, lift=v.lift)
+    model, proj = distill_fits._build_model(req, *distill_fits._statistics(train.teacher), idx)
     ext = model.actor.features_extractor
-    anchors = distill.anchor_targets(proj, ds.teacher)
+    anchors = distill_labels.anchor_targets(proj, ds.teacher)
     t0 = time.process_time()
-    distill.fit_estimator(ext, ds, rows_train, epochs, 128, 1e-3, idx, progress=False, anchors=anchors,
-                          anchor_weight=v.anchor_weight, anchor_ce=v.anchor_ce)
+    distill_fits.fit_estimator(ext, ds, rows_train, epochs, 128, 1e-3, idx, progress=False, anchors=anchors,
+                               anchor_weight=v.anchor_weight, anchor_ce=v.anchor_ce)
     per_sample = (time.process_time() - t0) / (epochs * len(rows_train))
-    errors = distill.estimator_errors(ext, ds, rows_val, idx)
+    errors = distill_fits.estimator_errors(ext, ds, rows_val, idx)
     row: dict[str, Any] = {"variant": v.name, **v.__dict__, "cpu_s_per_sample": per_sample,
                            "cup_mm": errors["cup_pos"], "glass_mm": errors["glass_pos"], "anchor_px": None}
     if anchors is not None:
         with th.no_grad():
-            _, kp = ext.estimate_with_anchors(distill._obs_tensor(ds, rows_val, idx))
+            _, kp = ext.estimate_with_anchors(distill_fits._obs_tensor(ds, rows_val, idx))
         px = np.linalg.norm((kp.numpy() - anchors[rows_val]) * (v.image_size / 2), axis=-1)
         row["anchor_px"] = {name: float(np.nanmedian(px[:, k])) for k, name in enumerate(("cup", "glass"))}
     return row

@@ -302,3 +302,12 @@ def test_the_believed_arm_is_the_shipped_file_and_not_the_simulated_model():
         assert u.belief.servo_model() is not u.belief.servo_model()  # a fresh model each time
     finally:
         env.close()
+
+
+# ------------------------------------------------------------------ the rooms of training/
+def test_no_module_in_training_is_over_the_size_limit():
+    assert oversized_modules("training") == []
+
+
+def test_no_import_cycle_in_training():
+    assert import_cycles("training") == []

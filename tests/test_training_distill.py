@@ -13,7 +13,8 @@ import torch as th
 
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
-from training import distill
+from training import demos, distill
+from training.imitation import distill_data, distill_fits, distill_labels, distill_request, distill_run
 from envs.expert import PourExpert
 from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics, SpatialSoftArgmax, StateEstimator,
                                    arm_chain_of, relative_vectors, student_obs)
@@ -86,7 +87,7 @@ def _estimator(image_size: int = 32) -> StateEstimator:
     try:
         space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, image_size, image_size), np.uint8),
                                  "proprio": env.observation_space["proprio"], "time": env.observation_space["time"]})
-        chain = distill.student_arm_chain(env)
+        chain = distill_labels.student_arm_chain(env)
     finally:
         env.close()
     _CHAIN[:] = [chain]
@@ -114,15 +115,15 @@ def test_the_head_on_true_estimates_acts_as_the_state_policy():
     """--head-init copies the shipped state policy's actor: given the true privileged entries, the
     student's action equals the state policy's on the same (state-mode) observation."""
     shipped = POLICY_DIR / "sac_state_servo.zip"
-    req = distill.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
+    req = distill_request.DistillRequest(out=None, image_size=32, head_init=shipped, keypoints=8)
     state_policy = load_policy(shipped)
-    student_env = distill.student_spec(req).make(monitor=False)
+    student_env = distill_request.student_spec(req).make(monitor=False)
     try:
-        model = distill._build_model(req, student_env, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim),
-                                     POUR_STATE_INDEX, distill.camera_projection(student_env, req.camera))
+        model = distill_fits._build_model(req, student_env, np.zeros(POUR_STATE_INDEX.dim), np.ones(POUR_STATE_INDEX.dim),
+                                     POUR_STATE_INDEX, distill_labels.camera_projection(student_env, req.camera))
     finally:
         student_env.close()
-    mean, var = distill._head_from_state_policy(model, shipped)
+    mean, var = distill_fits._head_from_state_policy(model, shipped)
     ext = model.actor.features_extractor
     ext.mean.copy_(th.as_tensor(mean, dtype=th.float32))
     ext.std.copy_(th.as_tensor(np.sqrt(var + 1e-8), dtype=th.float32))
@@ -172,60 +173,60 @@ def test_the_estimator_learns_to_localise_a_bright_spot():
     teacher[:, OBS_LAYOUT["pinch_to_grasp"]] = teacher[:, cup] + GRASP_HEIGHT * up - pinch
     teacher[:, OBS_LAYOUT["cup_mouth_to_glass"]] = (teacher[:, OBS_LAYOUT["glass_pos"]] + GLASS_HEIGHT * up
                                                     - teacher[:, cup] - CUP_HEIGHT * up)
-    ds = distill.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
+    ds = distill_data.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
                          episode=np.arange(n) // 10)
     col = [list(idx.estimated).index(cup.start), list(idx.estimated).index(cup.start + 1)]
 
     def error() -> float:
-        _, est = distill.estimated_features(ext, ds, np.arange(500, 600), idx)
-        z = distill._normalised(ext, teacher[500:600])[:, list(idx.estimated)]
+        _, est = distill_fits.estimated_features(ext, ds, np.arange(500, 600), idx)
+        z = distill_fits._normalised(ext, teacher[500:600])[:, list(idx.estimated)]
         return float((est[:, col] - z[:, col]).abs().mean())
 
     before = error()
-    distill.fit_estimator(ext, ds, np.arange(500), epochs=25, batch_size=50, lr=3e-3, index=idx, progress=False)
+    distill_fits.fit_estimator(ext, ds, np.arange(500), epochs=25, batch_size=50, lr=3e-3, index=idx, progress=False)
     after = error()
     assert before > 0.5 and after < 0.25 * before, (before, after)
 
 
 def test_dataset_episode_ids_follow_the_time_feature_resets():
-    t = distill.demos.Transitions()
+    t = demos.Transitions()
     times = [1.0, 0.75, 0.5, 1.0, 0.75]  # env 0 restarts at step 3
     for k, tm in enumerate(times):
         t.obs.append({"image": np.zeros((2, 4, 4, 3), np.uint8), "state": np.full((2, STATE_DIM), k, np.float32),
                       "time": np.array([[tm], [1.0 - 0.25 * k]], np.float32)})
         t.expert_actions.append(np.zeros((2, 7), np.float32))
-    ds = distill._dataset(t)
+    ds = distill_data._dataset(t)
     ep = ds.episode.reshape(5, 2)
     assert list(ep[:, 0]) == [0, 0, 0, 2, 2] and list(ep[:, 1]) == [1] * 5
     assert ds.teacher.shape == (10, STATE_DIM + 1) and ds.teacher[6, -1] == 1.0
     # A one-step episode: a reset right after a start (1.0 then 1.0 again) is a new episode too.
-    t2 = distill.demos.Transitions()
+    t2 = demos.Transitions()
     for tm in (1.0, 1.0, 0.75):
         t2.obs.append({"image": np.zeros((1, 4, 4, 3), np.uint8), "state": np.zeros((1, STATE_DIM), np.float32),
                        "time": np.array([[tm]], np.float32)})
         t2.expert_actions.append(np.zeros((1, 7), np.float32))
-    assert list(distill._dataset(t2).episode) == [0, 1, 1]
+    assert list(distill_data._dataset(t2).episode) == [0, 1, 1]
 
 
 def test_dataset_first_images_are_each_episodes_first_frame():
     """The memory student's first image is looked up, not stored per step: each row's is its
     episode's first row, across interleaved envs and concatenated parts."""
-    t = distill.demos.Transitions()
+    t = demos.Transitions()
     times = [1.0, 0.75, 0.5, 1.0, 0.75]  # env 0 restarts at step 3
     for k, tm in enumerate(times):
         t.obs.append({"image": np.stack([np.full((4, 4, 3), 10 * k + i, np.uint8) for i in range(2)]),
                       "state": np.zeros((2, STATE_DIM), np.float32),
                       "time": np.array([[tm], [1.0 - 0.25 * k]], np.float32)})
         t.expert_actions.append(np.zeros((2, 7), np.float32))
-    ds = distill._dataset(t, memory=True)
+    ds = distill_data._dataset(t, memory=True)
     rows = np.arange(ds.steps)
     first = ds.student(rows, POUR_STATE_INDEX)["first_image"][:, 0, 0, 0].reshape(5, 2)
     # env 0: steps 0-2 from its step-0 frame (0), steps 3-4 from its step-3 frame (30); env 1: 1.
     assert first[:, 0].tolist() == [0, 0, 0, 30, 30] and first[:, 1].tolist() == [1] * 5
-    both = distill.Dataset.concat([ds, distill._dataset(t, memory=True)])
+    both = distill_data.Dataset.concat([ds, distill_data._dataset(t, memory=True)])
     again = both.student(rows + ds.steps, POUR_STATE_INDEX)["first_image"][:, 0, 0, 0].reshape(5, 2)
     np.testing.assert_array_equal(again, first)
-    assert "first_image" not in distill._dataset(t).student(rows, POUR_STATE_INDEX)
+    assert "first_image" not in distill_data._dataset(t).student(rows, POUR_STATE_INDEX)
 
 
 def test_collected_first_images_are_what_the_env_showed():
@@ -238,11 +239,11 @@ def test_collected_first_images_are_what_the_env_showed():
     venv = make_vec_env(ENV_ID, kw, 2, 0)
     try:
         expert = expert_factory_for(EnvSpec(controller="servo"))
-        raw = distill.demos.collect(venv, lambda: distill._ExpertOnState(expert()), 3, replay=False)
+        raw = demos.collect(venv, lambda: distill_data._ExpertOnState(expert()), 3, replay=False)
     finally:
         close_vec_env(venv)
     shown = raw.flat_obs()["first_image"]
-    ds = distill._dataset(raw, memory=True)
+    ds = distill_data._dataset(raw, memory=True)
     assert len(np.unique(ds.episode)) >= 3
     np.testing.assert_array_equal(ds.student(np.arange(ds.steps), POUR_STATE_INDEX)["first_image"], shown)
 
@@ -318,7 +319,7 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["dataset_steps"] >= 2 * 400 and summary["expert_success"] >= 0.5
     assert [s["steps"] for s in summary["stages"] if s["stage"] == "layouts"] == [3 * 4]
-    for name in distill.POSITION_FIELDS:
+    for name in distill_fits.POSITION_FIELDS:
         assert np.isfinite(summary["estimator_val_mm"][name]["median"])
     policy = load_policy(out / "policy.zip")
     assert policy.meta["env_kwargs"]["obs_mode"] == "rgb" and policy.meta["train_command"].startswith(
@@ -389,7 +390,7 @@ def test_the_pinch_kinematics_match_mujoco_on_a_stepped_arm():
     anchor or proprio column."""
     env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True}, monitor=False)
     try:
-        chain = distill.student_arm_chain(env)
+        chain = distill_labels.student_arm_chain(env)
         fk = PinchKinematics(chain)
         env.action_space.seed(4)
         obs, _ = env.reset(seed=4)
@@ -486,7 +487,7 @@ def test_layout_scenes_vary_the_objects_and_sweep_the_arm():
     """Each layout scene is a new layout (the cup elsewhere), its arm moves away from home during
     the sweep, and the grasped share follows --layout-grasped (all or none here)."""
     kw = EnvSpec(ENV_ID, obs_mode="state+rgb", env_kwargs={"image_size": 16}, time_feature=True)
-    ds = distill.collect_layouts(kw, layouts=4, steps=10, every=5, grasped=0.0, seed=11, progress=False)
+    ds = distill_data.collect_layouts(kw, layouts=4, steps=10, every=5, grasped=0.0, seed=11, progress=False)
     assert ds.images.shape == (12, 16, 16, 3) and list(ds.episode) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
     cup = ds.teacher[:, OBS_LAYOUT["cup_pos"]]
     assert np.linalg.norm(cup[0] - cup[3]) > 0.01  # another scene, another cup position
@@ -494,7 +495,7 @@ def test_layout_scenes_vary_the_objects_and_sweep_the_arm():
     assert np.abs(q[2] - q[0]).max() > 0.1  # 10 steps of one random action
     gap = ds.teacher[:, OBS_LAYOUT["pinch_to_grasp"]]
     assert np.linalg.norm(gap[0::3], axis=1).min() > 0.05  # none starts in the gripper
-    held = distill.collect_layouts(kw, layouts=2, steps=0, every=1, grasped=1.0, seed=11, progress=False)
+    held = distill_data.collect_layouts(kw, layouts=2, steps=0, every=1, grasped=1.0, seed=11, progress=False)
     assert np.linalg.norm(held.teacher[:, OBS_LAYOUT["pinch_to_grasp"]], axis=1).max() < 0.02
 
 
@@ -508,14 +509,14 @@ def test_the_camera_projection_lands_on_the_rendered_objects():
     renderer = mujoco.Renderer(u.model, size, size)
     renderer.enable_segmentation_rendering()
     try:
-        proj = distill.camera_projection(env, "overview")
-        assert proj is not None and distill.camera_projection(env, "wrist_cam") is None
+        proj = distill_labels.camera_projection(env, "overview")
+        assert proj is not None and distill_labels.camera_projection(env, "wrist_cam") is None
         for seed in (1, 2, 3):
             obs, _ = env.reset(seed=seed)
             renderer.update_scene(u.data, camera="overview")
             seg = renderer.render()
             teacher = np.append(obs, 1.0)[None].astype(np.float32)
-            want = distill.anchor_targets(proj, teacher)[0]
+            want = distill_labels.anchor_targets(proj, teacher)[0]
             for k, body in enumerate((u.cup_id, u.glass_id)):
                 geoms = np.flatnonzero(u.model.geom_bodyid == body)
                 mask = np.isin(seg[..., 0], geoms) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)
@@ -542,13 +543,13 @@ def test_the_anchor_loss_puts_the_first_keypoints_on_the_objects():
             images[i, max(r - 2, 0):r + 2, max(c - 2, 0):c + 2] = colour
     teacher = np.zeros((n, idx.dim), np.float32)
     teacher[:, OBS_LAYOUT["cup_quat"].start] = 1.0
-    ds = distill.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
+    ds = distill_data.Dataset(images=images, teacher=teacher, actions=np.zeros((n, 7), np.float32),
                          episode=np.arange(n) // 10)
     anchors = pos.astype(np.float32)
 
     def error(ext) -> float:
         with th.no_grad():
-            _, kp = ext.estimate_with_anchors(distill._obs_tensor(ds, np.arange(300, 400), idx))
+            _, kp = ext.estimate_with_anchors(distill_fits._obs_tensor(ds, np.arange(300, 400), idx))
         return float((kp - th.from_numpy(anchors[300:400])).abs().mean())
 
     errs = []
@@ -556,7 +557,7 @@ def test_the_anchor_loss_puts_the_first_keypoints_on_the_objects():
         th.manual_seed(0)
         ext = _estimator(32)
         before = error(ext)
-        distill.fit_estimator(ext, ds, np.arange(300), epochs=30, batch_size=50, lr=3e-3, index=idx, progress=False,
+        distill_fits.fit_estimator(ext, ds, np.arange(300), epochs=30, batch_size=50, lr=3e-3, index=idx, progress=False,
                               anchors=anchors, anchor_weight=weight)
         errs.append((before, error(ext)))
     (before, after), (_, unanchored) = errs
@@ -569,7 +570,7 @@ def test_the_anchor_lift_inverts_the_camera_projection():
     their image positions, land where they were (the two are written independently)."""
     env = make_env(ENV_ID, {"obs_mode": "state", "image_size": 84}, monitor=False)
     try:
-        proj = distill.camera_projection(env, "overview")
+        proj = distill_labels.camera_projection(env, "overview")
     finally:
         env.close()
     lift = AnchorLift(proj.rows())
@@ -582,7 +583,7 @@ def test_the_anchor_lift_inverts_the_camera_projection():
 
 
 def test_bilinear_cells_weigh_the_four_cells_around_a_point():
-    w = distill._bilinear_cells(np.array([[[-1.0, -1.0], [0.0, 0.25], [1.0, 1.0]]]), (5, 5))
+    w = distill_fits._bilinear_cells(np.array([[[-1.0, -1.0], [0.0, 0.25], [1.0, 1.0]]]), (5, 5))
     assert w.shape == (1, 3, 25) and np.allclose(w.sum(-1), 1.0)
     assert w[0, 0, 0] == 1.0 and w[0, 2, 24] == 1.0  # the corners' cells
     # (0, 0.25) is the centre column, halfway between rows 2 and 3 of five: half on each.
@@ -614,7 +615,7 @@ _SHIPPED_HELD = [flag for name, flag in (("held_cup", "--held-cup"), ("held_full
 def test_check_request_refuses_before_any_env_starts(tmp_path, argv, message):
     """The request check alone (no env, no training), so that a broken refusal fails fast here."""
     with pytest.raises(ValueError, match=message):
-        distill.check_request(distill.parse_args(["--out", str(tmp_path / "run")] + argv))
+        distill_request.check_request(distill.parse_args(["--out", str(tmp_path / "run")] + argv))
 
 
 def test_the_grasp_moment_is_the_expert_closing_on_the_cup():
@@ -632,15 +633,15 @@ def test_the_grasp_moment_is_the_expert_closing_on_the_cup():
             break
     env.close()
     teacher = np.asarray(rows, dtype=np.float32)
-    mask = distill.grasp_moment(teacher)
+    mask = distill_labels.grasp_moment(teacher)
     hits = np.flatnonzero(mask)
     assert not mask[0] and len(hits) >= 10
     assert np.all(np.diff(hits) == 1)  # one stretch
     after = teacher[hits[-1] + 1:]
     lifted = after[:, OBS_LAYOUT["cup_pos"]][:, 2] - after[:, OBS_LAYOUT["glass_pos"]][:, 2]
-    assert lifted.max() > distill.GRASP_LIFT  # the cup rose after the stretch
+    assert lifted.max() > distill_labels.GRASP_LIFT  # the cup rose after the stretch
     near = np.linalg.norm(teacher[hits][:, OBS_LAYOUT["pinch_to_grasp"]], axis=1)
-    assert near.max() < distill.GRASP_NEAR
+    assert near.max() < distill_labels.GRASP_NEAR
 
 
 def test_weighted_epochs_draw_the_heavier_frames_more_often():
@@ -667,23 +668,23 @@ def test_weighted_epochs_draw_the_heavier_frames_more_often():
 def test_select_stage_takes_the_best_and_the_later_on_a_tie():
     rows = [{"stage": "expert"}, {"stage": "bc", "eval_success": 0.6}, {"stage": "dagger1", "eval_success": 0.7},
             {"stage": "dagger2", "eval_success": 0.7}]
-    assert distill.select_stage(rows) == "dagger2"
+    assert distill_run.select_stage(rows) == "dagger2"
     rows[2]["eval_success"] = 0.8
-    assert distill.select_stage(rows) == "dagger1"
-    assert distill.select_stage([{"stage": "bc"}]) is None
+    assert distill_run.select_stage(rows) == "dagger1"
+    assert distill_run.select_stage([{"stage": "bc"}]) is None
 
 
 def test_dagger_stages_are_scored_and_the_best_one_is_shipped(tmp_path, monkeypatch):
     """With DAgger and an evaluation every fit stage is saved and scored; the policy is the best
     stage's student, not the last one's (scores forced here: the first stage wins)."""
     scores = iter([1.0, 0.0])
-    monkeypatch.setattr(distill, "_evaluate", lambda model, meta, req, env: {"success_rate": next(scores)})
+    monkeypatch.setattr(distill_run, "_evaluate", lambda model, meta, req, env: {"success_rate": next(scores)})
     out = tmp_path / "run"
     req = distill.parse_args(["--out", str(out), "--episodes", "2", "--image-size", "32", "--estimator-epochs", "1",
                               "--head-epochs", "1", "--keypoints", "8", "--eval-episodes", "1", "--n-envs", "1",
                               "--estimator-fraction", "0.5", "--grasp-weight", "3", "--dagger-iterations", "1",
                               "--dagger-episodes", "1", "--dagger-epochs", "1", "--no-progress"])
-    res = distill.run_distill(req)
+    res = distill_run.run_distill(req)
     meta = load_policy(out / "policy.zip").meta
     assert meta["selected_stage"] == "bc" and res.eval["success_rate"] == 1.0
     assert [s.get("eval_success") for s in meta["stages"]] == [None, 1.0, 0.0]

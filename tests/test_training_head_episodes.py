@@ -11,6 +11,8 @@ import torch as th
 
 from envs.pour_env import OBS_LAYOUT
 from training import demos, distill
+from training.image_policy import POUR_STATE_INDEX
+from training.imitation import distill_data, distill_fits, distill_request, distill_run
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.vec import close_vec_env, make_vec_env
@@ -21,21 +23,21 @@ ENV_ID = "envs:ViperXPour-v0"
 
 def test_a_head_only_episode_is_the_image_episode_of_the_same_scene():
     """The noise-free expert on one scene (env seed ``HEAD_SEED``) run twice: by
-    :func:`distill.collect_head_episodes` without images, and in ``"state+rgb"`` through the image
-    episodes' own path (``demos.collect`` keeping ``KEPT_KEYS``, then ``distill._dataset``). Both
+    :func:`distill_data.collect_head_episodes` without images, and in ``"state+rgb"`` through the image
+    episodes' own path (``demos.collect`` keeping ``KEPT_KEYS``, then ``distill_data._dataset``). Both
     give the same teacher vectors (state, then the time feature) and the same expert actions at
     every one of the 400 steps: the grasp, the held cup and the liquid fractions included."""
-    req = distill.DistillRequest(out=None, head_on="state", head_episodes=1, noise_std=0.0, n_envs=1)
-    teacher, actions, episodes, success = distill.collect_head_episodes(req)
-    venv = make_vec_env(distill.teacher_spec(req).replace(image_size=16, visual_randomization=False),
-                        n_envs=1, seed=distill.HEAD_SEED)
+    req = distill_request.DistillRequest(out=None, head_on="state", head_episodes=1, noise_std=0.0, n_envs=1)
+    teacher, actions, episodes, success = distill_data.collect_head_episodes(req)
+    venv = make_vec_env(distill_request.teacher_spec(req).replace(image_size=16, visual_randomization=False),
+                        n_envs=1, seed=distill_data.HEAD_SEED)
     try:
         expert = expert_factory_for(EnvSpec(controller=req.controller))
-        raw = demos.collect(venv, lambda: distill._ExpertOnState(expert()), 1, noise_std=0.0, replay=False,
-                            keep=distill.KEPT_KEYS)
+        raw = demos.collect(venv, lambda: distill_data._ExpertOnState(expert()), 1, noise_std=0.0, replay=False,
+                            keep=distill_data.KEPT_KEYS)
     finally:
         close_vec_env(venv)
-    ds = distill._dataset(raw)
+    ds = distill_data._dataset(raw)
     assert episodes == 1 and success == 1.0 and len(teacher) == ds.steps == 400
     np.testing.assert_allclose(teacher, ds.teacher, rtol=0, atol=1e-6)
     np.testing.assert_allclose(actions, ds.actions, rtol=0, atol=1e-6)
@@ -50,7 +52,7 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
     from training.policy_io import load_policy
 
     seen = {}
-    real_fit, real_collect = distill.fit_head, distill.collect_head_episodes
+    real_fit, real_collect = distill_fits.fit_head, distill_data.collect_head_episodes
 
     def fit_head(model, features, actions, *a, **k):
         seen["features"], seen["actions"] = features.clone(), np.array(actions)
@@ -61,14 +63,14 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
         seen["head_only"] = real_collect(req)
         return seen["head_only"]
 
-    monkeypatch.setattr(distill, "fit_head", fit_head)
-    monkeypatch.setattr(distill, "collect_head_episodes", collect)
+    monkeypatch.setattr(distill_run, "fit_head", fit_head)
+    monkeypatch.setattr(distill_run, "collect_head_episodes", collect)
     out = tmp_path / "run"
     tiny = ["--episodes", "2", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
             "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress", "--no-lift"]
     assert distill.main(["--out", str(out), "--head-on", "state", "--head-episodes", "2"] + tiny) == 0
     teacher, actions, episodes, success = seen["head_only"]
-    assert len(teacher) >= 2 * 300 and teacher.shape[1] == distill.POUR_STATE_INDEX.dim and success == 1.0
+    assert len(teacher) >= 2 * 300 and teacher.shape[1] == POUR_STATE_INDEX.dim and success == 1.0
     n_head = len(actions)
     ext = seen["ext"]
     want = np.clip((teacher - ext.mean.numpy()) / ext.std.numpy(), -ext.clip, ext.clip)
@@ -78,7 +80,7 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
     n_image = meta["stages"][0]["steps"]
     assert len(seen["features"]) == n_image + n_head
     row = next(s for s in meta["stages"] if s["stage"] == "head_expert")
-    assert row["episodes"] == episodes == 2 and row["steps"] == n_head and row["env_seed"] == distill.HEAD_SEED
+    assert row["episodes"] == episodes == 2 and row["steps"] == n_head and row["env_seed"] == distill_data.HEAD_SEED
     assert meta["distill"]["head_episodes"] == 2
 
 
@@ -88,4 +90,4 @@ def test_the_head_is_cloned_on_the_image_and_the_head_only_episodes(tmp_path, mo
 ])
 def test_head_episodes_without_a_state_to_clone_on_are_refused(args, message):
     with pytest.raises(ValueError, match=message):
-        distill.check_request(distill.parse_args(["--out", "runs/never"] + args))
+        distill_request.check_request(distill.parse_args(["--out", "runs/never"] + args))

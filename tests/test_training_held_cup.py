@@ -12,6 +12,7 @@ import torch as th
 from envs.expert import PourExpert
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, PROPRIO_LAYOUT
 from training import distill
+from training.imitation import distill_data, distill_fits, distill_labels, distill_request, distill_run
 from training.image_policy import (HELD_GAP, POUR_STATE_INDEX, PinchKinematics, StateEstimator, held_gate, quat_z_axis,
                                    student_obs, swing_quaternion)
 from training.vec import make_env
@@ -28,7 +29,7 @@ def _expert_episode(seed: int) -> tuple[np.ndarray, np.ndarray, list[list[float]
     env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": IMAGE, "time_feature": True}, monitor=False)
     expert, plan = PourExpert("servo"), None
     try:
-        chain = distill.student_arm_chain(env)
+        chain = distill_labels.student_arm_chain(env)
         obs, _ = env.reset(seed=seed)
         teacher, grasped = [], []
         for t in range(400):
@@ -93,7 +94,7 @@ def test_the_measured_grasp_is_the_experts(expert_episode):
     z axis along the cup's: the measured grasp says so to millimetres. With no held frames the
     measurement is refused, naming the option."""
     teacher, _, chain = expert_episode
-    pose = np.array(distill.held_cup_pose(teacher, chain))
+    pose = np.array(distill_labels.held_cup_pose(teacher, chain))
     np.testing.assert_allclose(pose[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.006)
     assert pose[5] > np.cos(np.radians(3.0)) and abs(np.linalg.norm(pose[3:]) - 1) < 1e-9
     # A cup that slipped out of the hand (moved 10 cm, the gripper still closed on the gap) in most of
@@ -103,9 +104,9 @@ def test_the_measured_grasp_is_the_experts(expert_episode):
     moved = rows[: int(0.6 * len(rows))]
     for f in ("cup_pos", "pinch_to_grasp"):
         slipped[moved, OBS_LAYOUT[f].start] += 0.1
-    np.testing.assert_allclose(distill.held_cup_pose(slipped, chain), pose, atol=0.006)
+    np.testing.assert_allclose(distill_labels.held_cup_pose(slipped, chain), pose, atol=0.006)
     with pytest.raises(ValueError, match="--held-cup: only 0 expert frames"):
-        distill.held_cup_pose(teacher[:50], chain)  # the expert has not reached the cup yet
+        distill_labels.held_cup_pose(teacher[:50], chain)  # the expert has not reached the cup yet
 
 
 def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
@@ -115,7 +116,7 @@ def test_the_held_cup_follows_the_hand_as_mujoco_moves_it(expert_episode):
     with the grasp. Where the gate is off (the gripper opened) the cup comes from the image branch."""
     _, _, chain = expert_episode
     teacher, _, _ = expert_episode
-    held_cup = distill.held_cup_pose(teacher, chain)
+    held_cup = distill_labels.held_cup_pose(teacher, chain)
     env = make_env(ENV_ID, {"obs_mode": "state+rgb", "image_size": IMAGE, "time_feature": True,
                             "start_grasped_prob": 1.0}, monitor=False)
     try:
@@ -217,8 +218,8 @@ def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys, 
     tiny = ["--episodes", "5", "--image-size", "32", "--estimator-epochs", "1", "--head-epochs", "1",
             "--keypoints", "8", "--eval-episodes", "0", "--n-envs", "2", "--no-progress"]
     seen = []
-    real = distill.head_features
-    monkeypatch.setattr(distill, "head_features", lambda *a: seen.append(a[-1]) or real(*a))
+    real = distill_fits.head_features
+    monkeypatch.setattr(distill_run, "head_features", lambda *a: seen.append(a[-1]) or real(*a))
     assert distill.main(["--out", str(out), "--held-cup", "--held-full", "--head-on", "state"] + tiny) == 0
     assert seen == ["state"]  # the head was cloned on the privileged state
     policy = load_policy(out / "policy.zip")
@@ -242,18 +243,18 @@ def test_the_pour_onset_is_where_the_liquid_starts_to_leave(expert_episodes):
     liquid leaves the cup) within 15 degrees above it. Too few
     pouring episodes are refused, naming the option."""
     teacher, episode = expert_episodes
-    onset = distill.pour_onset_tilt(teacher[episode < 5], episode[episode < 5])
+    onset = distill_labels.pour_onset_tilt(teacher[episode < 5], episode[episode < 5])
     last = teacher[episode == 5]
     q = last[:, OBS_LAYOUT["cup_quat"]]
     tilt = np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1, 1))
     in_cup = last[:, OBS_LAYOUT["fractions"].start + 1]
     held = held_gate(th.as_tensor(last[:, list(POUR_STATE_INDEX.proprio)])).numpy()
-    start = int(np.argmax(in_cup < distill.ONSET_FULL))
+    start = int(np.argmax(in_cup < distill_labels.ONSET_FULL))
     before = held & (np.arange(len(last)) < start)  # held, before the pour (back upright after it, it is empty)
     assert before.sum() > 50 and (tilt[before] < onset).mean() > 0.8
     assert onset < tilt[start] < onset + np.radians(15)
     with pytest.raises(ValueError, match="--held-full: only 4 expert episodes poured"):
-        distill.pour_onset_tilt(teacher[episode < 4], episode[episode < 4])
+        distill_labels.pour_onset_tilt(teacher[episode < 4], episode[episode < 4])
 
 
 def test_the_pour_onset_is_the_low_end_of_the_episodes_less_a_margin():
@@ -267,7 +268,7 @@ def test_the_pour_onset_is_the_low_end_of_the_episodes_less_a_margin():
         t[:, OBS_LAYOUT["fractions"].start + 1] = np.where(np.degrees(tilt) < first, 1.0, 0.9)
         rows.append(t)
         episode.append(np.full(len(t), k))
-    onset = distill.pour_onset_tilt(np.concatenate(rows), np.concatenate(episode))
+    onset = distill_labels.pour_onset_tilt(np.concatenate(rows), np.concatenate(episode))
     assert np.degrees(onset) == pytest.approx(60.9 - 5.0, abs=1e-3)
 
 
@@ -275,7 +276,7 @@ def test_full_below_needs_the_held_cup(expert_episode):
     with pytest.raises(ValueError, match="needs held_cup"):
         _estimator(expert_episode[2], None, full_below=1.0)
     with pytest.raises(ValueError, match="--held-full needs --held-cup"):
-        distill.check_request(distill.parse_args(["--out", "runs/never", "--held-full"]))
+        distill_request.check_request(distill.parse_args(["--out", "runs/never", "--held-full"]))
 
 
 def test_the_head_on_the_state_reads_the_normalised_privileged_state(expert_episode):
@@ -283,7 +284,7 @@ def test_the_head_on_the_state_reads_the_normalised_privileged_state(expert_epis
     normalisation (what a state policy reads), not the estimate; a bad choice is refused."""
     teacher, _, chain = expert_episode
     rng = np.random.default_rng(0)
-    ds = distill.Dataset(images=rng.integers(0, 255, (len(teacher), IMAGE, IMAGE, 3), dtype=np.uint8),
+    ds = distill_data.Dataset(images=rng.integers(0, 255, (len(teacher), IMAGE, IMAGE, 3), dtype=np.uint8),
                          teacher=teacher.astype(np.float32), actions=np.zeros((len(teacher), 7), np.float32),
                          episode=np.zeros(len(teacher), np.int64))
     idx = POUR_STATE_INDEX
@@ -295,12 +296,12 @@ def test_the_head_on_the_state_reads_the_normalised_privileged_state(expert_epis
                          time=idx.time, estimated=list(idx.estimated), arm_chain=chain, keypoints=4)
     rows = np.arange(0, len(teacher), 7)
     with th.no_grad():
-        state = distill.head_features(ext, ds, rows, idx, "state").numpy()
-        est = distill.head_features(ext, ds, rows, idx, "estimate").numpy()
+        state = distill_fits.head_features(ext, ds, rows, idx, "state").numpy()
+        est = distill_fits.head_features(ext, ds, rows, idx, "estimate").numpy()
     want = np.clip((teacher[rows] - mean) / np.sqrt(var + 1e-8), -10, 10)
     np.testing.assert_allclose(state, want, rtol=1e-4, atol=1e-4)
     cup = list(range(OBS_LAYOUT["cup_pos"].start, OBS_LAYOUT["cup_pos"].stop))
     assert np.abs(est[:, cup] - want[:, cup]).max() > 0.1  # an untrained estimator is not the state
     np.testing.assert_allclose(est[:, list(idx.proprio)], want[:, list(idx.proprio)], rtol=1e-4, atol=1e-4)
     with pytest.raises(ValueError, match="--head-on 'truth': choose one of estimate, state"):
-        distill.check_request(distill.parse_args(["--out", "runs/never", "--head-on", "truth"]))
+        distill_request.check_request(distill.parse_args(["--out", "runs/never", "--head-on", "truth"]))

@@ -19,6 +19,7 @@ from envs import rollout
 from outputs import argtypes
 from training import demos, distill, estimate_check, evaluate, finetune, reward_terms, sweep, train
 from training.config import load_config
+from training.imitation import distill_data, distill_request, distill_run
 from training.policy_io import save_policy
 
 torch.set_num_threads(1)
@@ -31,7 +32,7 @@ def _built(*_a, **_k):
 @pytest.fixture
 def no_work(monkeypatch):
     """Any demo collection, vector env or episode fails the test: refusals must come first."""
-    for mod in (train, distill, finetune):
+    for mod in (train, distill_run, distill_data, finetune):
         monkeypatch.setattr(mod, "make_vec_env", _built)
     monkeypatch.setattr(demos, "collect", _built)
     monkeypatch.setattr(evaluate, "evaluate_episodes", _built)
@@ -121,7 +122,7 @@ def test_every_training_cli_refuses_a_bad_seed_naming_the_flag(tmp_path, capsys,
 
 def test_requests_from_python_check_their_seeds_too(tmp_path):
     with pytest.raises(ValueError, match="--eval-seed must be an integer in 0.."):
-        distill.check_request(distill.DistillRequest(out=tmp_path / "o", eval_seed=-1))
+        distill_request.check_request(distill_request.DistillRequest(out=tmp_path / "o", eval_seed=-1))
     with pytest.raises(ValueError, match="--seed must be an integer in 0.."):
         finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "o", seed=-1))
     with pytest.raises(sweep.SweepError, match="--tune-seed must be an integer in 0.."):
@@ -146,7 +147,7 @@ def test_every_request_checks_the_shared_fields_in_one_place(tmp_path, field, va
         lambda: train.resolve_args(train.TrainRequest(out=tmp_path / "t", **bad)),
         lambda: sweep.check_request(sweep.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
                                                        study_name="x", out=tmp_path / "r", **bad)),
-        lambda: distill.check_request(distill.DistillRequest(out=tmp_path / "d", **bad)),
+        lambda: distill_request.check_request(distill_request.DistillRequest(out=tmp_path / "d", **bad)),
         lambda: finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "f",
                                                                 **bad)),
     ]
@@ -171,7 +172,7 @@ def test_distill_refuses_non_finite_floats_before_any_work(tmp_path, capsys, no_
 
 def test_distill_request_from_python_refuses_nan(tmp_path):
     with pytest.raises(ValueError, match="--noise-std must be a finite number, got nan"):
-        distill.check_request(distill.DistillRequest(out=tmp_path / "o", noise_std=math.nan))
+        distill_request.check_request(distill_request.DistillRequest(out=tmp_path / "o", noise_std=math.nan))
 
 
 @pytest.mark.parametrize("value", ["nan", "inf"])

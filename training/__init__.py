@@ -10,6 +10,8 @@ Modules (data flows top to bottom):
 - ``checkpoint`` : atomic checkpoints (model, replay buffer, normalisation) and resuming.
 - ``callbacks``  : SB3 callbacks for periodic success evaluation and checkpointing.
 - ``plot``       : training-curve PNG (success rate vs environment steps).
+- ``imitation``  : distilling the expert into an image student (data, labels, fits, the run);
+  ``distill`` is its command line.
 - ``train`` / ``evaluate`` / ``ship`` : the command-line entry points (train a run, evaluate a
   policy next to the random policy and the expert, copy a run's policy into ``policies/``).
 

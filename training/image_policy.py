@@ -339,7 +339,7 @@ class StateEstimator(BaseFeaturesExtractor):
     kinematics; ``keypoints``: CNN keypoint channels; ``hidden``: the estimator MLP's width.
 
     ``held_cup`` (6 numbers, or None for off): the cup's bottom centre (m) and its axis in the pinch
-    frame while the gripper holds it (:func:`training.distill.held_cup_pose` measures them on the
+    frame while the gripper holds it (:func:`training.imitation.distill_labels.held_cup_pose` measures them on the
     expert's grasps). When :func:`held_gate` says the cup is in the hand, the cup's position and
     axis come from the pinch's forward kinematics through that grasp instead of from the image: the
     held cup moves with the hand, which the joints give exactly, while the image sees it partly
@@ -349,7 +349,7 @@ class StateEstimator(BaseFeaturesExtractor):
     ``full_below`` (rad, needs ``held_cup``; None for off): while the cup is held and tilted less than
     this (its axis from the kinematics), the liquid fractions are (0, 1, 0), all in the cup, instead of
     the image's estimate: the liquid is a few pixels the image cannot count, and none leaves a cup
-    that is not yet tilted to its pour onset (:func:`training.distill.pour_onset_tilt` measures it).
+    that is not yet tilted to its pour onset (:func:`training.imitation.distill_labels.pour_onset_tilt` measures it).
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, state_mean: list[float], state_var: list[float],
