@@ -55,7 +55,7 @@ MUTANTS = (
            "in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height) & ~in_cup",
            "in_glass = inside_container(points, glass_pos, glass_mat, glass_inner_radius, glass_height)\n"
            "    in_cup = in_cup & ~in_glass"),
-    Mutant("cup_in_glass", "success while the cup is in or touching the glass", "envs/pour_env.py",
+    Mutant("cup_in_glass", "success while the cup is in or touching the glass", "envs/containers.py",
            "        return bool(inside.any())\n", "        return False\n"),
     Mutant("amount_tolerance", "amount success ignoring the tolerance", "envs/pour_amount_env.py",
            "and err <= self.tolerance_ml\n", "\n"),

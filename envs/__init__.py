@@ -1,6 +1,6 @@
 """The pouring tasks (grasp a cup of liquid, pour it into a glass) as Gymnasium envs.
 
-Importing this package registers them::
+Importing this package registers them, one per row of the task table (:data:`envs.tasks.TASK_TABLE`)::
 
     import gymnasium as gym
     import envs  # noqa: F401  (registers ViperXPour-v0 and ViperXPourAmount-v0)
@@ -19,8 +19,8 @@ import gymnasium as gym
 from .pour_amount_env import ViperXPourAmountEnv
 from .pour_env import OBS_LAYOUT, PROPRIO_LAYOUT, ViperXPourEnv
 from .tasks import (
-    AMOUNT_ENV_ID, AMOUNT_MAX_EPISODE_STEPS, ENV_ID, ENV_IDS, EPISODE_STEPS, MAX_EPISODE_STEPS, TASK_ENV_IDS,
-    TASKS, task_of,
+    AMOUNT_ENV_ID, AMOUNT_MAX_EPISODE_STEPS, ENV_ID, ENV_IDS, MAX_EPISODE_STEPS, TASK_ENV_IDS, TASK_TABLE, TASKS,
+    task_entry, task_of,
 )
 
 __all__ = [
@@ -35,11 +35,13 @@ __all__ = [
     "AMOUNT_MAX_EPISODE_STEPS",
     "TASK_ENV_IDS",
     "TASKS",
+    "TASK_TABLE",
+    "task_entry",
     "task_of",
 ]
 
 
-for _id, _entry in ((ENV_ID, "envs.pour_env:ViperXPourEnv"),
-                    (AMOUNT_ENV_ID, "envs.pour_amount_env:ViperXPourAmountEnv")):
-    if _id not in gym.registry:
-        gym.register(id=_id, entry_point=_entry, max_episode_steps=EPISODE_STEPS[_id])
+# One registration per row of the task table (envs.tasks.TASK_TABLE).
+for _task in TASK_TABLE:
+    if _task.env_id not in gym.registry:
+        gym.register(id=_task.env_id, entry_point=_task.entry_point, max_episode_steps=_task.max_episode_steps)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from .controllers import CONTROLLER_NAMES
 from .observation import CAMERAS, OBS_MODES
 from .reward import REWARD_SHAPINGS
 
-__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice"]
+__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice", "check_reset_options"]
 
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -68,3 +69,18 @@ def check_arguments(
         if not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
             raise ValueError(f"{name} must be an integer in 16..4096, got {v!r}")
     return (int(image_size[0]), int(image_size[1]))
+
+
+def check_reset_options(env_id: str, options: Any, accepted: tuple[str, ...]) -> dict[str, Any]:
+    """``reset``'s options, checked before any work: a mapping of ``accepted`` keys (None or {} for
+    none; any other key is refused). Returns a copy."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{env_id}.reset: options must be a dict or None, got {options!r}")
+    unknown = [k for k in options if k not in accepted]
+    if unknown:
+        shown = ", ".join(map(repr, accepted)) or "none"
+        raise ValueError(f"{env_id}.reset: unknown option(s) {', '.join(map(repr, unknown))}; "
+                         f"accepted: {shown}")
+    return dict(options)

@@ -52,9 +52,10 @@ import numpy as np
 
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
-from .pour_env import CONTROL_DT as DT, MAX_DELTA, OBS_LAYOUT, STATE_DIM
+from .pour_env import CONTROL_DT as DT, MAX_DELTA, OBS_LAYOUT
 from .controllers import CONTROLLER_NAMES, CONTROLLERS
-from .tasks import TASKS
+from .observation import ObsLayout
+from .tasks import TASKS, task_entry
 from .expert_plan import _Plan, _Segment
 from .expert_metering import DITHER_AMP, DITHER_PERIOD, METER_FROM, MeteringMixin
 from .vx300s import RobotModel
@@ -147,7 +148,9 @@ class PourExpert(MeteringMixin):
             raise ValueError(
                 f"unknown perception {perception!r}; valid values: {', '.join(map(repr, PERCEPTION_MODES))}"
             )
-        if perception == "camera" and task != "pour":
+        #: The task's row of envs.tasks.TASK_TABLE: its observation's extra fields, whether it meters an amount.
+        self.task_entry = task_entry(task)
+        if perception == "camera" and self.task_entry.meters_amount:
             raise ValueError("perception='camera' plans the pour task only (the amount task meters "
                              "the pour from the liquid fractions, which no camera here measures)")
         if perception == "camera" and cameras is None:
@@ -165,7 +168,7 @@ class PourExpert(MeteringMixin):
             raise ValueError("estimator='torque' needs liquid_source (e.g. expert_for(env, estimator='torque'))")
         self.estimator = estimator
         self.liquid_source = liquid_source
-        self.obs_dim = STATE_DIM + (1 if task == "amount" else 0)
+        self.obs_dim = ObsLayout.for_task(self.task_entry).state_dim
         self.ik = ArmIK(belief=belief)
         self.speed = speed
         self.tilt_max = tilt_max
@@ -308,7 +311,7 @@ class PourExpert(MeteringMixin):
         segs = [self._seg("carry", q, qs[0], -1.0, min_steps=10)]
         segs.append(_Segment(qs[0], -1.0, 1, "carry", settle=True))
         for a, b, th in zip(qs[:-1], qs[1:], self._tilts[1:]):
-            if self.task == "amount" and th > METER_FROM + 1e-9:
+            if self.task_entry.meters_amount and th > METER_FROM + 1e-9:
                 # From here the tilt follows the flow (see _meter), not a timed plan.
                 segs.append(_Segment(a, -1.0, 10**6, "meter"))
                 plan.theta = float(self._tilts[list(self._tilts).index(th) - 1])
@@ -318,7 +321,7 @@ class PourExpert(MeteringMixin):
             per = 3 if th <= POUR_START else 6
             steps = max(per, self._seg("", a, b, -1.0, 1).steps)
             segs.append(_Segment(b, -1.0, steps, "tilt", settle=bool(np.isclose(th, POUR_START))))
-        if self.task != "amount":
+        if not self.task_entry.meters_amount:
             segs.append(_Segment(qs[-1], -1.0, 25, "hold"))
             segs.append(self._seg("return", qs[-1], qs[0], -1.0, min_steps=15))
             segs.append(_Segment(qs[0].copy(), -1.0, 1000, "done"))

@@ -4,7 +4,7 @@
 with a GL context made for it (no multisampling, coarse primitive meshes, no shadows,
 reflection, skybox or haze), leaving out geoms that cannot be seen or are not worth their cost
 (:func:`hidden_liquid_geoms`: the particles hidden inside the cup; the floor). Its images are
-what the env observes; ``render()`` has its own, full-quality context.
+what the env observes; ``render()`` has its own, full-quality context (:class:`SceneView`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from .gl import check_render_allowed
 
-__all__ = ["ObservationCamera", "hidden_liquid_geoms"]
+__all__ = ["ObservationCamera", "SceneView", "hidden_liquid_geoms"]
 
 
 def hidden_liquid_geoms(
@@ -127,3 +127,41 @@ class ObservationCamera:
         if self._renderer is not None:
             self._renderer.close()
         self._renderer = None
+
+
+class SceneView:
+    """``render()``'s images: one camera of ``model`` at full quality (the model's own render settings).
+
+    Args:
+        model: the env's model (its offscreen buffer must hold ``width`` x ``height``).
+        camera: a camera's name, or "closeup": a free camera on the glass.
+        width / height: the image's size, pixels.
+        depth: depth images (H, W) float32, m, instead of colour (H, W, 3) uint8.
+        what: who renders, for the message when rendering is not allowed.
+    """
+
+    def __init__(self, model: mujoco.MjModel, *, camera: str, width: int, height: int, depth: bool,
+                 what: str) -> None:
+        self.model, self.camera, self.width, self.height, self.depth, self.what = (
+            model, camera, width, height, depth, what)
+        self._renderer: mujoco.Renderer | None = None
+
+    def render(self, data: mujoco.MjData, *, glass_pos: np.ndarray) -> np.ndarray:
+        """The image of ``data``; ``glass_pos`` (3,) m is where the "closeup" camera looks."""
+        if self._renderer is None:
+            check_render_allowed(self.what)
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            if self.depth:
+                self._renderer.enable_depth_rendering()
+        if self.camera == "closeup":
+            # A free camera on the glass, from the overview camera's side of the table.
+            cam = mujoco.MjvCamera()
+            cam.lookat[:] = glass_pos + np.array([0.0, 0.0, 0.1])
+            cam.distance, cam.azimuth, cam.elevation = 0.75, 135.0, -28.0
+            self._renderer.update_scene(data, camera=cam)
+        else:
+            self._renderer.update_scene(data, camera=self.camera)
+        return self._renderer.render().copy()
+
+    __getstate__ = ObservationCamera.__getstate__
+    close = ObservationCamera.close

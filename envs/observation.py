@@ -3,20 +3,28 @@
 The "state" observation is a flat float32 vector laid out by :data:`STATE_FIELDS` (then a
 task's extra fields); the "rgb" observation pairs a camera image with the fields a real arm
 measures (:data:`PROPRIO_FIELDS`); "state+rgb" pairs the image with the state. The values are
-filled in by the env (:meth:`envs.pour_env.ViperXPourEnv._state_vector`); the images come from
-:mod:`envs.obs_render`.
+read from the simulation by :func:`state_vector`; the images come from :mod:`envs.obs_render`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from .tasks import TaskEntry, task_entry
+
+if TYPE_CHECKING:
+    from .containers import Containers
+    from .liquid import Fractions
+    from .vx300s import ArmHandles
+
 __all__ = [
     "STATE_FIELDS", "PROPRIO_FIELDS", "OBS_LAYOUT", "STATE_DIM", "PROPRIO_LAYOUT", "PROPRIO_DIM", "OBS_MODES",
-    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "layout", "observation_space",
+    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "layout", "observation_space", "state_vector",
 ]
 
 #: One field of a flat vector: (name, size, meaning).
@@ -73,7 +81,8 @@ FIRST_IMAGE = "first_image"  # the observation key (and the argument) of the res
 
 @dataclass(frozen=True)
 class ObsLayout:
-    """A task's state and proprio vectors: :data:`STATE_FIELDS` then its extra fields.
+    """A task's state and proprio vectors: :data:`STATE_FIELDS` then its extra fields
+    (:attr:`envs.tasks.TaskEntry.extra_fields`).
 
     Attributes:
         state_fields: the state vector's fields, in order.
@@ -91,8 +100,10 @@ class ObsLayout:
     proprio_index: np.ndarray
 
     @classmethod
-    def for_task(cls, extra_fields: tuple[Field, ...] = ()) -> ObsLayout:
-        """The layout of a task that appends ``extra_fields`` to the state (and proprio) vector."""
+    def for_task(cls, task: TaskEntry | str) -> ObsLayout:
+        """The layout of ``task`` (its :data:`envs.tasks.TASK_TABLE` entry, name or env id): its
+        extra fields appended to the state (and proprio) vector."""
+        extra_fields = (task if isinstance(task, TaskEntry) else task_entry(task)).extra_fields
         state_fields = STATE_FIELDS + tuple(extra_fields)
         obs_layout = layout(state_fields)
         proprio_fields = _sub_layout(state_fields, PROPRIO_FIELDS + tuple(f[0] for f in extra_fields))
@@ -124,3 +135,30 @@ def observation_space(obs_mode: str, lay: ObsLayout, image_size: tuple[int, int]
     if first_image:
         space = spaces.Dict({**space.spaces, FIRST_IMAGE: image_space})
     return space
+
+
+def state_vector(d: mujoco.MjData, arm: ArmHandles, bodies: Containers, *, target: np.ndarray, finger_cmd: float,
+                 fractions: Fractions, extra: list[float]) -> np.ndarray:
+    """The "state" observation of state ``d``: :data:`STATE_FIELDS` then a task's ``extra`` values,
+    float32 (state_dim,). ``target`` (6,) rad and ``finger_cmd`` are the arm's last commands,
+    ``fractions`` the liquid's count of this step."""
+    q = d.qpos[arm.arm_qpos]
+    grasp, cup_mouth, glass_mouth, _ = bodies.points(d)
+    pinch = d.site_xpos[arm.pinch_site]
+    gap = arm.spec.pad_gap(d.qpos[arm.finger_qpos[0]])
+    values = {
+        "qpos": q,
+        "qvel": d.qvel[arm.arm_dofs],
+        "gripper_gap": [gap],
+        "pinch_pos": pinch,
+        "cup_pos": d.xpos[bodies.cup_id],
+        "cup_quat": d.xquat[bodies.cup_id],
+        "glass_pos": d.xpos[bodies.glass_id],
+        "fractions": [fractions.in_glass, fractions.in_container, fractions.spilled],
+        "target_offset": target - q,
+        "gripper_cmd": [finger_cmd],
+        "pinch_to_grasp": grasp - pinch,
+        "cup_mouth_to_glass": glass_mouth - cup_mouth,
+    }
+    out = np.concatenate([values[name] for name, _, _ in STATE_FIELDS] + [extra])
+    return out.astype(np.float32)

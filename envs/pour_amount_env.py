@@ -80,7 +80,6 @@ class ViperXPourAmountEnv(ViperXPourEnv):
 
     _KWARGS = ViperXPourEnv._KWARGS + ("tolerance_ml",)
     RESET_OPTIONS = ("target_ml",)
-    _EXTRA_FIELDS = (("target_ml", 1, "the target amount to pour, ml"),)
     env_id = AMOUNT_ENV_ID
 
     def __init__(self, *, tolerance_ml: float = 10.0, **kwargs: Any) -> None:
@@ -144,7 +143,7 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     def _update_task(self, fr: Fractions) -> None:
         # Judged afresh at every step: tilting the cup again resumes the pour.
         self._pour_over = bool(
-            fr.left_cup > 0.0 and self._cup_tilt() < POUR_OVER_TILT and not self._in_flight()
+            fr.left_cup > 0.0 and self.bodies.cup_tilt(self.data) < POUR_OVER_TILT and not self._in_flight()
         )
 
     def _reward_config(self, reward_shaping: str) -> AmountRewardConfig:
@@ -160,7 +159,7 @@ class ViperXPourAmountEnv(ViperXPourEnv):
         v = self.liquid_ml
         poured = fr.in_glass * v
         fill = self._fill(fr)
-        upright = float(grasped) * (1.0 - min(self._cup_tilt() / TILT_TARGET, 1.0))
+        upright = float(grasped) * (1.0 - min(self.bodies.cup_tilt(self.data) / TILT_TARGET, 1.0))
         terms = {
             "reach": cfg.reward_reach_weight * sh["reach"],
             "grasped": cfg.reward_grasp_weight * sh["grasped"],

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -11,22 +10,26 @@ import numpy as np
 from gymnasium import spaces
 
 from . import scene as sc
-from .arguments import RENDER_CAMERAS, RENDER_MODES, check_arguments  # noqa: F401  (RENDER_CAMERAS: re-exported)
+from .arguments import RENDER_MODES, check_arguments, check_reset_options
+from .containers import Containers
 from .controllers import make_controller
-from .gl import check_render_allowed
-from .kinematics import ArmIK, quat_from_yaw_tilt
-from .liquid import Fractions, fractions_of, inside_container, liquid_masks
+from .episode_plot import pour_episode_plot
+from .kinematics import ArmIK
+from .layout import GRASPED_LIFT, grasped_start, place, sample_layout
+from .liquid import Fractions
 from .liquid_observer import LiquidObserver
-from .obs_render import ObservationCamera, hidden_liquid_geoms
-from .observation import CAMERAS, FIRST_IMAGE, OBS_MODES, STATE_FIELDS, ObsLayout, observation_space  # noqa: F401
-from .reward import REWARD_SHAPINGS, RewardConfig, pour_terms, shaping_terms  # noqa: F401
-from .tasks import ENV_ID, task_of
+from .obs_render import ObservationCamera, SceneView
+from .observation import FIRST_IMAGE, ObsLayout, observation_space, state_vector
+from .reward import RewardConfig, pour_terms, shaping_terms
+from .tasks import ENV_ID, TaskEntry, task_entry
 from .visuals import VisualRandomizer
-from .vx300s import ACTION_DIM, ARM_ACTION, FINGER_OPEN, GRIPPER_ACTION, HOME, PAD_INSET, VX300S, ArmHandles, RobotModel
+from .vx300s import ACTION_DIM, ARM_ACTION, FINGER_OPEN, GRIPPER_ACTION, HOME, VX300S, ArmHandles, RobotModel
 
 # Re-exported from their homes, where code that imported them from here still finds them.
-from .observation import OBS_LAYOUT, PROPRIO_DIM, PROPRIO_FIELDS, PROPRIO_LAYOUT, STATE_DIM, layout  # noqa: F401,E402
-from .reward import IN_GLASS_PENALTY, LIFT_HEIGHT, OFF_TABLE_RISE, TILT_TARGET  # noqa: F401,E402
+from .arguments import RENDER_CAMERAS  # noqa: F401,E402
+from .observation import CAMERAS, OBS_LAYOUT, OBS_MODES, PROPRIO_DIM, PROPRIO_FIELDS, PROPRIO_LAYOUT  # noqa: F401,E402
+from .observation import STATE_DIM, STATE_FIELDS, layout  # noqa: F401,E402
+from .reward import IN_GLASS_PENALTY, LIFT_HEIGHT, OFF_TABLE_RISE, REWARD_SHAPINGS, TILT_TARGET  # noqa: F401,E402
 from .scene import GRASP_HEIGHT  # noqa: F401,E402
 from .vx300s import FINGER_CLOSED  # noqa: F401,E402
 
@@ -41,26 +44,6 @@ SUCCESS_OUTSIDE = 0.1  # ... and at most this fraction in neither container
 SPILL_LIMIT = 0.1  # terminated once more than this fraction has landed outside (spilled)
 GLASS_TIP = 0.7  # terminated once the glass leans more than this from upright, rad
 CUP_FLOOR_Z = -0.05  # terminated once the cup's origin is below this height (off the table), m
-#: What a recording of a pour episode plots besides the scene and the joints: info key -> series.
-RECORDED_INFO = {
-    "fraction_in_glass": "liquid/fraction_in_glass",
-    "fraction_in_container": "liquid/fraction_in_container",
-    "fraction_spilled": "liquid/fraction_spilled",
-    "is_success": "is_success",
-    "cup_ml": "liquid_ml/in_cup",  # the simulator's count, ml ...
-    "observed_liquid_ml": "liquid_ml/observed",  # ... and the joint-torque observer's (envs.liquid_observer)
-    "observed_liquid_valid": "liquid_ml/observed_valid",  # 0/1: the observer's estimate counts
-}
-#: The recording's tab for the observer: its estimate, the simulator's count and its validity.
-OBSERVER_TAB = "liquid observer (ml; valid 0/1)"
-RECORDED_TABS = {RECORDED_INFO[k]: OBSERVER_TAB for k in ("cup_ml", "observed_liquid_ml", "observed_liquid_valid")}
-
-
-#: MjData's counts of what is awake (MuJoCo's sleeping islands). MuJoCo's own pickling of
-#: an MjData restores its arrays but leaves these at "everything awake" while the arrays say
-#: some trees sleep, and the next mj_step stops ("contact between sleeping bodies"); the
-#: env's pickling carries them.
-_DATA_COUNTS = ("nbody_awake", "ntree_awake", "nv_awake", "nparent_awake", "nisland")
 
 
 class ViperXPourEnv(gym.Env):
@@ -221,15 +204,18 @@ class ViperXPourEnv(gym.Env):
     )
     #: The keys ``reset(options=...)`` accepts (any other is refused); none for this task.
     RESET_OPTIONS: tuple[str, ...] = ()
-    #: Extra fields appended to the state (and proprio) vector by a task variant.
-    _EXTRA_FIELDS: tuple[tuple[str, int, str], ...] = ()
     #: The Gymnasium id this class is registered as (:mod:`envs.tasks`).
     env_id: str = ENV_ID
 
     @property
     def task(self) -> str:
         """The task name of this env ("pour" or "amount"; :data:`envs.tasks.TASKS`)."""
-        return task_of(self.env_id)
+        return self.task_entry.name
+
+    @property
+    def task_entry(self) -> TaskEntry:
+        """This env's row of :data:`envs.tasks.TASK_TABLE` (its id, time limit, extra observation fields)."""
+        return task_entry(self.env_id)
 
     def __init__(
         self,
@@ -294,44 +280,24 @@ class ViperXPourEnv(gym.Env):
         #: The arm the controller, the liquid observer and the expert believe (its own MjModels,
         #: never this env's); the shipped arm.
         self.belief = RobotModel.shipped(VX300S)
-        self.arm_qpos = self.arm.arm_qpos
-        self.arm_dofs = self.arm.arm_dofs
-        self.lo = self.arm.joint_lo
-        self.hi = self.arm.joint_hi
-        self.finger_qpos = self.arm.finger_qpos
-        self.cup_id = m.body("cup").id
-        self.glass_id = m.body("glass").id
-        self.cup_qpos = m.joint("cup_free").qposadr[0]
-        self.glass_qpos = m.joint("glass_free").qposadr[0]
-        self.pinch_id = self.arm.pinch_site
-        self.particle_ids = np.array([m.body(f"liquid_{i}").id for i in range(self.n_particles)])
-        self.particle_qpos = np.array([m.joint(f"liquid_{i}_x").qposadr[0] for i in range(self.n_particles)])
-        self.particle_dofs = np.array([m.joint(f"liquid_{i}_x").dofadr[0] for i in range(self.n_particles)])
-        self.cup_geoms = np.flatnonzero(m.geom_bodyid == self.cup_id)
-        self._particle_geoms = np.array([m.geom(f"liquid_{i}").id for i in range(self.n_particles)])
+        a = self.arm  # its ids, also on the env where code reads them
+        self.arm_qpos, self.arm_dofs, self.finger_qpos, self.pinch_id = a.arm_qpos, a.arm_dofs, a.finger_qpos, a.pinch_site
+        self.lo, self.hi = a.joint_lo, a.joint_hi
+        #: The cup, glass and liquid: their ids and the task's queries (:mod:`envs.containers`).
+        self.bodies = Containers.from_model(
+            m, n_particles=self.n_particles, particle_radius=self.particle_radius, pad_geoms=self.arm.pad_geoms
+        )
+        b = self.bodies  # their ids, also on the env where code reads them
+        self.cup_id, self.glass_id, self.cup_qpos, self.glass_qpos = b.cup_id, b.glass_id, b.cup_qpos, b.glass_qpos
+        self.particle_ids, self.particle_qpos, self.particle_dofs = b.particle_ids, b.particle_qpos, b.particle_dofs
+        self.cup_geoms, self.pad_geoms = b.cup_geoms, b.pad_geoms
         self._obs_camera = ObservationCamera(m, camera, self.image_size, f"{self.env_id} observation image")
         #: Leave the particles that the observation camera cannot see out of its render
         #: (the image is the same; see _hidden_liquid_geoms).
         self.cull_hidden_liquid = True
-        self._is_cup_geom = m.geom_bodyid == self.cup_id
-        self._is_glass_geom = m.geom_bodyid == self.glass_id
-        self.pad_geoms = self.arm.pad_geoms
-        # Points of the cup (its frame) that must stay out of the glass: bottom and mouth
-        # centres and eight points on each of their outer rims.
-        ang = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
-        ring = np.stack([sc.CUP_RADIUS * np.cos(ang), sc.CUP_RADIUS * np.sin(ang)], axis=1)
-        self._cup_probe = np.vstack(
-            [[0, 0, 0], [0, 0, sc.CUP_HEIGHT]]
-            + [np.column_stack([ring, np.full(8, z)]) for z in (0.0, sc.CUP_HEIGHT)]
-        )
-        self._bad_warnings = (
-            mujoco.mjtWarning.mjWARN_BADQACC,
-            mujoco.mjtWarning.mjWARN_BADQPOS,
-            mujoco.mjtWarning.mjWARN_BADQVEL,
-        )
-        self.controller = make_controller(
-            controller, m, self.arm, belief=self.belief, friction_ff=bool(ctc_friction_ff)
-        )
+        w = mujoco.mjtWarning
+        self._bad_warnings = (w.mjWARN_BADQACC, w.mjWARN_BADQPOS, w.mjWARN_BADQVEL)
+        self.controller = make_controller(controller, m, self.arm, belief=self.belief, friction_ff=bool(ctc_friction_ff))
         # info["observed_liquid_ml"], from joint readings only; it reads the physics and
         # changes none of it, so leaving it out changes no observation, reward or step.
         self.liquid_observer = LiquidObserver(self) if liquid_observer else None
@@ -341,9 +307,10 @@ class ViperXPourEnv(gym.Env):
         #: The MJCF's camera poses in their bodies (positions (ncam, 3), quaternions (ncam, 4)):
         #: the cameras' calibration, unchanged by visual_randomization.
         self.nominal_cameras = self._visuals.nominal_cameras
-        self._renderer: mujoco.Renderer | None = None
+        self._view = SceneView(m, camera=render_camera, width=self.render_width, height=self.render_height,
+                               depth=render_mode == "depth_array", what=f"{self.env_id} render()")
 
-        lay = ObsLayout.for_task(self._EXTRA_FIELDS)
+        lay = ObsLayout.for_task(self.task_entry)
         self.state_fields = lay.state_fields
         self.obs_layout, self.state_dim = lay.obs_layout, lay.state_dim
         self.proprio_layout, self.proprio_dim = lay.proprio_layout, lay.proprio_dim
@@ -369,7 +336,7 @@ class ViperXPourEnv(gym.Env):
         super().reset(seed=seed)
         m, d = self.model, self.data
         rng = self.np_random
-        cup_xy, glass_xy = self._sample_layout(rng)
+        cup_xy, glass_xy = sample_layout(rng)
         cup_yaw = rng.uniform(-np.pi, np.pi)
         q = np.clip(HOME + rng.uniform(-self.reset_noise, self.reset_noise, 6), self.lo, self.hi)
         grasped = bool(rng.random() < self.start_grasped_prob)
@@ -377,7 +344,9 @@ class ViperXPourEnv(gym.Env):
         finger = FINGER_OPEN
         self.finger_cmd = 1.0
         if grasped:
-            q, cup_pos, finger = self._grasped_start(cup_pos, q)
+            if self._ik is None:
+                self._ik = ArmIK()
+            q, cup_pos, finger = grasped_start(self._ik, cup_pos, q)
             self.finger_cmd = -1.0
         self._task_reset(rng, options)
         if self.visual_randomization:
@@ -385,17 +354,8 @@ class ViperXPourEnv(gym.Env):
         # Reset after the model's look is set: MuJoCo computes the world body's camera
         # poses (the overview camera) at reset, not at every forward.
         mujoco.mj_resetData(m, d)
-        d.qpos[self.arm_qpos] = q
-        d.qpos[self.finger_qpos] = [finger, -finger]
-        cup_quat = np.array([np.cos(cup_yaw / 2), 0, 0, np.sin(cup_yaw / 2)])
-        d.qpos[self.cup_qpos : self.cup_qpos + 7] = [*cup_pos, *cup_quat]
-        d.qpos[self.glass_qpos : self.glass_qpos + 7] = [glass_xy[0], glass_xy[1], 0.0, 1, 0, 0, 0]
-        # The settled liquid, turned with the cup.
-        c, s_ = np.cos(cup_yaw), np.sin(cup_yaw)
-        rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        pts = self.settled_liquid @ rz.T + cup_pos
-        for adr, p in zip(self.particle_qpos, pts):
-            d.qpos[adr : adr + 3] = p
+        place(d, self.arm, self.bodies, q=q, finger=finger, cup_pos=cup_pos, cup_yaw=cup_yaw, glass_xy=glass_xy,
+              settled=self.settled_liquid)
         self.target = q.copy()
         self.controller.reset(d, self.target, self._finger_target())
         mujoco.mj_forward(m, d)
@@ -407,67 +367,24 @@ class ViperXPourEnv(gym.Env):
         if self.liquid_observer is not None:
             self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
-        # The centre of mass's rest height (a grasped start counts as 0.1 m up already).
-        self._cup_rest_z = float(d.xipos[self.cup_id][2]) - (0.1 if grasped else 0.0)
-        # Where the cup's bottom rests: measured on the table, or for a grasped start the table
-        # top its spot was drawn on (z = 0; the cup sits in the pads wherever they hold it).
-        self._cup_floor_z = 0.0 if grasped else float(d.xpos[self.cup_id][2])
+        # What cup_rise and cup_clearance count from (a grasped start counts as lifted already).
+        self._cup_rest_z, self._cup_floor_z = self.bodies.rest_heights(d, held=grasped, lift=GRASPED_LIFT)
         self._fr = self._fractions()
         self._steps = 0
         self._first = None
         obs = self._get_obs()
         self._last_obs = obs
-        info = self._info(self._fr, self._is_grasped(), {}, self.cup_in_glass())
+        info = self._info(self._fr, self.bodies.is_grasped(self.data), {}, self.cup_in_glass())
         info["start_grasped"] = grasped
         return obs, info
 
     def _check_options(self, options: Any) -> dict[str, Any]:
-        """``reset``'s options, checked before any work: a mapping of :data:`RESET_OPTIONS` keys
-        (None or {} for none). Task variants check their values too."""
-        if options is None:
-            return {}
-        if not isinstance(options, Mapping):
-            raise ValueError(f"{self.env_id}.reset: options must be a dict or None, got {options!r}")
-        unknown = [k for k in options if k not in self.RESET_OPTIONS]
-        if unknown:
-            accepted = ", ".join(map(repr, self.RESET_OPTIONS)) or "none"
-            raise ValueError(f"{self.env_id}.reset: unknown option(s) {', '.join(map(repr, unknown))}; "
-                             f"accepted: {accepted}")
-        return dict(options)
+        """``reset``'s options, checked (:func:`envs.arguments.check_reset_options`); variants check their values."""
+        return check_reset_options(self.env_id, options, self.RESET_OPTIONS)
 
     def _task_reset(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         """Hook for task variants: draw the episode's goal (called by ``reset`` with its
         checked ``options``)."""
-
-    def _sample_layout(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        for _ in range(1000):
-            rc, ac = rng.uniform(0.39, 0.52), rng.uniform(-0.75, 0.75)
-            rg, ag = rng.uniform(0.30, 0.50), rng.uniform(-0.75, 0.75)
-            cup = rc * np.array([np.cos(ac), np.sin(ac)])
-            glass = rg * np.array([np.cos(ag), np.sin(ag)])
-            if np.linalg.norm(cup - glass) < 0.17:
-                continue
-            # The gripper comes in along the base->cup ray from 0.14 m short of the cup
-            # (the expert starts 0.07 m short; the margin covers the wrist behind it).
-            u = cup / np.linalg.norm(cup)
-            start = cup - 0.14 * u
-            s = np.clip((glass - start) @ u, 0.0, 0.14)
-            if np.linalg.norm(glass - (start + s * u)) < sc.GLASS_RADIUS + 0.07:
-                continue
-            return cup, glass
-        raise RuntimeError("could not place the cup and glass (layout constraints too tight)")
-
-    def _grasped_start(self, cup_pos: np.ndarray, q_seed: np.ndarray):
-        """Arm joints, cup position and finger opening for a cup held 0.1 m up."""
-        if self._ik is None:
-            self._ik = ArmIK()
-        yaw = float(np.arctan2(cup_pos[1], cup_pos[0]))
-        grasp = cup_pos + np.array([0.0, 0.0, sc.GRASP_HEIGHT + 0.1])
-        q, _ = self._ik.solve(grasp, quat_from_yaw_tilt(yaw), q_seed)
-        pinch, _ = self._ik.fk(q)
-        new_cup = pinch - np.array([0.0, 0.0, sc.GRASP_HEIGHT])
-        finger = sc.CUP_RADIUS + PAD_INSET - 0.0005  # pads just pressing on the wall
-        return q, new_cup, finger
 
     # ------------------------------------------------------------------- step
     def step(self, action):
@@ -495,7 +412,7 @@ class ViperXPourEnv(gym.Env):
             return _copy_obs(self._last_obs), 0.0, False, True, info
 
         fr = self._fractions()
-        grasped = self._is_grasped()
+        grasped = self.bodies.is_grasped(self.data)
         cup_in_glass = self.cup_in_glass()
         self._update_task(fr)
         reward, terms = self._reward(fr, grasped, cup_in_glass)
@@ -515,7 +432,7 @@ class ViperXPourEnv(gym.Env):
         d = self.data
         if fr.spilled > SPILL_LIMIT:
             return "spill"
-        if self._glass_tilt() > GLASS_TIP:
+        if self.bodies.glass_tilt(d) > GLASS_TIP:
             return "glass_tipped"
         if d.xpos[self.cup_id][2] < CUP_FLOOR_Z:
             return "cup_fell"
@@ -539,72 +456,21 @@ class ViperXPourEnv(gym.Env):
 
     def _fractions(self) -> Fractions:
         """The liquid's fractions now; keeps the particles' "outside" mask for this step."""
-        d = self.data
-        masks = liquid_masks(
-            d.xpos[self.particle_ids],
-            d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
-            d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
-            sc.CUP_INNER_RADIUS, sc.CUP_HEIGHT + self.particle_radius,
-            sc.GLASS_INNER_RADIUS, sc.GLASS_HEIGHT,
-        )
-        self._outside_mask = masks[2]
-        return fractions_of(masks)
-
-    def _contacts(self) -> np.ndarray:
-        d = self.data
-        return d.contact.geom[: d.ncon]
-
-    def _is_grasped(self) -> bool:
-        g = self._contacts()
-        if len(g) == 0:
-            return False
-        a, b = self._is_cup_geom[g[:, 0]], self._is_cup_geom[g[:, 1]]
-        other = np.where(a, g[:, 1], g[:, 0])[a | b]
-        return bool(self.pad_geoms[0] in other and self.pad_geoms[1] in other)
+        fr, self._outside_mask = self.bodies.fractions(self.data)
+        return fr
 
     def cup_in_glass(self) -> bool:
         """The cup touches the glass, or part of its bottom or mouth is inside the glass."""
-        g = self._contacts()
-        if len(g) and np.any(
-            (self._is_cup_geom[g[:, 0]] & self._is_glass_geom[g[:, 1]])
-            | (self._is_glass_geom[g[:, 0]] & self._is_cup_geom[g[:, 1]])
-        ):
-            return True
-        d = self.data
-        probe = d.xpos[self.cup_id] + self._cup_probe @ d.xmat[self.cup_id].reshape(3, 3).T
-        inside = inside_container(
-            probe, d.xpos[self.glass_id], d.xmat[self.glass_id].reshape(3, 3),
-            sc.GLASS_RADIUS, sc.GLASS_HEIGHT,
-        )
-        return bool(inside.any())
+        return self.bodies.cup_in_glass(self.data)
 
     def cup_rise(self) -> float:
         """How far the cup's centre of mass is above its rest height, m (what the linear lift pays)."""
-        return float(self.data.xipos[self.cup_id][2] - self._cup_rest_z)
+        return self.bodies.cup_rise(self.data, self._cup_rest_z)
 
     def cup_clearance(self) -> float:
         """How far the cup's lowest point (on its bottom rim) is above where the bottom rests on
         the table, m; 0 for a cup tipped onto its edge, which raises its centre of mass."""
-        d = self.data
-        n_z = float(d.xmat[self.cup_id][8])  # the cup axis' vertical component
-        low = float(d.xpos[self.cup_id][2]) - sc.CUP_RADIUS * float(np.sqrt(max(0.0, 1.0 - n_z * n_z)))
-        return low - self._cup_floor_z
-
-    def _glass_tilt(self) -> float:
-        return float(np.arccos(np.clip(self.data.xmat[self.glass_id][8], -1.0, 1.0)))
-
-    def _cup_tilt(self) -> float:
-        return float(np.arccos(np.clip(self.data.xmat[self.cup_id][8], -1.0, 1.0)))
-
-    def _points(self):
-        d = self.data
-        cup_mat = d.xmat[self.cup_id].reshape(3, 3)
-        cup_pos = d.xpos[self.cup_id]
-        grasp = cup_pos + cup_mat[:, 2] * sc.GRASP_HEIGHT
-        cup_mouth = cup_pos + cup_mat[:, 2] * sc.CUP_HEIGHT
-        glass_mat = d.xmat[self.glass_id].reshape(3, 3)
-        glass_mouth = d.xpos[self.glass_id] + glass_mat[:, 2] * sc.GLASS_HEIGHT
-        return grasp, cup_mouth, glass_mouth, cup_mat
+        return self.bodies.cup_clearance(self.data, self._cup_floor_z)
 
     def _reward_config(self, reward_shaping: str) -> RewardConfig:
         """Hook for task variants: the reward's weights and shaping."""
@@ -614,7 +480,7 @@ class ViperXPourEnv(gym.Env):
         """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1]) as
         ``reward_shaping`` defines them (:func:`envs.reward.shaping_terms`)."""
         d = self.data
-        grasp, cup_mouth, glass_mouth, cup_mat = self._points()
+        grasp, cup_mouth, glass_mouth, cup_mat = self.bodies.points(d)
         lift_first = self.reward_config.reward_shaping == "lift_first"
         return shaping_terms(
             self.reward_config.reward_shaping,
@@ -655,32 +521,12 @@ class ViperXPourEnv(gym.Env):
         }
 
     def _extra_state(self) -> list[float]:
-        """Hook for task variants: the values of ``_EXTRA_FIELDS``."""
+        """Hook for task variants: the values of the task's extra state fields (:attr:`TaskEntry.extra_fields`)."""
         return []
 
     def _state_vector(self) -> np.ndarray:
-        d = self.data
-        q = d.qpos[self.arm_qpos]
-        grasp, cup_mouth, glass_mouth, _ = self._points()
-        pinch = d.site_xpos[self.pinch_id]
-        gap = self.arm.spec.pad_gap(d.qpos[self.finger_qpos[0]])
-        values = {
-            "qpos": q,
-            "qvel": d.qvel[self.arm_dofs],
-            "gripper_gap": [gap],
-            "pinch_pos": pinch,
-            "cup_pos": d.xpos[self.cup_id],
-            "cup_quat": d.xquat[self.cup_id],
-            "glass_pos": d.xpos[self.glass_id],
-            "fractions": [self._fr.in_glass, self._fr.in_container, self._fr.spilled],
-            "target_offset": self.target - q,
-            "gripper_cmd": [self.finger_cmd],
-            "pinch_to_grasp": grasp - pinch,
-            "cup_mouth_to_glass": glass_mouth - cup_mouth,
-        }
-        extra = self._extra_state()
-        out = np.concatenate([values[name] for name, _, _ in STATE_FIELDS] + [extra])
-        return out.astype(np.float32)
+        return state_vector(self.data, self.arm, self.bodies, target=self.target, finger_cmd=self.finger_cmd,
+                            fractions=self._fr, extra=self._extra_state())
 
     def _proprio(self, state: np.ndarray) -> np.ndarray:
         return state[self._proprio_index].astype(np.float32)
@@ -706,54 +552,25 @@ class ViperXPourEnv(gym.Env):
         return self._obs_camera.render(self.data, hidden)
 
     def _hidden_liquid_geoms(self) -> np.ndarray:
-        """Geom ids of the particles that the observation camera cannot see (inside the cup;
-        :func:`envs.obs_render.hidden_liquid_geoms`)."""
-        d = self.data
-        return hidden_liquid_geoms(
-            d.cam_xpos[self._obs_camera.camera_id], d.xpos[self.cup_id], d.xmat[self.cup_id].reshape(3, 3),
-            d.xpos[self.particle_ids], self._particle_geoms,
-            radius=self.particle_radius, cup_height=sc.CUP_HEIGHT, cup_inner_radius=sc.CUP_INNER_RADIUS,
-        )
+        """Geom ids of the particles that the observation camera cannot see (inside the cup)."""
+        return self.bodies.hidden_liquid(self.data, self.data.cam_xpos[self._obs_camera.camera_id])
 
     def render(self):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        if self._renderer is None:
-            check_render_allowed(f"{self.env_id} render()")
-            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
-            if self.render_mode == "depth_array":
-                self._renderer.enable_depth_rendering()
-        if self.render_camera == "closeup":
-            # A free camera on the glass, from the overview camera's side of the table.
-            cam = mujoco.MjvCamera()
-            cam.lookat[:] = self.data.xpos[self.glass_id] + np.array([0.0, 0.0, 0.1])
-            cam.distance, cam.azimuth, cam.elevation = 0.75, 135.0, -28.0
-            self._renderer.update_scene(self.data, camera=cam)
-        else:
-            self._renderer.update_scene(self.data, camera=self.render_camera)
-        return self._renderer.render().copy()
+        return self._view.render(self.data, glass_pos=self.data.xpos[self.glass_id])
 
     def recording_plot(self):
-        """What a recording of this env's episodes shows (a :class:`recording.EpisodePlot`): the
-        liquid fractions and success, the liquid as one point cloud, the observation's image; the
-        observer's estimate of the liquid in ml against the simulator's count, and its validity,
-        on a tab of their own."""
-        from recording import EpisodePlot
-
-        return EpisodePlot(
-            info_series=RECORDED_INFO, particle_prefix=sc.PARTICLE_PREFIX, particle_entity="liquid",
-            obs_images={"image": self.camera} if self.obs_mode != "state" else {},
-            series_title="reward & liquid", series_tabs=RECORDED_TABS,
-        )
+        """What a recording of this env's episodes shows (:func:`envs.episode_plot.pour_episode_plot`)."""
+        return pour_episode_plot(obs_mode=self.obs_mode, camera=self.camera)
 
     def __getstate__(self) -> dict[str, Any]:
         """For ``pickle`` and ``copy.deepcopy``: everything (the MuJoCo model as randomised, the
         simulator's state, the controller's, the liquid observer's, the seeded generator) but
         the GL renderers, which the copy makes afresh on its first render."""
         state = self.__dict__.copy()
-        state["_renderer"] = None
-        state["_data_counts"] = {k: int(getattr(self.data, k)) for k in _DATA_COUNTS if hasattr(self.data, k)}
+        state["_data_counts"] = sc.data_counts(self.data)  # what MuJoCo's pickling of an MjData drops
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -764,9 +581,7 @@ class ViperXPourEnv(gym.Env):
 
     def close(self):
         self._obs_camera.close()
-        if self._renderer is not None:
-            self._renderer.close()
-        self._renderer = None
+        self._view.close()
 
 
 def _copy_obs(obs: Any) -> Any:

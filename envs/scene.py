@@ -31,6 +31,8 @@ import numpy as np
 from assets import model_path
 
 __all__ = [
+    "DATA_COUNTS",
+    "data_counts",
     "CUP_RADIUS",
     "CUP_INNER_RADIUS",
     "CUP_HEIGHT",
@@ -411,3 +413,15 @@ def fill_volume_ml(points: np.ndarray, radius: float) -> float:
 def build_model(params: SceneParams = SceneParams()) -> mujoco.MjModel:
     """Compile :func:`build_spec` into an ``MjModel``."""
     return build_spec(params).compile()
+
+
+#: MjData's counts of what is awake (MuJoCo's sleeping islands). MuJoCo's own pickling of
+#: an MjData restores its arrays but leaves these at "everything awake" while the arrays say
+#: some trees sleep, and the next mj_step stops ("contact between sleeping bodies"); an env's
+#: pickling carries them.
+DATA_COUNTS = ("nbody_awake", "ntree_awake", "nv_awake", "nparent_awake", "nisland")
+
+
+def data_counts(d: mujoco.MjData) -> dict[str, int]:
+    """The counts of :data:`DATA_COUNTS` that ``d`` has (``setattr`` them on a copy to restore them)."""
+    return {k: int(getattr(d, k)) for k in DATA_COUNTS if hasattr(d, k)}

@@ -29,6 +29,33 @@ def test_registered_with_time_limit():
     env.close()
 
 
+@pytest.mark.parametrize("task", envs.TASK_TABLE, ids=lambda t: t.name)
+def test_the_task_table_is_what_registration_observations_and_the_expert_read(task):
+    """Each row of envs.tasks.TASK_TABLE is the registered id's entry point and time limit, and the
+    task's observation is the state (and proprio) layout plus the row's extra fields."""
+    from envs.expert import PourExpert
+    from envs.observation import PROPRIO_DIM, PROPRIO_FIELDS, STATE_FIELDS, ObsLayout
+
+    spec = gym.spec(task.env_id)
+    assert (spec.entry_point, spec.max_episode_steps) == (task.entry_point, task.max_episode_steps)
+    assert envs.TASK_ENV_IDS[task.name] == task.env_id and envs.task_of(task.env_id) == task.name
+    extra = sum(size for _, size, _ in task.extra_fields)
+    env = gym.make(task.env_id, obs_mode="rgb", image_size=16, liquid_observer=False)
+    u = env.unwrapped
+    assert f"{type(u).__module__}:{type(u).__name__}" == task.entry_point and u.task_entry == task
+    assert env.observation_space["proprio"].shape == (PROPRIO_DIM + extra,)
+    assert u.state_dim == STATE_DIM + extra == ObsLayout.for_task(task.name).state_dim
+    names = [f[0] for f in task.extra_fields]
+    assert [f[0] for f in u.state_fields][len(STATE_FIELDS):] == names
+    assert list(u.proprio_layout)[len(PROPRIO_FIELDS):] == names
+    env.close()
+    state = gym.make(task.env_id, liquid_observer=False)
+    obs, _ = state.reset(seed=0)
+    assert state.observation_space.shape == obs.shape == (STATE_DIM + extra,)
+    state.close()
+    assert PourExpert(task=task.name).obs_dim == STATE_DIM + extra
+
+
 def test_step_before_reset_is_refused_clearly():
     env = envs.ViperXPourEnv()
     with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):

@@ -207,10 +207,7 @@ def import_cycles(package: str) -> list[list[str]]:
 
 #: Modules still over the limit, and why; each is dropped once it is cut (a test checks that it
 #: still is over, so the list cannot go stale).
-OVERSIZED = {
-    "envs/pour_env.py": "the task class: its Gymnasium docstring (150 lines), the scene's queries "
-                        "(cup in glass, grasp, clearance) and the reset's placement are still in it",
-}
+OVERSIZED: dict[str, str] = {}
 
 
 def oversized_modules(package: str, limit: int = MAX_MODULE_LINES) -> list[str]:
