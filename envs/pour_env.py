@@ -15,7 +15,7 @@ from .containers import Containers
 from .controllers import make_controller
 from .episode_plot import pour_episode_plot
 from .kinematics import ArmIK
-from .placement import GRASPED_LIFT, grasped_start, place, sample_layout
+from .layout import GRASPED_LIFT, grasped_start, place, sample_layout
 from .liquid import Fractions
 from .liquid_observer import LiquidObserver
 from .obs_render import ObservationCamera, SceneView
