@@ -31,7 +31,7 @@ from outputs import VIDEO_SUFFIXES
 from .controllers import CONTROLLER_NAMES
 from .expert import ESTIMATORS, PERCEPTION_MODES, expert_for
 from .rollout import EpisodeResult, run_episode, summarize
-from .tasks import ENV_ID, ENV_IDS, TASK_ENV_IDS, task_of
+from .tasks import ENV_ID, ENV_IDS, TASK_TABLE, task_entry, task_of
 
 __all__ = ["run_episodes", "record_episode", "summary_line", "main", "RunAborted"]
 
@@ -353,8 +353,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.still is not None and args.video is None:
         p.error("--still needs --video")
-    if args.estimator == "torque" and task_of(args.env) != "amount":
-        p.error(f"--estimator torque is for the amount task ({TASK_ENV_IDS['amount']}), not {args.env}")
+    if args.estimator == "torque" and not task_entry(args.env).meters_amount:
+        metered = ", ".join(e.env_id for e in TASK_TABLE if e.meters_amount)
+        p.error(f"--estimator torque weighs the liquid for a task that meters an amount ({metered}), not {args.env}")
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])

@@ -487,7 +487,7 @@ def test_torque_expert_ignores_the_liquid_fractions():
     assert "meter" in phases and diff_priv > 0.0
 
 
-def test_torque_estimator_is_refused_where_it_cannot_work():
+def test_torque_estimator_is_refused_where_it_cannot_work(capsys):
     from envs.expert import PourExpert
     from envs.expert_runner import main
 
@@ -495,8 +495,10 @@ def test_torque_estimator_is_refused_where_it_cannot_work():
         PourExpert("servo", task="amount", estimator="torque")
     with pytest.raises(ValueError, match="estimator"):
         PourExpert("servo", task="amount", estimator="camera")
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as e:
         main(["--env", "ViperXPour-v0", "--estimator", "torque", "--episodes", "1"])
+    assert e.value.code == 2  # the task table says which tasks meter an amount
+    assert "for a task that meters an amount (ViperXPourAmount-v0), not ViperXPour-v0" in capsys.readouterr().err
 
 
 def test_recording_plots_observed_vs_counted_liquid(tmp_path):
