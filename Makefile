@@ -26,8 +26,9 @@ install: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) -m tour --out $(OUT)
 
+# One worker per core (at most 4); a test file's tests share a worker, so its module fixtures are built once.
 test: $(VENV)/.installed
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 bench: $(VENV)/.bench
 	$(PY) -m bench.all
