@@ -8,17 +8,19 @@ same for one EOM-vs-MuJoCo simulation given as arrays.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 import rerun as rr
 
 from .blueprint import EpisodeContents
-from .recorder import NullRecorder, Recorder
 from .scene import SceneLogger, ScenePoses
 from .series import time_columns
 from .timeline import SIM_TIME, STEP
+
+if TYPE_CHECKING:  # annotations only: the recorder calls into this module (Recorder.log_comparison)
+    from .recorder import NullRecorder, Recorder
 
 __all__ = ["log_comparison", "log_simulation"]
 

@@ -154,11 +154,21 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def _is_type_checking_block(node: ast.stmt) -> bool:
+    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``) at module level: never run."""
+    test = node.test if isinstance(node, ast.If) else None
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
 def internal_imports(path: Path, package: str) -> set[str]:
     """The modules of ``package`` that the file at ``path`` imports anywhere in it (inside
-    functions too; its module-level ``__main__`` block left out), relative imports resolved."""
+    functions too; its module-level ``__main__`` block and the imports for type annotations
+    only, under ``if TYPE_CHECKING:``, left out: neither runs on import), relative imports resolved."""
     tree = ast.parse(path.read_text(), filename=str(path))
     script = {id(n) for block in tree.body if _is_main_block(block) for n in ast.walk(block)}
+    script |= {id(n) for block in tree.body if _is_type_checking_block(block)  # its ``else:`` runs
+               for stmt in block.body for n in ast.walk(stmt)}
     here = _module_name(path).split(".")
     base = here if path.name == "__init__.py" else here[:-1]
     known = {_module_name(p) for p in _modules(package)}
@@ -171,8 +181,10 @@ def internal_imports(path: Path, package: str) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             root = base[: len(base) - node.level + 1] if node.level else []
             mod = ".".join(root + ([node.module] if node.module else []))
-            # ``from . import scene`` names a module; ``from .scene import X`` names one too.
-            names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+            # ``from . import scene`` names the module scene (its package's ``__init__`` has run
+            # already, so that is no edge into the package); ``from .scene import X`` names scene.
+            subs = [f"{mod}.{a.name}" for a in node.names]
+            names = subs if all(n in known for n in subs) else [mod] + subs
         else:
             continue
         for name in names:
@@ -225,8 +237,10 @@ def test_each_size_exception_is_still_needed():
     assert set(OVERSIZED) <= over, f"no longer over {MAX_MODULE_LINES} lines: {sorted(set(OVERSIZED) - over)}"
 
 
-def test_no_import_cycle_in_envs():
-    assert import_cycles("envs") == []
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_import_cycle_in_a_package(package):
+    """Within each package (between packages the layering above already rules cycles out)."""
+    assert import_cycles(package) == []
 
 
 def test_the_cycle_check_sees_a_lazy_cycle(tmp_path, monkeypatch):
@@ -239,6 +253,11 @@ def test_the_cycle_check_sees_a_lazy_cycle(tmp_path, monkeypatch):
     (pkg / "c.py").write_text("def g():\n    import pkg.a\n")
     (pkg / "d.py").write_text("from .a import A\n")
     monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    assert import_cycles("pkg") == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
+    # An import for annotations only never runs: no edge. The same import at run time is one.
+    (pkg / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import pkg.a\n")
+    assert import_cycles("pkg") == []
+    (pkg / "c.py").write_text("import typing\nif typing.TYPE_CHECKING:\n    pass\nelse:\n    import pkg.a\n")
     assert import_cycles("pkg") == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
     (pkg / "big.py").write_text("x = 1\n" * (MAX_MODULE_LINES + 1))
     assert oversized_modules("pkg") == [f"pkg/big.py: {MAX_MODULE_LINES + 1} lines"]
@@ -306,5 +325,3 @@ def test_no_module_in_training_is_over_the_size_limit():
     assert oversized_modules("training") == []
 
 
-def test_no_import_cycle_in_training():
-    assert import_cycles("training") == []
