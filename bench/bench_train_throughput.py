@@ -2,7 +2,7 @@
 
     python -m bench.bench_train_throughput --algos ppo,sac --json docs/results/train_throughput.json
 
-For each algorithm, ``training.train.run_training`` trains with its shipped config from
+For each algorithm, ``training.rl.train_run.run_training`` trains with its shipped config from
 ``training/configs/`` (``--set`` overrides it; demos off so RL starts at once, evaluation and
 checkpoints pushed past the end) on the training's ``SubprocVecEnv`` of ``--n-envs`` workers.
 Inside ``model.learn`` the wall time is split between SB3's ``collect_rollouts`` (policy
@@ -53,8 +53,8 @@ def overrides_for(algo: str, overrides: list[str]) -> list[str]:
 
 def _env_kwargs(algo: str, overrides: list[str]) -> dict:
     from training import POUR_ENV_ID
-    from training.config import load_config
-    from training.vec import env_kwargs_for
+    from training.rl.config import load_config
+    from training.rl.vec import env_kwargs_for
 
     cfg = load_config(algo, None, overrides_for(algo, overrides))
     return env_kwargs_for(POUR_ENV_ID, "state", "servo", cfg["env_kwargs"])
@@ -66,7 +66,7 @@ class BareEnv:
 
     def __init__(self, env_kwargs: dict, seed: int):
         from training import POUR_ENV_ID
-        from training.vec import make_env
+        from training.rl.vec import make_env
 
         self.env = make_env(POUR_ENV_ID, env_kwargs, monitor=False)
         self.env.reset(seed=seed)
@@ -117,7 +117,7 @@ def bare_vec_rate(env_kwargs: dict, n_envs: int, steps: int, seed: int, envs_per
     import numpy as np
 
     from training import POUR_ENV_ID
-    from training.vec import close_vec_env, make_vec_env
+    from training.rl.vec import close_vec_env, make_vec_env
 
     venv = make_vec_env(POUR_ENV_ID, env_kwargs, n_envs, seed, envs_per_worker=envs_per_worker)
     try:
@@ -193,8 +193,8 @@ def _timing_callback(torch_threads: int | None, bare: BareEnv, bare_every: int, 
 
 def vec_env_for(algo: str, overrides: list[str], n_envs: int | None, envs_per_worker: int | None) -> tuple[int, int]:
     """The vector env ``training.train`` builds for ``algo`` with these sizes (None: not given)."""
-    from training.config import load_config
-    from training.train import vec_env_sizes
+    from training.rl.config import load_config
+    from training.rl.train_run import vec_env_sizes
 
     return vec_env_sizes(load_config(algo, None, overrides_for(algo, overrides)).get("vec_env", {}), n_envs,
                          envs_per_worker)
@@ -206,8 +206,8 @@ def train_rate(algo: str, steps: int, n_envs: int | None, overrides: list[str], 
     with the bare env sampled during the run. ``n_envs``/``envs_per_worker`` None: the config's."""
     import torch
 
-    from training.config import load_config
-    from training.train import TrainRequest, run_training
+    from training.rl.config import load_config
+    from training.rl.train_run import TrainRequest, run_training
 
     n_envs, envs_per_worker = vec_env_for(algo, overrides, n_envs, envs_per_worker)
     overrides = overrides_for(algo, overrides)

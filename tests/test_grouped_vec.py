@@ -1,4 +1,4 @@
-"""Several envs per worker process (training.grouped_vec) behave as SB3's one-env-per-process
+"""Several envs per worker process (training.rl.grouped_vec) behave as SB3's one-env-per-process
 vector envs, and the configs' vec_env block sets training.train's defaults."""
 
 from __future__ import annotations
@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from training import POUR_ENV_ID, train
-from training.config import load_config
-from training.grouped_vec import GroupedSubprocVecEnv
-from training.vec import close_vec_env, make_vec_env
+from training.rl import train_run
+from training.rl.config import load_config
+from training.rl.grouped_vec import GroupedSubprocVecEnv
+from training.rl.vec import close_vec_env, make_vec_env
 
 KW = {"obs_mode": "state", "controller": "servo", "time_feature": True, "max_episode_steps": 30}
 
@@ -53,17 +54,17 @@ def test_grouped_workers_step_exactly_as_one_process_does():
 
 
 def test_the_configs_vec_env_sets_the_training_default_and_the_command_line_wins(tmp_path):
-    args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "a")]))
+    args = train_run.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "a")]))
     want = load_config("ppo")["vec_env"]
     assert (args["n_envs"], args["envs_per_worker"]) == (want["n_envs"], want["envs_per_worker"])
     # The block applies as a whole: sizing the vector env on the command line means one env per
     # worker unless said otherwise.
-    args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "b"), "--n-envs", "3"]))
+    args = train_run.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "b"), "--n-envs", "3"]))
     assert (args["n_envs"], args["envs_per_worker"]) == (3, 1)
-    args = train.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "d"), "--envs-per-worker",
+    args = train_run.resolve_args(train.parse_args(["--algo", "ppo", "--out", str(tmp_path / "d"), "--envs-per-worker",
                                                 "2"]))
-    assert (args["n_envs"], args["envs_per_worker"]) == (train.DEFAULTS["n_envs"], 2)
-    args = train.resolve_args(train.parse_args(["--algo", "sac", "--out", str(tmp_path / "c")]))
+    assert (args["n_envs"], args["envs_per_worker"]) == (train_run.DEFAULTS["n_envs"], 2)
+    args = train_run.resolve_args(train.parse_args(["--algo", "sac", "--out", str(tmp_path / "c")]))
     assert (args["n_envs"], args["envs_per_worker"]) == (2, 1)  # sac.json has no vec_env
 
 

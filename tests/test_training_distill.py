@@ -13,7 +13,8 @@ import torch as th
 
 from envs.pour_env import GRASP_HEIGHT, OBS_LAYOUT, STATE_DIM
 from envs.scene import CUP_HEIGHT, GLASS_HEIGHT
-from training import demos, distill
+from training import distill
+from training.imitation import demos
 from training.imitation import distill_data, distill_fits, distill_labels, distill_request, distill_run
 from envs.expert import PourExpert
 from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics, SpatialSoftArgmax, StateEstimator,
@@ -21,8 +22,8 @@ from training.image_policy import (POUR_STATE_INDEX, AnchorLift, PinchKinematics
 from training.policy_io import POLICY_DIR, load_policy
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
-from training.minibatch import minibatch_fit
-from training.vec import make_env
+from training.imitation.minibatch import minibatch_fit
+from training.rl.vec import make_env
 
 th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"
@@ -232,7 +233,7 @@ def test_dataset_first_images_are_each_episodes_first_frame():
 def test_collected_first_images_are_what_the_env_showed():
     """Collected by the expert in a 2-env vector env across an episode's end, the looked-up first
     image of every step equals the env's own first_image observation."""
-    from training.vec import close_vec_env, make_vec_env
+    from training.rl.vec import close_vec_env, make_vec_env
 
     kw = {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True, "first_image": True,
           "liquid_observer": False}

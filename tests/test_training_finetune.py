@@ -14,7 +14,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from training import finetune
-from training.finetune import FineTuneSAC
+from training.rl import finetune_run
+from training.rl.finetune_run import FineTuneSAC
 
 th.set_num_threads(1)
 
@@ -129,7 +130,7 @@ def test_the_warm_up_moves_the_critic_only_and_the_actor_keeps_its_rate():
 
 
 def _config(tmp_path: Path, **change) -> Path:
-    doc = json.loads(finetune.CONFIG.read_text())
+    doc = json.loads(finetune_run.CONFIG.read_text())
     for key, value in change.items():
         method, k = key.split("__")
         doc["methods"][method][k] = value
@@ -186,7 +187,8 @@ def test_a_tiny_fine_tune_from_a_cloned_run(tmp_path, capsys):
     curve starts at the cloned policy, the best and final policies load, a finished run's folder is
     never reused."""
     from training.policy_io import load_policy
-    from training.train import parse_args, run_training
+    from training.train import parse_args
+    from training.rl.train_run import run_training
 
     start = tmp_path / "cloned"
     argv = ["--algo", "sac", "--steps", "0", "--n-envs", "1", "--out", str(start), "--no-progress",

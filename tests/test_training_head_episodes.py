@@ -10,12 +10,13 @@ import pytest
 import torch as th
 
 from envs.pour_env import OBS_LAYOUT
-from training import demos, distill
+from training import distill
+from training.imitation import demos
 from training.image_policy import POUR_STATE_INDEX
 from training.imitation import distill_data, distill_fits, distill_request, distill_run
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
-from training.vec import close_vec_env, make_vec_env
+from training.rl.vec import close_vec_env, make_vec_env
 
 th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"

@@ -15,7 +15,7 @@ from training import distill
 from training.imitation import distill_data, distill_fits, distill_labels, distill_request, distill_run
 from training.image_policy import (HELD_GAP, POUR_STATE_INDEX, PinchKinematics, StateEstimator, held_gate, quat_z_axis,
                                    student_obs, swing_quaternion)
-from training.vec import make_env
+from training.rl.vec import make_env
 
 th.set_num_threads(1)
 ENV_ID = "envs:ViperXPour-v0"

@@ -17,9 +17,11 @@ from stable_baselines3 import SAC
 import envs  # noqa: F401  (registers ViperXPour-v0)
 from envs import rollout
 from outputs import argtypes
-from training import demos, distill, estimate_check, evaluate, finetune, reward_terms, sweep, train
-from training.config import load_config
+from training import distill, estimate_check, evaluate, finetune, reward_terms, sweep, train
+from training.imitation import demos
+from training.rl.config import load_config
 from training.imitation import distill_data, distill_request, distill_run
+from training.rl import finetune_run, sweep_run, train_run
 from training.policy_io import save_policy
 
 torch.set_num_threads(1)
@@ -32,7 +34,7 @@ def _built(*_a, **_k):
 @pytest.fixture
 def no_work(monkeypatch):
     """Any demo collection, vector env or episode fails the test: refusals must come first."""
-    for mod in (train, distill_run, distill_data, finetune):
+    for mod in (train_run, distill_run, distill_data, finetune_run):
         monkeypatch.setattr(mod, "make_vec_env", _built)
     monkeypatch.setattr(demos, "collect", _built)
     monkeypatch.setattr(evaluate, "evaluate_episodes", _built)
@@ -124,14 +126,14 @@ def test_requests_from_python_check_their_seeds_too(tmp_path):
     with pytest.raises(ValueError, match="--eval-seed must be an integer in 0.."):
         distill_request.check_request(distill_request.DistillRequest(out=tmp_path / "o", eval_seed=-1))
     with pytest.raises(ValueError, match="--seed must be an integer in 0.."):
-        finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "o", seed=-1))
-    with pytest.raises(sweep.SweepError, match="--tune-seed must be an integer in 0.."):
-        sweep.check_request(sweep.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
+        finetune_run.check_request(finetune_run.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "o", seed=-1))
+    with pytest.raises(sweep_run.SweepError, match="--tune-seed must be an integer in 0.."):
+        sweep_run.check_request(sweep_run.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
                                                study_name="x", tune_seed=-1, out=tmp_path / "r"))
     with pytest.raises(ValueError, match="--seed must be an integer in 0.."):
         evaluate.run_evaluation(policy="sac_state_servo", episodes=1, seed=-1)
     with pytest.raises(ValueError, match="--seed must be an integer"):
-        train.resolve_args(train.TrainRequest(out=tmp_path / "o", seed=-1))
+        train_run.resolve_args(train_run.TrainRequest(out=tmp_path / "o", seed=-1))
     assert argtypes.check_seed(0, "--seed") == 0 and argtypes.check_seed(2**31 - 1, "--seed") == 2**31 - 1
 
 
@@ -144,11 +146,11 @@ def test_every_request_checks_the_shared_fields_in_one_place(tmp_path, field, va
     a bad one with the same message, before any work."""
     bad = {field: value}
     calls = [
-        lambda: train.resolve_args(train.TrainRequest(out=tmp_path / "t", **bad)),
-        lambda: sweep.check_request(sweep.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
+        lambda: train_run.resolve_args(train_run.TrainRequest(out=tmp_path / "t", **bad)),
+        lambda: sweep_run.check_request(sweep_run.SweepRequest(algo="sac", trials=1, storage=str(tmp_path / "s.log"),
                                                        study_name="x", out=tmp_path / "r", **bad)),
         lambda: distill_request.check_request(distill_request.DistillRequest(out=tmp_path / "d", **bad)),
-        lambda: finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "f",
+        lambda: finetune_run.check_request(finetune_run.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "f",
                                                                 **bad)),
     ]
     for call in calls:
@@ -181,7 +183,7 @@ def test_finetune_refuses_a_non_finite_budget(tmp_path, capsys, no_work, value):
         finetune.main(["--start", str(tmp_path), "--method", "bc", "--out", str(tmp_path / "o"), "--minutes", value])
     assert exc.value.code == 2 and "argument --minutes: must be a finite number" in capsys.readouterr().err
     with pytest.raises(ValueError, match="--minutes must be a finite number"):
-        finetune.check_request(finetune.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "o",
+        finetune_run.check_request(finetune_run.FineTuneRequest(start=tmp_path, method="bc", out=tmp_path / "o",
                                                         minutes=float(value)))
 
 

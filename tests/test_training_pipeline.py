@@ -16,7 +16,7 @@ import pytest
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
-from training.checkpoint import latest_checkpoint
+from training.rl.checkpoint import latest_checkpoint
 from training.policy_io import load_policy
 from training.train import parse_args, run_training
 from training.env_spec import EnvSpec

@@ -15,8 +15,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import envs  # noqa: F401  (registers ViperXPour-v0)
 from training import evaluate, train
-from training.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, latest_checkpoint, save_checkpoint
-from training.config import load_config
+from training.rl import train_run
+from training.rl.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, latest_checkpoint, save_checkpoint
+from training.rl.config import load_config
 from training.policy_io import POLICY_DIR, load_policy
 
 torch.set_num_threads(1)
@@ -81,7 +82,7 @@ def test_damaged_latest_model_falls_back_to_the_older_kept_one(three_checkpoints
 def test_damaged_pickle_in_latest_is_skipped_on_resume(three_checkpoints, victim, capsys):
     run, venv = three_checkpoints
     (run / "checkpoints" / "step_000000300" / victim).write_bytes(b"not a pickle")
-    ckpt, vecnorm, model = train._load_newest_usable(checkpoint_candidates(run), _cfg(), venv, "td3", "cpu", run)
+    ckpt, vecnorm, model = train_run._load_newest_usable(checkpoint_candidates(run), _cfg(), venv, "td3", "cpu", run)
     assert ckpt.folder.name == "step_000000200" and model.num_timesteps == 200
     assert isinstance(vecnorm, VecNormalize)
     err = capsys.readouterr().err
@@ -94,7 +95,7 @@ def test_no_usable_checkpoint_is_a_clear_error(three_checkpoints):
     for folder in (run / "checkpoints").glob("step_*"):
         (folder / "replay_buffer.pkl").write_bytes(b"")
     with pytest.raises(ValueError, match=r"--resume: no usable checkpoint in .*replay_buffer.pkl is damaged"):
-        train._load_newest_usable(checkpoint_candidates(run), _cfg(), venv, "td3", "cpu", run)
+        train_run._load_newest_usable(checkpoint_candidates(run), _cfg(), venv, "td3", "cpu", run)
     (run / "checkpoints" / "latest.json").write_text("{garbage")  # a damaged pointer is not fatal
     assert [c.num_timesteps for c in checkpoint_candidates(run) if isinstance(c, Checkpoint)] == [300, 200]
 
@@ -104,7 +105,7 @@ def test_resume_cli_with_a_damaged_checkpoint_gives_a_message(tmp_path, capsys):
     (run / "checkpoints" / "step_000000010").mkdir(parents=True)
     (run / "checkpoints" / "step_000000010" / "model.zip").write_bytes(b"PK\x03\x04 truncated")
     (run / "checkpoints" / "latest.json").write_text(json.dumps({"folder": "step_000000010", "num_timesteps": 10}))
-    (run / "run.json").write_text(json.dumps({"args": dict(train.DEFAULTS, steps=10, n_envs=1)}))
+    (run / "run.json").write_text(json.dumps({"args": dict(train_run.DEFAULTS, steps=10, n_envs=1)}))
     assert train.main(["--out", str(run), "--resume", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "no usable checkpoint" in err and "model.zip is damaged" in err and "Traceback" not in err
@@ -146,7 +147,7 @@ def test_same_command_again_after_a_demo_stage_interrupt_uses_the_same_seeds(tmp
         seeds.append(seed)
         raise KeyboardInterrupt  # as if Ctrl-C arrived during the expert demos
 
-    monkeypatch.setattr(train, "make_vec_env", fake_vec_env)
+    monkeypatch.setattr(train_run, "make_vec_env", fake_vec_env)
     run = tmp_path / "run"
     argv = ["--out", str(run), "--seed", "5", "--no-progress"]
     assert train.main(argv) == 130
@@ -172,12 +173,12 @@ def test_a_curriculum_start_trains_but_is_not_what_is_evaluated(tmp_path, monkey
             seen["meta"] = meta
             raise Stop
 
-    monkeypatch.setattr(train, "Evaluator", FakeEvaluator)
+    monkeypatch.setattr(train_run, "Evaluator", FakeEvaluator)
     req = train.parse_args(["--algo", "sac", "--out", str(tmp_path / "run"), "--steps", "10", "--n-envs", "1",
                             "--set", "demos.expert_episodes=0", "--set", "env_kwargs.start_grasped_prob=0.5",
                             "--no-progress"])
     with pytest.raises(Stop):
-        train.run_training(req)
+        train_run.run_training(req)
     assert seen["eval_prob"] == 0.0
     assert "start_grasped_prob" not in seen["meta"]["env_kwargs"]
     assert seen["meta"]["train_env_kwargs"]["start_grasped_prob"] == 0.5

@@ -19,12 +19,13 @@ optuna = pytest.importorskip("optuna")
 
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
-from training.config import load_config  # noqa: E402
-from training.sweep import (SweepError, SweepRequest, _objective, check_request, main, open_storage,  # noqa: E402
-                            open_study, write_best_config)
-from training.sweep_space import SPACES, overrides_for, sample, search_space  # noqa: E402
-from training.train import _make_model  # noqa: E402
-from training.vec import make_vec_env  # noqa: E402
+from training.rl.config import load_config  # noqa: E402
+from training.rl.sweep_run import (SweepError, SweepRequest, _objective, check_request, open_storage,  # noqa: E402
+                                   open_study, write_best_config)
+from training.sweep import main  # noqa: E402
+from training.rl.sweep_space import SPACES, overrides_for, sample, search_space  # noqa: E402
+from training.rl.train_run import _make_model  # noqa: E402
+from training.rl.vec import make_vec_env  # noqa: E402
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -247,7 +248,7 @@ def test_the_sqlite_schema_is_created_under_a_lock_beside_the_database(tmp_path)
     """A process that finds the lock held waits for it before it opens (creates) the database."""
     import threading
 
-    from training.sweep import _creation_lock
+    from training.rl.sweep_run import _creation_lock
 
     db = tmp_path / "locked.db"
     opened = []
@@ -264,7 +265,7 @@ def test_database_creation_is_retried_while_another_process_creates_it(monkeypat
     """Where no file lock reaches (a database server), a creation race is retried with backoff."""
     from sqlalchemy.exc import IntegrityError
 
-    from training import sweep
+    from training.rl import sweep_run as sweep
 
     calls = []
 

@@ -8,7 +8,7 @@ import pytest
 import envs
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
-from training.vec import make_env
+from training.rl.vec import make_env
 
 
 def test_time_feature_counts_down_and_expert_ignores_it():

@@ -13,9 +13,10 @@ from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import envs  # noqa: F401  (registers ViperXPour-v0)
-from training import demos, evaluate, train
-from training.checkpoint import CheckpointError, checkpoint_candidates, latest_checkpoint, save_checkpoint
-from training.config import load_config
+from training import evaluate, train
+from training.imitation import demos
+from training.rl.checkpoint import CheckpointError, checkpoint_candidates, latest_checkpoint, save_checkpoint
+from training.rl.config import load_config
 from training.policy_io import load_policy, save_policy
 
 torch.set_num_threads(1)
@@ -128,7 +129,7 @@ def test_evaluate_bad_arguments(tmp_path, capsys):
 
 
 def test_curves_plot_from_evaluation_rows(tmp_path):
-    from training.callbacks import EVAL_FIELDS
+    from training.rl.callbacks import EVAL_FIELDS
     from training.plot import plot_curve, plot_runs, read_evaluations
 
     for name, rate in (("a", 0.4), ("b", 0.6)):

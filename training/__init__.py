@@ -1,26 +1,28 @@
 """Training pouring policies for ``ViperXPour-v0`` with stable-baselines3.
 
-Modules (data flows top to bottom):
+Subpackages by job, over a few shared modules (data flows top to bottom):
 
-- ``config``     : per-algorithm hyperparameter files in ``training/configs/*.json``.
-- ``vec``        : vectorised environment construction (``SubprocVecEnv`` on ``"envs:ViperXPour-v0"``).
+- ``env_spec``   : the one typed env spec every command builds its env from.
+- ``request``    : the fields and checks every run request shares (seed, env count).
 - ``policy_io``  : a saved policy (SB3 zip + ``VecNormalize`` statistics + metadata) as one object.
 - ``experts``    : the scripted expert as a policy for demos and evaluation (both tasks).
-- ``demos``      : expert demonstrations, behaviour cloning (BC) and DAgger for SB3 actors.
-- ``checkpoint`` : atomic checkpoints (model, replay buffer, normalisation) and resuming.
-- ``callbacks``  : SB3 callbacks for periodic success evaluation and checkpointing.
+- ``image_policy``: the image student's network (saved students pickle
+  ``training.image_policy.StateEstimator``, so it stays at this path).
+- ``rl``         : SB3 training: algorithms, configs, vector envs, checkpoints, callbacks and the
+  train, fine-tune and sweep runs.
+- ``imitation``  : demos, behaviour cloning and DAgger, the one minibatch loop, distilling the expert
+  into an image student and grafting a state actor onto it.
 - ``plot``       : training-curve PNG (success rate vs environment steps).
-- ``imitation``  : distilling the expert into an image student (data, labels, fits, the run);
-  ``distill`` is its command line.
-- ``train`` / ``evaluate`` / ``ship`` : the command-line entry points (train a run, evaluate a
-  policy next to the random policy and the expert, copy a run's policy into ``policies/``).
+- ``train`` / ``finetune`` / ``sweep`` / ``distill`` / ``graft`` / ``evaluate`` / ``reward_terms`` /
+  ``estimate_check`` / ``ship`` : the command lines (``python -m training.NAME``), thin layers over
+  the subpackages (``evaluate``, ``reward_terms`` and ``estimate_check`` still hold their own code).
 
 The episode loop and runner summary are :mod:`envs.rollout`; the expert's runner and CLI
 (``python -m envs.expert``) are :mod:`envs.expert_runner`.
 """
 
 from envs.tasks import ENV_ID as _ENV_ID
-from training.algos import ALGOS  # noqa: F401 - the algorithm names, re-exported
+from training.rl.algos import ALGOS  # noqa: F401 - the algorithm names, re-exported
 
 #: The default training env; the ``envs:`` prefix makes a fresh worker process import ``envs``.
 POUR_ENV_ID = f"envs:{_ENV_ID}"

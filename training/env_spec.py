@@ -142,7 +142,7 @@ class EnvSpec:
 
     def flat_kwargs(self) -> dict[str, Any]:
         """:meth:`kwargs` with ``time_feature`` among them: the layout of old metadata, for callers
-        outside ``training`` that pass flat dicts (:func:`training.vec.env_kwargs_for`)."""
+        outside ``training`` that pass flat dicts (:func:`training.rl.vec.env_kwargs_for`)."""
         return dict(self.kwargs(), time_feature=self.time_feature)
 
     def replace(self, **changes: Any) -> "EnvSpec":

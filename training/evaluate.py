@@ -26,7 +26,7 @@ from training.env_spec import CLI_NAMES, EnvSpec
 from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
 from envs.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
-from training.vec import episode_plot
+from training.rl.vec import episode_plot
 
 WHO = ("trained", "random", "expert")
 BASELINES = ("random", "expert")

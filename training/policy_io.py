@@ -18,8 +18,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from outputs import write_json
-from training.algos import ALGOS, algo_class, check_algo
-from training.vec import obs_space_signature
+from training.rl.algos import ALGOS, algo_class, check_algo
+from training.rl.vec import obs_space_signature
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 #: The shipped policies: from the state vector, and from the camera image + proprioception.

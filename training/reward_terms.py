@@ -24,8 +24,8 @@ import numpy as np
 from envs.pour_env import OBS_LAYOUT
 from outputs import OutputPathError, check_output_path, provenance, to_jsonable, write_json
 from outputs import argtypes
-from training.checkpoint import latest_checkpoint
-from training.algos import algo_class
+from training.rl.checkpoint import latest_checkpoint
+from training.rl.algos import algo_class
 from training.policy_io import LoadedPolicy, load_policy, read_vecnormalize
 from envs.rollout import run_episode
 from training.env_spec import EnvSpec

@@ -11,12 +11,12 @@ from stable_baselines3 import SAC
 from tqdm.auto import tqdm
 
 from envs.pour_env import FIRST_IMAGE
-from training import demos
+from training.imitation import demos
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.image_policy import StateIndex, student_obs
 from training.imitation.distill_request import DistillRequest, head_spec
-from training.vec import close_vec_env, make_vec_env
+from training.rl.vec import close_vec_env, make_vec_env
 
 __all__ = ["LAYOUT_SEED", "HEAD_SEED", "first_rows", "Dataset", "KEPT_KEYS", "collect_layouts",
            "HeadEpisodes", "collect_head_episodes"]

@@ -16,7 +16,7 @@ from training.image_policy import CameraProjection, StateEstimator, StateIndex, 
 from training.imitation.distill_data import Dataset
 from training.imitation.distill_labels import student_arm_chain
 from training.imitation.distill_request import DistillRequest
-from training.minibatch import minibatch_fit
+from training.imitation.minibatch import minibatch_fit
 from training.policy_io import load_policy
 
 __all__ = ["POSITION_FIELDS", "fit_estimator", "estimated_features", "head_features", "estimator_errors",

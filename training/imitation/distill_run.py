@@ -15,7 +15,7 @@ from stable_baselines3 import SAC
 
 from envs.rollout import evaluate_episodes
 from outputs import provenance, to_jsonable
-from training import demos
+from training.imitation import demos
 from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.image_policy import POUR_STATE_INDEX, StateEstimator, vecnorm_std
@@ -30,7 +30,7 @@ from training.imitation.distill_labels import (anchor_targets, camera_projection
 from training.imitation.distill_request import (DistillRequest, DistillResult, check_request,
                                                 _check_run_folder, student_spec, teacher_spec)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy
-from training.vec import close_vec_env, make_vec_env
+from training.rl.vec import close_vec_env, make_vec_env
 
 __all__ = ["select_stage", "run_distill"]
 

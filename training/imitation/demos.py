@@ -29,7 +29,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm.auto import tqdm
 
-from training.minibatch import minibatch_fit
+from training.imitation.minibatch import minibatch_fit
 
 Obs = np.ndarray | dict[str, np.ndarray]
 

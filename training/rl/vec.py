@@ -18,7 +18,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from training import POUR_ENV_ID
 from training.env_spec import EnvMakeError, EnvSpec, TimeFeature, as_spec, is_pour_env  # noqa: F401 - re-exported
-from training.grouped_vec import GroupedSubprocVecEnv
+from training.rl.grouped_vec import GroupedSubprocVecEnv
 
 def episode_plot(env: gym.Env):
     """What a recording of ``env``'s episodes plots: the pour task's own choice
@@ -64,7 +64,7 @@ def make_vec_env(env: EnvSpec | str, env_kwargs: dict | None = None, n_envs: int
                  reward_scale: float = 1.0, subprocess: bool = True, envs_per_worker: int = 1) -> VecEnv:
     """``n_envs`` envs of the spec ``env`` (or an env id and flat kwargs, as :func:`make_env`) seeded ``seed, seed+1, ...``; ``SubprocVecEnv`` unless ``subprocess`` is False
     or ``n_envs == 1``; with ``envs_per_worker`` > 1, ``envs_per_worker`` envs share each worker
-    process (:class:`training.grouped_vec.GroupedSubprocVecEnv`)."""
+    process (:class:`training.rl.grouped_vec.GroupedSubprocVecEnv`)."""
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
     if envs_per_worker < 1:

@@ -10,9 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from outputs.argtypes import SEED_LIMIT
-from training.algos import algo_class, check_algo  # noqa: F401 - check_algo is imported from here too
+from training.rl.algos import algo_class, check_algo  # noqa: F401 - check_algo is imported from here too
 
-CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 # Top-level keys every config must have; anything else is a typo and is refused.
 REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "reward_scale",

@@ -16,7 +16,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from training.config import check_algo
+from training.rl.config import check_algo
 
 
 @dataclass(frozen=True)

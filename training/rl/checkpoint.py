@@ -81,7 +81,7 @@ class CheckpointError(ValueError):
 
 def _read_checkpoint(folder: Path) -> Checkpoint:
     """The checkpoint in ``folder`` after the cheap checks (files present, JSON and zip intact);
-    the pickles are checked when they are loaded (see :func:`training.train.run_training`)."""
+    the pickles are checked when they are loaded (see :func:`training.rl.train_run.run_training`)."""
     model = folder / "model.zip"
     if not model.is_file():
         raise CheckpointError(f"{folder} has no model.zip")

@@ -12,7 +12,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from training.checkpoint import save_checkpoint
+from training.rl.checkpoint import save_checkpoint
 from training.policy_io import LoadedPolicy, save_policy
 from envs.rollout import evaluate_episodes
 
