@@ -171,8 +171,9 @@ def test_default_out_is_documented_in_help(capsys):
 ])
 def test_evaluate_outputs_checked_before_any_episode(tmp_path, monkeypatch, capsys, extra, match):
     from training import evaluate
+    from training.evaluation import policy_eval
 
-    _forbid(monkeypatch, evaluate, "evaluate_policy_file")
+    _forbid(monkeypatch, policy_eval, "evaluate_policy_file")  # where run_evaluation looks it up
     argv = ["--policy", "sac_state_servo", "--episodes", "1", "--compare", "",
             *[a.format(tmp=tmp_path) for a in extra]]
     assert evaluate.main(argv) == 2

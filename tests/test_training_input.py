@@ -18,6 +18,7 @@ import envs  # noqa: F401  (registers ViperXPour-v0)
 from envs import rollout
 from outputs import argtypes
 from training import distill, estimate_check, evaluate, finetune, reward_terms, sweep, train
+from training.evaluation import policy_eval
 from training.imitation import demos
 from training.rl.config import load_config
 from training.imitation import distill_data, distill_request, distill_run
@@ -37,7 +38,7 @@ def no_work(monkeypatch):
     for mod in (train_run, distill_run, distill_data, finetune_run):
         monkeypatch.setattr(mod, "make_vec_env", _built)
     monkeypatch.setattr(demos, "collect", _built)
-    monkeypatch.setattr(evaluate, "evaluate_episodes", _built)
+    monkeypatch.setattr(policy_eval, "evaluate_episodes", _built)
     monkeypatch.setattr(rollout, "evaluate_episodes", _built)
 
 

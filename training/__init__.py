@@ -12,10 +12,13 @@ Subpackages by job, over a few shared modules (data flows top to bottom):
   train, fine-tune and sweep runs.
 - ``imitation``  : demos, behaviour cloning and DAgger, the one minibatch loop, distilling the expert
   into an image student and grafting a state actor onto it.
+- ``evaluation`` : evaluating saved policies beside the random policy, the expert and each other
+  (``policy_eval``), a return split into reward terms (``reward_terms_report``) and an image
+  student's estimate scored while it drives (``estimate_report``).
 - ``plot``       : training-curve PNG (success rate vs environment steps).
 - ``train`` / ``finetune`` / ``sweep`` / ``distill`` / ``graft`` / ``evaluate`` / ``reward_terms`` /
   ``estimate_check`` / ``ship`` : the command lines (``python -m training.NAME``), thin layers over
-  the subpackages (``evaluate``, ``reward_terms`` and ``estimate_check`` still hold their own code).
+  the subpackages.
 
 The episode loop and runner summary are :mod:`envs.rollout`; the expert's runner and CLI
 (``python -m envs.expert``) are :mod:`envs.expert_runner`.
