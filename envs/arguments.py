@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -11,8 +12,10 @@ from . import scene as sc
 from .controllers import CONTROLLER_NAMES
 from .observation import CAMERAS, OBS_MODES
 from .reward import REWARD_SHAPINGS
+from .robot_draw import ROBOT_RANDOMIZATIONS, robot_file_model
 
-__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice", "check_reset_options"]
+__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice", "check_reset_options",
+           "check_arm_file"]
 
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -34,7 +37,7 @@ def check_arguments(
     render_mode: str | None, n_particles: int, liquid_ml: float, image_size: Any, camera: str,
     render_width: int, render_height: int, render_camera: str, reset_noise: float, start_grasped_prob: float,
     ctc_friction_ff: bool, visual_randomization: bool, liquid_observer: bool, first_image: bool,
-    reward_shaping: str,
+    reward_shaping: str, robot: Any = None, belief: Any = None, robot_randomization: str = "none",
 ) -> tuple[int, int]:
     """Check ``ViperXPour-v0``'s arguments (``unknown``: any others, refused naming ``valid``);
     returns ``image_size`` as (H, W)."""
@@ -48,6 +51,9 @@ def check_arguments(
     check_choice("camera", camera, CAMERAS)
     check_choice("render_camera", render_camera, RENDER_CAMERAS)
     check_choice("reward_shaping", reward_shaping, REWARD_SHAPINGS)
+    check_choice("robot_randomization", robot_randomization, ROBOT_RANDOMIZATIONS)
+    check_arm_file("robot", robot)
+    check_arm_file("belief", belief)
     if render_mode is not None:
         check_choice("render_mode", render_mode, RENDER_MODES)
     if isinstance(image_size, (int, np.integer)):
@@ -69,6 +75,16 @@ def check_arguments(
         if not isinstance(v, (int, np.integer)) or not 16 <= v <= 4096:
             raise ValueError(f"{name} must be an integer in 16..4096, got {v!r}")
     return (int(image_size[0]), int(image_size[1]))
+
+
+def check_arm_file(name: str, value: Any) -> None:
+    """``robot=`` / ``belief=``: None or the path (str or os.PathLike) of an MJCF that loads and has
+    the shipped arm's joints and moving bodies (:func:`envs.robot_draw.robot_file_model`)."""
+    if value is None:
+        return
+    if not isinstance(value, (str, os.PathLike)):
+        raise ValueError(f"{name} must be None or the path of an arm MJCF, got {value!r} ({type(value).__name__})")
+    robot_file_model(name, value)
 
 
 def check_reset_options(env_id: str, options: Any, accepted: tuple[str, ...]) -> dict[str, Any]:

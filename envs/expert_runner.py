@@ -29,6 +29,7 @@ import numpy as np
 from outputs import VIDEO_SUFFIXES
 
 from .controllers import CONTROLLER_NAMES
+from .robot_draw import ROBOT_RANDOMIZATIONS
 from .expert import ESTIMATORS, PERCEPTION_MODES, expert_for
 from .rollout import EpisodeResult, run_episode, summarize
 from .tasks import ENV_ID, ENV_IDS, TASK_TABLE, task_entry, task_of
@@ -138,7 +139,9 @@ def run_episodes(
 
     ``env_id``: ``"ViperXPour-v0"`` or ``"ViperXPourAmount-v0"``.
     ``rerun``: optional ``.rrd`` path (or an open recorder); the episodes are recorded there.
-    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``).
+    ``env_kwargs``: extra ``gym.make`` arguments (e.g. ``{"ctc_friction_ff": False}``; ``robot``,
+    ``belief``, ``robot_randomization``: the simulated and the believed arm, recorded in the
+    summary's ``env_kwargs``; a drawn arm's ``info["robot"]`` goes into its ``per_episode`` row).
 
     Returns the runner summary (:func:`envs.rollout.summarize`): ``success_rate`` in
     [0, 1], ``n_episodes``, ``seeds``, statistics such as ``poured_ml``, ``spilled_ml``,
@@ -158,7 +161,7 @@ def run_episodes(
     camera = perception == "camera"
     expert = expert_for(env, perception=perception, estimator=estimator)
     policy = _CameraExpertRun(expert) if camera else expert
-    results, located, failed, observer_err = [], [], [], []
+    results, located, failed, observer_err, robots = [], [], [], [], []
     error: dict | None = None
     seeds = range(seed, seed + episodes)
     if progress:
@@ -175,6 +178,7 @@ def run_episodes(
                 def on_step(env_, obs, action, reward, info, t, s=s):
                     if t == 0:
                         log.reset(obs, info, meta={"seed": s, "controller": controller})
+                        robots.append(info.get("robot"))  # the arm drawn for this episode (robot_randomization)
                         u = env_.unwrapped  # the judge's truth (never shown to the camera expert)
                         truth.update(cup=u.data.xpos[u.cup_id].copy(), glass=u.data.xpos[u.glass_id].copy(),
                                      cup_on_table=not info.get("start_grasped", False))
@@ -211,6 +215,9 @@ def run_episodes(
     from outputs import error_stats
 
     summary["observer_error_ml"] = error_stats(observer_err)
+    for row, drawn in zip(summary["per_episode"], robots):
+        if drawn is not None:
+            row["robot"] = drawn
     if camera:
         from envs.perception import error_stats_with_misses
 
@@ -292,6 +299,19 @@ def record_episode(
     return out
 
 
+def robot_kwargs(robot: Path | None, belief: Path | None, randomization: str) -> dict[str, Any]:
+    """The env arguments of ``--robot``, ``--belief`` and ``--robot-randomization`` (only those
+    given, so a run without them makes the env it always made)."""
+    out: dict[str, Any] = {}
+    if robot is not None:
+        out["robot"] = str(robot)
+    if belief is not None:
+        out["belief"] = str(belief)
+    if randomization != "none":
+        out["robot_randomization"] = randomization
+    return out
+
+
 def summary_line(summary: dict) -> str:
     """The one-line result the CLI prints: env, controller, success, poured and spilled ml, errors."""
     line = (
@@ -339,6 +359,15 @@ def main(argv: list[str] | None = None) -> int:
                         "joint-torque liquid observer (torque)")
     p.add_argument("--visual-randomization", action="store_true",
                    help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied per episode")
+    p.add_argument("--robot", type=Path, default=None,
+                   help="the simulated arm: an MJCF with the shipped arm's joint and body names (e.g. what "
+                        "'python -m dynamics identify --write-model' writes); default the shipped arm")
+    p.add_argument("--belief", type=Path, default=None,
+                   help="the arm the controller, liquid observer and expert believe (an MJCF as --robot); "
+                        "default the shipped arm")
+    p.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
+                   help="a simulated arm drawn at every reset (envs.robot_draw): dynamics = masses, inertias, "
+                        "COMs, damping, friction; full = also servo gains and a tool payload")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
@@ -363,7 +392,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
             env_kwargs={**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
-                        **({"visual_randomization": True} if args.visual_randomization else {})} or None,
+                        **({"visual_randomization": True} if args.visual_randomization else {}),
+                        **robot_kwargs(args.robot, args.belief, args.robot_randomization)} or None,
             env_id=args.env, perception=args.perception, estimator=args.estimator,
         )
     except RunAborted as exc:

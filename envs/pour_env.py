@@ -22,6 +22,7 @@ from .obs_render import ObservationCamera, SceneView
 from .observation import FIRST_IMAGE, ObsLayout, observation_space, state_vector
 from .reward import RewardConfig, pour_terms, shaping_terms
 from .tasks import ENV_ID, TaskEntry, task_entry
+from .robot_draw import RobotDraw
 from .visuals import VisualRandomizer
 from .vx300s import ACTION_DIM, ARM_ACTION, FINGER_OPEN, GRIPPER_ACTION, HOME, VX300S, ArmHandles, RobotModel
 
@@ -163,6 +164,9 @@ class ViperXPourEnv(gym.Env):
       above). "lift_first" is for RL from scratch: under "linear" PPO learned to hold the
       cup on the table and stalled there (``docs/training.md``, RL from scratch). Success,
       termination, observations and the physics are the same under both.
+    * ``robot`` / ``belief`` (None: the shipped arm), ``robot_randomization`` ("none", "dynamics",
+      "full"): the simulated arm's MJCF, the arm the controller, observer and expert believe, an arm
+      drawn per reset into ``info["robot"]`` (simulated only, never observed); :mod:`envs.robot_draw`.
     * ``liquid_observer`` (True): weigh the liquid from the joint readings
       (:mod:`envs.liquid_observer`). False builds no observer (no EOM derived for it, no
       work per step) and leaves its info keys (``observed_*``, ``arm_moving``) out;
@@ -193,6 +197,7 @@ class ViperXPourEnv(gym.Env):
       and turned the option on); ``reset(options=...)`` refuses keys it does not know (this task
       has none; they were ignored). The env can be pickled and deep-copied (a copy steps as
       the original does). Observations, rewards and the physics are unchanged.
+      The ``robot``, ``belief`` and ``robot_randomization`` arguments (their defaults change nothing).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -201,6 +206,7 @@ class ViperXPourEnv(gym.Env):
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
         "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image", "reward_shaping",
+        "robot", "belief", "robot_randomization",
     )
     #: The keys ``reset(options=...)`` accepts (any other is refused); none for this task.
     RESET_OPTIONS: tuple[str, ...] = ()
@@ -236,6 +242,9 @@ class ViperXPourEnv(gym.Env):
         liquid_observer: bool = True,
         first_image: bool = False,
         reward_shaping: str = "linear",
+        robot: str | None = None,
+        belief: str | None = None,
+        robot_randomization: str = "none",
         **unknown: Any,
     ) -> None:
         image_size = check_arguments(
@@ -244,7 +253,7 @@ class ViperXPourEnv(gym.Env):
             render_width=render_width, render_height=render_height, render_camera=render_camera,
             reset_noise=reset_noise, start_grasped_prob=start_grasped_prob, ctc_friction_ff=ctc_friction_ff,
             visual_randomization=visual_randomization, liquid_observer=liquid_observer, first_image=first_image,
-            reward_shaping=reward_shaping,
+            reward_shaping=reward_shaping, robot=robot, belief=belief, robot_randomization=robot_randomization,
         )
 
         self.obs_mode = obs_mode
@@ -262,9 +271,7 @@ class ViperXPourEnv(gym.Env):
         self.reward_config = self._reward_config(reward_shaping)
         self.frame_skip = FRAME_SKIP
 
-        self.params = sc.SceneParams(
-            n_particles=self.n_particles, liquid_ml=self.liquid_ml, torque=controller == "ctc"
-        )
+        self.params = sc.SceneParams(n_particles=self.n_particles, liquid_ml=self.liquid_ml, torque=controller == "ctc")
         self.liquid = sc.liquid(self.params)
         self.particle_radius = self.liquid.radius
         self.model = sc.build_model(self.params)
@@ -277,16 +284,16 @@ class ViperXPourEnv(gym.Env):
 
         #: The simulated arm: its ids in the model this env steps.
         self.arm = ArmHandles.from_model(m, VX300S)
-        #: The arm the controller, the liquid observer and the expert believe (its own MjModels,
-        #: never this env's); the shipped arm.
-        self.belief = RobotModel.shipped(VX300S)
+        #: The simulated arm's nominal parameters (the scene's, or robot='s) and its per-reset draws.
+        self.robot = RobotDraw(m, self.arm, mode=robot_randomization, source=robot)
+        #: The arm the controller, liquid observer and expert believe (its own MjModels): shipped or belief='s.
+        self.belief = RobotModel.shipped(VX300S) if belief is None else RobotModel.from_file(belief, VX300S)
         a = self.arm  # its ids, also on the env where code reads them
         self.arm_qpos, self.arm_dofs, self.finger_qpos, self.pinch_id = a.arm_qpos, a.arm_dofs, a.finger_qpos, a.pinch_site
         self.lo, self.hi = a.joint_lo, a.joint_hi
         #: The cup, glass and liquid: their ids and the task's queries (:mod:`envs.containers`).
-        self.bodies = Containers.from_model(
-            m, n_particles=self.n_particles, particle_radius=self.particle_radius, pad_geoms=self.arm.pad_geoms
-        )
+        self.bodies = Containers.from_model(m, n_particles=self.n_particles, particle_radius=self.particle_radius,
+                                            pad_geoms=self.arm.pad_geoms)
         b = self.bodies  # their ids, also on the env where code reads them
         self.cup_id, self.glass_id, self.cup_qpos, self.glass_qpos = b.cup_id, b.glass_id, b.cup_qpos, b.glass_qpos
         self.particle_ids, self.particle_qpos, self.particle_dofs = b.particle_ids, b.particle_qpos, b.particle_dofs
@@ -345,12 +352,13 @@ class ViperXPourEnv(gym.Env):
         self.finger_cmd = 1.0
         if grasped:
             if self._ik is None:
-                self._ik = ArmIK()
+                self._ik = ArmIK(belief=self.belief)
             q, cup_pos, finger = grasped_start(self._ik, cup_pos, q)
             self.finger_cmd = -1.0
         self._task_reset(rng, options)
         if self.visual_randomization:
-            self._visuals.apply(rng)  # the last draws of a reset
+            self._visuals.apply(rng)
+        drawn = self.robot.draw(rng)  # the last draws (a seed's layout, look and first observation stay)
         # Reset after the model's look is set: MuJoCo computes the world body's camera
         # poses (the overview camera) at reset, not at every forward.
         mujoco.mj_resetData(m, d)
@@ -364,6 +372,7 @@ class ViperXPourEnv(gym.Env):
         for _ in range(6):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         self.controller.reset_stats()
+        self.robot.apply(drawn)  # placed and settled on the nominal arm, the drawn one from the first step
         if self.liquid_observer is not None:
             self.liquid_observer.reset()
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
@@ -376,6 +385,7 @@ class ViperXPourEnv(gym.Env):
         self._last_obs = obs
         info = self._info(self._fr, self.bodies.is_grasped(self.data), {}, self.cup_in_glass())
         info["start_grasped"] = grasped
+        info.update(self.robot.info(drawn))
         return obs, info
 
     def _check_options(self, options: Any) -> dict[str, Any]:

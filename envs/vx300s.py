@@ -181,6 +181,18 @@ class RobotModel:
         """The shipped arm's files (``assets``)."""
         return cls(servo_path=model_path(spec.servo_variant), torque_path=model_path(spec.torque_variant), spec=spec)
 
+    @classmethod
+    def from_file(cls, path: str | Path, spec: ArmSpec = VX300S) -> RobotModel:
+        """The arm of one MJCF file (e.g. what ``python -m dynamics identify --write-model`` writes):
+        its EOM, friction and payload kinematics; its servo gains and damping too when its arm
+        actuators are position servos, else (a torque-motor file, as identify writes) the shipped
+        servo arm's gains and damping for the servo feed-forward."""
+        path = Path(path)
+        m = mujoco.MjModel.from_xml_path(str(path))
+        arm = ArmHandles.from_model(m, spec)
+        servo = bool(np.all(m.actuator_biastype[arm.arm_actuators] == mujoco.mjtBias.mjBIAS_AFFINE))
+        return cls(servo_path=path if servo else model_path(spec.servo_variant), torque_path=path, spec=spec)
+
     def servo_model(self) -> mujoco.MjModel:
         """A fresh ``MjModel`` of the servo arm."""
         return mujoco.MjModel.from_xml_path(str(self.servo_path))

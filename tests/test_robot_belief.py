@@ -1,0 +1,188 @@
+"""The simulated arm and the believed arm are kept apart: robot=, belief= and robot_randomization=."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from assets import model_path
+from envs.pour_env import ViperXPourEnv
+from envs.robot_draw import COM_SPREAD, FRICTION_SPREAD, MASS_SPREAD, arm_parts
+from envs.vx300s import ARM_JOINTS
+
+ARM_BODIES = ("shoulder_link", "upper_arm_link", "upper_forearm_link", "lower_forearm_link", "wrist_link",
+              "gripper_link")
+
+
+def _env(**kw) -> ViperXPourEnv:
+    return ViperXPourEnv(obs_mode="state", liquid_observer=False, **kw)
+
+
+def _write_arm(tmp_path: Path, name: str, *, mass_scale: float = 1.0, rename: tuple[str, str] | None = None,
+               variant: str = "arm_torque") -> Path:
+    """A copy of the shipped arm (its masses scaled, a joint or body renamed) written to ``tmp_path``."""
+    spec = mujoco.MjSpec.from_file(str(model_path(variant)))
+    for b in spec.bodies:
+        if b.mass > 0:
+            b.mass = b.mass * mass_scale
+            b.inertia = np.asarray(b.inertia) * mass_scale
+            b.explicitinertial = True
+    if rename is not None:
+        old, new = rename
+        part = spec.joint(old) or spec.body(old)
+        part.name = new
+        for a in spec.actuators:  # the actuator follows its joint
+            if a.target == old:
+                a.target = new
+        for ex in spec.excludes:  # and a contact exclusion its body
+            ex.bodyname1, ex.bodyname2 = (new if n == old else n for n in (ex.bodyname1, ex.bodyname2))
+    out = tmp_path / name
+    out.write_text(spec.to_xml())
+    mujoco.MjModel.from_xml_path(str(out))  # the copy loads
+    return out
+
+
+def _arm_physics(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mass of ARM_BODIES, damping and frictionloss of ARM_JOINTS) in ``m``."""
+    bodies = [m.body(n).id for n in ARM_BODIES]
+    dofs = [m.jnt_dofadr[m.joint(n).id] for n in ARM_JOINTS]
+    return m.body_mass[bodies].copy(), m.dof_damping[dofs].copy(), m.dof_frictionloss[dofs].copy()
+
+
+def _rollout(env: ViperXPourEnv, seed: int, n: int = 8) -> tuple[np.ndarray, list[np.ndarray], dict]:
+    obs, info = env.reset(seed=seed)
+    actions = np.random.default_rng(0).uniform(-1, 1, (n, 7))
+    return obs, [env.step(a)[0] for a in actions], info
+
+
+def test_the_belief_is_never_the_randomised_arm():
+    env = _env(robot_randomization="dynamics")
+    shipped = _arm_physics(mujoco.MjModel.from_xml_path(str(model_path("arm_torque"))))
+    before = _arm_physics(env.model)
+    env.reset(seed=3)
+    drawn = _arm_physics(env.model)
+    for nominal, now in zip(before, drawn):
+        assert not np.allclose(nominal, now)  # the simulated arm is drawn
+    for believed in (env.belief.torque_model(), env.belief.servo_model()):
+        assert believed is not env.model
+        for want, got in zip(shipped, _arm_physics(believed)):
+            np.testing.assert_array_equal(got, want)  # the belief stays the shipped file
+
+
+def test_a_draw_changes_the_physics_and_nothing_in_the_observation():
+    off, on = _env(), _env(robot_randomization="dynamics")
+    obs_off, traj_off, info_off = _rollout(off, seed=11)
+    obs_on, traj_on, info_on = _rollout(on, seed=11)
+    np.testing.assert_array_equal(obs_on, obs_off)  # the same first observation
+    assert not np.array_equal(np.array(traj_on), np.array(traj_off))  # another arm moves otherwise
+    assert "robot" not in info_off
+    r = info_on["robot"]
+    assert r["randomization"] == "dynamics" and set(r["joints"]) == set(ARM_JOINTS)
+    assert set(ARM_BODIES) <= set(r["bodies"])
+    m = on.model
+    assert r["bodies"]["upper_arm_link"]["mass_kg"] == m.body_mass[m.body("upper_arm_link").id]
+    assert r["joints"]["elbow"]["damping"] == m.dof_damping[m.jnt_dofadr[m.joint("elbow").id]]
+
+
+def test_full_draws_servo_gains_and_a_payload():
+    env = _env(robot_randomization="full")
+    nominal_kp = env.model.actuator_gainprm[env.arm.arm_actuators, 0].copy()
+    grip = env.model.body("gripper_link").id
+    nominal_grip = env.model.body_mass[grip]
+    _, info = env.reset(seed=4)
+    m, r = env.model, info["robot"]
+    kp = m.actuator_gainprm[env.arm.arm_actuators, 0]
+    np.testing.assert_array_equal(m.actuator_biasprm[env.arm.arm_actuators, 1], -kp)  # kp in both, consistently
+    assert np.all(np.abs(kp / nominal_kp - 1) <= 0.1) and not np.allclose(kp, nominal_kp)
+    assert 0.0 <= r["payload_kg"] <= 0.15
+    scale = r["bodies"]["gripper_link"]["mass_scale"]
+    assert m.body_mass[grip] == pytest.approx(nominal_grip * scale + r["payload_kg"])
+
+
+def test_the_same_seed_gives_the_same_arm_and_draws_do_not_compound():
+    a, b = _env(robot_randomization="dynamics"), _env(robot_randomization="dynamics")
+    bodies, _ = arm_parts(a.model, a.arm)
+    nominal_mass = a.model.body_mass[bodies].copy()
+    nominal_damping = a.model.dof_damping[a.arm.arm_dofs].copy()
+    nominal_com = a.model.body_ipos[bodies].copy()
+    obs5, _ = a.reset(seed=5)
+    b.reset(seed=5)
+    for x, y in zip(_arm_physics(a.model), _arm_physics(b.model)):
+        np.testing.assert_array_equal(x, y)
+    first = _arm_physics(a.model)
+    a.reset(seed=6)
+    assert not np.array_equal(first[0], _arm_physics(a.model)[0])
+    for seed in range(7, 27):  # many draws on one env: each within the spread of the nominal arm
+        a.reset(seed=seed)
+        ratio = a.model.body_mass[bodies] / nominal_mass
+        assert np.all(np.abs(ratio - 1) <= MASS_SPREAD + 1e-12), seed
+        ratio = a.model.dof_damping[a.arm.arm_dofs] / nominal_damping
+        assert np.all(np.abs(ratio - 1) <= FRICTION_SPREAD + 1e-12), seed
+        assert np.all(np.abs(a.model.body_ipos[bodies] - nominal_com) <= COM_SPREAD + 1e-12), seed
+    # A randomised env back on seed 5 draws seed 5's arm again, and starts as it did (from the nominal arm).
+    again, _ = a.reset(seed=5)
+    np.testing.assert_array_equal(again, obs5)
+    for x, y in zip(_arm_physics(a.model), first):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("part", ["elbow", "wrist_link"])
+def test_robot_of_another_arm_is_refused_naming_what_is_missing(tmp_path, part):
+    wrong = _write_arm(tmp_path, "wrong.xml", rename=(part, part + "_2"))
+    with pytest.raises(ValueError, match=rf"robot: .*has no (joint|body) '{part}'"):
+        _env(robot=str(wrong))
+    with pytest.raises(ValueError, match=rf"belief: .*has no (joint|body) '{part}'"):
+        _env(belief=str(wrong))
+
+
+def test_robot_and_belief_values_are_checked():
+    with pytest.raises(ValueError, match="robot_randomization"):
+        _env(robot_randomization="yes")
+    with pytest.raises(ValueError, match="robot: no arm MJCF file at"):
+        _env(robot="/nonexistent/arm.xml")
+    with pytest.raises(ValueError, match="belief must be None or the path"):
+        _env(belief=3)
+
+
+def test_robot_file_with_scaled_masses_is_simulated(tmp_path):
+    heavy = _write_arm(tmp_path, "heavy.xml", mass_scale=1.2)
+    env = _env(robot=str(heavy))
+    shipped = _arm_physics(mujoco.MjModel.from_xml_path(str(model_path("arm_torque"))))
+    mass, damping, _ = _arm_physics(env.model)
+    np.testing.assert_array_equal(mass, _arm_physics(mujoco.MjModel.from_xml_path(str(heavy)))[0])  # the file's
+    np.testing.assert_allclose(mass, 1.2 * shipped[0], rtol=1e-5)  # (the file keeps 6 digits)
+    np.testing.assert_array_equal(damping, shipped[1])
+    np.testing.assert_array_equal(_arm_physics(env.belief.torque_model())[0], shipped[0])  # not believed
+    # The file's arm is what is simulated: the same seed and actions move otherwise.
+    _, traj_file, _ = _rollout(env, seed=2)
+    _, traj_shipped, _ = _rollout(_env(), seed=2)
+    assert not np.array_equal(np.array(traj_file), np.array(traj_shipped))
+
+
+def test_belief_changes_what_the_ctc_controller_believes_and_not_the_simulation(tmp_path):
+    heavy = _write_arm(tmp_path, "heavy_belief.xml", mass_scale=1.2)
+    shipped, believed = _env(controller="ctc"), _env(controller="ctc", belief=str(heavy))
+    q = np.array([0.1, -0.5, 0.8, 0.2, -0.3, 0.1])
+    D0, D1 = shipped.controller.eom.D(q), believed.controller.eom.D(q)
+    assert not np.allclose(D0, D1)
+    assert np.all(np.diag(D1) > np.diag(D0))  # a heavier arm believed: more inertia at every joint
+    for x, y in zip(_arm_physics(shipped.model), _arm_physics(believed.model)):
+        np.testing.assert_array_equal(x, y)  # the simulated arm is the shipped one either way
+
+
+def test_a_copied_env_keeps_its_drawn_arm_and_draws_on_its_own_model():
+    import copy
+
+    env = _env(robot_randomization="dynamics")
+    env.reset(seed=8)
+    twin = copy.deepcopy(env)
+    assert twin.robot.model is twin.model  # the copy's draws go into the copy's model
+    for x, y in zip(_arm_physics(env.model), _arm_physics(twin.model)):
+        np.testing.assert_array_equal(x, y)
+    a = np.full(7, 0.5)
+    np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
+    twin.reset(seed=9)
+    assert not np.array_equal(_arm_physics(env.model)[0], _arm_physics(twin.model)[0])
