@@ -367,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
                         "default the shipped arm")
     p.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
                    help="a simulated arm drawn at every reset (envs.robot_draw): dynamics = masses, inertias, "
-                        "COMs, damping, friction; full = also servo gains and a tool payload")
+                        "COMs, damping, friction; full = also servo gains, a tool payload and an action latency")
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",

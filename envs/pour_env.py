@@ -284,8 +284,7 @@ class ViperXPourEnv(gym.Env):
 
         #: The simulated arm: its ids in the model this env steps.
         self.arm = ArmHandles.from_model(m, VX300S)
-        #: The simulated arm's nominal parameters (the scene's, or robot='s) and its per-reset draws.
-        self.robot = RobotDraw(m, self.arm, mode=robot_randomization, source=robot)
+        self.robot = RobotDraw(m, self.arm, mode=robot_randomization, source=robot)  # nominal (robot=) and drawn arm
         #: The arm the controller, liquid observer and expert believe (its own MjModels): shipped or belief='s.
         self.belief = RobotModel.shipped(VX300S) if belief is None else RobotModel.from_file(belief, VX300S)
         a = self.arm  # its ids, also on the env where code reads them
@@ -407,12 +406,13 @@ class ViperXPourEnv(gym.Env):
             raise ValueError(f"action contains non-finite values: {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
         d = self.data
-        prev = self.target.copy()
+        prev, prev_finger = self.target.copy(), self._finger_target()
         q = d.qpos[self.arm_qpos]
         target = np.clip(prev + MAX_DELTA * a[ARM_ACTION], self.lo, self.hi)
         self.target = np.clip(target, q - MAX_LEAD, q + MAX_LEAD)
         self.finger_cmd = float(a[GRIPPER_ACTION])
-        self.controller.step(d, prev, self.target, self._finger_target(), self.frame_skip)
+        self.robot.step(self.controller, d, prev_target=prev, target=self.target, prev_finger=prev_finger,
+                        finger=self._finger_target(), n_substeps=self.frame_skip)  # the drawn arm's latency
         self._steps += 1
 
         if self._unstable():

@@ -25,7 +25,12 @@ bodies is refused, naming it.
   1 + :data:`SERVO_GAIN_SPREAD`) (``gainprm[0]`` and ``biasprm[1] = −kp`` together; servo
   controller only: the ctc motors have no gain to vary) and a tool payload of
   U(:data:`PAYLOAD_KG`) kg: a point mass at the pinch site merged into the pinch site's body
-  (its mass, centre of mass and inertia recomputed).
+  (its mass, centre of mass and inertia recomputed), and an action latency of 0 ..
+  :data:`MAX_LATENCY` s in whole physics steps (uniform over 0 .. floor(MAX_LATENCY / timestep):
+  0, 1 or 2 steps of 4 ms): each env step's new command reaches the controller that many
+  physics steps late, the last command held until then (:meth:`RobotDraw.step`; with the
+  servo controller a pure delay of the servo targets; with ctc the reference ramp to the new
+  target starts late and still ends with the env step).
 
 Every draw starts from the nominal values (the shipped arm or ``robot=``'s file), so draws never
 compound, and ends with ``mujoco.mj_setConst``.
@@ -45,6 +50,7 @@ from .vx300s import ArmHandles
 
 __all__ = [
     "ROBOT_RANDOMIZATIONS", "MASS_SPREAD", "COM_SPREAD", "FRICTION_SPREAD", "SERVO_GAIN_SPREAD", "PAYLOAD_KG",
+    "MAX_LATENCY",
     "arm_parts", "robot_file_model", "ArmPhysics", "ArmDraw", "RobotDraw",
 ]
 
@@ -54,6 +60,7 @@ COM_SPREAD = 0.01  # m per axis (make-log's com_cm)
 FRICTION_SPREAD = 0.30  # relative, joint damping and frictionloss (make-log's friction_pct)
 SERVO_GAIN_SPREAD = 0.10  # relative, position servo kp
 PAYLOAD_KG = (0.0, 0.15)  # kg, tool payload at the pinch site
+MAX_LATENCY = 0.008  # s, action latency (drawn in whole physics steps)
 PAYLOAD_RADIUS = 0.025  # m, the payload's inertia is a solid sphere's of this radius (as make-log's)
 
 
@@ -170,6 +177,7 @@ class ArmDraw:
     frictionloss_scale: np.ndarray  # per arm hinge
     servo_gain_scale: np.ndarray | None = None  # per arm servo ("full", servo controller)
     payload_kg: float = 0.0  # ("full")
+    latency_steps: int = 0  # physics steps ("full")
 
 
 class RobotDraw:
@@ -185,6 +193,7 @@ class RobotDraw:
         if source is not None and not isinstance(source, mujoco.MjModel):
             source = robot_file_model("robot", source)
         self.model, self.arm, self.mode = model, arm, mode
+        self.latency_steps = 0  # of the arm in the model now (see step)
         bodies, joints = arm_parts(model, arm)
         self.body_names = tuple(model.body(int(b)).name for b in bodies)
         self.hinge_names = arm.spec.arm_joints
@@ -209,6 +218,7 @@ class RobotDraw:
         if self.mode == "none":
             return None
         self._write(self.nominal)
+        self.latency_steps = 0
         n, h = len(self.body_names), len(self.hinge_names)
         out = ArmDraw(mass_scale=rng.uniform(1 - MASS_SPREAD, 1 + MASS_SPREAD, n),
                       com_offset=rng.uniform(-COM_SPREAD, COM_SPREAD, (n, 3)),
@@ -218,6 +228,7 @@ class RobotDraw:
             gains = rng.uniform(1 - SERVO_GAIN_SPREAD, 1 + SERVO_GAIN_SPREAD, h)
             out.servo_gain_scale = gains if self.servo else None
             out.payload_kg = float(rng.uniform(*PAYLOAD_KG))
+            out.latency_steps = int(rng.integers(0, int(MAX_LATENCY / self.model.opt.timestep + 1e-9) + 1))
         return out
 
     def physics(self, drawn: ArmDraw | None) -> ArmPhysics:
@@ -241,6 +252,17 @@ class RobotDraw:
         """Write ``drawn``'s arm into the model (None: leave the model as it is)."""
         if drawn is not None:
             self._write(self.physics(drawn))
+            self.latency_steps = drawn.latency_steps
+
+    def step(self, controller: Any, data: mujoco.MjData, *, prev_target: np.ndarray, target: np.ndarray,
+             prev_finger: float, finger: float, n_substeps: int) -> None:
+        """One env step of ``controller`` (``Controller.step``'s arguments) on this arm: with an
+        action latency of k physics steps, the last command (``prev_target``, ``prev_finger``) holds
+        for k steps and the new one runs the remaining ``n_substeps - k``."""
+        k = min(self.latency_steps, n_substeps - 1)
+        if k > 0:
+            controller.step(data, prev_target, prev_target, prev_finger, k)
+        controller.step(data, prev_target, target, finger, n_substeps - k)
 
     def info(self, drawn: ArmDraw | None) -> dict[str, Any]:
         """The reset's info entry: ``{"robot": summary}`` for a drawn arm, {} for none."""
@@ -265,7 +287,8 @@ class RobotDraw:
             if drawn.servo_gain_scale is not None:
                 joints[name]["servo_kp"] = float(p.gainprm[k, 0])
                 joints[name]["servo_gain_scale"] = float(drawn.servo_gain_scale[k])
-        return {"randomization": self.mode, "bodies": bodies, "joints": joints, "payload_kg": drawn.payload_kg}
+        return {"randomization": self.mode, "bodies": bodies, "joints": joints, "payload_kg": drawn.payload_kg,
+                "latency_steps": drawn.latency_steps, "latency_s": drawn.latency_steps * float(self.model.opt.timestep)}
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

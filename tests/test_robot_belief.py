@@ -98,6 +98,8 @@ def test_full_draws_servo_gains_and_a_payload():
     np.testing.assert_array_equal(m.actuator_biasprm[env.arm.arm_actuators, 1], -kp)  # kp in both, consistently
     assert np.all(np.abs(kp / nominal_kp - 1) <= 0.1) and not np.allclose(kp, nominal_kp)
     assert 0.0 <= r["payload_kg"] <= 0.15
+    assert r["latency_steps"] in (0, 1, 2) and r["latency_s"] == pytest.approx(0.004 * r["latency_steps"])
+    assert {_env(robot_randomization="full").reset(seed=s)[1]["robot"]["latency_steps"] for s in range(12)} == {0, 1, 2}
     scale = r["bodies"]["gripper_link"]["mass_scale"]
     assert m.body_mass[grip] == pytest.approx(nominal_grip * scale + r["payload_kg"])
 
@@ -186,3 +188,31 @@ def test_a_copied_env_keeps_its_drawn_arm_and_draws_on_its_own_model():
     np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
     twin.reset(seed=9)
     assert not np.array_equal(_arm_physics(env.model)[0], _arm_physics(twin.model)[0])
+
+
+class _Recorder:
+    """A controller that records its step calls."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def step(self, data, prev_target, target, finger, n_substeps) -> None:
+        self.calls.append((prev_target.tolist(), target.tolist(), finger, n_substeps))
+
+
+def test_latency_holds_the_last_command_for_the_drawn_physics_steps():
+    env = _env(robot_randomization="full")
+    prev, new = np.zeros(6), np.ones(6)
+    for k in (0, 2):
+        env.robot.latency_steps = k
+        rec = _Recorder()
+        env.robot.step(rec, env.data, prev_target=prev, target=new, prev_finger=0.05, finger=0.02, n_substeps=10)
+        held = [([0.0] * 6, [0.0] * 6, 0.05, k)] if k else []
+        assert rec.calls == held + [([0.0] * 6, [1.0] * 6, 0.02, 10 - k)]
+    # The env steps through it: a drawn latency changes the motion of the same arm and actions.
+    a, b = _env(robot_randomization="full"), _env(robot_randomization="full")
+    a.reset(seed=1)
+    b.reset(seed=1)
+    a.robot.latency_steps, b.robot.latency_steps = 0, 2
+    act = np.full(7, 0.8)
+    assert not np.array_equal(a.step(act)[0], b.step(act)[0])
