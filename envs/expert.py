@@ -533,6 +533,11 @@ def expert_for(env: Any = None, perception: str = "state", cameras: Any = None,
             raise ValueError(f"perception={perception!r}, estimator={estimator!r} read a made env; give env")
         # The expert's arguments that are the env's too, by the same names (the expert's defaults are the env's).
         shared = {k: v for k, v in (env_kwargs or {}).items() if k in ("controller", "liquid_ml")}
+        belief = (env_kwargs or {}).get("belief")  # the arm the env's workers believe, as a made env would
+        if belief is not None:
+            from .vx300s import RobotModel
+
+            shared["belief"] = RobotModel.from_file(belief)
         return PourExpert(task=task_of(env_id), **shared)
     u = env.unwrapped
     if perception == "camera" and cameras is None:

@@ -216,3 +216,16 @@ def test_latency_holds_the_last_command_for_the_drawn_physics_steps():
     a.robot.latency_steps, b.robot.latency_steps = 0, 2
     act = np.full(7, 0.8)
     assert not np.array_equal(a.step(act)[0], b.step(act)[0])
+
+
+def test_an_expert_described_by_id_believes_the_same_arm_as_one_made_from_the_env(tmp_path):
+    """Vector-env workers build the expert from the env id and make kwargs: a belief= there
+    must reach its IK as it does for an expert made from the env itself."""
+    from envs.expert import expert_for
+
+    heavy = str(_write_arm(tmp_path, "heavy_belief.xml", mass_scale=1.2))
+    made = expert_for(_env(belief=heavy))
+    described = expert_for(env_id="ViperXPour-v0", env_kwargs={"belief": heavy, "controller": "servo"})
+    shipped = expert_for(env_id="ViperXPour-v0", env_kwargs={"controller": "servo"})
+    assert described.ik.belief == made.ik.belief != shipped.ik.belief
+    assert described.ik.belief.torque_path == Path(heavy)
