@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -71,9 +72,11 @@ class AtomicOutput:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(os.fspath(path)).expanduser().absolute()
+        # A symlinked target is written where it points (as open() would), not replaced by a file.
+        self._dest = Path(os.path.realpath(self.path))
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=f".tmp{self.path.suffix}",
-                                       dir=self.path.parent)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self._dest.name}.", suffix=f".tmp{self._dest.suffix}",
+                                       dir=self._dest.parent)
         except OSError as exc:
             raise OutputWriteError.from_os_error(self.path, exc) from None
         os.close(fd)
@@ -92,8 +95,10 @@ class AtomicOutput:
                 os.fsync(fd)
             finally:
                 os.close(fd)
-            os.chmod(self.tmp, _default_mode())  # mkstemp makes files private; this is an ordinary output
-            os.replace(self.tmp, self.path)
+            # mkstemp makes files private: an output gets the mode the file had, or an ordinary one.
+            mode = stat.S_IMODE(self._dest.stat().st_mode) if self._dest.exists() else _default_mode()
+            os.chmod(self.tmp, mode)
+            os.replace(self.tmp, self._dest)
         except OSError as exc:
             self.discard()
             raise OutputWriteError.from_os_error(self.path, exc) from None

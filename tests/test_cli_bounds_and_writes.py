@@ -458,3 +458,18 @@ def test_evaluate_rerun_full_disk_keeps_the_results_json(tmp_path):
     assert doc["rerun_error"].startswith(f"cannot write {rrd}: ")
     assert [n for n in _names(tmp_path) if "rrd" in n] == []
     assert "rerun recording:" not in out.stdout
+
+
+def test_atomic_write_through_a_symlink_keeps_the_link_and_the_mode(tmp_path):
+    """Like open(): a symlinked output is written where it points, and an existing file keeps its mode."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    real = shared / "results.json"
+    real.write_text("old")
+    real.chmod(0o640)
+    link = tmp_path / "results.json"
+    link.symlink_to(real)
+    write_text_atomic(link, "new")
+    assert link.is_symlink() and real.read_text() == "new"
+    assert (real.stat().st_mode & 0o777) == 0o640
+    assert sorted(p.name for p in shared.iterdir()) == ["results.json"]  # no temporary left

@@ -201,6 +201,20 @@ def test_write_model_never_writes_negative_friction(tmp_path):
     assert any("shoulder" in s and "frictionloss" in s for s in info["warnings"])
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_write_model_refuses_a_non_finite_friction_and_writes_nothing(tmp_path, bad):
+    from dynamics.identification.identified_model import write_model
+    from dynamics.identification.trials import TrialError, trial_model
+
+    m = trial_model()
+    names = [m.joint(j).name for j in range(m.njnt)]
+    damping, loss = np.array(m.dof_damping, float), np.array(m.dof_frictionloss, float)
+    loss[3] = bad
+    with pytest.raises(TrialError, match=f"frictionloss of joint 'forearm_roll' is {bad}"):
+        write_model(None, names, None, damping, loss, tmp_path / "id.xml")
+    assert list(tmp_path.iterdir()) == []
+
+
 # -- gaps ---------------------------------------------------------------------------------------
 
 def test_split_segments_at_steps_above_the_gap_factor():

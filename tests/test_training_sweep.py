@@ -195,6 +195,8 @@ def test_without_optuna_the_sweep_says_how_to_install_it(tmp_path, capsys, monke
     ("half.log", str, lambda p: p.write_text('{"op_code": 0'), "is not an Optuna journal"),
     ("notes.db", lambda p: f"sqlite:///{p}", lambda p: p.write_text("my notes\n"), "is not an SQLite database"),
     ("other.db", lambda p: f"sqlite:///{p}", lambda p: _other_sqlite(p), "an SQLite database of something else"),
+    # a URL's query string is no part of the file's name: the file itself is checked
+    ("query.db", lambda p: f"sqlite:///{p}?timeout=30", lambda p: _other_sqlite(p), "an SQLite database of something else"),
 ])
 def test_a_storage_file_that_is_not_optunas_is_refused_and_left_alone(tmp_path, capsys, name, url_of, make, needle):
     path = tmp_path / name

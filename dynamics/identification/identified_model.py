@@ -70,6 +70,8 @@ def write_model(nominal: str | Path | None, joint_names: list[str], pi: np.ndarr
     info: dict = {"links": {}, "warnings": []}
     damping, frictionloss = np.array(damping, float), np.array(frictionloss, float)
     for what, v in (("damping", damping), ("frictionloss", frictionloss)):
+        for i in np.flatnonzero(~np.isfinite(v)):  # no value to clamp to: nothing is written
+            raise TrialError(f"identified {what} of joint {joint_names[i]!r} is {v[i]}; no model written")
         # The fits bound friction at 0; a negative value reaching here (an asymmetric mean, a
         # caller's own numbers) would make MuJoCo's joint a source of energy: written as 0.
         for i in np.flatnonzero(v < 0):

@@ -245,7 +245,8 @@ def check_storage(url: str) -> tuple[str, Path | None]:
     if "://" in url:
         if not url.split("://", 1)[0].startswith("sqlite"):
             return "database", None
-        name = url.split("://", 1)[1][1:]  # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db
+        # sqlite:///rel.db -> rel.db, sqlite:////abs.db -> /abs.db; a query (?timeout=30) is no part of the file
+        name = url.split("://", 1)[1][1:].split("?", 1)[0]
         if not name or name == ":memory:":
             raise SweepError(f"--storage {url!r}: an in-memory SQLite database cannot be shared; "
                              f"give a file, e.g. sqlite:///sweep.db")
