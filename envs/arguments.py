@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,8 +15,8 @@ from .observation import CAMERAS, OBS_MODES
 from .reward import REWARD_SHAPINGS
 from .robot_draw import ROBOT_RANDOMIZATIONS, robot_file_model
 
-__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "check_arguments", "check_flag", "check_choice", "check_reset_options",
-           "check_arm_file"]
+__all__ = ["RENDER_CAMERAS", "RENDER_MODES", "add_robot_arguments", "check_arguments", "check_flag", "check_choice",
+           "check_reset_options", "check_arm_file", "robot_kwargs"]
 
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -100,3 +101,30 @@ def check_reset_options(env_id: str, options: Any, accepted: tuple[str, ...]) ->
         raise ValueError(f"{env_id}.reset: unknown option(s) {', '.join(map(repr, unknown))}; "
                          f"accepted: {shown}")
     return dict(options)
+
+
+def add_robot_arguments(parser: Any) -> None:
+    """``--robot``, ``--belief`` and ``--robot-randomization`` on an argparse ``parser``: the same
+    flags on every command that makes pour envs (read back with :func:`robot_kwargs`)."""
+    parser.add_argument("--robot", type=Path, default=None,
+                        help="the simulated arm: an MJCF with the shipped arm's joint and body names (e.g. what "
+                             "'python -m dynamics identify --write-model' writes); default the shipped arm")
+    parser.add_argument("--belief", type=Path, default=None,
+                        help="the arm the controller, liquid observer and expert believe (an MJCF as --robot); "
+                             "default the shipped arm")
+    parser.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
+                        help="a simulated arm drawn at every reset (envs.robot_draw): dynamics = masses, inertias, "
+                             "COMs, damping, friction; full = also servo gains, a tool payload and an action latency")
+
+
+def robot_kwargs(args: Any) -> dict[str, Any]:
+    """The env arguments of :func:`add_robot_arguments`' flags in parsed ``args`` (only those
+    given, so a run without them makes the env it always made)."""
+    out: dict[str, Any] = {}
+    if args.robot is not None:
+        out["robot"] = str(args.robot)
+    if args.belief is not None:
+        out["belief"] = str(args.belief)
+    if args.robot_randomization != "none":
+        out["robot_randomization"] = args.robot_randomization
+    return out

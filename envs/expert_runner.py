@@ -29,7 +29,7 @@ import numpy as np
 from outputs import VIDEO_SUFFIXES
 
 from .controllers import CONTROLLER_NAMES
-from .robot_draw import ROBOT_RANDOMIZATIONS
+from .arguments import add_robot_arguments, robot_kwargs
 from .expert import ESTIMATORS, PERCEPTION_MODES, expert_for
 from .rollout import EpisodeResult, run_episode, summarize
 from .tasks import ENV_ID, ENV_IDS, TASK_TABLE, task_entry, task_of
@@ -299,19 +299,6 @@ def record_episode(
     return out
 
 
-def robot_kwargs(robot: Path | None, belief: Path | None, randomization: str) -> dict[str, Any]:
-    """The env arguments of ``--robot``, ``--belief`` and ``--robot-randomization`` (only those
-    given, so a run without them makes the env it always made)."""
-    out: dict[str, Any] = {}
-    if robot is not None:
-        out["robot"] = str(robot)
-    if belief is not None:
-        out["belief"] = str(belief)
-    if randomization != "none":
-        out["robot_randomization"] = randomization
-    return out
-
-
 def summary_line(summary: dict) -> str:
     """The one-line result the CLI prints: env, controller, success, poured and spilled ml, errors."""
     line = (
@@ -359,15 +346,7 @@ def main(argv: list[str] | None = None) -> int:
                         "joint-torque liquid observer (torque)")
     p.add_argument("--visual-randomization", action="store_true",
                    help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied per episode")
-    p.add_argument("--robot", type=Path, default=None,
-                   help="the simulated arm: an MJCF with the shipped arm's joint and body names (e.g. what "
-                        "'python -m dynamics identify --write-model' writes); default the shipped arm")
-    p.add_argument("--belief", type=Path, default=None,
-                   help="the arm the controller, liquid observer and expert believe (an MJCF as --robot); "
-                        "default the shipped arm")
-    p.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
-                   help="a simulated arm drawn at every reset (envs.robot_draw): dynamics = masses, inertias, "
-                        "COMs, damping, friction; full = also servo gains, a tool payload and an action latency")
+    add_robot_arguments(p)
     p.add_argument(
         "--no-friction-ff", action="store_true",
         help="ctc only: leave out the joint-friction feed-forward (the bare formula)",
@@ -393,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
             env_kwargs={**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
                         **({"visual_randomization": True} if args.visual_randomization else {}),
-                        **robot_kwargs(args.robot, args.belief, args.robot_randomization)} or None,
+                        **robot_kwargs(args)} or None,
             env_id=args.env, perception=args.perception, estimator=args.estimator,
         )
     except RunAborted as exc:

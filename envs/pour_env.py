@@ -490,7 +490,7 @@ class ViperXPourEnv(gym.Env):
         """The reach / grasp / lift / over / tilt terms (unweighted, each in [0, 1]) as
         ``reward_shaping`` defines them (:func:`envs.reward.shaping_terms`)."""
         d = self.data
-        grasp, cup_mouth, glass_mouth, cup_mat = self.bodies.points(d)
+        grasp, cup_mouth, glass_mouth, _ = self.bodies.points(d)
         lift_first = self.reward_config.reward_shaping == "lift_first"
         return shaping_terms(
             self.reward_config.reward_shaping,
@@ -499,7 +499,7 @@ class ViperXPourEnv(gym.Env):
             rise=0.0 if lift_first else self.cup_rise(),
             clearance=self.cup_clearance() if lift_first else 0.0,
             dxy=float(np.linalg.norm(cup_mouth[:2] - glass_mouth[:2])),
-            tilt_angle=float(np.arccos(np.clip(cup_mat[2, 2], -1.0, 1.0))),
+            tilt_angle=self.bodies.cup_tilt(d),
             glass_inner_radius=sc.GLASS_INNER_RADIUS,
         )
 

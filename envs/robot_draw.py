@@ -38,6 +38,7 @@ compound, and ends with ``mujoco.mj_setConst``.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,6 +103,7 @@ def robot_file_model(argument: str, path: Any, names: tuple[tuple[str, ...], tup
     return m
 
 
+@functools.lru_cache(maxsize=None)  # the shipped file does not change within a process
 def shipped_names() -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The shipped arm's (joint names, moving body names), what a ``robot=``/``belief=`` file must have."""
     from .vx300s import VX300S, RobotModel
@@ -198,8 +200,7 @@ class RobotDraw:
         self.body_names = tuple(model.body(int(b)).name for b in bodies)
         self.hinge_names = arm.spec.arm_joints
         # The arm servos vary only where they are position servos (kp in gainprm[0], -kp in biasprm[1]).
-        servo = bool(np.all(model.actuator_biastype[arm.arm_actuators] == mujoco.mjtBias.mjBIAS_AFFINE))
-        self.servo = servo
+        self.servo = arm.servo_arm(model)
         read = ArmPhysics.read(model, bodies=bodies, dofs=model.jnt_dofadr[joints].copy(),
                                actuators=arm.arm_actuators.copy())
         self.nominal = read if source is None else read.from_file(model, source)

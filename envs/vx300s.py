@@ -159,6 +159,11 @@ class ArmHandles:
             pinch_site=int(_ids(model, S, (spec.pinch_site,), "site")[0]),
         )
 
+    def servo_arm(self, model: mujoco.MjModel) -> bool:
+        """Whether ``model``'s arm actuators are position servos (affine bias: kp in gainprm[0],
+        -kp in biasprm[1]) rather than torque motors."""
+        return bool(np.all(model.actuator_biastype[self.arm_actuators] == mujoco.mjtBias.mjBIAS_AFFINE))
+
 
 @dataclass(frozen=True)
 class RobotModel:
@@ -190,8 +195,7 @@ class RobotModel:
         path = Path(path)
         m = mujoco.MjModel.from_xml_path(str(path))
         arm = ArmHandles.from_model(m, spec)
-        servo = bool(np.all(m.actuator_biastype[arm.arm_actuators] == mujoco.mjtBias.mjBIAS_AFFINE))
-        return cls(servo_path=path if servo else model_path(spec.servo_variant), torque_path=path, spec=spec)
+        return cls(servo_path=path if arm.servo_arm(m) else model_path(spec.servo_variant), torque_path=path, spec=spec)
 
     def servo_model(self) -> mujoco.MjModel:
         """A fresh ``MjModel`` of the servo arm."""

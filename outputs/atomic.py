@@ -136,15 +136,8 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb", **open_kwargs: 
     if not mode.startswith("w"):
         raise ValueError(f"atomic_write writes a whole new file: mode must start with 'w', got {mode!r}")
     out = AtomicOutput(path)
-    try:
-        with open(out.tmp, mode, **open_kwargs) as f:
-            yield f
-    except BaseException as exc:
-        out.discard()
-        if isinstance(exc, OSError):
-            raise OutputWriteError.from_os_error(out.path, exc) from None
-        raise
-    out.commit()
+    with out, open(out.tmp, mode, **open_kwargs) as f:  # AtomicOutput commits, or discards on an error
+        yield f
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import torch
 
+from envs.arguments import add_robot_arguments, robot_kwargs
 from envs.controllers import CONTROLLER_NAMES
-from envs.expert_runner import robot_kwargs
-from envs.robot_draw import ROBOT_RANDOMIZATIONS
 from outputs import VIDEO_SUFFIXES, OutputPathError, argtypes, check_output_path, write_json
 from recording import add_rerun_argument
 from training.evaluation.policy_eval import (BASELINES, DEFAULT_SEED, WHO, evaluate_baseline,
@@ -43,13 +42,7 @@ def main(argv: list[str] | None = None) -> int:
                          "shipped name such as sac_state_servo); '' for none")
     ap.add_argument("--visual-randomization", action="store_true",
                     help="evaluate every policy with the env's visual_randomization on")
-    ap.add_argument("--robot", type=Path, default=None,
-                    help="the simulated arm of every env: an MJCF with the shipped arm's joint and body names "
-                         "(e.g. what 'python -m dynamics identify --write-model' writes); default the shipped arm")
-    ap.add_argument("--belief", type=Path, default=None,
-                    help="the arm the controller, liquid observer and expert believe (an MJCF as --robot)")
-    ap.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
-                    help="a simulated arm drawn at every reset (envs.robot_draw); recorded in the JSON's env_extra")
+    add_robot_arguments(ap)  # recorded in the JSON's env_extra
     ap.add_argument("--json", type=Path, default=None, help="write the results here (.json; its folder must exist)")
     ap.add_argument("--video", type=Path, default=None,
                     help="write the first episode as MP4/GIF (.mp4 or .gif; its folder must exist)")
@@ -72,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                                 controller=a.controller, rerun=a.rerun,
                                 compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()),
                                 env_extra={**({"visual_randomization": True} if a.visual_randomization else {}),
-                                           **robot_kwargs(a.robot, a.belief, a.robot_randomization)} or None)
+                                           **robot_kwargs(a)} or None)
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .friction import get_model
-from .trials import Trial, TrialError, trial_model
+from .trials import Trial, TrialError, joint_names, trial_model
 
 __all__ = ["load_log", "check_log", "nominal_regressor", "run_identification", "result_doc", "open_loop_runs",
            "MIN_LOG_S", "Q_RANGE_MARGIN", "INERTIAL_BYTES_PER_SAMPLE", "available_memory"]
@@ -193,7 +193,7 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     fm = get_model(friction)
     # The logs are checked against the model's joints before the regressor is built.
     m = trial_model(model)
-    names = [m.joint(j).name for j in range(m.njnt)]
+    names = joint_names(m)
     tr = load_log(data, names)
     check_log(tr, data, m, names)
     # The loader's q̇ (logged, or differences of q) before any filtering: a band above the log's
@@ -205,9 +205,9 @@ def run_identification(*, model: str | Path | None, data: str | Path, friction: 
     held = load_log(validate, names) if validate is not None else None
     if held is not None:
         check_log(held, validate, m, names)
-    avail = available_memory()
     need = INERTIAL_BYTES_PER_SAMPLE * len(tr)
-    if inertial and avail is not None and need > avail:
+    avail = available_memory() if inertial else None  # only the inertial fit holds the regressor
+    if avail is not None and need > avail:
         raise TrialError(f"{data}: --inertial on {len(tr)} samples needs about {need / 1e9:.1f} GB "
                          f"({INERTIAL_BYTES_PER_SAMPLE / 1e3:.0f} kB per sample for its (N, 6, 60) regressor), "
                          f"{avail / 1e9:.1f} GB available: fit a shorter part of the log, or drop --inertial "

@@ -515,7 +515,7 @@ def _fit_once(cols: _Columns, reg: Regressor, model: FrictionModel, base: BasePa
     inflate = float(np.sqrt(max(1.0, 1.0 / (2 * cols.filt.cutoff * cols.filt.dt))))
     check_band_rows(cols.qd, v_band, list(reg.joint_names), where="after filtering, ")
     if not inertial:
-        y0 = cols.tau - (cols.Ypi if cols.Y is None else np.einsum("nip,p->ni", cols.Y, reg.nominal))
+        y0 = cols.tau - cols.Ypi  # the friction-only columns hold Y π_nominal, never Y itself
         phi, std, sig, cond = friction_fit(y0, cols.filt.qd, model, mask, v_band=v_band,
                                            columns=cols.filt.parallel, inflate=inflate)
         return {"x": phi.ravel(), "std": std.ravel(), "sigma": sig, "cond": cond, "nb": 0, "k": phi.shape[1],

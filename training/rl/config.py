@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from outputs.argtypes import SEED_LIMIT
-from training.rl.algos import algo_class, check_algo  # noqa: F401 - check_algo is imported from here too
+from training.rl.algos import algo_class, check_algo
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
@@ -19,7 +19,7 @@ REQUIRED_KEYS = ("policy", "policy_kwargs", "hyperparameters", "normalize", "rew
                  "env_kwargs", "demos", "eval", "checkpoint")
 OPTIONAL_KEYS = ("about", "action_noise_std", "vec_env")
 #: A config's ``vec_env``: the training vector env for this algorithm, used when the command line
-#: sets neither ``--n-envs`` nor ``--envs-per-worker`` (``training.train.vec_env_sizes``).
+#: sets neither ``--n-envs`` nor ``--envs-per-worker`` (``training.rl.train_run.vec_env_sizes``).
 VEC_ENV_KEYS = ("n_envs", "envs_per_worker")
 DEMO_KEYS = ("expert_episodes", "expert_noise_std", "bc_epochs", "bc_batch_size", "bc_learning_rate", "dagger_iterations",
              "dagger_episodes", "dagger_epochs", "dagger_beta", "prefill_replay_buffer", "critic_warmup_steps")

@@ -30,7 +30,7 @@ from training.policy_io import atomic_write_json, read_vecnormalize, save_policy
 from training.request import RunRequest
 from training.rl.vec import close_vec_env, make_vec_env
 
-__all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "load_methods", "run_finetune", "main"]
+__all__ = ["FineTuneSAC", "FineTuneRequest", "FineTuneResult", "load_methods", "run_finetune"]
 
 CONFIG = CONFIG_DIR / "finetune.json"
 
@@ -279,7 +279,7 @@ def check_request(req: FineTuneRequest) -> tuple[dict[str, Any], dict[str, Any],
     methods = load_methods(req.config, list(req.overrides))
     if req.method not in methods:
         raise ValueError(f"--method {req.method!r}: {req.config} has {', '.join(methods)}")
-    if not (req.minutes > 0 and req.steps >= 1 and req.n_envs >= 1 and req.eval_freq >= 1
+    if not (req.minutes > 0 and req.steps >= 1 and req.eval_freq >= 1
             and req.eval_episodes >= 1):
         raise ValueError("--minutes must be > 0 and --steps, --n-envs, --eval-freq, --eval-episodes >= 1")
     run_json = Path(req.start) / "run.json"

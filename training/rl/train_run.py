@@ -107,7 +107,7 @@ def resolve_args(ns: TrainRequest) -> dict[str, Any]:
         # The algorithm's config may set its own vector env (PPO: many envs per worker), as a
         # whole: a command line that sizes the vector env itself gets one env per worker unless
         # it says otherwise (e.g. a sweep's --n-envs 2 keeps two processes).
-        vec = load_config(check_algo(args["algo"]), args["config"], args["overrides"]).get("vec_env", {})
+        vec = load_config(args["algo"], args["config"], args["overrides"]).get("vec_env", {})
         args["n_envs"], args["envs_per_worker"] = vec_env_sizes(vec, given.get("n_envs"), given.get("envs_per_worker"))
     args["algo"] = check_algo(args["algo"])
     replace(ns, seed=args["seed"], n_envs=args["n_envs"]).check_run_fields()
