@@ -51,7 +51,8 @@ def true_payload(env: Any) -> tuple[float, np.ndarray]:
 
 def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str | None = None,
              observer_kwargs: dict | None = None, trace_episode: int | None = 0,
-             progress: bool = False, friction_source: str | None = None) -> dict:
+             progress: bool = False, friction_source: str | None = None,
+             env_kwargs: dict | None = None, keep_errors: bool = False) -> dict:
     """Run the expert for ``episodes`` seeds from ``seed`` and score the observer.
 
     Returns a dict with ``error_moving_ml`` / ``error_still_ml`` / ``error_all_ml`` (the
@@ -60,6 +61,10 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     truth, valid moving steps), ``success_rate``, ``per_episode`` rows and ``trace`` (the
     time series of episode ``trace_episode``: ``t`` s, ``true_ml``, ``observed_ml``, ``valid``).
     ``friction_source`` says in the result where ``observer_kwargs["friction"]`` came from.
+    ``env_kwargs``: more env arguments (``robot``, ``belief``, ``robot_randomization``: the arm
+    simulated and the arm the observer and the expert believe), recorded in the result.
+    ``keep_errors``: also return every valid step's error, ``errors_moving_ml`` / ``errors_still_ml``
+    (to pool runs).
     """
     import gymnasium as gym
 
@@ -73,7 +78,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     started = provenance()
     sensor = (observer_kwargs or {}).get("sensor")
     env_id = env_id or TASK_ENV_IDS["amount"]
-    env = gym.make(env_id, controller=controller)
+    env = gym.make(env_id, controller=controller, **(env_kwargs or {}))
     u = env.unwrapped
     if observer_kwargs:
         u.liquid_observer = LiquidObserver(u, **observer_kwargs)
@@ -86,6 +91,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
         it = tqdm(it, desc=f"observer ({controller})", unit="ep")
     for e in it:
         obs, info = env.reset(seed=seed + e)
+        robot = info.get("robot")  # the drawn arm (robot_randomization), never seen by the observer
         state, start, done = None, True, False
         lifted = valid_lifted = 0
         ep_mv, ep_st = [], []
@@ -116,6 +122,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
             trace = tr
         rows.append({
             "seed": seed + e, "is_success": bool(info["is_success"]), "lifted_steps": lifted,
+            **({"robot": robot} if robot is not None else {}),
             "coverage": valid_lifted / lifted if lifted else None,
             "median_error_moving_ml": float(np.median(ep_mv)) if ep_mv else None,
             "median_error_still_ml": float(np.median(ep_st)) if ep_st else None,
@@ -124,6 +131,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
     cov = [r["coverage"] for r in rows if r["coverage"] is not None]
     return {
         "runner": "envs.observer_eval", "env_id": env_id, "controller": controller,
+        "env_kwargs": dict(env_kwargs or {}),
         "torques": ("exact (the simulator's actuator forces on the arm joints, noise-free)" if sensor is None
                     else "robot-like: JointSensor (white torque noise, quantised torque, encoder, velocity)"
                     if sensor.torque_noise > 0 else
@@ -141,6 +149,7 @@ def evaluate(episodes: int, seed: int, controller: str = "servo", *, env_id: str
         "error_all_ml": error_stats(err_mv + err_st),
         "com_error_m": error_stats(com_err),
         "per_episode": rows,
+        **({"errors_moving_ml": err_mv, "errors_still_ml": err_st} if keep_errors else {}),
         "trace": trace,
         "provenance": started,
     }
@@ -202,6 +211,7 @@ def _line(s: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
 
+    from .arguments import add_robot_arguments, check_arm_file, robot_kwargs
     from .controllers import CONTROLLER_NAMES
     from .liquid_observer import NOISY_GAIN, OBSERVER_GAIN, JointSensor
     from .tasks import TASK_ENV_IDS
@@ -222,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--friction", type=Path, default=None,
                    help="the observer's joint friction from `python -m dynamics identify --json` "
                         "(default: the MJCF's, nominal)")
+    add_robot_arguments(p)
     p.add_argument("--json", type=Path, default=None, help="write the results here (its folder must exist)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of estimate vs truth over the first episode")
     args = p.parse_args(argv)
@@ -250,8 +261,14 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--friction: {exc}")
         kw["friction"] = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
         source = f"identified: python -m dynamics identify --json {args.friction}"
+    env_kwargs = robot_kwargs(args)
+    for name in ("robot", "belief"):  # a file of another arm is refused by name before any episode
+        try:
+            check_arm_file(name, env_kwargs.get(name))
+        except ValueError as exc:
+            p.error(f"--{exc}")
     s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, observer_kwargs=kw, progress=True,
-                 friction_source=source)
+                 friction_source=source, env_kwargs=env_kwargs)
     print(_line(s))
     if args.json is not None:
         write_json(args.json, s)

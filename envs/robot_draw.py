@@ -47,7 +47,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from .vx300s import ArmHandles
+from .vx300s import ArmHandles, arm_name_map, arm_parts
 
 __all__ = [
     "ROBOT_RANDOMIZATIONS", "MASS_SPREAD", "COM_SPREAD", "FRICTION_SPREAD", "SERVO_GAIN_SPREAD", "PAYLOAD_KG",
@@ -63,20 +63,6 @@ SERVO_GAIN_SPREAD = 0.10  # relative, position servo kp
 PAYLOAD_KG = (0.0, 0.15)  # kg, tool payload at the pinch site
 MAX_LATENCY = 0.008  # s, action latency (drawn in whole physics steps)
 PAYLOAD_RADIUS = 0.025  # m, the payload's inertia is a solid sphere's of this radius (as make-log's)
-
-
-def arm_parts(model: mujoco.MjModel, arm: ArmHandles) -> tuple[np.ndarray, np.ndarray]:
-    """The arm's moving bodies and the joints on them in ``model``: (body ids, joint ids)."""
-    root = int(model.jnt_bodyid[arm.arm_joints[0]])
-    bodies = []
-    for b in range(1, model.nbody):
-        a = b
-        while a > 0 and a != root:
-            a = int(model.body_parentid[a])
-        if a == root:
-            bodies.append(b)
-    joints = [j for j in range(model.njnt) if int(model.jnt_bodyid[j]) in bodies]
-    return np.array(bodies, dtype=int), np.array(joints, dtype=int)
 
 
 def robot_file_model(argument: str, path: Any, names: tuple[tuple[str, ...], tuple[str, ...]] | None = None
@@ -157,15 +143,11 @@ class ArmPhysics:
         """These parameters with the bodies' inertials and the joints' damping, frictionloss and
         armature of ``source`` (an arm MJCF checked by :func:`robot_file_model`), matched by name."""
         out = self.copy()
-        for i, b in enumerate(self.bodies):
-            s = source.body(model.body(int(b)).name).id
-            out.mass[i], out.inertia[i] = source.body_mass[s], source.body_inertia[s]
-            out.ipos[i], out.iquat[i] = source.body_ipos[s], source.body_iquat[s]
-        for i, dof in enumerate(self.dofs):
-            j = int(model.dof_jntid[dof])
-            sd = int(source.jnt_dofadr[source.joint(model.joint(j).name).id])
-            out.damping[i], out.frictionloss[i] = source.dof_damping[sd], source.dof_frictionloss[sd]
-            out.armature[i] = source.dof_armature[sd]
+        sb, sd = arm_name_map(model, source, self.bodies, self.dofs)
+        out.mass, out.inertia = source.body_mass[sb].copy(), source.body_inertia[sb].copy()
+        out.ipos, out.iquat = source.body_ipos[sb].copy(), source.body_iquat[sb].copy()
+        out.damping, out.frictionloss = source.dof_damping[sd].copy(), source.dof_frictionloss[sd].copy()
+        out.armature = source.dof_armature[sd].copy()
         return out
 
 
@@ -322,3 +304,32 @@ def _add_point_mass(p: ArmPhysics, row: int, mass: float, pos: np.ndarray) -> No
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, V.ravel())
     p.mass[row], p.ipos[row], p.inertia[row], p.iquat[row] = M, c, w, q
+
+
+def write_arm_file(model: mujoco.MjModel, physics: ArmPhysics, path: str | os.PathLike,
+                   *, template: str | os.PathLike) -> None:
+    """Write an arm MJCF to ``path``: the bare arm of ``template`` (an ``assets`` arm file) with
+    ``physics``' link inertials and joint damping, frictionloss and armature (their ids are
+    ``model``'s, matched into the file by name). Actuators and kinematics stay the template's.
+
+    Written complete or not at all; the file is refused (ValueError) before writing if MuJoCo
+    would not load it."""
+    from outputs import write_text_atomic
+
+    spec = mujoco.MjSpec.from_file(str(template))
+    for i, b in enumerate(physics.bodies):
+        sb = spec.body(model.body(int(b)).name)
+        sb.mass, sb.inertia = float(physics.mass[i]), physics.inertia[i].copy()
+        sb.ipos, sb.iquat = physics.ipos[i].copy(), physics.iquat[i].copy()
+        sb.fullinertia = np.full(6, np.nan)  # the principal inertia and iquat say it all
+        sb.explicitinertial = True
+    for i, dof in enumerate(physics.dofs):
+        jt = spec.joint(model.joint(int(model.dof_jntid[dof])).name)
+        jt.damping = np.concatenate([[float(physics.damping[i])], np.asarray(jt.damping)[1:]])  # [linear, ...]
+        jt.frictionloss, jt.armature = float(physics.frictionloss[i]), float(physics.armature[i])
+    xml = spec.to_xml()
+    try:
+        mujoco.MjModel.from_xml_string(xml)
+    except Exception as exc:  # a drawn inertia MuJoCo refuses (it never should: every draw scales a valid one)
+        raise ValueError(f"the drawn arm does not compile: {exc}") from exc
+    write_text_atomic(Path(path), xml)

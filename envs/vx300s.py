@@ -34,6 +34,7 @@ from assets import ARM_JOINTS, model_path
 __all__ = [
     "ArmSpec", "ArmHandles", "RobotModel", "VX300S", "ARM_JOINTS", "HOME", "FINGER_OPEN", "FINGER_CLOSED",
     "PAD_INSET", "FINGER_JOINTS", "PAD_GEOMS", "PINCH_SITE", "ACTION_DIM", "ARM_ACTION", "GRIPPER_ACTION",
+    "arm_parts", "arm_name_map", "copy_arm_physics",
 ]
 
 
@@ -165,6 +166,46 @@ class ArmHandles:
         return bool(np.all(model.actuator_biastype[self.arm_actuators] == mujoco.mjtBias.mjBIAS_AFFINE))
 
 
+def arm_parts(model: mujoco.MjModel, arm: ArmHandles) -> tuple[np.ndarray, np.ndarray]:
+    """The arm's moving bodies (every body below the first arm joint's parent: shoulder .. finger
+    links) and the joints on them (the arm hinges and the finger slides) in ``model``: (body ids, joint ids)."""
+    root = int(model.jnt_bodyid[arm.arm_joints[0]])
+    bodies = []
+    for b in range(1, model.nbody):
+        a = b
+        while a > 0 and a != root:
+            a = int(model.body_parentid[a])
+        if a == root:
+            bodies.append(b)
+    joints = [j for j in range(model.njnt) if int(model.jnt_bodyid[j]) in bodies]
+    return np.array(bodies, dtype=int), np.array(joints, dtype=int)
+
+
+def arm_name_map(model: mujoco.MjModel, source: mujoco.MjModel, bodies: np.ndarray, dofs: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The ids in ``source`` of ``model``'s ``bodies`` and of the joints of its ``dofs``, matched by
+    name: (source body ids, source dof ids). A name ``source`` lacks raises ValueError naming it."""
+    B, J = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT
+    sb = _ids(source, B, tuple(model.body(int(b)).name for b in bodies), "body")
+    sj = _ids(source, J, tuple(model.joint(int(model.dof_jntid[d])).name for d in dofs), "joint")
+    return sb, source.jnt_dofadr[sj].copy()
+
+
+def copy_arm_physics(model: mujoco.MjModel, source: mujoco.MjModel, spec: ArmSpec | None = None) -> None:
+    """Give ``model``'s arm the physics of ``source``'s, matched by name: every moving body's mass,
+    inertia, centre of mass and inertial frame, and every arm joint's damping, frictionloss and
+    armature. Kinematics, actuators and contacts stay ``model``'s; its derived constants are
+    recomputed (``mj_setConst``)."""
+    bodies, joints = arm_parts(model, ArmHandles.from_model(model, spec or VX300S))
+    dofs = model.jnt_dofadr[joints]
+    sb, sd = arm_name_map(model, source, bodies, dofs)
+    for name in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        getattr(model, name)[bodies] = getattr(source, name)[sb]
+    for name in ("dof_damping", "dof_frictionloss", "dof_armature"):
+        getattr(model, name)[dofs] = getattr(source, name)[sd]
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
 @dataclass(frozen=True)
 class RobotModel:
     """The arm a controller, observer or planner believes: MJCF files of the bare arm.
@@ -175,11 +216,15 @@ class RobotModel:
         torque_path: the same arm with joint-torque motors (the EOM, the joint friction and the
             payload kinematics of the computed-torque controller and the liquid observer).
         spec: the arm's names.
+        servo_physics: None, or a file whose arm physics (:func:`copy_arm_physics`: link
+            inertials, joint damping, frictionloss, armature) replace the servo file's in
+            :meth:`servo_model` (a torque-motor belief: its masses under the shipped servos).
     """
 
     servo_path: Path
     torque_path: Path
     spec: ArmSpec = VX300S
+    servo_physics: Path | None = None
 
     @classmethod
     def shipped(cls, spec: ArmSpec = VX300S) -> RobotModel:
@@ -189,17 +234,23 @@ class RobotModel:
     @classmethod
     def from_file(cls, path: str | Path, spec: ArmSpec = VX300S) -> RobotModel:
         """The arm of one MJCF file (e.g. what ``python -m dynamics identify --write-model`` writes):
-        its EOM, friction and payload kinematics; its servo gains and damping too when its arm
-        actuators are position servos, else (a torque-motor file, as identify writes) the shipped
-        servo arm's gains and damping for the servo feed-forward."""
+        its EOM, friction and payload kinematics, and the servo arm's too: the file itself when its
+        arm actuators are position servos, else (a torque-motor file, as identify writes) the
+        shipped servo arm with this file's link inertials, damping, frictionloss and armature
+        (the servo gains being the shipped ones)."""
         path = Path(path)
         m = mujoco.MjModel.from_xml_path(str(path))
         arm = ArmHandles.from_model(m, spec)
-        return cls(servo_path=path if arm.servo_arm(m) else model_path(spec.servo_variant), torque_path=path, spec=spec)
+        if arm.servo_arm(m):
+            return cls(servo_path=path, torque_path=path, spec=spec)
+        return cls(servo_path=model_path(spec.servo_variant), torque_path=path, spec=spec, servo_physics=path)
 
     def servo_model(self) -> mujoco.MjModel:
-        """A fresh ``MjModel`` of the servo arm."""
-        return mujoco.MjModel.from_xml_path(str(self.servo_path))
+        """A fresh ``MjModel`` of the servo arm (with :attr:`servo_physics`' arm physics, if set)."""
+        m = mujoco.MjModel.from_xml_path(str(self.servo_path))
+        if self.servo_physics is not None:
+            copy_arm_physics(m, mujoco.MjModel.from_xml_path(str(self.servo_physics)), self.spec)
+        return m
 
     def torque_model(self) -> mujoco.MjModel:
         """A fresh ``MjModel`` of the torque arm."""

@@ -229,3 +229,57 @@ def test_an_expert_described_by_id_believes_the_same_arm_as_one_made_from_the_en
     shipped = expert_for(env_id="ViperXPour-v0", env_kwargs={"controller": "servo"})
     assert described.ik.belief == made.ik.belief != shipped.ik.belief
     assert described.ik.belief.torque_path == Path(heavy)
+
+
+def test_a_torque_motor_belief_gives_the_expert_its_masses_under_the_shipped_servos(tmp_path):
+    """identify writes a torque-motor file: the expert's servo feed-forward must hold that arm's
+    gravity, G(q) / kp, with G from MuJoCo on the belief file itself (an independent truth)."""
+    from envs.expert import expert_for
+
+    heavy = _write_arm(tmp_path, "heavy_torque.xml", mass_scale=1.3)
+    believed = expert_for(_env(belief=str(heavy)))
+    shipped = expert_for(_env())
+    servo = believed.ik.model
+    np.testing.assert_allclose(_arm_physics(servo)[0], _arm_physics(mujoco.MjModel.from_xml_path(str(heavy)))[0])
+    shipped_servo = mujoco.MjModel.from_xml_path(str(model_path("arm")))
+    arm = [servo.actuator(n).id for n in ARM_JOINTS]
+    np.testing.assert_array_equal(servo.actuator_gainprm[arm, 0], shipped_servo.actuator_gainprm[arm, 0])
+    q = np.array([0.3, -0.5, 0.7, 0.2, -0.4, 0.1])
+    m = mujoco.MjModel.from_xml_path(str(heavy))
+    d = mujoco.MjData(m)
+    d.qpos[[m.jnt_qposadr[m.joint(n).id] for n in ARM_JOINTS]] = q
+    mujoco.mj_forward(m, d)
+    dofs = [m.jnt_dofadr[m.joint(n).id] for n in ARM_JOINTS]
+    gravity = d.qfrc_bias[dofs]
+    kp = shipped_servo.actuator_gainprm[arm, 0]
+    np.testing.assert_allclose(believed._feedforward(q, np.zeros(6)), gravity / kp, rtol=1e-6, atol=1e-9)
+    assert not np.allclose(shipped._feedforward(q, np.zeros(6)), gravity / kp, rtol=0.05)
+
+
+def test_a_drawn_arm_file_is_the_draw_and_the_env_simulates_it(tmp_path):
+    from envs.draw_arm import draw_arm, main
+
+    a = draw_arm(seed=3, out=tmp_path / "a.xml")
+    again = draw_arm(seed=3, out=tmp_path / "again.xml")
+    other = draw_arm(seed=4, out=tmp_path / "other.xml")
+    assert (tmp_path / "a.xml").read_text() == (tmp_path / "again.xml").read_text()  # the same seed, the same arm
+    assert (tmp_path / "a.xml").read_text() != (tmp_path / "other.xml").read_text()
+    nominal = mujoco.MjModel.from_xml_path(str(model_path("arm_torque")))
+    written = mujoco.MjModel.from_xml_path(str(a.path))
+    for name in ARM_BODIES:
+        b = a.summary["bodies"][name]
+        assert written.body(name).mass[0] == pytest.approx(nominal.body(name).mass[0] * b["mass_scale"], rel=1e-5)
+        np.testing.assert_allclose(written.body(name).ipos, nominal.body(name).ipos + b["com_offset_m"], atol=1e-6)
+    for name in ARM_JOINTS:
+        j = a.summary["joints"][name]
+        dof = nominal.jnt_dofadr[nominal.joint(name).id]
+        assert written.dof_damping[dof] == pytest.approx(nominal.dof_damping[dof] * j["damping_scale"], rel=1e-5)
+        assert written.dof_frictionloss[dof] == pytest.approx(nominal.dof_frictionloss[dof] * j["frictionloss_scale"],
+                                                            rel=1e-5)
+    assert other.summary != a.summary
+    env = _env(robot=str(a.path))
+    for x, y in zip(_arm_physics(env.model), _arm_physics(written)):
+        np.testing.assert_allclose(x, y)
+    with pytest.raises(SystemExit) as e:  # a missing folder is refused before drawing
+        main(["--seed", "1", "--out", str(tmp_path / "no" / "arm.xml")])
+    assert e.value.code == 2
