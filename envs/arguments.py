@@ -11,12 +11,13 @@ import numpy as np
 
 from . import scene as sc
 from .controllers import CONTROLLER_NAMES
+from .joint_sensor import JOINT_SENSORS
 from .observation import CAMERAS, OBS_MODES
 from .reward import REWARD_SHAPINGS
 from .robot_draw import ROBOT_RANDOMIZATIONS, robot_file_model
 
 __all__ = ["RENDER_CAMERAS", "RENDER_MODES", "add_robot_arguments", "check_arguments", "check_flag", "check_choice",
-           "check_reset_options", "check_arm_file", "robot_kwargs"]
+           "check_reset_options", "check_arm_file", "check_robot_flags", "robot_kwargs", "ROBOT_FLAGS"]
 
 RENDER_CAMERAS = ("overview", "wrist_cam", "closeup")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -39,6 +40,7 @@ def check_arguments(
     render_width: int, render_height: int, render_camera: str, reset_noise: float, start_grasped_prob: float,
     ctc_friction_ff: bool, visual_randomization: bool, liquid_observer: bool, first_image: bool,
     reward_shaping: str, robot: Any = None, belief: Any = None, robot_randomization: str = "none",
+    joint_sensor: str = "exact",
 ) -> tuple[int, int]:
     """Check ``ViperXPour-v0``'s arguments (``unknown``: any others, refused naming ``valid``);
     returns ``image_size`` as (H, W)."""
@@ -53,6 +55,7 @@ def check_arguments(
     check_choice("render_camera", render_camera, RENDER_CAMERAS)
     check_choice("reward_shaping", reward_shaping, REWARD_SHAPINGS)
     check_choice("robot_randomization", robot_randomization, ROBOT_RANDOMIZATIONS)
+    check_choice("joint_sensor", joint_sensor, JOINT_SENSORS)
     check_arm_file("robot", robot)
     check_arm_file("belief", belief)
     if render_mode is not None:
@@ -104,8 +107,9 @@ def check_reset_options(env_id: str, options: Any, accepted: tuple[str, ...]) ->
 
 
 def add_robot_arguments(parser: Any) -> None:
-    """``--robot``, ``--belief`` and ``--robot-randomization`` on an argparse ``parser``: the same
-    flags on every command that makes pour envs (read back with :func:`robot_kwargs`)."""
+    """``--robot``, ``--belief``, ``--robot-randomization`` and ``--joint-sensor`` on an argparse
+    ``parser``: the same flags on every command that makes pour envs (read back with
+    :func:`robot_kwargs`)."""
     parser.add_argument("--robot", type=Path, default=None,
                         help="the simulated arm: an MJCF with the shipped arm's joint and body names (e.g. what "
                              "'python -m dynamics identify --write-model' writes); default the shipped arm")
@@ -115,16 +119,35 @@ def add_robot_arguments(parser: Any) -> None:
     parser.add_argument("--robot-randomization", default="none", choices=list(ROBOT_RANDOMIZATIONS),
                         help="a simulated arm drawn at every reset (envs.robot_draw): dynamics = masses, inertias, "
                              "COMs, damping, friction; full = also servo gains, a tool payload and an action latency")
+    parser.add_argument("--joint-sensor", default="exact", choices=list(JOINT_SENSORS),
+                        help="the joint readings (envs.joint_sensor): exact = the simulator's; dynamixel = observed "
+                             "angles on 4096 ticks a turn and velocities in 0.229 rpm, and the liquid observer "
+                             "reads noisy torques")
+
+
+#: The env argument of each flag of :func:`add_robot_arguments`, and its default (a flag left at it is not passed).
+ROBOT_FLAGS = {"--robot": ("robot", None), "--belief": ("belief", None),
+               "--robot-randomization": ("robot_randomization", "none"), "--joint-sensor": ("joint_sensor", "exact")}
 
 
 def robot_kwargs(args: Any) -> dict[str, Any]:
-    """The env arguments of :func:`add_robot_arguments`' flags in parsed ``args`` (only those
-    given, so a run without them makes the env it always made)."""
+    """The env arguments of :func:`add_robot_arguments`' flags in parsed ``args`` (or any object
+    with those attributes; only those given, so a run without them makes the env it always made)."""
     out: dict[str, Any] = {}
-    if args.robot is not None:
-        out["robot"] = str(args.robot)
-    if args.belief is not None:
-        out["belief"] = str(args.belief)
-    if args.robot_randomization != "none":
-        out["robot_randomization"] = args.robot_randomization
+    for name, default in ROBOT_FLAGS.values():
+        value = getattr(args, name)
+        if value != default:
+            out[name] = str(value) if isinstance(value, os.PathLike) else value
     return out
+
+
+def check_robot_flags(args: Any) -> None:
+    """Refuse bad values of :func:`add_robot_arguments`' flags in ``args`` (parsed, or any object with
+    those attributes) before any work: ``ValueError`` naming the flag and the value (an arm file that
+    is missing, does not load or is not this arm; a choice not offered)."""
+    for flag, (name, _) in ROBOT_FLAGS.items():
+        value = getattr(args, name)
+        if name in ("robot", "belief"):
+            check_arm_file(flag, value)
+        else:
+            check_choice(flag, value, ROBOT_RANDOMIZATIONS if name == "robot_randomization" else JOINT_SENSORS)

@@ -63,7 +63,7 @@ the lift; 0 while the gripper holds nothing), ``observed_com_m`` (3,) m in the p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -75,7 +75,7 @@ from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCIT
 from . import scene as sc
 from .vx300s import ArmHandles, RobotModel
 
-__all__ = ["LiquidObserver", "LiquidReading", "JointSensor", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
+__all__ = ["LiquidObserver", "LiquidReading", "JointSensor", "JointReader", "GAP_MIN", "GAP_OPEN_MARGIN", "LIFT_MIN", "OBSERVER_GAIN"]
 
 OBSERVER_GAIN = 50.0  # 1/s: the residual is τ_ext low-passed with a 20 ms time constant
 NOISY_GAIN = 3.0  # 1/s: with robot-like torque noise, a slower observer (0.3 s) averages it out
@@ -106,7 +106,7 @@ POUR_START_STD = 1.0
 @dataclass(frozen=True)
 class JointSensor:
     """Robot-like joint readings instead of the simulator's exact ones (the Dynamixel-like
-    sensor numbers of :mod:`dynamics.identification.robot_log`, issue #14), applied at every physics step.
+    sensor numbers of :mod:`dynamics.identification.robot_log`), applied at every physics step.
 
     Attributes:
         torque_noise: σ of white torque noise, a fraction of each joint's torque limit (0.01).
@@ -122,18 +122,27 @@ class JointSensor:
     velocity_unit: float = VELOCITY_UNIT
     seed: int = 0
 
-    def reader(self, limits: np.ndarray):
-        """A function (q, qd, tau) -> measured (q, qd, tau) for joints with torque ``limits`` (n,) N·m."""
-        rng = np.random.default_rng([int(self.seed), 15])
-        sigma = self.torque_noise * np.asarray(limits, float)
-        tick = 2 * np.pi / self.encoder_ticks
+    def reader(self, limits: np.ndarray) -> "JointReader":
+        """A callable (q, qd, tau) -> measured (q, qd, tau) for joints with torque ``limits`` (n,) N·m."""
+        return JointReader(self, np.asarray(limits, float))
 
-        def read(q, qd, tau):
-            tau_m = tau + sigma * rng.standard_normal(tau.shape)
-            return (np.round(q / tick) * tick, np.round(qd / self.velocity_unit) * self.velocity_unit,
-                    np.round(tau_m / self.torque_lsb) * self.torque_lsb)
 
-        return read
+class JointReader:
+    """A :class:`JointSensor`'s readings of joints with torque ``limits`` (n,) N·m, its noise drawn
+    from a generator of its own (seeded by ``sensor.seed``); an object, so that an env holding it
+    pickles and deep-copies (the copy reads on from the same generator state)."""
+
+    def __init__(self, sensor: JointSensor, limits: np.ndarray) -> None:
+        self.rng = np.random.default_rng([int(sensor.seed), 15])
+        self.sigma = sensor.torque_noise * limits
+        self.tick = 2 * np.pi / sensor.encoder_ticks
+        self.velocity_unit, self.torque_lsb = sensor.velocity_unit, sensor.torque_lsb
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured (angles rad, velocities rad/s, torques N·m) of the true ``q``, ``qd``, ``tau``."""
+        tau_m = tau + self.sigma * self.rng.standard_normal(tau.shape)
+        return (np.round(q / self.tick) * self.tick, np.round(qd / self.velocity_unit) * self.velocity_unit,
+                np.round(tau_m / self.torque_lsb) * self.torque_lsb)
 
 
 @dataclass(frozen=True)
@@ -235,6 +244,7 @@ class LiquidObserver:
         self.sensor = sensor
         if sensor is not None:
             lim = m.actuator_forcerange[:6, 1] if m.actuator_forcelimited[0] else m.actuator_ctrlrange[:6, 1]
+            self._torque_limits = np.array(lim, float)
             self._read = sensor.reader(lim)
             # White torque noise σ passes the observer's discrete first-order filter
             # (r ← (1 − K dt) r − K dt τ_noise + ...) with variance σ² K dt / (2 − K dt): the
@@ -291,9 +301,13 @@ class LiquidObserver:
         self._q[k], self._qd[k], self._tau[k] = q, qd, tau
         self._nbuf = k + 1
 
-    def reset(self) -> None:
-        """Start afresh at the env's current state (after its reset)."""
+    def reset(self, sensor_seed: int | None = None) -> None:
+        """Start afresh at the env's current state (after its reset); ``sensor_seed`` (with a
+        ``sensor``) restarts the readings' noise from that seed."""
         d = self.env.data
+        if sensor_seed is not None and self.sensor is not None:
+            self.sensor = replace(self.sensor, seed=int(sensor_seed))
+            self._read = self.sensor.reader(self._torque_limits)
         q, qd = d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_dofs].copy()
         if self.sensor is not None:
             q, qd, _ = self._read(q, qd, np.zeros(6))

@@ -9,7 +9,7 @@ read from the simulation by :func:`state_vector`; the images come from :mod:`env
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -19,12 +19,13 @@ from .tasks import TaskEntry, task_entry
 
 if TYPE_CHECKING:
     from .containers import Containers
+    from .joint_sensor import JointReadings
     from .liquid import Fractions
     from .vx300s import ArmHandles
 
 __all__ = [
     "STATE_FIELDS", "PROPRIO_FIELDS", "OBS_LAYOUT", "STATE_DIM", "PROPRIO_LAYOUT", "PROPRIO_DIM", "OBS_MODES",
-    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "layout", "observation_space", "state_vector",
+    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "copy_obs", "layout", "observation_space", "state_vector",
 ]
 
 #: One field of a flat vector: (name, size, meaning).
@@ -138,17 +139,20 @@ def observation_space(obs_mode: str, lay: ObsLayout, image_size: tuple[int, int]
 
 
 def state_vector(d: mujoco.MjData, arm: ArmHandles, bodies: Containers, *, target: np.ndarray, finger_cmd: float,
-                 fractions: Fractions, extra: list[float]) -> np.ndarray:
+                 fractions: Fractions, extra: list[float], readings: JointReadings | None = None) -> np.ndarray:
     """The "state" observation of state ``d``: :data:`STATE_FIELDS` then a task's ``extra`` values,
     float32 (state_dim,). ``target`` (6,) rad and ``finger_cmd`` are the arm's last commands,
-    ``fractions`` the liquid's count of this step."""
-    q = d.qpos[arm.arm_qpos]
+    ``fractions`` the liquid's count of this step; ``readings`` read the arm's joint angles and
+    velocities (``qpos``, ``qvel`` and the angles in ``target_offset``; None: exact)."""
+    q, qd = d.qpos[arm.arm_qpos], d.qvel[arm.arm_dofs]
+    if readings is not None:
+        q, qd = readings.read(q, qd)
     grasp, cup_mouth, glass_mouth, _ = bodies.points(d)
     pinch = d.site_xpos[arm.pinch_site]
     gap = arm.spec.pad_gap(d.qpos[arm.finger_qpos[0]])
     values = {
         "qpos": q,
-        "qvel": d.qvel[arm.arm_dofs],
+        "qvel": qd,
         "gripper_gap": [gap],
         "pinch_pos": pinch,
         "cup_pos": d.xpos[bodies.cup_id],
@@ -162,3 +166,10 @@ def state_vector(d: mujoco.MjData, arm: ArmHandles, bodies: Containers, *, targe
     }
     out = np.concatenate([values[name] for name, _, _ in STATE_FIELDS] + [extra])
     return out.astype(np.float32)
+
+
+def copy_obs(obs: Any) -> Any:
+    """A copy of an observation (an array, or a dict of arrays)."""
+    if isinstance(obs, dict):
+        return {k: v.copy() for k, v in obs.items()}
+    return obs.copy()

@@ -75,7 +75,8 @@ class ViperXPourAmountEnv(ViperXPourEnv):
     * v0: first version (2026-12).
     * v0, revision (same id): ``reset(options={"target_ml": v})`` sets the episode's target
       (it was silently ignored), bounded to the drawn range; unknown option keys are refused.
-      The argument checks and pickling of ``ViperXPour-v0``'s revision.
+      The argument checks and pickling of ``ViperXPour-v0``'s revision. Its ``robot``, ``belief``,
+      ``robot_randomization`` arguments and the ``joint_sensor`` argument (default unchanged).
     """
 
     _KWARGS = ViperXPourEnv._KWARGS + ("tolerance_ml",)

@@ -17,9 +17,9 @@ from .episode_plot import pour_episode_plot
 from .kinematics import ArmIK
 from .layout import GRASPED_LIFT, grasped_start, place, sample_layout
 from .liquid import Fractions
-from .liquid_observer import LiquidObserver
+from .joint_sensor import JointReadings
 from .obs_render import ObservationCamera, SceneView
-from .observation import FIRST_IMAGE, ObsLayout, observation_space, state_vector
+from .observation import FIRST_IMAGE, ObsLayout, copy_obs, observation_space, state_vector
 from .reward import RewardConfig, pour_terms, shaping_terms
 from .tasks import ENV_ID, TaskEntry, task_entry
 from .robot_draw import RobotDraw
@@ -167,6 +167,8 @@ class ViperXPourEnv(gym.Env):
     * ``robot`` / ``belief`` (None: the shipped arm), ``robot_randomization`` ("none", "dynamics",
       "full"): the simulated arm's MJCF, the arm the controller, observer and expert believe, an arm
       drawn per reset into ``info["robot"]`` (simulated only, never observed); :mod:`envs.robot_draw`.
+    * ``joint_sensor`` ("exact"): "dynamixel" observes arm joint angles on 4096 ticks a turn, velocities in
+      0.229 rpm (the pad gap exact) and weighs the liquid from noisy torques; :mod:`envs.joint_sensor`.
     * ``liquid_observer`` (True): weigh the liquid from the joint readings
       (:mod:`envs.liquid_observer`). False builds no observer (no EOM derived for it, no
       work per step) and leaves its info keys (``observed_*``, ``arm_moving``) out;
@@ -198,6 +200,7 @@ class ViperXPourEnv(gym.Env):
       has none; they were ignored). The env can be pickled and deep-copied (a copy steps as
       the original does). Observations, rewards and the physics are unchanged.
       The ``robot``, ``belief`` and ``robot_randomization`` arguments (their defaults change nothing).
+      The ``joint_sensor`` argument (default unchanged).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 25}
@@ -206,7 +209,7 @@ class ViperXPourEnv(gym.Env):
         "obs_mode", "controller", "render_mode", "n_particles", "liquid_ml", "image_size", "camera",
         "render_width", "render_height", "render_camera", "reset_noise", "start_grasped_prob",
         "ctc_friction_ff", "visual_randomization", "liquid_observer", "first_image", "reward_shaping",
-        "robot", "belief", "robot_randomization",
+        "robot", "belief", "robot_randomization", "joint_sensor",
     )
     #: The keys ``reset(options=...)`` accepts (any other is refused); none for this task.
     RESET_OPTIONS: tuple[str, ...] = ()
@@ -245,6 +248,7 @@ class ViperXPourEnv(gym.Env):
         robot: str | None = None,
         belief: str | None = None,
         robot_randomization: str = "none",
+        joint_sensor: str = "exact",
         **unknown: Any,
     ) -> None:
         image_size = check_arguments(
@@ -254,6 +258,7 @@ class ViperXPourEnv(gym.Env):
             reset_noise=reset_noise, start_grasped_prob=start_grasped_prob, ctc_friction_ff=ctc_friction_ff,
             visual_randomization=visual_randomization, liquid_observer=liquid_observer, first_image=first_image,
             reward_shaping=reward_shaping, robot=robot, belief=belief, robot_randomization=robot_randomization,
+            joint_sensor=joint_sensor,
         )
 
         self.obs_mode = obs_mode
@@ -268,6 +273,7 @@ class ViperXPourEnv(gym.Env):
         self.reset_noise = float(reset_noise)
         self.start_grasped_prob = float(start_grasped_prob)
         self.reward_shaping = reward_shaping
+        self.joint_sensor, self._readings = joint_sensor, JointReadings(joint_sensor)  # the arm's joint readings
         self.reward_config = self._reward_config(reward_shaping)
         self.frame_skip = FRAME_SKIP
 
@@ -306,7 +312,7 @@ class ViperXPourEnv(gym.Env):
         self.controller = make_controller(controller, m, self.arm, belief=self.belief, friction_ff=bool(ctc_friction_ff))
         # info["observed_liquid_ml"], from joint readings only; it reads the physics and
         # changes none of it, so leaving it out changes no observation, reward or step.
-        self.liquid_observer = LiquidObserver(self) if liquid_observer else None
+        self.liquid_observer = self._readings.observer(self) if liquid_observer else None
         self._ik: ArmIK | None = None
         self.visual_randomization = bool(visual_randomization)
         self._visuals = VisualRandomizer(m, self.cup_id, self.glass_id)
@@ -372,8 +378,8 @@ class ViperXPourEnv(gym.Env):
             self.controller.step(d, self.target, self.target, self._finger_target(), self.frame_skip)
         self.controller.reset_stats()
         self.robot.apply(drawn)  # placed and settled on the nominal arm, the drawn one from the first step
-        if self.liquid_observer is not None:
-            self.liquid_observer.reset()
+        if self.liquid_observer is not None:  # robot-like readings' noise: from the episode's seed
+            self.liquid_observer.reset(sensor_seed=self._readings.noise_seed(seed, self.np_random_seed))
         self._warn0 = [d.warning[w].number for w in self._bad_warnings]
         # What cup_rise and cup_clearance count from (a grasped start counts as lifted already).
         self._cup_rest_z, self._cup_floor_z = self.bodies.rest_heights(d, held=grasped, lift=GRASPED_LIFT)
@@ -419,7 +425,7 @@ class ViperXPourEnv(gym.Env):
             info = self._info(self._fr, False, {}, self.cup_in_glass())
             info["unstable"] = True
             info["is_success"] = False  # a blown-up simulation never counts as a pour
-            return _copy_obs(self._last_obs), 0.0, False, True, info
+            return copy_obs(self._last_obs), 0.0, False, True, info
 
         fr = self._fractions()
         grasped = self.bodies.is_grasped(self.data)
@@ -536,7 +542,7 @@ class ViperXPourEnv(gym.Env):
 
     def _state_vector(self) -> np.ndarray:
         return state_vector(self.data, self.arm, self.bodies, target=self.target, finger_cmd=self.finger_cmd,
-                            fractions=self._fr, extra=self._extra_state())
+                            fractions=self._fr, extra=self._extra_state(), readings=self._readings)
 
     def _proprio(self, state: np.ndarray) -> np.ndarray:
         return state[self._proprio_index].astype(np.float32)
@@ -592,9 +598,3 @@ class ViperXPourEnv(gym.Env):
     def close(self):
         self._obs_camera.close()
         self._view.close()
-
-
-def _copy_obs(obs: Any) -> Any:
-    if isinstance(obs, dict):
-        return {k: v.copy() for k, v in obs.items()}
-    return obs.copy()

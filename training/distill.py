@@ -30,6 +30,10 @@
    (command, wall time, data and fit statistics). ``python -m training.evaluate --policy
    OUT/policy.zip`` loads it like the state policy.
 
+``--robot``, ``--belief``, ``--robot-randomization`` and ``--joint-sensor`` (the env arguments of the
+same names) go into every env of the run and the policy's ``env_kwargs``: with ``--robot-randomization
+full`` each demonstration episode (DART) is on a newly drawn arm.
+
 The student never reads the state at run time: the policy's observation space is the ``"rgb"``
 observation (``image``, ``proprio``) plus the time feature.
 
@@ -44,6 +48,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from envs.arguments import add_robot_arguments
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import CAMERAS
 from outputs import argtypes, to_jsonable
@@ -107,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="tuning-seed episodes at the end")
     ap.add_argument("--eval-seed", type=argtypes.seed, default=d.eval_seed)
     ap.add_argument("--no-progress", action="store_true")
+    add_robot_arguments(ap)  # in every env of the run: the expert's demonstrations are on these arms
     return ap
 
 
@@ -128,7 +134,8 @@ def parse_args(argv: list[str] | None = None) -> DistillRequest:
                           layout_every=ns.layout_every, layout_grasped=ns.layout_grasped, n_envs=ns.n_envs,
                           seed=ns.seed,
                           eval_episodes=ns.eval_episodes, eval_seed=ns.eval_seed, progress=not ns.no_progress,
-                          command=command)
+                          command=command, robot=ns.robot, belief=ns.belief,
+                          robot_randomization=ns.robot_randomization, joint_sensor=ns.joint_sensor)
 
 
 def main(argv: list[str] | None = None) -> int:

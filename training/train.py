@@ -12,6 +12,10 @@ policy kept in ``RUN/best/``, atomic checkpoints in ``RUN/checkpoints/`` and log
 
 Resume an interrupted run with ``--out RUN --resume`` (same settings, from the last checkpoint,
 replay buffer included). Ctrl-C (or SIGTERM) during RL saves a checkpoint before exiting (code 130).
+
+``--robot``, ``--belief``, ``--robot-randomization`` and ``--joint-sensor`` set the env arguments of
+the same names: each is ``--set env_kwargs.NAME=VALUE`` (kept in ``RUN/run.json``, the policy's
+``env_kwargs`` and the evaluations' env), checked before any work.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import signal
 import sys
 from pathlib import Path
 
+from envs.arguments import add_robot_arguments, check_robot_flags, robot_kwargs
 from envs.controllers import CONTROLLER_NAMES
 from envs.pour_env import OBS_MODES
 from outputs import argtypes, to_jsonable
@@ -52,15 +57,33 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env-id", default=None, help=f"Gymnasium id (default {POUR_ENV_ID})")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_robot_arguments(ap)
     return ap
 
 
+def robot_overrides(ns: argparse.Namespace) -> list[str]:
+    """The robot flags given in ``ns`` as config overrides, ``env_kwargs.NAME=VALUE`` (VALUE as JSON)."""
+    return [f"env_kwargs.{name}={json.dumps(value)}" for name, value in robot_kwargs(ns).items()]
+
+
 def parse_args(argv: list[str] | None = None) -> TrainRequest:
-    """The command line as a :class:`TrainRequest`."""
-    ns = build_parser().parse_args(argv)
+    """The command line as a :class:`TrainRequest`; a bad robot flag (a missing or foreign arm file)
+    exits with code 2 naming it, before any work."""
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    try:
+        check_robot_flags(ns)
+    except ValueError as exc:
+        parser.error(str(exc))
+    robot = robot_overrides(ns)
+    both = sorted({o.split("=", 1)[0] for o in robot} & {o.split("=", 1)[0].strip() for o in ns.overrides or []})
+    if both:
+        parser.error(f"{', '.join(both)}: set by a robot flag and by --set; give one")
+    overrides = (ns.overrides or []) + robot if robot else ns.overrides
     return TrainRequest(out=ns.out, resume=ns.resume, algo=ns.algo, obs=ns.obs, controller=ns.controller,
-                        steps=ns.steps, n_envs=ns.n_envs, envs_per_worker=ns.envs_per_worker, seed=ns.seed, env_id=ns.env_id, config=ns.config,
-                        overrides=ns.overrides, device=ns.device, progress=not ns.no_progress)
+                        steps=ns.steps, n_envs=ns.n_envs, envs_per_worker=ns.envs_per_worker, seed=ns.seed,
+                        env_id=ns.env_id, config=ns.config, overrides=overrides, device=ns.device,
+                        progress=not ns.no_progress)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from envs.arguments import check_robot_flags, robot_kwargs
 from envs.pour_env import CAMERAS, FIRST_IMAGE
 from outputs import OutputPathError, argtypes, check_output_path
 from training import POUR_ENV_ID
@@ -16,8 +17,8 @@ from training.image_policy import ANCHORS
 from training.policy_io import read_meta, sibling
 from training.request import RunRequest
 
-__all__ = ["DistillRequest", "DistillResult", "student_spec", "teacher_spec", "head_spec", "HEAD_INPUTS",
-           "check_request"]
+__all__ = ["DistillRequest", "DistillResult", "student_spec", "teacher_spec", "head_spec", "expert_spec",
+           "HEAD_INPUTS", "check_request"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -25,6 +26,9 @@ class DistillRequest(RunRequest):
     """What to distil (the ``python -m training.distill`` options as keywords).
 
     Sizes in pixels, noise in action units (the env's [-1, 1] actions), seeds are episode seeds.
+    ``robot``, ``belief``, ``robot_randomization`` and ``joint_sensor`` are the env arguments of the
+    same names (``--robot`` ...; :func:`envs.arguments.add_robot_arguments`), in every env the run
+    makes (the expert's demonstrations, the head-only episodes, the layouts, the evaluation).
     """
 
     out: Path
@@ -62,6 +66,10 @@ class DistillRequest(RunRequest):
     eval_seed: int = 6000
     progress: bool = True
     command: str | None = None
+    robot: Path | None = None
+    belief: Path | None = None
+    robot_randomization: str = "none"
+    joint_sensor: str = "exact"
 
 
 @dataclass
@@ -86,7 +94,7 @@ class DistillResult:
 def student_spec(req: DistillRequest) -> EnvSpec:
     """The env the student acts in (and is evaluated in): the plain ``"rgb"`` observation (with
     ``first_image``, the reset's image too) and the time feature."""
-    kwargs: dict[str, Any] = {"camera": req.camera, "image_size": req.image_size}
+    kwargs: dict[str, Any] = {"camera": req.camera, "image_size": req.image_size, **robot_kwargs(req)}
     if req.first_image:
         kwargs[FIRST_IMAGE] = True
     return EnvSpec(POUR_ENV_ID, obs_mode="rgb", controller=req.controller, env_kwargs=kwargs, time_feature=True)
@@ -100,7 +108,13 @@ def teacher_spec(req: DistillRequest) -> EnvSpec:
 
 def head_spec(req: DistillRequest) -> EnvSpec:
     """The env of the head-only expert episodes: the state observation with the time feature."""
-    return EnvSpec(POUR_ENV_ID, obs_mode="state", controller=req.controller, time_feature=True)
+    return expert_spec(req).replace(time_feature=True)
+
+
+def expert_spec(req: DistillRequest) -> EnvSpec:
+    """The env the scripted expert is made for (its controller and the arm it believes): the state
+    observation with the run's robot arguments."""
+    return EnvSpec(POUR_ENV_ID, obs_mode="state", controller=req.controller, env_kwargs=robot_kwargs(req))
 
 
 #: What the head is cloned on: the estimator's output, or the privileged state (see the module docstring).
@@ -156,6 +170,7 @@ def check_request(req: DistillRequest) -> None:
         argtypes.check_finite(getattr(req, name), f"--{name.replace('_', '-')}")
     req.check_run_fields()
     argtypes.check_seed(req.eval_seed, "--eval-seed")
+    check_robot_flags(req)  # --robot, --belief, --robot-randomization, --joint-sensor
     student_spec(req).check_fields({"controller": "--controller"})
     if req.camera not in CAMERAS:
         raise ValueError(f"--camera {req.camera!r}: choose one of {', '.join(CAMERAS)}")

@@ -16,7 +16,6 @@ from stable_baselines3 import SAC
 from envs.rollout import evaluate_episodes
 from outputs import provenance, to_jsonable
 from training.imitation import demos
-from training.env_spec import EnvSpec
 from training.experts import expert_factory_for
 from training.image_policy import POUR_STATE_INDEX, StateEstimator, vecnorm_std
 from training.imitation.distill_data import (HEAD_SEED, KEPT_KEYS, LAYOUT_SEED, Dataset, _ExpertOnState,
@@ -28,7 +27,8 @@ from training.imitation.distill_fits import (_build_model, estimator_errors, fit
 from training.imitation.distill_labels import (anchor_targets, camera_projection, grasp_moment,
                                                held_cup_pose, pour_onset_tilt, student_arm_chain)
 from training.imitation.distill_request import (DistillRequest, DistillResult, check_request,
-                                                _check_run_folder, student_spec, teacher_spec)
+                                                _check_run_folder, expert_spec, student_spec,
+                                                teacher_spec)
 from training.policy_io import LoadedPolicy, atomic_write_json, load_policy, read_meta, save_policy
 from training.rl.vec import close_vec_env, make_vec_env
 
@@ -96,7 +96,7 @@ def _run(req: DistillRequest, student_env) -> DistillResult:
         return meta
 
     try:
-        expert = expert_factory_for(EnvSpec(controller=req.controller))
+        expert = expert_factory_for(expert_spec(req))  # the arm the run's envs believe (belief=)
         factory = lambda: _ExpertOnState(expert())  # noqa: E731
         tc = time.monotonic()
         raw = demos.collect(venv, factory, req.episodes, noise_std=req.noise_std, seed=req.seed,
