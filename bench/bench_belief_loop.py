@@ -65,8 +65,9 @@ def identify_arm(seed: int, *, work: Path, duration: float = LOG_DURATION, reg=N
     truth_f = np.array([arm.summary["joints"][n]["frictionloss"] for n in names])
     got_d = np.array([doc["joints"][n]["damping"] for n in names])
     got_f = np.array([doc["joints"][n]["frictionloss"] for n in names])
-    masses = {b: {"truth_kg": v["mass_kg"], "identified_kg": doc["links"].get(b, {}).get("mass")}
-              for b, v in arm.summary["bodies"].items()}
+    # The identified masses are per link (a joint's body and the bodies welded to it), the truth per body.
+    masses = {"truth_body_kg": {b: v["mass_kg"] for b, v in arm.summary["bodies"].items()},
+              "identified_link_kg": {j: v["mass"] for j, v in doc["links"].items()}}
     return {"arm": str(arm.path), "belief": str(ident), "draw": arm.summary, "log_s": duration,
             "make_log_s": t1 - t0, "identify_s": time.perf_counter() - t1,
             "damping_err_pct": dict(zip(names, (100 * (got_d / truth_d - 1)).tolist())),

@@ -211,7 +211,7 @@ def _line(s: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, write_json
 
-    from .arguments import add_robot_arguments, check_arm_file, robot_kwargs
+    from .arguments import add_robot_arguments, check_robot_flags, robot_kwargs
     from .controllers import CONTROLLER_NAMES
     from .liquid_observer import NOISY_GAIN, OBSERVER_GAIN, JointSensor
     from .tasks import TASK_ENV_IDS
@@ -262,11 +262,13 @@ def main(argv: list[str] | None = None) -> int:
         kw["friction"] = (fm.with_width(SOFT_FRICTION_WIDTH), fp)
         source = f"identified: python -m dynamics identify --json {args.friction}"
     env_kwargs = robot_kwargs(args)
-    for name in ("robot", "belief"):  # a file of another arm is refused by name before any episode
-        try:
-            check_arm_file(name, env_kwargs.get(name))
-        except ValueError as exc:
-            p.error(f"--{exc}")
+    try:  # a file of another arm is refused by name before any episode
+        check_robot_flags(args)
+    except ValueError as exc:
+        p.error(str(exc))
+    if "joint_sensor" in env_kwargs:
+        p.error(f"--joint-sensor {args.joint_sensor}: here the observer's readings are chosen by --sensor "
+                "(noisy: the same robot-like readings); leave --joint-sensor out")
     s = evaluate(args.episodes, args.seed, args.controller, env_id=args.env, observer_kwargs=kw, progress=True,
                  friction_source=source, env_kwargs=env_kwargs)
     print(_line(s))

@@ -283,3 +283,19 @@ def test_a_drawn_arm_file_is_the_draw_and_the_env_simulates_it(tmp_path):
     with pytest.raises(SystemExit) as e:  # a missing folder is refused before drawing
         main(["--seed", "1", "--out", str(tmp_path / "no" / "arm.xml")])
     assert e.value.code == 2
+
+
+def test_observer_eval_refuses_another_arm_and_joint_sensor_before_any_episode(tmp_path, capsys):
+    from envs.observer_eval import main
+
+    wrong = _write_arm(tmp_path, "wrong.xml", rename=("elbow", "elbow_2"))
+    for argv, said in ((["--belief", str(wrong)], "--belief: .*has no joint 'elbow'"),
+                       (["--robot", str(tmp_path / "none.xml")], "--robot: no arm MJCF file"),
+                       (["--joint-sensor", "dynamixel"], "--joint-sensor dynamixel: .*--sensor")):
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--episodes", "1", "--json", str(tmp_path / "out.json")])
+        assert e.value.code == 2
+        import re
+
+        assert re.search(said, capsys.readouterr().err)
+    assert not (tmp_path / "out.json").exists()

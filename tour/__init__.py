@@ -11,12 +11,16 @@ Stages (``--only`` picks some):
   expert    the model-based expert pours once: video, still, rerun recording
   policy    the shipped SB3 state policy pours once: video, rerun recording
   image_policy  the shipped image policy (camera + proprioception only) pours once
+  arm       an arm that is not the file: draw one, log it as a robot would, identify it, and
+            weigh the liquid on it believing the shipped file and then the identified model
 
 Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
 ``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``,
 ``expert_amount.json``;
 ``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``image_policy_pour.mp4``,
-``image_policy.json``, ``image_policy.rrd``; ``summary.json``. Open a recording
+``image_policy.json``, ``image_policy.rrd``; ``arm/`` (``arm.xml`` and ``arm.json``: the drawn
+arm; ``log.npz``: its robot-like log, the truth beside it; ``id.xml``, ``id.json``: the
+identified model; ``observer_nominal.json``, ``observer_identified.json``); ``summary.json``. Open a recording
 with ``rerun out/expert.rrd``.
 
 The folder is marked as the tour's (``.viperx-pour-tour.json``), so running the tour again
@@ -207,8 +211,40 @@ def foreign_contents(out: Path) -> str | None:
     return f"is not empty ({shown})"
 
 
+ARM_SEED = 3  # the tour's drawn arm (any seed draws another)
+
+
+def stage_arm(out: Path) -> dict:
+    """From a log to a pour on an arm that differs from the file: the commands a lab would run,
+    with a drawn arm standing in for the real one."""
+    import json
+
+    from dynamics.cli import main as dynamics_main
+    from envs.draw_arm import main as draw_main
+    from envs.observer_eval import main as observer_main
+
+    d = out / "arm"
+    d.mkdir(exist_ok=True)
+    arm, log, ident = d / "arm.xml", d / "log.npz", d / "id.xml"
+    _run(draw_main, ["--seed", str(ARM_SEED), "--out", str(arm), "--json", str(d / "arm.json")], "envs.draw_arm")
+    _run(dynamics_main, ["make-log", "--model", str(arm), "--unperturbed", "--robot-seed", str(ARM_SEED),
+                         "--duration", "300", "--out", str(log)], "dynamics")
+    _run(dynamics_main, ["identify", "--data", str(log), "--inertial", "--json", str(d / "id.json"),
+                         "--write-model", str(ident)], "dynamics")
+    errors = {}
+    for name, belief in (("nominal", []), ("identified", ["--belief", str(ident)])):
+        path = d / f"observer_{name}.json"
+        _run(observer_main, ["--controller", "ctc", "--episodes", "1", "--seed", "0", "--robot", str(arm), *belief,
+                             "--json", str(path)], "envs.observer_eval")
+        errors[name] = json.loads(path.read_text())["error_moving_ml"]["median"]
+    console.print(f"liquid observer on arm {ARM_SEED}, median error while moving: believing the shipped file "
+                  f"{errors['nominal']:.1f} ml, believing the identified model {errors['identified']:.1f} ml")
+    return {"arm": str(arm), "identified": str(ident), "observer_median_moving_ml": errors}
+
+
 STAGES = {"model": stage_model, "eom": stage_eom, "friction": stage_friction,
-          "expert": stage_expert, "policy": stage_policy, "image_policy": stage_image_policy}
+          "expert": stage_expert, "policy": stage_policy, "image_policy": stage_image_policy,
+          "arm": stage_arm}
 
 
 def main(argv: list[str] | None = None) -> int:
