@@ -253,46 +253,73 @@ def record_episode(
     camera: str = "closeup",
     env_id: str = ENV_ID,
     perception: str = "state",
+    shadows: bool = True,
 ) -> dict:
     """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
+
+    Only the frames the video keeps are rendered (a GIF's every GIF_STRIDE-th, see
+    :func:`outputs.video.frame_step`); the still is rendered from the physics saved at its step.
 
     Args:
         path: output file; its suffix chooses the format; its folder must exist.
         still: optional PNG path for one frame at the height of the pour.
         camera: the env's ``render_camera`` ("closeup", "overview" or "wrist_cam").
-    Returns: the final ``info`` plus ``frames`` and the written paths.
+        shadows: False renders without the model's shadows: a quicker, flatter preview (on a
+            software renderer such as llvmpipe the shadow map is most of a frame's cost); the
+            observation images, rendered without shadows either way, are unchanged.
+    Returns: the final ``info`` plus ``frames`` (the episode's frame count: its steps and the
+    reset) and the written paths.
     """
+    import copy
+
     import imageio.v2 as imageio
+    import mujoco
 
     from outputs import check_output_path, write_video
+    from outputs.video import frame_step
 
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     if still is not None:
         still = check_output_path(still, what="still", suffixes=(".png",))
     env = _make_env(env_id, controller=controller, render_mode="rgb_array", render_width=width,
                     render_height=height, render_camera=camera)
+    if not shadows:
+        env.unwrapped.model.vis.quality.shadowsize = 0  # read when the renderer is made
+    step = frame_step(path)
     frames: list = []
+    n_frames = 0
     last: dict = {}
-    best = {"flight": -1.0, "frame": None}
+    best = {"flight": -1.0, "frame": None, "data": None}
 
     def grab(env_, obs, action, reward, info, t):
-        frame = env_.render()
-        frames.append(frame)
+        nonlocal n_frames
+        n_frames += 1
+        frame = env_.render() if t % step == 0 else None
+        if frame is not None:
+            frames.append(frame)
         last.clear()
         last.update(info)
-        if t == 0:
+        if t == 0 or still is None:
             return
-        # The still: the frame with most liquid in the air (mid-pour).
+        # The still: the frame with most liquid in the air (mid-pour); a frame the video skips
+        # is rendered after the episode from a copy of the physics at its step.
         flight = info["fraction_outside"] - info["fraction_spilled"]
-        if flight > best["flight"] or best["frame"] is None:
-            best.update(flight=flight, frame=frame)
+        if flight > best["flight"] or (best["frame"] is None and best["data"] is None):
+            data = None if frame is not None else copy.copy(env_.unwrapped.data)
+            best.update(flight=flight, frame=frame, data=data)
 
-    expert = expert_for(env, perception=perception)
-    run_episode(env, _CameraExpertRun(expert) if perception == "camera" else expert, seed, on_step=grab)
-    env.close()
-    write_video(path, frames, fps=fps)
+    try:
+        expert = expert_for(env, perception=perception)
+        run_episode(env, _CameraExpertRun(expert) if perception == "camera" else expert, seed, on_step=grab)
+        if still is not None and best["frame"] is None:
+            u = env.unwrapped
+            mujoco.mj_copyData(u.data, u.model, best["data"])
+            best["frame"] = env.render()
+    finally:
+        env.close()
+    write_video(path, frames, fps=fps, step=step)
     out = {k: v for k, v in last.items() if k != "reward_terms"}
-    out.update(frames=len(frames), video=str(path))
+    out.update(frames=n_frames, video=str(path))
     if still is not None:
         imageio.imwrite(still, best["frame"])
         out["still"] = str(still)

@@ -104,13 +104,26 @@ def test_cli_refuses_bad_output_paths_before_any_episode(tmp_path, monkeypatch, 
 
 
 def test_record_episode_writes_gif_and_still(tmp_path):
-    res = record_episode(tmp_path / "pour.gif", seed=1, width=96, height=72, still=tmp_path / "still.png")
-    assert (tmp_path / "pour.gif").stat().st_size > 1000
+    """A GIF of the whole episode (every GIF_STRIDE-th frame: the only ones rendered) that decodes,
+    and a mid-pour still (rendered after the episode from the physics saved at its step). Without
+    shadows: on llvmpipe the shadow map is most of a frame's cost, and it is no part of what is checked."""
     import imageio.v2 as imageio
 
+    from outputs.video import GIF_STRIDE
+
+    res = record_episode(tmp_path / "pour.gif", seed=1, width=96, height=72, still=tmp_path / "still.png",
+                         shadows=False)
+    assert (tmp_path / "pour.gif").stat().st_size > 1000
     still = imageio.imread(tmp_path / "still.png")
     assert still.shape == (72, 96, 3)
     assert res["frames"] > 100 and res["is_success"]
+    gif = [np.asarray(f)[..., :3].astype(float) for f in imageio.mimread(tmp_path / "pour.gif")]
+    assert len(gif) == -(-res["frames"] // GIF_STRIDE) and gif[0].shape == still.shape
+    # The still is the pour (this seed's is at step 257, a step the GIF skips), not the episode's
+    # start or end: its nearest GIF frame is in the middle half, much nearer than the first and last.
+    diffs = [np.abs(f - still).mean() for f in gif]
+    k = int(np.argmin(diffs))
+    assert len(gif) // 4 < k < 3 * len(gif) // 4 and diffs[k] < 0.5 * min(diffs[0], diffs[-1]), (k, diffs[k])
     with pytest.raises(ValueError, match=r"\.mp4 or \.gif"):
         record_episode(tmp_path / "pour.avi")
     with pytest.raises(ValueError, match="folder does not exist"):

@@ -232,6 +232,15 @@ def test_the_one_video_writer(tmp_path):
     gif = Image.open(write_video(tmp_path / "v.gif", frames, fps=25))
     assert gif.n_frames == 10 // GIF_STRIDE
     assert gif.info["duration"] == 1000 * GIF_STRIDE / 25 and gif.info["loop"] == 0
+    # Given only the frames it keeps (frame_step apart, as a caller that skips rendering the rest
+    # passes them), the same GIF is written; an MP4 keeps every frame and takes no other step.
+    from outputs.video import frame_step
+
+    assert frame_step(tmp_path / "v.GIF") == GIF_STRIDE and frame_step(mp4) == 1
+    kept = write_video(tmp_path / "k.gif", frames[::GIF_STRIDE], fps=25, step=GIF_STRIDE)
+    assert kept.read_bytes() == (tmp_path / "v.gif").read_bytes()
+    with pytest.raises(ValueError, match="step must be 1 or 1"):
+        write_video(tmp_path / "k.mp4", frames[::GIF_STRIDE], fps=25, step=GIF_STRIDE)
     with pytest.raises(ValueError, match="no frames"):
         write_video(tmp_path / "e.mp4", [], fps=25)
 
