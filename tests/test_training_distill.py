@@ -232,12 +232,14 @@ def test_dataset_first_images_are_each_episodes_first_frame():
 
 def test_collected_first_images_are_what_the_env_showed():
     """Collected by the expert in a 2-env vector env across an episode's end, the looked-up first
-    image of every step equals the env's own first_image observation."""
+    image of every step equals the env's own first_image observation. The episodes are cut at 40
+    steps (the time feature and the resets are the same at any length) and the envs are in this
+    process (the lookup is the same for worker processes, which would only add their start-up)."""
     from training.rl.vec import close_vec_env, make_vec_env
 
     kw = {"obs_mode": "state+rgb", "image_size": 16, "time_feature": True, "first_image": True,
-          "liquid_observer": False}
-    venv = make_vec_env(ENV_ID, kw, 2, 0)
+          "liquid_observer": False, "max_episode_steps": 40}
+    venv = make_vec_env(ENV_ID, kw, 2, 0, subprocess=False)
     try:
         expert = expert_factory_for(EnvSpec(controller="servo"))
         raw = demos.collect(venv, lambda: distill_data._ExpertOnState(expert()), 3, replay=False)
