@@ -85,10 +85,18 @@ def test_expert_episode_values_are_the_episode(expert_recording):
     assert np.mean(radial < 0.05) >= 0.8  # glass inner radius < 50 mm
 
 
-def test_expert_cli_rejects_bad_rerun_path_before_running(tmp_path):
-    res = _run(["-m", "envs.expert", "--episodes", "1", "--rerun", str(tmp_path / "no" / "x.rrd")], tmp_path)
-    assert res.returncode == 2
-    assert "--rerun" in res.stderr and str(tmp_path / "no") in res.stderr and "Traceback" not in res.stderr
+def test_expert_cli_rejects_bad_rerun_path_before_running(tmp_path, capsys, monkeypatch):
+    """The CLI's main in this process (``python -m envs.expert`` calls it): a usage error, exit 2,
+    before any episode (an exception instead would escape the SystemExit check)."""
+    import envs.expert_runner as ex
+
+    ran = []
+    monkeypatch.setattr(ex, "run_episodes", lambda *a, **k: ran.append(1))
+    with pytest.raises(SystemExit) as e:
+        ex.main(["--episodes", "1", "--rerun", str(tmp_path / "no" / "x.rrd")])
+    assert e.value.code == 2 and not ran
+    err = capsys.readouterr().err
+    assert "--rerun" in err and str(tmp_path / "no") in err and "Traceback" not in err
     assert not (tmp_path / "no").exists()
 
 
