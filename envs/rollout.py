@@ -70,6 +70,8 @@ class EpisodeResult:
     #: Joint-tracking error of the env's controller, rad (NaN where it measures none).
     tracking_rms_rad: float = math.nan
     tracking_max_rad: float = math.nan
+    #: The simulated arm drawn at reset (``info["robot"]`` under ``robot_randomization``), else None.
+    robot: dict[str, Any] | None = None
 
 
 # on_step(env, obs, action, reward, info, t): called after reset (action None, t=0) and after each step.
@@ -88,6 +90,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = T
     if isinstance(policy, SeededPolicy):
         policy.reseed(seed)
     obs, info = env.reset(seed=seed)
+    robot = info.get("robot")
     if on_step is not None:
         on_step(env, obs, None, 0.0, info, 0)
     state, episode_start = None, np.ones((1,), dtype=bool)
@@ -115,7 +118,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, deterministic: bool = T
                          abs_error_ml=_info_float(info, "abs_error_ml"),
                          termination=info.get("termination"),
                          fraction_in_container=_info_float(info, "fraction_in_container"),
-                         target_ml=_info_float(info, "target_ml"))
+                         target_ml=_info_float(info, "target_ml"), robot=robot)
 
 
 #: Summary statistic -> EpisodeResult field ({mean, median, p90, p95, max, n} each).
@@ -146,6 +149,8 @@ def summarize(results: list[EpisodeResult], meta: dict[str, Any] | None = None,
     for r in results:
         row = asdict(r)
         row["success"] = r.is_success
+        if row["robot"] is None:  # rows of the nominal arm stay as they were
+            del row["robot"]
         rows.append({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
     stats = {k: f for k, f in SUMMARY_STATS.items() if any(row.get(f) is not None for row in rows)}
     out = episode_summary(rows=rows, stats=stats, meta=meta, provenance_at_start=provenance_at_start)

@@ -299,3 +299,16 @@ def test_observer_eval_refuses_another_arm_and_joint_sensor_before_any_episode(t
 
         assert re.search(said, capsys.readouterr().err)
     assert not (tmp_path / "out.json").exists()
+
+
+def test_evaluation_rows_carry_the_drawn_arm_and_nominal_rows_are_unchanged():
+    from envs.rollout import RandomPolicy, run_episode, summarize
+
+    drawn = _env(robot_randomization="full")
+    nominal = _env()
+    res = [run_episode(drawn, RandomPolicy(drawn.action_space), s, max_steps=2) for s in (5, 6)]
+    rows = summarize(res)["per_episode"]
+    assert [r["robot"] for r in rows] == [drawn.reset(seed=s)[1]["robot"] for s in (5, 6)]
+    assert rows[0]["robot"] != rows[1]["robot"] and rows[0]["robot"]["randomization"] == "full"
+    plain = summarize([run_episode(nominal, RandomPolicy(nominal.action_space), 5, max_steps=2)])["per_episode"][0]
+    assert "robot" not in plain
