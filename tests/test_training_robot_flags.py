@@ -116,3 +116,16 @@ def test_distill_request_refuses_a_bad_choice_naming_the_flag(tmp_path, field, v
     with pytest.raises(ValueError) as exc:
         check_request(req)
     assert flag in str(exc.value) and repr(value) in str(exc.value)
+
+
+def test_an_evaluation_chooses_the_arm_not_the_training():
+    """A policy trained on drawn arms is evaluated on the shipped arm unless the evaluation asks."""
+    from training.env_spec import EnvSpec
+    from training.evaluation.policy_eval import _spec_for
+
+    trained = EnvSpec(env_kwargs={"robot_randomization": "full", "joint_sensor": "dynamixel"}).to_meta()
+    plain = _spec_for(trained, None, None)
+    assert "robot_randomization" not in plain.env_kwargs
+    assert plain.env_kwargs["joint_sensor"] == "dynamixel"  # what the policy observes is kept
+    asked = _spec_for(trained, None, None, {"robot_randomization": "dynamics"})
+    assert asked.env_kwargs["robot_randomization"] == "dynamics"

@@ -27,7 +27,7 @@ from envs.tasks import ENV_IDS
 from training import POUR_ENV_ID
 
 __all__ = ["EnvSpec", "EnvSpecError", "CLI_NAMES", "EnvMakeError", "TimeFeature", "as_spec", "is_pour_env",
-           "CURRICULUM_KWARGS", "WRAPPER_KEYS"]
+           "CURRICULUM_KWARGS", "EVALUATION_CHOOSES", "WRAPPER_KEYS"]
 
 #: The wrapper options of a spec (not the env's arguments).
 WRAPPER_KEYS = ("time_feature",)
@@ -35,6 +35,9 @@ WRAPPER_KEYS = ("time_feature",)
 FIELD_KWARGS = ("obs_mode", "controller")
 #: Env options that make training easier but are not the task: evaluations leave them out.
 CURRICULUM_KWARGS = ("start_grasped_prob",)
+#: Env options a policy may be trained with that an evaluation chooses for itself: a policy trained
+#: on drawn arms is evaluated on the shipped arm unless the evaluation asks for drawn ones.
+EVALUATION_CHOOSES = ("robot_randomization",)
 #: What the training command lines call the spec's fields (``validate(CLI_NAMES)`` names them so).
 CLI_NAMES = {"obs_mode": "--obs", "controller": "--controller", "env_id": "--env-id"}
 #: The pour env's outcome keys that SB3's ``Monitor`` keeps in its episode records.

@@ -16,7 +16,7 @@ import numpy as np
 from envs.pour_env import FIRST_IMAGE
 from outputs import VIDEO_SUFFIXES, OutputWriteError, argtypes, check_output_path
 from recording import open_recording, step_hook
-from training.env_spec import CLI_NAMES, EnvSpec
+from training.env_spec import CLI_NAMES, EVALUATION_CHOOSES, EnvSpec
 from training.experts import expert_factory_for
 from training.policy_io import check_policy_matches_env, load_policy, read_meta, resolve_policy_path
 from envs.rollout import RandomPolicy, StepHook, evaluate_episodes, run_episode
@@ -35,7 +35,8 @@ def _spec_for(meta: dict, obs: str | None, controller: str | None,
     if not spec.is_pour:
         return spec
     changes = {k: v for k, v in (("obs_mode", obs), ("controller", controller)) if v is not None}
-    spec = spec.replace(**changes, **(env_extra or {}))
+    # The arm is the evaluation's choice (env_extra), not carried over from training.
+    spec = spec.without(*EVALUATION_CHOOSES).replace(**changes, **(env_extra or {}))
     # An image-mode option: the expert beside an image policy reads the state.
     return spec.without(FIRST_IMAGE) if spec.obs_mode == "state" else spec
 
