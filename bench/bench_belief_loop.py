@@ -36,11 +36,21 @@ LOG_DELAY = 0.005  # s
 
 
 def _seeds(text: str) -> list[int]:
+    """``--arms``: ``10000-10019`` or ``3,5`` (argparse type)."""
     out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out.extend(range(int(a), int(b or a) + 1))
+    try:
+        for part in text.split(","):
+            a, _, b = part.partition("-")
+            out.extend(range(int(a), int(b or a) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds as A-B or A,B,..., got {text!r}") from None
+    if not out:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
     return out
+
+
+def _ml(x: float | None) -> str:
+    return "—" if x is None else f"{x:.1f}"
 
 
 def identify_arm(seed: int, *, work: Path, duration: float = LOG_DURATION, reg=None) -> dict:
@@ -88,6 +98,8 @@ def run_arm(seed: int, *, controller: str, episodes: int, work: Path, duration: 
     out["runs"] = {}
     for belief in BELIEFS:
         kw = {"robot": out["arm"], **({"belief": out["belief"]} if belief == "identified" else {})}
+        # Noisy readings for the torque-metered expert's own observer too (the env's joint_sensor).
+        expert_kw = {**kw, "joint_sensor": "dynamixel"} if sensor == "noisy" else kw
         row: dict = {}
         obs_kw = ({"sensor": JointSensor(seed=seed), "gain": NOISY_GAIN} if sensor == "noisy" else None)
         t0 = time.perf_counter()
@@ -95,7 +107,7 @@ def run_arm(seed: int, *, controller: str, episodes: int, work: Path, duration: 
                      env_kwargs=kw, keep_errors=True)
         row["observer"] = {"moving": s["errors_moving_ml"], "still": s["errors_still_ml"],
                            "median_moving_ml": s["error_moving_ml"]["median"], "success_rate": s["success_rate"]}
-        e = run_episodes(episodes, 10 * seed, controller, progress=False, env_kwargs=kw, env_id=env_id,
+        e = run_episodes(episodes, 10 * seed, controller, progress=False, env_kwargs=expert_kw, env_id=env_id,
                          estimator="torque")
         row["expert"] = [{"seed": r["seed"], "is_success": bool(r["is_success"]), "abs_error_ml": r.get("abs_error_ml")}
                          for r in e["per_episode"]]
@@ -125,15 +137,17 @@ def main(argv: list[str] | None = None) -> int:
     from outputs import check_cli_outputs, provenance, write_json
 
     p = argparse.ArgumentParser(prog="python -m bench.bench_belief_loop", description=__doc__.split("\n")[0])
-    p.add_argument("--arms", default="10000-10019", help="arm seeds, e.g. 10000-10019 or 3,5")
+    p.add_argument("--arms", type=_seeds, default="10000-10019", help="arm seeds, e.g. 10000-10019 or 3,5")
     p.add_argument("--controller", default="ctc", choices=["servo", "ctc"])
     p.add_argument("--sensor", default="exact", choices=["exact", "noisy"], help="the observer's joint readings")
     p.add_argument("--episodes", type=int, default=3, help="layouts per arm (each belief), 1..10")
-    p.add_argument("--duration", type=float, default=LOG_DURATION, help="each arm's log, s")
+    p.add_argument("--duration", type=float, default=LOG_DURATION, help="each arm's log, s (10..3600)")
     p.add_argument("--work", type=Path, default=None, help="keep the arms, logs and identified files here")
     p.add_argument("--json", type=Path, required=True)
     args = p.parse_args(argv)
     check_cli_outputs(p, [("--json", args.json, (".json",))])
+    if not 10 <= args.duration <= 3600:
+        p.error(f"--duration must be in 10..3600 s, got {args.duration}")
     if not 1 <= args.episodes <= 10:
         p.error(f"--episodes must be in 1..10, got {args.episodes}")
     from dynamics.identification.identify_pipeline import nominal_regressor
@@ -144,13 +158,13 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        for seed in _seeds(args.arms):
+        for seed in args.arms:
             a = run_arm(seed, controller=args.controller, episodes=args.episodes, work=work, duration=args.duration,
                         reg=reg, sensor=args.sensor)
             arms.append(a)
             s = summarise([a])
-            print(f"arm {seed}: observer moving median nominal {s['nominal']['observer_error_moving_ml']['median']:.1f} "
-                  f"/ identified {s['identified']['observer_error_moving_ml']['median']:.1f} ml; expert "
+            print(f"arm {seed}: observer moving median nominal {_ml(s['nominal']['observer_error_moving_ml']['median'])} "
+                  f"/ identified {_ml(s['identified']['observer_error_moving_ml']['median'])} ml; expert "
                   f"{s['nominal']['expert_success_rate']:.2f} / {s['identified']['expert_success_rate']:.2f} "
                   f"(identify {a['identify_s']:.0f} s)", flush=True)
             write_json(args.json, {"runner": "bench.bench_belief_loop", "controller": args.controller,
@@ -160,8 +174,8 @@ def main(argv: list[str] | None = None) -> int:
                                    "wall_s": time.perf_counter() - t0, "provenance": started})
     s = summarise(arms)
     for b in BELIEFS:
-        print(f"{b}: observer moving median {s[b]['observer_error_moving_ml']['median']:.1f} ml, "
-              f"p90 {s[b]['observer_error_moving_ml']['p90']:.1f} ml; torque-metered expert {s[b]['expert_success_rate']:.2f}")
+        print(f"{b}: observer moving median {_ml(s[b]['observer_error_moving_ml']['median'])} ml, "
+              f"p90 {_ml(s[b]['observer_error_moving_ml']['p90'])} ml; torque-metered expert {s[b]['expert_success_rate']:.2f}")
     print(f"wrote {args.json}")
     return 0
 

@@ -29,7 +29,7 @@ import numpy as np
 from outputs import VIDEO_SUFFIXES
 
 from .controllers import CONTROLLER_NAMES
-from .arguments import add_robot_arguments, robot_kwargs
+from .arguments import add_robot_arguments, check_robot_flags, robot_kwargs
 from .expert import ESTIMATORS, PERCEPTION_MODES, expert_for
 from .rollout import EpisodeResult, run_episode, summarize
 from .tasks import ENV_ID, ENV_IDS, TASK_TABLE, task_entry, task_of
@@ -161,7 +161,7 @@ def run_episodes(
     camera = perception == "camera"
     expert = expert_for(env, perception=perception, estimator=estimator)
     policy = _CameraExpertRun(expert) if camera else expert
-    results, located, failed, observer_err, robots = [], [], [], [], []
+    results, located, failed, observer_err = [], [], [], []
     error: dict | None = None
     seeds = range(seed, seed + episodes)
     if progress:
@@ -178,7 +178,6 @@ def run_episodes(
                 def on_step(env_, obs, action, reward, info, t, s=s):
                     if t == 0:
                         log.reset(obs, info, meta={"seed": s, "controller": controller})
-                        robots.append(info.get("robot"))  # the arm drawn for this episode (robot_randomization)
                         u = env_.unwrapped  # the judge's truth (never shown to the camera expert)
                         truth.update(cup=u.data.xpos[u.cup_id].copy(), glass=u.data.xpos[u.glass_id].copy(),
                                      cup_on_table=not info.get("start_grasped", False))
@@ -215,9 +214,6 @@ def run_episodes(
     from outputs import error_stats
 
     summary["observer_error_ml"] = error_stats(observer_err)
-    for row, drawn in zip(summary["per_episode"], robots):
-        if drawn is not None:
-            row["robot"] = drawn
     if camera:
         from envs.perception import error_stats_with_misses
 
@@ -254,6 +250,7 @@ def record_episode(
     env_id: str = ENV_ID,
     perception: str = "state",
     shadows: bool = True,
+    env_kwargs: dict | None = None,
 ) -> dict:
     """Run one expert episode and write a video/GIF of it (``.mp4`` or ``.gif``).
 
@@ -282,7 +279,7 @@ def record_episode(
     if still is not None:
         still = check_output_path(still, what="still", suffixes=(".png",))
     env = _make_env(env_id, controller=controller, render_mode="rgb_array", render_width=width,
-                    render_height=height, render_camera=camera)
+                    render_height=height, render_camera=camera, **(env_kwargs or {}))
     if not shadows:
         env.unwrapped.model.vis.quality.shadowsize = 0  # read when the renderer is made
     step = frame_step(path)
@@ -394,12 +391,17 @@ def main(argv: list[str] | None = None) -> int:
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])
+    try:  # the robot flags name the flag (an arm file of another arm, say) before any episode
+        check_robot_flags(args)
+    except ValueError as exc:
+        p.error(str(exc))
+    env_kwargs = {**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
+                  **({"visual_randomization": True} if args.visual_randomization else {}),
+                  **robot_kwargs(args)} or None
     try:
         summary = run_episodes(
             args.episodes, args.seed, args.controller, args.particles, rerun=args.rerun,
-            env_kwargs={**({"ctc_friction_ff": False} if args.no_friction_ff else {}),
-                        **({"visual_randomization": True} if args.visual_randomization else {}),
-                        **robot_kwargs(args)} or None,
+            env_kwargs=env_kwargs,
             env_id=args.env, perception=args.perception, estimator=args.estimator,
         )
     except RunAborted as exc:
@@ -422,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.json}")
     if args.video is not None:
         res = record_episode(args.video, args.seed, args.controller, still=args.still, env_id=args.env,
-                             perception=args.perception)
+                             perception=args.perception, env_kwargs=env_kwargs)
         print(f"wrote {res['video']}" + (f" and {res['still']}" if "still" in res else ""))
     if summary.get("rerun_error"):  # the episodes and their JSON stand; the recording does not
         print(f"error: {summary['rerun_error']}", file=sys.stderr)

@@ -312,3 +312,17 @@ def test_evaluation_rows_carry_the_drawn_arm_and_nominal_rows_are_unchanged():
     assert rows[0]["robot"] != rows[1]["robot"] and rows[0]["robot"]["randomization"] == "full"
     plain = summarize([run_episode(nominal, RandomPolicy(nominal.action_space), 5, max_steps=2)])["per_episode"][0]
     assert "robot" not in plain
+
+
+def test_expert_and_evaluate_name_the_robot_flag_before_any_work(tmp_path, capsys):
+    from envs.expert_runner import main as expert_main
+    from training.evaluate import main as evaluate_main
+
+    wrong = _write_arm(tmp_path, "wrong.xml", rename=("elbow", "elbow_2"))
+    with pytest.raises(SystemExit) as e:
+        expert_main(["--episodes", "1", "--robot", str(wrong), "--json", str(tmp_path / "e.json")])
+    assert e.value.code == 2 and "--robot: " in capsys.readouterr().err
+    assert evaluate_main(["--policy", "sac_state_servo", "--belief", str(wrong),
+                          "--json", str(tmp_path / "v.json")]) == 2
+    assert "--belief: " in capsys.readouterr().err
+    assert not (tmp_path / "e.json").exists() and not (tmp_path / "v.json").exists()

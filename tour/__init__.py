@@ -237,8 +237,9 @@ def stage_arm(out: Path) -> dict:
         _run(observer_main, ["--controller", "ctc", "--episodes", "1", "--seed", "0", "--robot", str(arm), *belief,
                              "--json", str(path)], "envs.observer_eval")
         errors[name] = json.loads(path.read_text())["error_moving_ml"]["median"]
+    shown = {k: "—" if v is None else f"{v:.1f} ml" for k, v in errors.items()}  # None: no valid moving step
     console.print(f"liquid observer on arm {ARM_SEED}, median error while moving: believing the shipped file "
-                  f"{errors['nominal']:.1f} ml, believing the identified model {errors['identified']:.1f} ml")
+                  f"{shown['nominal']}, believing the identified model {shown['identified']}")
     return {"arm": str(arm), "identified": str(ident), "observer_median_moving_ml": errors}
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from envs.arguments import add_robot_arguments, robot_kwargs
+from envs.arguments import add_robot_arguments, check_robot_flags, robot_kwargs
 from envs.controllers import CONTROLLER_NAMES
 from outputs import VIDEO_SUFFIXES, OutputPathError, argtypes, check_output_path, write_json
 from recording import add_rerun_argument
@@ -60,12 +60,17 @@ def main(argv: list[str] | None = None) -> int:
     except OutputPathError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    try:  # the robot flags, naming the flag, before any policy is loaded
+        check_robot_flags(a)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    env_extra = {**({"visual_randomization": True} if a.visual_randomization else {}), **robot_kwargs(a)} or None
     try:
         report = run_evaluation(policy=a.policy, episodes=a.episodes, seed=a.seed, obs=a.obs,
                                 controller=a.controller, rerun=a.rerun,
                                 compare=tuple(w.strip() for w in a.compare.split(",") if w.strip()),
-                                env_extra={**({"visual_randomization": True} if a.visual_randomization else {}),
-                                           **robot_kwargs(a)} or None)
+                                env_extra=env_extra)
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -86,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rerun recording: {a.rerun} (open it with: rerun {a.rerun})")
     if a.video is not None:
         try:
-            print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller)}")
+            print(f"video: {write_video(a.video, a.policy, a.seed, a.obs, a.controller, env_extra=env_extra)}")
         except (ValueError, OSError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             rc = 2

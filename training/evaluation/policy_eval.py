@@ -105,7 +105,7 @@ def evaluate_baseline(who: str, meta: dict, episodes: int, seed: int, obs: str |
 
 
 def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str | None = None,
-                controller: str | None = None, fps: int = 25) -> Path:
+                controller: str | None = None, fps: int = 25, env_extra: dict[str, Any] | None = None) -> Path:
     """Render the trained policy's episode with ``seed`` to an MP4 (or GIF by extension).
 
     The path is checked before the episode runs: suffix ``.mp4``/``.gif``, existing folder; the
@@ -115,7 +115,7 @@ def write_video(path: str | Path, policy_path: str | Path, seed: int, obs: str |
     path = check_output_path(path, what="video", suffixes=VIDEO_SUFFIXES)
     policy = load_policy(policy_path)
     _check_mode_and_controller(policy.meta, obs, controller)
-    env, _ = _env_for(policy.meta, obs, controller, render=True)
+    env, _ = _env_for(policy.meta, obs, controller, render=True, env_extra=env_extra)
     frames: list[np.ndarray] = []
 
     def grab(env_, *_):
