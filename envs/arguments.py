@@ -137,7 +137,8 @@ def robot_kwargs(args: Any) -> dict[str, Any]:
     for name, default in ROBOT_FLAGS.values():
         value = getattr(args, name)
         if value != default:
-            out[name] = str(value) if isinstance(value, os.PathLike) else value
+            # An arm file as an absolute path: a saved policy's metadata still finds it from elsewhere.
+            out[name] = str(Path(value).absolute()) if isinstance(value, os.PathLike) else value
     return out
 
 

@@ -610,6 +610,8 @@ _SHIPPED_HELD = [flag for name, flag in (("held_cup", "--held-cup"), ("held_full
      + ([] if _SHIPPED_FIRST else ["--first-image"]), f"env_kwargs.first_image is {_SHIPPED_FIRST}"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112"]
      + ([] if _SHIPPED_HELD else ["--held-cup"]), f"distill.held_cup is {bool(_SHIPPED_HELD)}"),
+    (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--joint-sensor", "dynamixel"]
+     + _SHIPPED_HELD + (["--first-image"] if _SHIPPED_FIRST else []), "env_kwargs.joint_sensor is 'exact'"),
     (["--resume", "training/policies/bc_rgb_servo.zip", "--image-size", "112", "--head-init",
       "training/policies/sac_state_servo.zip"], "contradict"),
     (["--grasp-weight", "0"], "--grasp-weight must be > 0"),

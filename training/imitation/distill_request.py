@@ -122,8 +122,8 @@ HEAD_INPUTS = ("estimate", "state")
 
 
 def _check_resume(req: DistillRequest) -> None:
-    """A --resume policy must be an image student made for the same camera, image size, controller and
-    memory (``first_image``)."""
+    """A --resume policy must be an image student made for the same camera, image size, controller,
+    memory (``first_image``) and joint readings (``joint_sensor``)."""
     if req.resume is None:
         return
     path = Path(req.resume)
@@ -146,6 +146,10 @@ def _check_resume(req: DistillRequest) -> None:
         if theirs != ours:
             raise ValueError(f"--resume {path}: its distill.{name} is {theirs} in {sibling(path, '.json')}, "
                              f"this run's is {ours} ({flag})")
+    # What the student observes: its joints as read (the arm it is trained on may change between stages).
+    if kw.get("joint_sensor", "exact") != req.joint_sensor:
+        raise ValueError(f"--resume {path}: its env_kwargs.joint_sensor is {kw.get('joint_sensor', 'exact')!r} in "
+                         f"{sibling(path, '.json')}, this run's is {req.joint_sensor!r} (--joint-sensor)")
     if bool(kw.get(FIRST_IMAGE, False)) != req.first_image:
         raise ValueError(f"--resume {path}: its env_kwargs.{FIRST_IMAGE} is {bool(kw.get(FIRST_IMAGE, False))} in "
                          f"{sibling(path, '.json')}, this run's is {req.first_image} (--first-image)")
