@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.identification.robot_log import ENCODER_TICKS, VELOCITY_UNIT
+from dynamics.identification.robot_log import ENCODER_TICKS, VELOCITY_UNIT, quantise
 
 from .liquid_observer import NOISY_GAIN, JointSensor, LiquidObserver
 
@@ -41,13 +41,13 @@ TICK = 2 * np.pi / ENCODER_TICKS
 
 def quantise_angles(q: np.ndarray) -> np.ndarray:
     """Joint angles ``q`` (rad) as the encoder reads them: the nearest multiple of :data:`TICK`."""
-    return np.round(np.asarray(q, float) / TICK) * TICK
+    return quantise(q, TICK)
 
 
 def quantise_velocities(qd: np.ndarray) -> np.ndarray:
     """Joint velocities ``qd`` (rad/s) as the servo reports them: the nearest multiple of
     :data:`VELOCITY_UNIT` (0.229 rpm)."""
-    return np.round(np.asarray(qd, float) / VELOCITY_UNIT) * VELOCITY_UNIT
+    return quantise(qd, VELOCITY_UNIT)
 
 
 class JointReadings:

@@ -70,7 +70,7 @@ import numpy as np
 
 from dynamics.observer import (SOFT_FRICTION_WIDTH, MomentumObserver, PayloadTracker, PourMassFilter,
                                estimate_payload, joint_sigma)
-from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel
+from dynamics.identification.robot_log import ENCODER_TICKS, TORQUE_LSB, VELOCITY_UNIT, SensorModel, quantise
 
 from . import scene as sc
 from .vx300s import ArmHandles, RobotModel
@@ -141,8 +141,7 @@ class JointReader:
     def __call__(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measured (angles rad, velocities rad/s, torques N·m) of the true ``q``, ``qd``, ``tau``."""
         tau_m = tau + self.sigma * self.rng.standard_normal(tau.shape)
-        return (np.round(q / self.tick) * self.tick, np.round(qd / self.velocity_unit) * self.velocity_unit,
-                np.round(tau_m / self.torque_lsb) * self.torque_lsb)
+        return quantise(q, self.tick), quantise(qd, self.velocity_unit), quantise(tau_m, self.torque_lsb)
 
 
 @dataclass(frozen=True)

@@ -40,11 +40,18 @@ import numpy as np
 from .trials import Excitation, TrialError, _actuator_matrix, _limits, joint_names, trial_spec
 
 __all__ = ["RobotTruth", "SensorModel", "perturbed_robot", "fourier_excitation", "track",
-           "measure", "make_log", "LogResult", "ENCODER_TICKS", "VELOCITY_UNIT", "TORQUE_LSB"]
+           "measure", "make_log", "LogResult", "ENCODER_TICKS", "VELOCITY_UNIT", "TORQUE_LSB", "quantise"]
 
 ENCODER_TICKS = 4096  # per revolution
 VELOCITY_UNIT = 0.229 * 2 * np.pi / 60  # rad/s (0.229 rpm, the Dynamixel velocity unit)
 TORQUE_LSB = 0.005  # N·m, torque-from-current quantisation
+
+
+def quantise(x: np.ndarray, step: float) -> np.ndarray:
+    """``x`` as a sensor of resolution ``step`` reads it: the nearest multiple of ``step``."""
+    return np.round(np.asarray(x, float) / step) * step
+
+
 SIM_DT = 0.001  # s, MuJoCo step of the robot
 SCORE_DT = 0.02  # s, sampling of one excitation period when scoring a candidate
 #: Home pose (rad) the excitation box is centred on; half-widths of that box (rad).
@@ -281,13 +288,12 @@ def measure(dense: dict[str, np.ndarray], limits: np.ndarray, sensor: SensorMode
     sigma = sensor.noise_frac * np.asarray(limits, float)
     tau_true = tau[np.clip(np.floor(t / dt + 1e-9).astype(int), 0, len(tt) - 1)]
     tau_m = gain * tau[k] + rng.normal(size=(t.size, n)) * sigma
-    tick = 2 * np.pi / ENCODER_TICKS
-    log = {"t": t, "q": np.round(qs / tick) * tick, "qd": np.round(qds / VELOCITY_UNIT) * VELOCITY_UNIT,
-           "tau": np.round(tau_m / TORQUE_LSB) * TORQUE_LSB,
+    log = {"t": t, "q": quantise(qs, 2 * np.pi / ENCODER_TICKS), "qd": quantise(qds, VELOCITY_UNIT),
+           "tau": quantise(tau_m, TORQUE_LSB),
            # The command (goal current × torque constant) the controller sent for the step the
            # sample falls in: no current noise, no transport delay; a torque-constant error
            # scales it like the measurement.
-           "tau_cmd": np.round(gain * tau_true / TORQUE_LSB) * TORQUE_LSB}
+           "tau_cmd": quantise(gain * tau_true, TORQUE_LSB)}
     truth = {"gain": gain.tolist(), "delay_s": sensor.delay, "torque_sigma": sigma.tolist(),
              "rate_hz": sensor.rate, "jitter": sensor.jitter,
              "arrays": {"q": qs, "qd": qds, "tau": tau_true}}
