@@ -449,7 +449,7 @@ def test_evaluate_rerun_full_disk_keeps_the_results_json(tmp_path):
 
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1")
     out = subprocess.run([sys.executable, "-m", "training.evaluate", "--policy", "sac_state_servo", "--episodes", "1",
-                          "--seed", "10000", "--json", str(js), "--rerun", str(rrd)],
+                          "--seed", "10000", "--compare", "", "--json", str(js), "--rerun", str(rrd)],
                          capture_output=True, text=True, cwd=ROOT, env=env, preexec_fn=limit, timeout=300)
     assert out.returncode == 2, out.stderr[-3000:]
     assert f"error: cannot write {rrd}: " in out.stderr and "Traceback" not in out.stderr

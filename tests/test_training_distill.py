@@ -329,8 +329,8 @@ def test_a_tiny_run_writes_a_policy_that_evaluate_loads(tmp_path):
         "python -m training.distill")
     from training import evaluate
 
-    res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)
-    assert res["n_episodes"] == 1
+    res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000, env_extra={"max_episode_steps": 40})
+    assert res["n_episodes"] == 1 and res["episode_length"]["max"] == 40  # it loads and acts; 40 steps show that
     from training import estimate_check
 
     (row,) = estimate_check.check_policy(policy=out / "policy.zip", seeds=range(10000, 10001), max_steps=45)

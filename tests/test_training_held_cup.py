@@ -230,7 +230,9 @@ def test_a_held_cup_run_ships_its_grasp_and_evaluate_loads_it(tmp_path, capsys, 
     assert np.radians(45) < onset < np.radians(75) and ext.full_cos == pytest.approx(np.cos(onset))
     np.testing.assert_allclose(ext.held_offset.numpy(), measured[:3], atol=1e-7)
     np.testing.assert_allclose(measured[:3], [0.0, 0.0, -GRASP_HEIGHT], atol=0.008)
-    assert evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000)["n_episodes"] == 1
+    # It loads and acts in evaluate; 40 steps are enough for that (the time feature follows the limit).
+    res = evaluate.evaluate_policy_file(out / "policy.zip", episodes=1, seed=10000, env_extra={"max_episode_steps": 40})
+    assert res["n_episodes"] == 1 and res["episode_length"]["max"] == 40
     capsys.readouterr()
     assert distill.main(["--out", str(tmp_path / "again"), "--resume", str(out / "policy.zip")] + tiny) == 2
     err = capsys.readouterr().err
