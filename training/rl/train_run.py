@@ -30,7 +30,6 @@ from training.rl.callbacks import Evaluator, TrainerCallback
 from training.rl.checkpoint import Checkpoint, CheckpointError, checkpoint_candidates, save_checkpoint
 from training.rl.config import check_algo, load_config
 from training.experts import expert_factory_for
-from training.plot import plot_curve
 from training.env_spec import CLI_NAMES, EnvSpec
 from training.policy_io import LoadedPolicy, atomic_write_json, read_vecnormalize, save_policy
 from training.request import RunRequest
@@ -323,6 +322,8 @@ def run_training(ns: TrainRequest, extra_callbacks: list[BaseCallback] | None = 
         summary = {"status": status, "run_dir": str(run_dir), "rl_timesteps": int(model.num_timesteps),
                    "demo_env_steps": int(state["demo_env_steps"]), "wall_time_s": bookkeeping()["wall_time_s"],
                    "best_eval": [x if np.isfinite(x) else None for x in evaluator.best_key]}
+        from training.plot import plot_curve  # matplotlib only when a run ends, not at every CLI start
+
         try:
             summary["curve"] = str(plot_curve(run_dir / "evaluations.csv", run_dir / "curve.png",
                                               f"{algo.upper()} {args['obs']} {args['controller']}"))
