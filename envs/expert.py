@@ -52,9 +52,9 @@ import numpy as np
 
 from . import scene as sc
 from .kinematics import ArmIK, quat_from_yaw_tilt, rotmat
-from .pour_env import CONTROL_DT as DT, MAX_DELTA, OBS_LAYOUT
+from .pour_env import CONTROL_DT as DT, MAX_DELTA
 from .controllers import CONTROLLER_NAMES, CONTROLLERS
-from .observation import ObsLayout
+from .observation import ObsLayout, obs_field as _obs
 from .tasks import TASKS, task_entry
 from .expert_plan import _Plan, _Segment
 from .expert_metering import DITHER_AMP, DITHER_PERIOD, METER_FROM, MeteringMixin
@@ -83,10 +83,6 @@ LOCATE_TRIES = 5  # perception="camera": overview captures before the expert giv
 WRIST_MAX_SHIFT = 0.03  # a wrist estimate further than this from the overview's is not used, m
 
 
-def _obs(obs: np.ndarray, key: str) -> np.ndarray:
-    return np.asarray(obs[OBS_LAYOUT[key]], dtype=np.float64)
-
-
 class PourExpert(MeteringMixin):
     """Scripted grasp-and-pour policy with an SB3-style ``predict``.
 
@@ -102,8 +98,9 @@ class PourExpert(MeteringMixin):
         speed: reference joint speed, rad/s.
         tilt_max: final cup tilt, rad.
         perception: "state": the cup and glass poses come from the state observation;
-            "camera": from ``cameras`` (the pour task only), and of the observation only
-            the proprioception (:data:`envs.pour_env.PROPRIO_FIELDS`) is read. The
+            "camera": from ``cameras`` (the amount task with ``estimator="torque"``), and of
+            the observation only the proprioception (:data:`envs.pour_env.PROPRIO_FIELDS`) and
+            the task's extra fields (the target) are read. The
             overview camera locates both objects at the start; the arm stops above the
             cup ("look") and the wrist camera refines it; the held cup's pose is the
             grasp as made (the estimated cup in the gripper frame at the moment the
@@ -150,9 +147,9 @@ class PourExpert(MeteringMixin):
             )
         #: The task's row of envs.tasks.TASK_TABLE: its observation's extra fields, whether it meters an amount.
         self.task_entry = task_entry(task)
-        if perception == "camera" and self.task_entry.meters_amount:
-            raise ValueError("perception='camera' plans the pour task only (the amount task meters "
-                             "the pour from the liquid fractions, which no camera here measures)")
+        if perception == "camera" and self.task_entry.meters_amount and estimator != "torque":
+            raise ValueError("perception='camera' meters an amount with estimator='torque' only (the "
+                             "'privileged' estimator reads the liquid fractions, which no camera measures)")
         if perception == "camera" and cameras is None:
             raise ValueError("perception='camera' needs cameras= (e.g. envs.perception.EnvCameras(env))")
         self.perception = perception

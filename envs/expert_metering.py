@@ -13,7 +13,7 @@ import numpy as np
 
 from .pour_env import CONTROL_DT as DT
 from .expert_plan import _Plan, _Segment
-from .observation import OBS_LAYOUT
+from .observation import obs_field as _obs
 
 __all__ = ["MeteringMixin", "METER_FROM"]
 
@@ -27,10 +27,6 @@ FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
 FLOW_STILL = 0.6  # torque estimator: less flow than this (ml per step) counts as none
 DITHER_AMP = 0.008  # torque estimator: shoulder dither while metering, rad ...
 DITHER_PERIOD = 10  # ... over this many env steps (0.4 s)
-
-
-def _obs(obs: np.ndarray, key: str) -> np.ndarray:
-    return np.asarray(obs[OBS_LAYOUT[key]], dtype=np.float64)
 
 
 class MeteringMixin:

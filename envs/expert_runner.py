@@ -364,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
     p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
                    help="where the expert learns the cup and glass poses: the state, or the cameras "
-                        "(envs.perception; the pour task only)")
+                        "(envs.perception; the amount task with --estimator torque)")
     p.add_argument("--estimator", default="privileged", choices=list(ESTIMATORS),
                    help="amount task: stop the pour on the simulator's fractions (privileged) or on the "
                         "joint-torque liquid observer (torque)")
@@ -388,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.estimator == "torque" and not task_entry(args.env).meters_amount:
         metered = ", ".join(e.env_id for e in TASK_TABLE if e.meters_amount)
         p.error(f"--estimator torque weighs the liquid for a task that meters an amount ({metered}), not {args.env}")
+    if args.perception == "camera" and task_entry(args.env).meters_amount and args.estimator != "torque":
+        p.error(f"--perception camera on {args.env} needs --estimator torque (--estimator {args.estimator} reads "
+                "the simulator's liquid fractions, which no camera measures)")
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])

@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "STATE_FIELDS", "PROPRIO_FIELDS", "OBS_LAYOUT", "STATE_DIM", "PROPRIO_LAYOUT", "PROPRIO_DIM", "OBS_MODES",
-    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "copy_obs", "layout", "observation_space", "state_vector",
+    "CAMERAS", "FIRST_IMAGE", "Field", "ObsLayout", "copy_obs", "layout", "obs_field", "observation_space",
+    "state_vector",
 ]
 
 #: One field of a flat vector: (name, size, meaning).
@@ -118,6 +119,11 @@ class ObsLayout:
                 [np.arange(obs_layout[f[0]].start, obs_layout[f[0]].stop) for f in proprio_fields]
             ),
         )
+
+
+def obs_field(obs: np.ndarray, key: str) -> np.ndarray:
+    """One field of a "state" observation (D,) by name (:data:`OBS_LAYOUT`), as float64."""
+    return np.asarray(obs[OBS_LAYOUT[key]], dtype=np.float64)
 
 
 def observation_space(obs_mode: str, lay: ObsLayout, image_size: tuple[int, int], first_image: bool) -> spaces.Space:
