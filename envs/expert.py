@@ -71,8 +71,12 @@ LIP_BACK = 0.035  # lip aimed this far back from the glass axis (toward the cup 
 POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
 LEAD_ML = 6.0  # amount task: liquid that still leaves the cup once it is turned back, ml
 TORQUE_LEAD_ML = 12.0  # torque estimator: the lead (the weighed liquid lags the pour)
+CAMERA_LEAD_ML = 12.0  # camera estimator: the lead (liquid in flight is not in the glass yet)
+FUSED_LEAD_ML = 12.0  # fused estimator: the lead
 #: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
-ESTIMATORS = ("privileged", "torque")
+ESTIMATORS = ("privileged", "torque", "camera", "fused")
+#: Estimators that weigh the cup with the arm's liquid observer / that watch the glass with the camera.
+WEIGHING, WATCHING = ("torque", "fused"), ("camera", "fused")
 KI = 0.1  # integral gain on the joint error, per step
 SETTLE_TOL = 0.01  # joint error that counts as arrived, rad
 SETTLE_MAX = 20  # longest wait for arrival, env steps
@@ -115,7 +119,14 @@ class PourExpert(MeteringMixin):
             from the fractions in the observation (the simulator's count); "torque": from the
             arm's momentum observer (:mod:`envs.liquid_observer`, joint readings only), read
             through ``liquid_source()`` (a :class:`envs.liquid_observer.LiquidReading`), the
-            cup weighed during the carry and then watched as it empties (one env at a time).
+            cup weighed during the carry and then watched as it empties (one env at a time);
+            "camera": from the overview camera's estimate of the glass's fill
+            (:mod:`envs.glass_fill`), read through ``glass_source``; "fused": both, the
+            weighed liquid and the camera's in the weights of
+            :data:`envs.expert_metering.FUSED_TORQUE_WEIGHT` (inverse variances of their errors).
+        glass_source: with ``estimator="camera"`` or ``"fused"``: an object with ``reset()``
+            (locate the glass at an episode's start) and ``update()`` (a
+            :class:`envs.glass_fill.FillEstimate` now), e.g. :class:`envs.glass_fill.CameraGlassFill`.
         belief: the arm the plan's IK and the servo feed-forward are computed on
             (:class:`envs.vx300s.RobotModel`; default the shipped arm).
     """
@@ -133,6 +144,7 @@ class PourExpert(MeteringMixin):
         cameras: Any = None,
         estimator: str = "privileged",
         liquid_source: Any = None,
+        glass_source: Any = None,
         belief: RobotModel | None = None,
     ) -> None:
         if controller not in CONTROLLER_NAMES:
@@ -147,9 +159,10 @@ class PourExpert(MeteringMixin):
             )
         #: The task's row of envs.tasks.TASK_TABLE: its observation's extra fields, whether it meters an amount.
         self.task_entry = task_entry(task)
-        if perception == "camera" and self.task_entry.meters_amount and estimator != "torque":
-            raise ValueError("perception='camera' meters an amount with estimator='torque' only (the "
-                             "'privileged' estimator reads the liquid fractions, which no camera measures)")
+        if perception == "camera" and self.task_entry.meters_amount and estimator == "privileged":
+            raise ValueError("perception='camera' meters an amount with estimator='torque', 'camera' or "
+                             "'fused' only (the 'privileged' estimator reads the liquid fractions, which no "
+                             "camera measures)")
         if perception == "camera" and cameras is None:
             raise ValueError("perception='camera' needs cameras= (e.g. envs.perception.EnvCameras(env))")
         self.perception = perception
@@ -157,14 +170,17 @@ class PourExpert(MeteringMixin):
         self.controller = controller
         self.task = task
         self.liquid_ml = float(liquid_ml)
-        default_lead = TORQUE_LEAD_ML if estimator == "torque" else LEAD_ML
+        default_lead = {"torque": TORQUE_LEAD_ML, "camera": CAMERA_LEAD_ML, "fused": FUSED_LEAD_ML}.get(estimator, LEAD_ML)
         self.lead_ml = float(default_lead if lead_ml is None else lead_ml)
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; valid values: {', '.join(map(repr, ESTIMATORS))}")
-        if estimator == "torque" and liquid_source is None:
-            raise ValueError("estimator='torque' needs liquid_source (e.g. expert_for(env, estimator='torque'))")
+        if estimator in WEIGHING and liquid_source is None:
+            raise ValueError(f"estimator={estimator!r} needs liquid_source (e.g. expert_for(env, estimator={estimator!r}))")
+        if estimator in WATCHING and glass_source is None:
+            raise ValueError(f"estimator={estimator!r} needs glass_source (e.g. expert_for(env, estimator={estimator!r}))")
         self.estimator = estimator
         self.liquid_source = liquid_source
+        self.glass_source = glass_source
         self.obs_dim = ObsLayout.for_task(self.task_entry).state_dim
         self.ik = ArmIK(belief=belief)
         self.speed = speed
@@ -411,6 +427,8 @@ class PourExpert(MeteringMixin):
     def act(self, obs: np.ndarray, plan: _Plan | None) -> tuple[np.ndarray, _Plan]:
         """One action (7,) float32 for one observation (42,) or (43,), and the updated plan."""
         obs = np.asarray(obs, dtype=np.float64)
+        if plan is None and self.estimator in WATCHING:
+            self.glass_source.reset()  # the glass located on the episode's first frame
         # After a missed capture the one-step "locate" segment has ended (the plan reads
         # "done"): look again while the plan says so.
         if self.perception == "camera" and (plan is None or plan.locating):
@@ -430,12 +448,12 @@ class PourExpert(MeteringMixin):
         target = q + _obs(obs, "target_offset")
         idx = min(plan.index, len(plan.segments) - 1)
         seg = plan.segments[idx]
-        if self.estimator == "torque" and seg.name == "carry":
+        if self.estimator in WEIGHING and seg.name == "carry":
             self._weigh(plan)
         if seg.name == "meter":
             q_des, qd_des = self._meter(obs, plan)
             seg = plan.segments[min(plan.index, len(plan.segments) - 1)]
-            if self.estimator == "torque":
+            if self.estimator in WEIGHING:
                 # A small shoulder dither keeps the shoulder sliding, so its dry friction is
                 # the model's and not stuck somewhere in its band (worth ±15 ml).
                 w = 2 * np.pi / DITHER_PERIOD
@@ -495,8 +513,8 @@ class PourExpert(MeteringMixin):
                 f"observation must have shape ({dim},) or (n, {dim}) for task {self.task!r}, got {obs.shape}"
             )
         n = len(batch)
-        if self.estimator == "torque" and n != 1:
-            raise ValueError("the torque estimator reads one env's observer: pass one observation at a time")
+        if self.estimator != "privileged" and n != 1:
+            raise ValueError(f"the {self.estimator} estimator reads one env's sensors: pass one observation at a time")
         plans = list(state) if state is not None else [None] * n
         if len(plans) != n:
             raise ValueError(f"state holds {len(plans)} plans for {n} observations")
@@ -541,12 +559,18 @@ def expert_for(env: Any = None, perception: str = "state", cameras: Any = None,
         from .perception import EnvCameras
 
         cameras = EnvCameras(env)
-    if estimator == "torque" and getattr(u, "liquid_observer", None) is None:
-        raise ValueError("estimator='torque' weighs the liquid with the env's liquid observer, which this "
+    if estimator in WEIGHING and getattr(u, "liquid_observer", None) is None:
+        raise ValueError(f"estimator={estimator!r} weighs the liquid with the env's liquid observer, which this "
                          "env was made without (liquid_observer=False)")
-    source = (lambda: u.liquid_observer.update()) if estimator == "torque" else None
+    source = (lambda: u.liquid_observer.update()) if estimator in WEIGHING else None
+    glass = None
+    if estimator in WATCHING:
+        from .glass_fill import CameraGlassFill
+
+        glass = CameraGlassFill(env)
     return PourExpert(u.controller_name, task=u.task, liquid_ml=u.liquid_ml, perception=perception, cameras=cameras,
-                      estimator=estimator, liquid_source=source, belief=getattr(u, "belief", None))
+                      estimator=estimator, liquid_source=source, glass_source=glass,
+                      belief=getattr(u, "belief", None))
 
 
 if __name__ == "__main__":  # ``python -m envs.expert``: the runner's CLI at its published name

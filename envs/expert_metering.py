@@ -27,6 +27,12 @@ FLOW_SPAN = 5  # ... and the flow per step from its change over this many steps
 FLOW_STILL = 0.6  # torque estimator: less flow than this (ml per step) counts as none
 DITHER_AMP = 0.008  # torque estimator: shoulder dither while metering, rad ...
 DITHER_PERIOD = 10  # ... over this many env steps (0.4 s)
+CAMERA_EVERY = 2  # camera estimator: an overview capture every this many metering steps ...
+CAMERA_WINDOW = 3  # ... and the median of the last this many estimates (one capture is noisy)
+#: Fused estimator: the weighed liquid's weight (the camera's is 1 - this): the inverse variances
+#: of the two estimators' errors, torque observer about 5 ml (the observer's p90 while moving,
+#: over 1.65 sigma) and camera 10 ml (bench.bench_glass_fill's p90 over 1.65), normalised.
+FUSED_TORQUE_WEIGHT = 0.8
 
 
 class MeteringMixin:
@@ -49,11 +55,11 @@ class MeteringMixin:
         portions. Once ``target - lead_ml`` has left, the cup turns back upright (what
         leaves while it turns is the lead) and the plan continues with "return".
         """
-        if self.estimator == "torque":
+        if self.estimator != "privileged":
             # The weighed liquid is a median over a few steps, and the flow its change over
             # FLOW_SPAN steps: a per-step difference of the estimate would make the tilt chatter
             # (and the chatter the estimate).
-            left = self._left_weighed(plan)
+            left = self._left_estimated(plan)
             plan.left_hist.append(left)
             past = plan.left_hist[-FLOW_SPAN - 1] if len(plan.left_hist) > FLOW_SPAN else plan.left_hist[0]
             flow = (left - past) / FLOW_SPAN
@@ -75,9 +81,9 @@ class MeteringMixin:
                 ]
                 plan.k = 0
                 return here, np.zeros(6)
-        elif flow <= (FLOW_STILL if self.estimator == "torque" else 1e-6):
+        elif flow <= (FLOW_STILL if self.estimator != "privileged" else 1e-6):
             rate = METER_UP
-        elif self.estimator != "torque" and flow > min(METER_FLOW, 0.2 * (target - left)):
+        elif self.estimator == "privileged" and flow > min(METER_FLOW, 0.2 * (target - left)):
             # A thinner stream as the target comes near. (The weighed flow is too coarse and
             # too late for this: the torque estimator holds the tilt while liquid runs.)
             rate = -METER_BACK
@@ -88,6 +94,27 @@ class MeteringMixin:
         qd_des = (q_des - self._q_at(plan, plan.theta)) / DT
         plan.theta = theta
         return q_des, qd_des
+
+    def _left_estimated(self, plan: _Plan) -> float:
+        """Liquid out of the cup, ml, as the estimator knows it: weighed (torque), seen in the
+        glass (camera), or both in :data:`FUSED_TORQUE_WEIGHT` (fused; the weighed alone while the
+        camera has no estimate)."""
+        weighed = self._left_weighed(plan) if self.estimator != "camera" else float("nan")
+        seen = self._left_seen(plan) if self.estimator != "torque" else float("nan")
+        if self.estimator == "torque" or not np.isfinite(seen):
+            return weighed if np.isfinite(weighed) else plan.prev_left
+        if self.estimator == "camera":
+            return seen
+        return FUSED_TORQUE_WEIGHT * weighed + (1.0 - FUSED_TORQUE_WEIGHT) * seen
+
+    def _left_seen(self, plan: _Plan) -> float:
+        """Camera estimator: the glass's liquid, ml: the median of the last :data:`CAMERA_WINDOW`
+        estimates, one capture every :data:`CAMERA_EVERY` metering steps (NaN before the first)."""
+        if len(plan.left_hist) % CAMERA_EVERY == 0:
+            est = self.glass_source.update()
+            if np.isfinite(est.ml):
+                plan.seen.append(float(est.ml))
+        return float(np.median(plan.seen[-CAMERA_WINDOW:])) if plan.seen else float("nan")
 
     def _weigh(self, plan: _Plan) -> None:
         """Torque estimator: keep the observer's valid reading of this step, ml."""

@@ -42,7 +42,8 @@ class _Plan:
     located: dict[str, np.ndarray] = field(default_factory=dict)  # "camera/object" -> (3,) estimate
     weighed: list = field(default_factory=list)  # torque estimator: readings, ml (carry, then pour)
     full_ml: float | None = None  # torque estimator: the cup's liquid weighed during the carry, ml
-    left_hist: list = field(default_factory=list)  # torque estimator: liquid out of the cup per step, ml
+    left_hist: list = field(default_factory=list)  # torque/camera/fused: liquid out of the cup per step, ml
+    seen: list = field(default_factory=list)  # camera/fused estimator: the camera's glass estimates, ml
 
     @property
     def phase(self) -> str:

@@ -119,8 +119,9 @@ def run_episodes(
 ) -> dict:
     """Run the expert for ``episodes`` seeded resets (seeds seed, seed+1, ...).
 
-    ``estimator``: amount task: "privileged" (the observation's fractions) or "torque" (the
-    env's joint-torque liquid observer; see :class:`envs.expert.PourExpert`). The summary
+    ``estimator``: amount task: "privileged" (the observation's fractions), "torque" (the
+    env's joint-torque liquid observer), "camera" (the overview camera's glass fill) or "fused"
+    (both; see :class:`envs.expert.PourExpert`). The summary
     always adds ``observer_error_ml``: the observer's |estimate − the simulator's cup_ml|
     over every step it is valid.
 
@@ -186,6 +187,8 @@ def run_episodes(
                         if info.get("observed_liquid_valid"):
                             observer_err.append(abs(info["observed_liquid_ml"] - info["cup_ml"]))
 
+                if expert.glass_source is not None:
+                    expert.glass_source.reseed(s)  # the glass camera's noise, per episode seed
                 try:
                     result = _with_tracking(run_episode(env, policy, s, on_step=on_step), env)
                 except Exception as exc:  # a bug, not a perception miss (those end an episode as failed)
@@ -203,6 +206,8 @@ def run_episodes(
     env.close()
     if camera:
         expert.cameras.close()
+    if expert.glass_source is not None:
+        expert.glass_source.close()
     meta = {"runner": "envs.expert", "env_id": env_id, "controller": controller, "env_kwargs": kwargs,
             "liquid_ml": env.unwrapped.liquid_ml, "perception": perception, "estimator": estimator}
     if error is not None and not results:
@@ -364,10 +369,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=None, help="liquid particle count")
     p.add_argument("--perception", default="state", choices=list(PERCEPTION_MODES),
                    help="where the expert learns the cup and glass poses: the state, or the cameras "
-                        "(envs.perception; the amount task with --estimator torque)")
+                        "(envs.perception; the amount task with --estimator torque, camera or fused)")
     p.add_argument("--estimator", default="privileged", choices=list(ESTIMATORS),
-                   help="amount task: stop the pour on the simulator's fractions (privileged) or on the "
-                        "joint-torque liquid observer (torque)")
+                   help="amount task: stop the pour on the simulator's fractions (privileged), the "
+                        "joint-torque liquid observer (torque), the overview camera's glass fill "
+                        "(camera, envs.glass_fill) or both (fused)")
     p.add_argument("--visual-randomization", action="store_true",
                    help="the env option: lights, colours and camera poses (5 mm, 0.5 deg) varied per episode")
     add_robot_arguments(p)
@@ -385,12 +391,13 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.still is not None and args.video is None:
         p.error("--still needs --video")
-    if args.estimator == "torque" and not task_entry(args.env).meters_amount:
+    if args.estimator != "privileged" and not task_entry(args.env).meters_amount:
         metered = ", ".join(e.env_id for e in TASK_TABLE if e.meters_amount)
-        p.error(f"--estimator torque weighs the liquid for a task that meters an amount ({metered}), not {args.env}")
-    if args.perception == "camera" and task_entry(args.env).meters_amount and args.estimator != "torque":
-        p.error(f"--perception camera on {args.env} needs --estimator torque (--estimator {args.estimator} reads "
-                "the simulator's liquid fractions, which no camera measures)")
+        p.error(f"--estimator {args.estimator} meters the liquid for a task that meters an amount ({metered}), "
+                f"not {args.env}")
+    if args.perception == "camera" and task_entry(args.env).meters_amount and args.estimator == "privileged":
+        p.error(f"--perception camera on {args.env} needs --estimator torque, camera or fused (--estimator "
+                "privileged reads the simulator's liquid fractions, which no camera measures)")
     # Every output path is checked before any episode runs.
     check_cli_outputs(p, [("--json", args.json, (".json",)), ("--video", args.video, VIDEO_SUFFIXES),
                           ("--still", args.still, (".png",))])

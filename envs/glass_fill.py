@@ -184,6 +184,10 @@ class CameraGlassFill:
         self.glass_pos: np.ndarray | None = None
         self.reason = "not reset"
 
+    def reseed(self, seed: int | None) -> None:
+        """Seed the capture noise (per episode, for runs whose episodes reproduce one by one)."""
+        self._cam.rng = np.random.default_rng(seed)
+
     def reset(self, seed: int | None = None) -> bool:
         """Locate the glass on a capture of the current (start) state; False when it is missed."""
         from .perception import estimate

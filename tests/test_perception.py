@@ -104,7 +104,7 @@ def test_without_object_state_keeps_only_proprioception():
 def test_camera_expert_refuses_what_it_cannot_do():
     with pytest.raises(ValueError, match="cameras="):
         PourExpert(perception="camera")
-    with pytest.raises(ValueError, match="estimator='torque' only"):
+    with pytest.raises(ValueError, match="estimator='torque', 'camera' or 'fused' only"):
         PourExpert(perception="camera", cameras=object(), task="amount")  # the fractions are no camera's
     with pytest.raises(ValueError, match="unknown perception"):
         PourExpert(perception="lidar")
