@@ -14,9 +14,13 @@ imports it. See :class:`envs.pour_env.ViperXPourEnv` and
 
 from __future__ import annotations
 
-import gymnasium as gym
+from .headless import choose_gl
 
-from .pour_amount_env import ViperXPourAmountEnv
+choose_gl()  # before anything imports mujoco: headless machines render through EGL
+
+import gymnasium as gym  # noqa: E402
+
+from .pour_amount_env import ViperXPourAmountEnv  # noqa: E402
 from .pour_env import OBS_LAYOUT, PROPRIO_LAYOUT, ViperXPourEnv
 from .tasks import (
     AMOUNT_ENV_ID, AMOUNT_MAX_EPISODE_STEPS, ENV_ID, ENV_IDS, MAX_EPISODE_STEPS, TASK_ENV_IDS, TASK_TABLE, TASKS,
