@@ -5,6 +5,8 @@ Subpackages by job, over a few shared modules (data flows top to bottom):
 - ``env_spec``   : the one typed env spec every command builds its env from.
 - ``request``    : the fields and checks every run request shares (seed, env count).
 - ``policy_io``  : a saved policy (SB3 zip + ``VecNormalize`` statistics + metadata) as one object.
+- ``bare_policy``: :func:`load_policy`, a saved policy acting on a plain ``gymnasium.make`` env
+  (its time feature, normalisation and image size inside).
 - ``experts``    : the scripted expert as a policy for demos and evaluation (both tasks).
 - ``image_policy``: the image student's network (saved students pickle
   ``training.image_policy.StateEstimator``, so it stays at this path).
@@ -29,3 +31,11 @@ from training.rl.algos import ALGOS  # noqa: F401 - the algorithm names, re-expo
 
 #: The default training env; the ``envs:`` prefix makes a fresh worker process import ``envs``.
 POUR_ENV_ID = f"envs:{_ENV_ID}"
+
+
+def load_policy(name_or_path, *, device: str = "cpu"):
+    """A shipped policy by name or a saved policy's path, acting on a plain ``gymnasium.make``
+    env's observations (:func:`training.bare_policy.load_policy`)."""
+    from training.bare_policy import load_policy as _load
+
+    return _load(name_or_path, device=device)
