@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml Makefile
 	$(PY) -m pip install -q --upgrade pip
 	# Pin torch first so the CPU build is used (an unpinned torch pulls a multi-GB CUDA build).
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q ".[test,sweep]"
+	$(PY) -m pip install -q ".[test,sweep,export]"
 	touch $@
 
 $(VENV)/.bench: $(VENV)/.installed

@@ -24,7 +24,7 @@ COMMANDS: dict[str, tuple[str, tuple[str, ...], str]] = {
        for name in ("derive", "check", "simulate", "fit-friction", "make-log", "identify", "observe")},
     **{name.replace("_", "-"): (f"training.{name}", (), f"python -m training.{name}")
        for name in ("train", "evaluate", "distill", "sweep", "finetune", "graft", "ship", "plot",
-                    "reward_terms", "estimate_check")},
+                    "reward_terms", "estimate_check", "export")},
     "recording": ("recording.__main__", (), "summarise a rerun recording (python -m recording)"),
 }
 
