@@ -71,8 +71,8 @@ LIP_BACK = 0.035  # lip aimed this far back from the glass axis (toward the cup 
 POUR_START = 1.4  # tilt from which the tilt slows down (liquid near the lip), rad
 LEAD_ML = 6.0  # amount task: liquid that still leaves the cup once it is turned back, ml
 TORQUE_LEAD_ML = 12.0  # torque estimator: the lead (the weighed liquid lags the pour)
-CAMERA_LEAD_ML = 12.0  # camera estimator: the lead (liquid in flight is not in the glass yet)
-FUSED_LEAD_ML = 12.0  # fused estimator: the lead
+CAMERA_LEAD_ML = 14.0  # camera estimator: the lead (liquid in flight is not in the glass yet; tuned on seeds 1000-1019)
+FUSED_LEAD_ML = 12.0  # fused estimator: the lead (tuned on seeds 1000-1019: bias -0.5 ml at 12)
 #: How the amount task's expert knows the liquid that has left the cup (see PourExpert).
 ESTIMATORS = ("privileged", "torque", "camera", "fused")
 #: Estimators that weigh the cup with the arm's liquid observer / that watch the glass with the camera.
