@@ -7,7 +7,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 OUT ?= out
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench results install clean
 
 $(VENV)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.bench
 	$(PY) -m bench.all
+
+# The README's figure commands rerun into docs/results and docs/img (they list what they rewrite; hours).
+results: $(VENV)/.installed
+	$(PY) -m bench.results --all
 
 clean:
 	rm -rf $(VENV) build *.egg-info
