@@ -16,7 +16,7 @@ Stages (``--only`` picks some):
 
 Artefacts in ``--out``: ``scene.png``; ``friction/`` (plots, ``fit.json``) and
 ``friction.rrd``; ``expert_pour.mp4``, ``expert_pour.png``, ``expert.json``, ``expert.rrd``,
-``expert_amount.json``;
+``expert_amount.json``, ``expert_amount_camera.json`` (the same amount with nothing privileged);
 ``policy_pour.mp4``, ``policy.json``, ``policy.rrd``; ``image_policy_pour.mp4``,
 ``image_policy.json``, ``image_policy.rrd``; ``arm/`` (``arm.xml`` and ``arm.json``: the drawn
 arm; ``log.npz``: its robot-like log, the truth beside it; ``id.xml``, ``id.json``: the
@@ -129,7 +129,8 @@ def stage_friction(out: Path) -> dict:
 
 def stage_expert(out: Path) -> dict:
     """One expert pour, recorded three ways (video + still, JSON, rerun), and one pour of a
-    drawn amount (ViperXPourAmount-v0, JSON)."""
+    drawn amount (ViperXPourAmount-v0, JSON), metered from the simulator's fractions and again
+    with nothing privileged (the cameras and the joint-torque observer)."""
     from envs.tasks import AMOUNT_ENV_ID
     from outputs import write_json
     from envs.expert_runner import record_episode, run_episodes, summary_line
@@ -143,11 +144,19 @@ def stage_expert(out: Path) -> dict:
     console.print(summary_line(amount))
     write_json(out / "expert_amount.json", amount)
     row = amount["per_episode"][0]
+    # The same amount with nothing privileged: the cameras find the cup and the glass, the arm's
+    # joint torques weigh what has left the cup.
+    blind = run_episodes(1, seed=0, progress=False, env_id=AMOUNT_ENV_ID, perception="camera", estimator="torque")
+    console.print("nothing privileged (camera + torque): " + summary_line(blind))
+    write_json(out / "expert_amount_camera.json", blind)
+    brow = blind["per_episode"][0]
     return {"success_rate": res["success_rate"], "poured_ml": res["poured_ml"]["mean"],
             "spilled_ml": res["spilled_ml"]["mean"], "video": str(out / "expert_pour.mp4"),
             "rerun": str(out / "expert.rrd"),
             "amount": {"success": row["success"], "target_ml": row["target_ml"], "poured_ml": row["poured_ml"],
-                       "json": str(out / "expert_amount.json")}}
+                       "json": str(out / "expert_amount.json")},
+            "amount_camera_torque": {"success": brow["success"], "target_ml": brow["target_ml"],
+                                     "poured_ml": brow["poured_ml"], "json": str(out / "expert_amount_camera.json")}}
 
 
 def shipped_policy(kind: str = "state") -> Path:
