@@ -41,10 +41,14 @@ class Command:
 
     def mapped(self) -> str:
         """The command with the README folders replaced by the tracked ones."""
-        out = self.text
-        for a, b in FOLDERS.items():
-            out = out.replace(a, b)
-        return out
+        return tracked(self.text)
+
+
+def tracked(text: str) -> str:
+    """``text`` with each README output folder replaced by the tracked folder it stands for."""
+    for a, b in FOLDERS.items():
+        text = text.replace(a, b)
+    return text
 
 
 #: The options whose value is a file the command writes.
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         if not commands:
             p.error(f"--only {a.only!r}: no README figure command contains it (see --list)")
     for c in commands:
-        rewrites = ", ".join(Command(w, (), 0).mapped() for w in c.writes) or "(an input of the next)"
+        rewrites = ", ".join(tracked(w) for w in c.writes) or "(an input of the next)"
         print(f"README line {c.line}: {c.mapped()}\n    rewrites: {rewrites}")
     if a.list:
         return 0

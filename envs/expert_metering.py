@@ -99,13 +99,13 @@ class MeteringMixin:
         """Liquid out of the cup, ml, as the estimator knows it: weighed (torque), seen in the
         glass (camera), or both in :data:`FUSED_TORQUE_WEIGHT` (fused; the weighed alone while the
         camera has no estimate)."""
-        weighed = self._left_weighed(plan) if self.estimator != "camera" else float("nan")
-        seen = self._left_seen(plan) if self.estimator != "torque" else float("nan")
-        if self.estimator == "torque" or not np.isfinite(seen):
-            return weighed if np.isfinite(weighed) else plan.prev_left
+        if self.estimator == "torque":
+            return self._left_weighed(plan)
         if self.estimator == "camera":
-            return seen
-        return FUSED_TORQUE_WEIGHT * weighed + (1.0 - FUSED_TORQUE_WEIGHT) * seen
+            seen = self._left_seen(plan)
+            return seen if np.isfinite(seen) else plan.prev_left  # no capture yet: as at the last step
+        weighed, seen = self._left_weighed(plan), self._left_seen(plan)
+        return FUSED_TORQUE_WEIGHT * weighed + (1.0 - FUSED_TORQUE_WEIGHT) * seen if np.isfinite(seen) else weighed
 
     def _left_seen(self, plan: _Plan) -> float:
         """Camera estimator: the glass's liquid, ml: the median of the last :data:`CAMERA_WINDOW`

@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from . import scene as sc
@@ -150,8 +151,6 @@ def fill_scene(env, n_in_glass: int, *, rng: np.random.Generator, settle_steps: 
         # Slide joints along the world axes: qpos is the offset from the body's model position.
         d.qpos[adr:adr + 3] = glass + p - m.body_pos[pid]
         d.qvel[dof:dof + 3] = 0.0
-    import mujoco
-
     mujoco.mj_forward(m, d)
     hold = np.zeros(env.action_space.shape, dtype=np.float32)
     info = {}
@@ -193,7 +192,7 @@ class CameraGlassFill:
         from .perception import estimate
 
         if seed is not None:
-            self._cam.rng = np.random.default_rng(seed)
+            self.reseed(seed)
         est = estimate(self._cam.capture(self._u.data, "overview"), seed=0 if seed is None else seed)
         found = bool(est.glass.found and est.plane is not None)
         self.plane, self.glass_pos = (est.plane, est.glass.position) if found else (None, None)

@@ -29,6 +29,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from envs.tasks import EPISODE_STEPS
@@ -57,7 +58,7 @@ class Policy:
         self.env_kwargs = spec.kwargs()
         self.time_limit = EPISODE_STEPS.get(self.env_id) if spec.time_feature else None
         space = saved.observation_space
-        image = getattr(space, "spaces", {}).get("image") if hasattr(space, "spaces") else None
+        image = space.spaces.get("image") if isinstance(space, gym.spaces.Dict) else None
         self.image_size = None if image is None else tuple(int(s) for s in image.shape[1:3])
         self._t = 0
 
