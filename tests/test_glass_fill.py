@@ -81,3 +81,24 @@ def test_the_wrapper_reports_the_pour_as_the_glass_fills():
         env.close()
     assert info["is_success"] and len(set(seen)) >= 3  # a new estimate every 50 steps, held between
     assert abs(info["camera_glass_ml"] - info["poured_ml"]) < 20.0, (info["camera_glass_ml"], info["poured_ml"])
+
+
+def test_too_little_of_the_floor_seen_gives_no_number(env):
+    """A frame whose depth has no return at all (a sensor dropout): NaN and the reason, never the
+    mean of nothing."""
+    import dataclasses
+
+    from envs import perception as P
+
+    env.reset(seed=27)
+    u = env.unwrapped
+    cam = P.RGBDCamera(u.model, calibration=u.nominal_cameras)
+    try:
+        frame = cam.capture(u.data, "overview")
+    finally:
+        cam.close()
+    start = P.estimate(frame, seed=27)
+    blind = dataclasses.replace(frame, depth=np.full_like(frame.depth, np.nan))
+    est = G.glass_fill(blind, start.plane, start.glass.position)
+    assert np.isnan(est.ml) and est.seen_fraction == 0.0 and "of the glass's floor seen" in est.reason
+    assert np.isfinite(G.glass_fill(frame, start.plane, start.glass.position).ml)
